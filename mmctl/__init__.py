@@ -1,0 +1,3 @@
+"""mmctl: path-following control analysis for a SCARA mobile manipulator."""
+
+__version__ = "0.1.0"
