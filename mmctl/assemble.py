@@ -1,0 +1,105 @@
+"""From a validated scenario (data) to the objects that compute: path, controller, closed loop.
+
+This is the only place that knows how scenario sections map onto library objects;
+the CLI and the reproduction call :func:`build_closed_loop` and :func:`run_scenario`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict
+
+from mmctl import paths
+from mmctl.closedloop import ClosedLoop
+from mmctl.control.linear import Gains
+from mmctl.control.pathfollowing import PathFollowingController
+from mmctl.control.timing import PositionTiming, VelocityTiming
+from mmctl.errors import MmctlInputError
+from mmctl.model import RobotParams
+from mmctl.outputs import CircleOutput, CurveOutput, OsculatingOutput
+from mmctl.simulate import SimOptions, SimulationResult, simulate
+
+__all__ = ["build_path", "build_controller", "build_closed_loop", "sim_options", "initial_state", "run_scenario"]
+
+
+def _robot(section, prefix) -> RobotParams:
+    try:
+        return RobotParams(**asdict(section))
+    except MmctlInputError as exc:
+        raise MmctlInputError(exc.field.replace("robot", prefix, 1), exc.message) from None
+
+
+def build_path(section):
+    """The :class:`mmctl.paths.ClosedCurve` described by a scenario's ``[path]`` table."""
+    kind = section.kind
+    if kind == "circle":
+        return paths.Circle(radius=section.radius, center=tuple(section.center))
+    if kind == "ellipse":
+        return paths.Ellipse(a=section.a, b=section.b, center=tuple(section.center), angle=section.angle or 0.0)
+    if kind == "spline":
+        if section.waypoints is not None:
+            return paths.SplineCurve(waypoints=section.waypoints)
+        return paths.SplineCurve.from_csv(section.file)
+    if kind == "fourier":
+        return paths.FourierCurve(x_cos=section.x_cos, x_sin=section.x_sin, y_cos=section.y_cos, y_sin=section.y_sin)
+    raise MmctlInputError("path.kind", f"unknown path kind {kind!r}")
+
+
+def build_timing(section):
+    """The timing law of a scenario's ``[timing]`` table, Eqs. (3.6)/(3.21)."""
+    cls = PositionTiming if section.kind == "position" else VelocityTiming
+    return cls(S=section.S, Q=section.Q, w0=section.w0)
+
+
+def build_controller(scenario) -> PathFollowingController:
+    """PF1 or PF2 with the controller's nominal robot model, gains and timing law.
+
+    PF1 on a circle with ``variant = "exact"`` uses the closed form (3.25)/(3.26); on any
+    other curve, or with ``variant = "thesis-3.30"``, the projection-based output.
+    """
+    curve = build_path(scenario.path)
+    ctrl = scenario.controller
+    if ctrl.kind == "pf2":
+        output_map = OsculatingOutput(curve)
+    elif ctrl.kind == "pf1":
+        variant = ctrl.variant or "exact"
+        level = ctrl.level or ("implicit" if curve.has_implicit else "distance")
+        if isinstance(curve, paths.Circle) and variant == "exact":
+            # level implicit and distance coincide for a circle (s = ||p - c|| - r)
+            output_map = CircleOutput(radius=curve.radius, center=tuple(curve.center))
+        else:
+            output_map = CurveOutput(curve, variant=variant, level=level)
+    else:
+        raise MmctlInputError("controller.kind", f"unknown controller kind {ctrl.kind!r}; expected pf1 or pf2")
+    g = scenario.gains
+    gains = Gains(F_t=g.F_t, F_k=g.F_k, F_zeta=g.F_zeta, allow_unstable=g.allow_unstable)
+    return PathFollowingController(
+        output_map=output_map,
+        gains=gains,
+        timing=build_timing(scenario.timing),
+        params=_robot(scenario.controller_robot, "controller_robot"),
+    )
+
+
+def build_closed_loop(scenario) -> ClosedLoop:
+    """The closed loop of a scenario: plant ``[robot]`` + controller (nominal ``[controller_robot]``)."""
+    return ClosedLoop(plant=_robot(scenario.robot, "robot"), controller=build_controller(scenario))
+
+
+def sim_options(scenario) -> SimOptions:
+    """:class:`SimOptions` from a scenario's ``[sim]`` table."""
+    s = scenario.sim
+    return SimOptions(
+        t_final=s.t_final, method=s.method, rtol=s.rtol, atol=s.atol, max_step=s.max_step,
+        dt_output=s.dt_output, det_min=s.det_min, margin_min=s.margin_min,
+    )
+
+
+def initial_state(scenario, loop: ClosedLoop):
+    """Closed-loop initial state :math:`(q_0, v_0, w_0)` of a scenario."""
+    return loop.initial_state(scenario.initial.q, scenario.initial.v)
+
+
+def run_scenario(scenario) -> tuple[ClosedLoop, SimulationResult]:
+    """Build and simulate a scenario; returns the closed loop and the result."""
+    loop = build_closed_loop(scenario)
+    return loop, simulate(loop, initial_state(scenario, loop), options=sim_options(scenario))

@@ -1,0 +1,195 @@
+"""The closed loop as one system: plant + preliminary feedback + path-following controller.
+
+State :math:`x = (q, v, w)` with :math:`q \\in \\mathbb{R}^5` (2.29's configuration),
+:math:`v \\in \\mathbb{R}^4` (pseudo-velocities) and the timing law's exosystem state
+:math:`w \\in \\mathbb{R}^r` (3.6a).  The vector field is
+
+.. math::
+    \\dot q = G(q) v, \\qquad
+    \\dot v = M(q)^{-1}\\big(u + u_d - m(q, v)\\big), \\qquad
+    \\dot w = S w,
+
+    u = \\hat m(q, v) + \\hat M(q)\\,\\tau(q, v, w) \\qquad \\text{(2.27), (3.10)}
+
+where :math:`M, m` use the PLANT's parameters and :math:`\\hat M, \\hat m, \\tau` the
+CONTROLLER's nominal ones (model mismatch), and :math:`u_d` is an optional
+generalized-force disturbance input (zero in simulations; it gives the python-control
+export an input channel for linearization).
+
+Two evaluations of the same field: :meth:`ClosedLoop.vector_field` (public; checks the
+state's shape, broadcasts over batches) and :meth:`ClosedLoop._rhs` (private fast path
+for integrators: no checks; with matched parameters it uses :math:`\\dot v = \\tau`,
+which is what (2.27) makes of the plant, instead of solving with :math:`M`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from mmctl import model
+from mmctl.control.pathfollowing import ControlSignals, PathFollowingController
+from mmctl.errors import MmctlInputError
+
+__all__ = ["ClosedLoop", "STATE_NAMES_QV"]
+
+#: Names of the robot part of the state, in order (timeseries column names).
+STATE_NAMES_QV = ("theta1", "theta2", "xb", "yb", "thetah", "dtheta1", "dtheta2", "v", "dthetah")
+
+
+@dataclass(frozen=True)
+class ClosedLoop:
+    """Plant, preliminary feedback and controller as one autonomous system.
+
+    Parameters
+    ----------
+    plant : RobotParams
+        The robot being controlled.
+    controller : PathFollowingController
+        Carries its own nominal RobotParams (``controller.params``).
+    """
+
+    plant: model.RobotParams
+    controller: PathFollowingController
+
+    def __post_init__(self):
+        object.__setattr__(self, "_matched", self.plant == self.controller.params)
+
+    # -- layout -------------------------------------------------------------------
+    @property
+    def n_exo(self) -> int:
+        """Dimension r of the exosystem state."""
+        return self.controller.timing.dim
+
+    @property
+    def n_states(self) -> int:
+        """9 + r."""
+        return 9 + self.n_exo
+
+    @property
+    def state_names(self) -> tuple[str, ...]:
+        """Names of the state components (``w1..wr`` for the exosystem)."""
+        return STATE_NAMES_QV + tuple(f"w{i + 1}" for i in range(self.n_exo))
+
+    @property
+    def matched(self) -> bool:
+        """True when the controller's nominal model equals the plant."""
+        return self._matched
+
+    def initial_state(self, q0, v0=None) -> np.ndarray:
+        """Stack :math:`(q_0, v_0, w_0)` with the timing law's :math:`w_0`."""
+        q0 = np.asarray(q0, dtype=float)
+        v0 = np.zeros(q0.shape[:-1] + (4,)) if v0 is None else np.asarray(v0, dtype=float)
+        w0 = np.broadcast_to(self.controller.timing.w0, q0.shape[:-1] + (self.n_exo,))
+        return np.concatenate([q0, v0, w0], axis=-1)
+
+    def split(self, x):
+        """``(q, v, w)`` views of a state array (..., 9 + r)."""
+        return x[..., :5], x[..., 5:9], x[..., 9:]
+
+    # -- dynamics -----------------------------------------------------------------
+    def _plant_acceleration(self, q, v, tau, u_d=None):
+        if self._matched and u_d is None:
+            # (2.27) with exact knowledge turns the plant into vdot = tau (2.28)
+            return tau
+        u = model.preliminary_feedback(q, v, tau, self.controller.params)
+        if u_d is not None:
+            u = u + u_d
+        return model.forward_dynamics(q, v, u, self.plant)
+
+    def _rhs(self, t, x, u_d=None):
+        """Fast path: the vector field without checks, ``x`` shape (..., n)."""
+        q, v, w = x[..., :5], x[..., 5:9], x[..., 9:]
+        tau = self.controller.tau(q, v, w)
+        qdot = np.einsum("...ij,...j->...i", model.kinematic_matrix(q), v)
+        vdot = self._plant_acceleration(q, v, tau, u_d)
+        wdot = self.controller.timing.exosystem_rate(w)
+        return np.concatenate([qdot, vdot, wdot], axis=-1)
+
+    def vector_field(self, t, x, u_d=None) -> np.ndarray:
+        """:math:`f(t, x)` of the closed loop, batched over leading axes.
+
+        Parameters
+        ----------
+        t : float
+            Time (the field is autonomous; kept for ODE-solver signatures).
+        x : array_like, shape (..., 9 + r)
+        u_d : array_like, shape (..., 4), optional
+            Generalized-force disturbance added to the plant input.
+
+        Returns
+        -------
+        ndarray, shape (..., 9 + r)
+        """
+        x = np.asarray(x, dtype=float)
+        if x.shape[-1:] != (self.n_states,):
+            raise MmctlInputError("x", f"expected shape (..., {self.n_states}), got {x.shape}")
+        if u_d is not None:
+            u_d = np.asarray(u_d, dtype=float)
+            if u_d.shape[-1:] != (4,):
+                raise MmctlInputError("u_d", f"expected shape (..., 4), got {u_d.shape}")
+        return self._rhs(t, x, u_d)
+
+    # -- signals ------------------------------------------------------------------
+    def controller_signals(self, x) -> ControlSignals:
+        """The controller's signals (ξ, η, ζ, τ, λ*, distance, ...) at states ``x``."""
+        q, v, w = self.split(np.asarray(x, dtype=float))
+        return self.controller.evaluate(q, v, w)
+
+    def signals(self, t, x) -> dict[str, np.ndarray]:
+        """Named signals at states ``x`` (..., n): the columns of a timeseries.
+
+        Keys: the state names, ``y1..y4``, ``xi1, xi2, eta1, eta2``, ``e1, e2``,
+        ``reference``, ``lambda_star``, ``dist``, ``margin``, ``second_gap``,
+        ``det_task``, ``tau1..tau4``, ``u1..u4`` (generalized forces applied to the plant).
+        """
+        x = np.asarray(x, dtype=float)
+        q, v, _ = self.split(x)
+        sig = self.controller.evaluate(q, v, x[..., 9:])
+        u = model.preliminary_feedback(q, v, sig.tau, self.controller.params)
+        out = {"t": np.broadcast_to(np.asarray(t, dtype=float), x.shape[:-1])}
+        for i, name in enumerate(self.state_names):
+            out[name] = x[..., i]
+        for i in range(4):
+            out[f"y{i + 1}"] = sig.y[..., i]
+        out["xi1"], out["xi2"] = sig.xi[..., 0], sig.xi[..., 1]
+        out["eta1"], out["eta2"] = sig.eta[..., 0], sig.eta[..., 1]
+        out["e1"], out["e2"] = sig.tracking_error[..., 0], sig.tracking_error[..., 1]
+        out["reference"] = sig.reference
+        out["lambda_star"] = sig.lam_star
+        out["dist"] = sig.distance
+        out["margin"] = sig.margin
+        out["second_gap"] = sig.second_gap
+        out["det_task"] = sig.det_task
+        for i in range(4):
+            out[f"tau{i + 1}"] = sig.tau[..., i]
+        for i in range(4):
+            out[f"u{i + 1}"] = u[..., i]
+        return out
+
+    # -- python-control export ----------------------------------------------------
+    def to_nlsys(self, name: str = "mmctl_closed_loop"):
+        """Export as a python-control ``NonlinearIOSystem`` (``ct.nlsys``).
+
+        Inputs ``ud1..ud4``: generalized-force disturbance :math:`u_d` (zero reproduces the
+        nominal closed loop).  Outputs: ``y1..y4`` (2.29), ``xi1``, ``eta1`` and ``dist``.
+        States: :attr:`state_names`.
+        """
+        import control as ct
+
+        def updfcn(t, x, u, params):
+            return self._rhs(t, np.asarray(x, dtype=float), np.asarray(u, dtype=float))
+
+        def outfcn(t, x, u, params):
+            sig = self.controller_signals(np.asarray(x, dtype=float))
+            return np.concatenate([sig.y, [sig.xi[0], sig.eta[0], sig.distance]])
+
+        return ct.nlsys(
+            updfcn,
+            outfcn,
+            inputs=[f"ud{i + 1}" for i in range(4)],
+            outputs=["y1", "y2", "y3", "y4", "xi1", "eta1", "dist"],
+            states=list(self.state_names),
+            name=name,
+        )

@@ -1,0 +1,1 @@
+"""Figures, CSV and HTML outputs."""

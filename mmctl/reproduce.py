@@ -1,0 +1,132 @@
+"""Reproduction of the thesis's Chapter 3: Figs. 3.2-3.8 and Table 3.1.
+
+Table 3.1 is compared through ratios, never by fudging (ERRATA 10): we compute the
+integral (3.42) as written; the thesis's values are uniformly about 16.7 times larger.
+One common scale per controller is fitted by least squares,
+:math:`s = \\sum e_{ours} e_{thesis} / \\sum e_{ours}^2`, and each row's
+``ratio = e_thesis / (s\\, e_{ours})`` shows how well the rows agree after that one scale.
+"""
+
+from __future__ import annotations
+
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+__all__ = ["THESIS_TABLE_3_1", "CHAPTER3_FIGURES", "table_3_1_scenarios", "fit_common_scale", "table_3_1", "reproduce"]
+
+#: Table 3.1 of the thesis: e_PF (3.42) per initial condition, (PF1, PF2).
+THESIS_TABLE_3_1 = {
+    1: (0.6825, 0.6745),
+    2: (0.6822, 0.6747),
+    3: (0.6221, 0.6945),
+    4: (0.6228, 0.6946),
+    5: (7.5958, 6.9519),
+}
+
+#: Bundled scenarios behind the Chapter 3 figures.
+CHAPTER3_FIGURES = ("fig-3.2-known-circle", "fig-3.4-known-ellipse-pf1", "fig-3.7-ellipse-pf2")
+
+#: Table 3.1 controller labels and which thesis column they are compared with.
+_TABLE_CONTROLLERS = {"pf1-thesis-3.30": 0, "pf1-exact": 0, "pf2": 1}
+
+
+def table_3_1_scenarios() -> list[tuple[int, str, str]]:
+    """``(ic, controller, scenario name)`` for every Table 3.1 run."""
+    return [(ic, ctrl, f"table-3.1-ic{ic}-{ctrl}") for ic in THESIS_TABLE_3_1 for ctrl in _TABLE_CONTROLLERS]
+
+
+def fit_common_scale(ours, thesis) -> float:
+    """Least-squares scale ``s`` minimizing :math:`\\sum (s\\,e_{ours} - e_{thesis})^2`."""
+    ours = np.asarray(ours, dtype=float)
+    thesis = np.asarray(thesis, dtype=float)
+    return float(ours @ thesis / (ours @ ours))
+
+
+def table_3_1(e_pf: dict[tuple[int, str], float]) -> pd.DataFrame:
+    """Table 3.1 side by side with the thesis.
+
+    Parameters
+    ----------
+    e_pf : dict
+        ``{(ic, controller): e_pf}`` from our runs.
+
+    Returns
+    -------
+    DataFrame with columns ``ic, controller, e_pf, e_pf_thesis, scale, ratio``.
+    """
+    rows = []
+    for ctrl, column in _TABLE_CONTROLLERS.items():
+        ics = sorted(ic for ic, c in e_pf if c == ctrl)
+        if not ics:
+            continue
+        ours = [e_pf[(ic, ctrl)] for ic in ics]
+        thesis = [THESIS_TABLE_3_1[ic][column] for ic in ics]
+        scale = fit_common_scale(ours, thesis)
+        for ic, o, t in zip(ics, ours, thesis):
+            rows.append({"ic": ic, "controller": ctrl, "e_pf": o, "e_pf_thesis": t, "scale": scale, "ratio": t / (scale * o)})
+    return pd.DataFrame(rows, columns=["ic", "controller", "e_pf", "e_pf_thesis", "scale", "ratio"])
+
+
+def _run_one(name: str, out_dir: str) -> dict:
+    from mmctl.assemble import run_scenario
+    from mmctl.cli import write_run
+    from mmctl.scenario import load_scenario
+
+    scenario = load_scenario(name)
+    loop, result = run_scenario(scenario)
+    write_run(Path(out_dir) / name, scenario, loop, result)
+    return {"name": name, **result.metrics, "wall_time": result.wall_time}
+
+
+def reproduce(out_dir, *, jobs: int = 2, echo=None, names=None) -> str:
+    """Run the Chapter 3 scenarios and write their files and ``table_3_1.csv`` under ``out_dir``.
+
+    Parameters
+    ----------
+    out_dir : path-like
+    jobs : int
+        Worker processes (the runs are independent).
+    echo : callable, optional
+        Called with a progress line per finished run.
+    names : sequence of str, optional
+        Restrict to these scenarios (default: all figures and Table 3.1 runs).
+
+    Returns
+    -------
+    str
+        A short summary saying where everything was written.
+    """
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    table_runs = table_3_1_scenarios()
+    all_names = list(CHAPTER3_FIGURES) + [n for _, _, n in table_runs]
+    names = list(names) if names is not None else all_names
+    results = {}
+    if jobs > 1 and len(names) > 1:
+        with ProcessPoolExecutor(max_workers=jobs) as pool:
+            for res in pool.map(_run_one, names, [str(out_dir)] * len(names)):
+                results[res["name"]] = res
+                if echo:
+                    echo(f"  {res['name']:36s} {res['status']:9s} e_pf = {res['e_pf']:.6g}  ({res['wall_time']:.1f} s)")
+    else:
+        for name in names:
+            res = _run_one(name, str(out_dir))
+            results[name] = res
+            if echo:
+                echo(f"  {res['name']:36s} {res['status']:9s} e_pf = {res['e_pf']:.6g}  ({res['wall_time']:.1f} s)")
+    runs = pd.DataFrame([results[n] for n in names])
+    runs.to_csv(out_dir / "runs.csv", index=False, float_format="%.12g")
+    e_pf = {(ic, ctrl): results[n]["e_pf"] for ic, ctrl, n in table_runs if n in results}
+    table = table_3_1(e_pf)
+    table.to_csv(out_dir / "table_3_1.csv", index=False, float_format="%.12g")
+    lines = [f"wrote {out_dir}/ (one folder per scenario, runs.csv, table_3_1.csv)"]
+    if len(table):
+        for ctrl, grp in table.groupby("controller", sort=False):
+            lines.append(
+                f"Table 3.1 {ctrl:16s} common scale {grp['scale'].iloc[0]:.4g}; ratios after scale "
+                f"{grp['ratio'].min():.4f} .. {grp['ratio'].max():.4f}"
+            )
+    return "\n".join(lines)

@@ -1,0 +1,305 @@
+"""Closed-loop simulation: integration, domain events, timeseries and metrics.
+
+The integrator is one of SciPy's ``OdeSolver`` classes (the ones behind
+``scipy.integrate.solve_ivp``) driven step by step, so that a run which leaves the
+controller's domain stops with a stated reason and KEEPS what it computed:
+
+* ``det``: :math:`|\\det dh_q G(q)|` falls below ``det_min`` (decoupling matrix
+  near-singular, ERRATA 4);
+* ``margin``: the projection's non-degeneracy margin falls below ``margin_min`` (the
+  end effector approaches a centre of curvature, where :math:`\\varpi` is not smooth);
+* ``gap``: another closest point becomes (nearly) as close (the medial axis, where
+  :math:`\\varpi` jumps);
+* ``non-finite``: the state or the vector field is not finite, or a linear solve fails.
+
+Event crossings are located on the step's dense output (Brent's method) and the
+run is cut there.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import pandas as pd
+from scipy import integrate, optimize
+
+from mmctl.closedloop import ClosedLoop
+from mmctl.errors import MmctlInputError
+
+__all__ = ["SimOptions", "SimulationResult", "simulate", "METHODS", "TIMESERIES_COLUMNS", "METRIC_COLUMNS"]
+
+METHODS = {
+    "RK45": integrate.RK45,
+    "RK23": integrate.RK23,
+    "DOP853": integrate.DOP853,
+    "Radau": integrate.Radau,
+    "BDF": integrate.BDF,
+    "LSODA": integrate.LSODA,
+}
+
+#: Columns of the timeseries, in order.
+TIMESERIES_COLUMNS = (
+    "t", "theta1", "theta2", "xb", "yb", "thetah", "dtheta1", "dtheta2", "v", "dthetah",
+    "y1", "y2", "y3", "y4", "xi1", "xi2", "eta1", "eta2", "e1", "e2", "reference",
+    "lambda_star", "dist", "margin", "second_gap", "det_task",
+    "tau1", "tau2", "tau3", "tau4", "u1", "u2", "u3", "u4",
+)
+
+#: Columns of the one-row metrics table.
+METRIC_COLUMNS = (
+    "e_pf", "final_dist", "max_abs_u", "max_abs_u1", "max_abs_u2", "max_abs_u3", "max_abs_u4",
+    "winding", "laps", "min_abs_det", "final_tracking_error", "t_end", "n_rhs", "status", "reason",
+)
+
+
+@dataclass(frozen=True)
+class SimOptions:
+    """Integration options (keyword-only in :func:`simulate`).
+
+    Parameters
+    ----------
+    t_final : float
+        Horizon [s].
+    method : str
+        One of ``RK45, RK23, DOP853, Radau, BDF, LSODA``.
+    rtol, atol : float
+        Tolerances of the integrator.  The defaults (1e-9, 1e-10 with DOP853) keep the
+        path-invariance error below 1e-8 over 20 s.
+    max_step : float
+        Largest step [s].
+    dt_output : float
+        Spacing of the output grid [s] (interpolated on the dense output).
+    det_min : float
+        Stop when :math:`|\\det dh_q G|` falls below this.
+    margin_min : float
+        Stop when the projection's margin falls below this.
+    gap_min : float
+        Stop when a competing closest point comes within this distance [m].
+    """
+
+    t_final: float = 20.0
+    method: str = "DOP853"
+    rtol: float = 1e-9
+    atol: float = 1e-10
+    max_step: float = math.inf
+    dt_output: float = 0.01
+    det_min: float = 1e-3
+    margin_min: float = 1e-3
+    gap_min: float = 1e-6
+
+    def __post_init__(self):
+        if self.method not in METHODS:
+            raise MmctlInputError("sim.method", f"unknown method {self.method!r}; expected one of {', '.join(METHODS)}")
+        for name in ("t_final", "rtol", "atol", "max_step", "dt_output"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and value > 0 and not math.isnan(value)):
+                raise MmctlInputError(f"sim.{name}", f"must be positive, got {value!r}")
+        if not math.isfinite(self.t_final):
+            raise MmctlInputError("sim.t_final", "must be finite")
+        for name in ("det_min", "margin_min", "gap_min"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and value >= 0 and math.isfinite(value)):
+                raise MmctlInputError(f"sim.{name}", f"must be finite and >= 0, got {value!r}")
+
+
+@dataclass(frozen=True)
+class SimulationResult:
+    """Outcome of :func:`simulate`.
+
+    Attributes
+    ----------
+    timeseries : pandas.DataFrame
+        One row per output time; columns :data:`TIMESERIES_COLUMNS` (plus ``w1..wr``).
+    metrics : dict
+        Keys :data:`METRIC_COLUMNS`: ``e_pf`` (Eq. (3.42)), ``final_dist``, ``max_abs_u``
+        (and per input), ``winding`` (turns of the end effector about the curve's centroid,
+        counter-clockwise positive), ``laps`` (unwrapped progress of :math:`\\lambda^*` / 2π),
+        ``min_abs_det``, ``final_tracking_error``, ``t_end``, ``n_rhs``, ``status``, ``reason``.
+    status : str
+        ``"completed"`` or ``"stopped"``.
+    reason : str
+        Why the run stopped early ("" when completed).
+    states : ndarray, shape (T, n)
+        The closed-loop states on the output grid.
+    wall_time : float
+        Seconds spent integrating.
+    """
+
+    timeseries: pd.DataFrame
+    metrics: dict
+    status: str
+    reason: str
+    states: np.ndarray
+    wall_time: float = field(default=0.0)
+
+    def metrics_frame(self) -> pd.DataFrame:
+        """The metrics as a one-row DataFrame."""
+        return pd.DataFrame([{k: self.metrics[k] for k in METRIC_COLUMNS}])
+
+
+class _Stop(Exception):
+    pass
+
+
+def _event_values(loop: ClosedLoop, x, options: SimOptions):
+    sig = loop.controller_signals(x)
+    gap = np.minimum(sig.second_gap, 1e6)
+    return {
+        "det": np.abs(sig.det_task) - options.det_min,
+        "margin": sig.margin - options.margin_min,
+        "gap": gap - options.gap_min,
+    }
+
+
+_EVENT_REASONS = {
+    "det": "decoupling matrix near-singular: |det dh_q G| fell below sim.det_min = {thr:g} (ERRATA 4)",
+    "margin": "left the projection's domain: the end effector reached a centre of curvature (margin below sim.margin_min = {thr:g})",
+    "gap": "left the projection's domain: the closest point on the path is no longer unique (medial axis)",
+}
+
+
+def _curve_centroid(controller):
+    """Area centroid of the target curve (a point inside it, for the winding number)."""
+    out = controller.output_map
+    if hasattr(out, "curve"):
+        lam = np.linspace(0.0, 2.0 * np.pi, 721)[:-1]
+        pts = out.curve.derivatives(lam)[0]
+        x, y = pts[:, 0], pts[:, 1]
+        xn, yn = np.roll(x, -1), np.roll(y, -1)
+        cross = x * yn - xn * y
+        area = cross.sum() / 2.0
+        return np.array([((x + xn) * cross).sum(), ((y + yn) * cross).sum()]) / (6.0 * area)
+    return np.asarray(out.center, dtype=float)
+
+
+def _metrics(loop: ClosedLoop, ts: pd.DataFrame, status, reason, n_rhs):
+    t = ts["t"].to_numpy()
+    dist = np.abs(ts["dist"].to_numpy())
+    u = ts[["u1", "u2", "u3", "u4"]].to_numpy()
+    centroid = _curve_centroid(loop.controller)
+    ang = np.unwrap(np.arctan2(ts["y2"].to_numpy() - centroid[1], ts["y1"].to_numpy() - centroid[0]))
+    lam = np.unwrap(ts["lambda_star"].to_numpy())
+    finite = len(t) > 1
+    metrics = {
+        # Eq. (3.42), trapezoid rule on the output grid
+        "e_pf": float(np.trapezoid(dist, t)) if finite else 0.0,
+        "final_dist": float(dist[-1]),
+        "max_abs_u": float(np.max(np.abs(u))),
+        **{f"max_abs_u{i + 1}": float(np.max(np.abs(u[:, i]))) for i in range(4)},
+        "winding": float((ang[-1] - ang[0]) / (2 * np.pi)),
+        "laps": float((lam[-1] - lam[0]) / (2 * np.pi)),
+        "min_abs_det": float(np.min(np.abs(ts["det_task"].to_numpy()))),
+        "final_tracking_error": float(abs(ts["e1"].to_numpy()[-1])),
+        "t_end": float(t[-1]),
+        "n_rhs": int(n_rhs),
+        "status": status,
+        "reason": reason,
+    }
+    return metrics
+
+
+def simulate(loop: ClosedLoop, x0, *, options: SimOptions | None = None) -> SimulationResult:
+    """Integrate the closed loop from ``x0`` and collect its signals.
+
+    Parameters
+    ----------
+    loop : ClosedLoop
+    x0 : array_like, shape (n,)
+        Initial state (see :meth:`ClosedLoop.initial_state`).
+    options : SimOptions, optional
+
+    Returns
+    -------
+    SimulationResult
+    """
+    options = options or SimOptions()
+    x0 = np.asarray(x0, dtype=float)
+    if x0.shape != (loop.n_states,):
+        raise MmctlInputError("initial", f"expected a state of {loop.n_states} entries, got shape {x0.shape}")
+    if not np.all(np.isfinite(x0)):
+        raise MmctlInputError("initial", "initial state must be finite")
+    n_rhs = [0]
+
+    def rhs(t, x):
+        n_rhs[0] += 1
+        try:
+            dx = loop._rhs(t, x)
+        except np.linalg.LinAlgError as exc:
+            raise _Stop(f"non-finite: linear solve failed at t = {t:.6g} ({exc})") from None
+        if not np.all(np.isfinite(dx)):
+            raise _Stop(f"non-finite: the vector field is not finite at t = {t:.6g}")
+        return dx
+
+    # the initial state must lie in the domain
+    ev0 = _event_values(loop, x0, options)
+    for name, value in ev0.items():
+        if not value > 0:
+            thr = {"det": options.det_min, "margin": options.margin_min, "gap": options.gap_min}[name]
+            raise MmctlInputError("initial", "the initial state is outside the controller's domain: " + _EVENT_REASONS[name].format(thr=thr))
+
+    grid = np.arange(0.0, options.t_final + 0.5 * options.dt_output, options.dt_output)
+    grid = grid[grid <= options.t_final + 1e-12]
+    if grid[-1] < options.t_final - 1e-12:
+        grid = np.append(grid, options.t_final)
+    solver_cls = METHODS[options.method]
+    start = time.perf_counter()
+    status, reason = "completed", ""
+    samples_t = [0.0]
+    samples_x = [x0.copy()]
+    gi = 1
+    try:
+        solver = solver_cls(rhs, 0.0, x0, options.t_final, rtol=options.rtol, atol=options.atol, max_step=options.max_step)
+        ev_prev = ev0
+        while solver.status == "running":
+            msg = solver.step()
+            if solver.status == "failed":
+                status, reason = "stopped", f"integrator failed at t = {solver.t:.6g}: {msg}"
+                break
+            t_old, t_new = solver.t_old, solver.t
+            dense = solver.dense_output()
+            ev_new = _event_values(loop, solver.y, options)
+            t_cut, cut_name = None, None
+            for name, value in ev_new.items():
+                if not value > 0 and ev_prev[name] > 0:
+                    fn = lambda tt, name=name: _event_values(loop, dense(tt), options)[name]
+                    try:
+                        root = optimize.brentq(fn, t_old, t_new, xtol=1e-12)
+                    except ValueError:
+                        root = t_new
+                    if t_cut is None or root < t_cut:
+                        t_cut, cut_name = root, name
+            t_end = t_new if t_cut is None else t_cut
+            while gi < len(grid) and grid[gi] <= t_end + 1e-12:
+                samples_t.append(grid[gi])
+                samples_x.append(dense(grid[gi]))
+                gi += 1
+            if t_cut is not None:
+                if samples_t[-1] < t_cut - 1e-12:
+                    samples_t.append(t_cut)
+                    samples_x.append(dense(t_cut))
+                thr = {"det": options.det_min, "margin": options.margin_min, "gap": options.gap_min}[cut_name]
+                status = "stopped"
+                reason = f"{cut_name} at t = {t_cut:.6g}: " + _EVENT_REASONS[cut_name].format(thr=thr)
+                break
+            if not np.all(np.isfinite(solver.y)):
+                status, reason = "stopped", f"non-finite: the state is not finite at t = {t_new:.6g}"
+                break
+            ev_prev = ev_new
+    except _Stop as exc:
+        status, reason = "stopped", str(exc)
+    wall = time.perf_counter() - start
+    states = np.array(samples_x)
+    signals = loop.signals(np.array(samples_t), states)
+    ts = pd.DataFrame({k: np.asarray(signals[k], dtype=float) for k in TIMESERIES_COLUMNS + tuple(loop.state_names[9:])})
+    finite_rows = np.all(np.isfinite(ts.drop(columns=["second_gap"]).to_numpy()), axis=1)
+    if not finite_rows.all():
+        first_bad = int(np.argmin(finite_rows))
+        ts = ts.iloc[:first_bad].reset_index(drop=True)
+        states = states[:first_bad]
+        if status == "completed":
+            status, reason = "stopped", "non-finite signals"
+    metrics = _metrics(loop, ts, status, reason, n_rhs[0])
+    return SimulationResult(timeseries=ts, metrics=metrics, status=status, reason=reason, states=states, wall_time=wall)
