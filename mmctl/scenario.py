@@ -1,0 +1,1024 @@
+"""Scenario files: one TOML file describes one closed-loop simulation.
+
+A scenario names the robot (and, separately, the controller's nominal model of it),
+the path, the path-following controller, the timing law (exosystem), the linear
+gains, the initial state and the integrator settings.  :func:`load_scenario` reads a
+bundled scenario (``mmctl/scenarios/<name>.toml``) or a file, applies command-line
+overrides (``--set KEY=VALUE``) and validates everything; the result is a tree of
+frozen dataclasses with every default filled in, so that two scenarios that mean
+the same simulation compare equal and hash equal (:func:`scenario_hash`).
+
+Schema (defaults in parentheses; ``*`` = required)::
+
+    name* (load_scenario: the file stem)  description ("")  notes ("")
+    [robot]             l1 (1.0) l2 (1.0) mb (5.0) m1 (1.0) m2 (1.0) Iz (1.0)      all > 0
+    [controller_robot]  same keys; each missing key takes the value of [robot]
+    [path]*             kind* = "circle":  radius*, center ([0, 0])
+                        kind* = "ellipse": a*, b*, center ([0, 0]), angle (0)
+                        kind* = "spline":  waypoints ([[x, y], ...], >= 4) | file (CSV, header x,y)
+                        kind* = "fourier": x_cos*, x_sin*, y_cos*, y_sin* (equal lengths)
+    [controller]*       kind* ("pf1" | "pf2"), variant ("exact" | "thesis-3.30"; pf1 only),
+                        level ("implicit" | "distance"; pf1 only)
+    [timing]            kind ("position" | "velocity"), S, Q, w0, eta2_ref (velocity only)
+                        (absent: velocity, eta2_ref = 1.0)
+    [gains]             F_t, F_k, F_zeta, allow_unstable (false)
+    [initial]*          q* (5 entries), v (4 zeros)
+    [sim]               t_final (20.0) method ("DOP853") rtol (1e-9) atol (1e-10)
+                        max_step (inf) dt_output (0.01) det_min (1e-3) margin_min (1e-3)
+
+The validator is table driven: each section is one entry of ``_SECTIONS`` (a parser
+that turns the raw table into its dataclass, given the sections parsed before it)
+plus one field of :class:`Scenario`; the TOML writer walks the dataclasses, so
+adding a section (``estimator``, ``requirements``) is a few lines.
+
+Notes
+-----
+Conventions fixed here (ERRATA):
+
+* gains are stored with the sign with which they enter :math:`v = F x`; the thesis
+  prints them without their minus signs, so its ``F_t = [25 10]`` is
+  ``F_t = [-25, -10]`` here.  Stability is *not* checked here but by
+  :class:`mmctl.control.linear.Gains` when the closed loop is built;
+* robot parameters are not stated in the thesis; the defaults are
+  :math:`\\ell_1 = \\ell_2 = 1` m (Table 3.1 is reproduced only with
+  :math:`\\ell_1 + \\ell_2 = 2`), :math:`m_b = 5` kg, :math:`m_1 = m_2 = 1` kg,
+  :math:`I_z = 1` kg m^2;
+* ``q = [theta1, theta2, xb, yb, thetah]`` with ``theta1`` the absolute angle of link 1,
+  ``v = [dtheta1, dtheta2, v, dthetah]``.
+
+Overrides and the controller's model: when ``[controller_robot]`` is absent (or
+partial), its missing keys are resolved from the *final* ``[robot]``, i.e. after the
+overrides.  So ``--set robot.l1=0.7`` on a scenario without ``[controller_robot]``
+changes the robot *and* the controller's model (they stay matched); a mismatch is
+only ever what the user asked for, by ``--set controller_robot.l1=...`` or an explicit
+``[controller_robot]`` table.  :func:`scenario_to_toml` writes ``[controller_robot]``
+explicitly, so a canonical file keeps its models fixed under later overrides.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import hashlib
+import math
+import re
+import tomllib
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+from mmctl.errors import MmctlInputError
+
+__all__ = [
+    "RobotSection",
+    "PathSection",
+    "ControllerSection",
+    "TimingSection",
+    "GainsSection",
+    "InitialSection",
+    "SimSection",
+    "Scenario",
+    "PATH_KINDS",
+    "CONTROLLER_KINDS",
+    "PF1_VARIANTS",
+    "PF1_LEVELS",
+    "TIMING_KINDS",
+    "SIM_METHODS",
+    "load_scenario",
+    "parse_scenario",
+    "bundled_scenarios",
+    "bundled_scenario_path",
+    "scenario_to_toml",
+    "scenario_hash",
+]
+
+#: Path kinds and the keys (besides ``kind``) each accepts.
+PATH_KINDS: dict[str, tuple[str, ...]] = {
+    "circle": ("radius", "center"),
+    "ellipse": ("a", "b", "center", "angle"),
+    "spline": ("waypoints", "file"),
+    "fourier": ("x_cos", "x_sin", "y_cos", "y_sin"),
+}
+CONTROLLER_KINDS = ("pf1", "pf2")
+#: ``"exact"``: exact derivative of the closest-point parameter (ERRATA 5);
+#: ``"thesis-3.30"``: the literal :math:`\eta_2 = \langle\sigma'(\lambda), \dot y\rangle` of Eq. (3.30).
+PF1_VARIANTS = ("exact", "thesis-3.30")
+#: What :math:`\xi_1` is for PF1: the implicit function ``s`` of the path or the signed distance.
+PF1_LEVELS = ("implicit", "distance")
+#: Path kinds with a closed-form implicit function, Eq. (3.25) and Eq. (3.28).
+IMPLICIT_PATH_KINDS = ("circle", "ellipse")
+TIMING_KINDS = ("position", "velocity")
+SIM_METHODS = ("RK45", "RK23", "DOP853", "Radau", "BDF", "LSODA")
+
+
+# --------------------------------------------------------------------------- dataclasses
+
+
+@dataclass(frozen=True)
+class RobotSection:
+    """Physical parameters of the SCARA mobile manipulator (all > 0, finite).
+
+    Parameters
+    ----------
+    l1, l2 : float
+        Link lengths [m].  Not stated in the thesis; 1 m each (ERRATA).
+    mb, m1, m2 : float
+        Base mass and point masses at the end of each link [kg].
+    Iz : float
+        Moment of inertia of the base about its vertical axis [kg m^2].
+    """
+
+    l1: float = 1.0
+    l2: float = 1.0
+    mb: float = 5.0
+    m1: float = 1.0
+    m2: float = 1.0
+    Iz: float = 1.0
+
+
+@dataclass(frozen=True)
+class PathSection:
+    """The path to follow; fields not used by ``kind`` are ``None``.
+
+    Parameters
+    ----------
+    kind : {"circle", "ellipse", "spline", "fourier"}
+    radius : float, optional
+        Circle radius, Eq. (3.24).
+    center : tuple of float, shape (2,), optional
+        Circle or ellipse centre.
+    a, b : float, optional
+        Ellipse semi-axes, Eq. (3.27).
+    angle : float, optional
+        Rotation of the ellipse's ``a`` axis from the x axis [rad].
+    waypoints : tuple of tuple of float, shape (N, 2), optional
+        Spline waypoints (``N >= 4``).
+    file : str, optional
+        Spline waypoints as a CSV file with header ``x,y``; the absolute, resolved path.
+    x_cos, x_sin, y_cos, y_sin : tuple of float, optional
+        Fourier coefficients (equal lengths).
+    """
+
+    kind: str
+    radius: float | None = None
+    center: tuple[float, float] | None = None
+    a: float | None = None
+    b: float | None = None
+    angle: float | None = None
+    waypoints: tuple[tuple[float, float], ...] | None = None
+    file: str | None = None
+    x_cos: tuple[float, ...] | None = None
+    x_sin: tuple[float, ...] | None = None
+    y_cos: tuple[float, ...] | None = None
+    y_sin: tuple[float, ...] | None = None
+
+
+@dataclass(frozen=True)
+class ControllerSection:
+    """Which path-following controller.
+
+    Parameters
+    ----------
+    kind : {"pf1", "pf2"}
+        ``pf1``: the controller of Sec. 3.2 on the path itself; ``pf2``: the circular
+        approximation (osculating circle) of Sec. 3.4.
+    variant : {"exact", "thesis-3.30"} or None
+        PF1 only: how :math:`\\eta_2` is computed (ERRATA 5).  ``None`` for PF2.
+    level : {"implicit", "distance"} or None
+        PF1 only: :math:`\\xi_1` is the implicit function ``s`` of the path (circle
+        Eq. (3.25), ellipse Eq. (3.28)) or the signed distance.  ``None`` for PF2.
+    """
+
+    kind: str
+    variant: str | None = None
+    level: str | None = None
+
+
+@dataclass(frozen=True)
+class TimingSection:
+    """Exosystem of the timing law.
+
+    Parameters
+    ----------
+    kind : {"position", "velocity"}
+        ``position``: :math:`\\dot w = S w`, :math:`\\lambda^{ref} = \\arg\\exp(jQw)`,
+        Eq. (3.6); ``velocity``: :math:`\\dot w = S w`, :math:`\\eta_2^{ref} = Q w`,
+        Eq. (3.21).
+    S : tuple of tuple of float, shape (r, r)
+    Q : tuple of float, shape (r,)
+    w0 : tuple of float, shape (r,)
+    """
+
+    kind: str
+    S: tuple[tuple[float, ...], ...]
+    Q: tuple[float, ...]
+    w0: tuple[float, ...]
+
+
+@dataclass(frozen=True)
+class GainsSection:
+    """Linear gains of Eq. (3.22)/(3.23), with their signs (ERRATA).
+
+    Parameters
+    ----------
+    F_t : tuple of float, shape (2,)
+    F_k : tuple of float, shape (2,) (position timing) or (1,) (velocity timing)
+    F_zeta : tuple of float, shape (2,), or tuple of tuple of float, shape (2, 4)
+        See :func:`mmctl.control.linear.zeta_gain_matrix`.
+    allow_unstable : bool
+        Passed on to :class:`mmctl.control.linear.Gains`.
+    """
+
+    F_t: tuple[float, float]
+    F_k: tuple[float, ...]
+    F_zeta: tuple[float, ...] | tuple[tuple[float, ...], ...]
+    allow_unstable: bool = False
+
+
+@dataclass(frozen=True)
+class InitialSection:
+    """Initial state.
+
+    Parameters
+    ----------
+    q : tuple of float, shape (5,)
+        ``[theta1, theta2, xb, yb, thetah]``.
+    v : tuple of float, shape (4,)
+        ``[dtheta1, dtheta2, v, dthetah]``.
+    """
+
+    q: tuple[float, ...]
+    v: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0)
+
+
+@dataclass(frozen=True)
+class SimSection:
+    """Integrator settings and stop conditions.
+
+    Parameters
+    ----------
+    t_final : float
+        Horizon [s] (> 0).
+    method : {"RK45", "RK23", "DOP853", "Radau", "BDF", "LSODA"}
+        ``scipy.integrate.solve_ivp`` method.
+    rtol : float
+        In (0, 1).
+    atol : float
+        > 0.
+    max_step : float
+        > 0, may be ``inf``.
+    dt_output : float
+        Output grid step, in (0, t_final].
+    det_min : float
+        Stop when :math:`|\\det(dh_q G(q))|` falls below it (>= 0).
+    margin_min : float
+        Stop when the projection's non-degeneracy margin falls below it (>= 0).
+    """
+
+    t_final: float = 20.0
+    method: str = "DOP853"
+    rtol: float = 1e-9
+    atol: float = 1e-10
+    max_step: float = math.inf
+    dt_output: float = 0.01
+    det_min: float = 1e-3
+    margin_min: float = 1e-3
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One validated closed-loop simulation scenario (every default filled in).
+
+    ``source`` is where it was read from (a file path, or ``"<dict>"``); it is not part
+    of :func:`scenario_to_toml` nor of :func:`scenario_hash`.
+    """
+
+    name: str
+    description: str
+    robot: RobotSection
+    controller_robot: RobotSection
+    path: PathSection
+    controller: ControllerSection
+    timing: TimingSection
+    gains: GainsSection
+    initial: InitialSection
+    sim: SimSection
+    notes: str = ""
+    source: str = "<dict>"
+
+
+# --------------------------------------------------------------------------- value checks
+# Each check takes (value, field) and returns the cleaned value or raises MmctlInputError.
+
+_REQUIRED = object()
+
+
+def _typename(value: Any) -> str:
+    if isinstance(value, bool):
+        return f"a boolean ({'true' if value else 'false'})"
+    if isinstance(value, int):
+        return f"an integer ({value})"
+    if isinstance(value, float):
+        return f"a float ({value!r})"
+    if isinstance(value, str):
+        return f"a string ({value!r})"
+    if isinstance(value, list):
+        return f"an array of length {len(value)}"
+    if isinstance(value, dict):
+        return "a table"
+    return f"a {type(value).__name__} ({value!r})"
+
+
+def _number(value: Any, field: str, *, allow_inf: bool = False) -> float:
+    # bool is an int subclass in Python but not a number in a scenario.
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise MmctlInputError(field, f"expected a number, got {_typename(value)}")
+    x = float(value)
+    if math.isnan(x) or (math.isinf(x) and not allow_inf):
+        raise MmctlInputError(field, f"must be finite, got {x!r}")
+    return x
+
+
+def _real(*, gt: float | None = None, ge: float | None = None, lt: float | None = None,
+          allow_inf: bool = False) -> Callable[[Any, str], float]:
+    """A check for a float within bounds (ints accepted, bools and NaN refused)."""
+
+    def check(value: Any, field: str) -> float:
+        x = _number(value, field, allow_inf=allow_inf)
+        if gt is not None and not x > gt:
+            raise MmctlInputError(field, f"must be > {gt:g}, got {x!r}")
+        if ge is not None and not x >= ge:
+            raise MmctlInputError(field, f"must be >= {ge:g}, got {x!r}")
+        if lt is not None and not x < lt:
+            raise MmctlInputError(field, f"must be < {lt:g}, got {x!r}")
+        return x
+
+    return check
+
+
+def _vector(n: int | None = None, *, min_len: int = 1) -> Callable[[Any, str], tuple[float, ...]]:
+    """A check for a list of finite floats, of length ``n`` (or at least ``min_len``)."""
+
+    def check(value: Any, field: str) -> tuple[float, ...]:
+        if not isinstance(value, list):
+            expected = f"an array of {n} numbers" if n is not None else "an array of numbers"
+            raise MmctlInputError(field, f"expected {expected}, got {_typename(value)}")
+        if n is not None and len(value) != n:
+            raise MmctlInputError(field, f"expected {n} entries, got {len(value)}")
+        if len(value) < min_len:
+            raise MmctlInputError(field, f"expected at least {min_len} entries, got {len(value)}")
+        out = []
+        for i, x in enumerate(value):
+            try:
+                out.append(_number(x, field))
+            except MmctlInputError as exc:
+                raise MmctlInputError(field, f"entry {i}: {exc.message}") from None
+        return tuple(out)
+
+    return check
+
+
+def _matrix(rows: int | None, cols: int | None, *, min_rows: int = 1) -> Callable[[Any, str], tuple]:
+    """A check for a list of equal-length lists of finite floats."""
+
+    def check(value: Any, field: str) -> tuple[tuple[float, ...], ...]:
+        if not isinstance(value, list) or not all(isinstance(row, list) for row in value):
+            raise MmctlInputError(field, f"expected an array of arrays of numbers, got {_typename(value)}")
+        if rows is not None and len(value) != rows:
+            raise MmctlInputError(field, f"expected {rows} rows, got {len(value)}")
+        if len(value) < min_rows:
+            raise MmctlInputError(field, f"expected at least {min_rows} rows, got {len(value)}")
+        out = tuple(_vector()(row, field) for row in value)
+        widths = {len(row) for row in out}
+        if cols is not None and widths != {cols}:
+            raise MmctlInputError(field, f"expected {cols} entries in every row, got {sorted(widths)}")
+        if len(widths) > 1:
+            raise MmctlInputError(field, f"rows have different lengths {sorted(widths)}")
+        return out
+
+    return check
+
+
+def _choice(choices: Sequence[str]) -> Callable[[Any, str], str]:
+    def check(value: Any, field: str) -> str:
+        if not isinstance(value, str):
+            raise MmctlInputError(field, f"expected a string (one of {', '.join(choices)}), got {_typename(value)}")
+        if value not in choices:
+            raise MmctlInputError(field, f"unknown value {value!r}; expected one of {', '.join(choices)}")
+        return value
+
+    return check
+
+
+def _string(value: Any, field: str) -> str:
+    if not isinstance(value, str):
+        raise MmctlInputError(field, f"expected a string, got {_typename(value)}")
+    return value
+
+
+def _name(value: Any, field: str) -> str:
+    value = _string(value, field)
+    if not value.strip():
+        raise MmctlInputError(field, "must not be empty")
+    return value
+
+
+def _boolean(value: Any, field: str) -> bool:
+    if not isinstance(value, bool):
+        raise MmctlInputError(field, f"expected a boolean (true or false), got {_typename(value)}")
+    return value
+
+
+def _scalar_or_vector(value: Any, field: str) -> tuple[float, ...]:
+    """A bare number (one entry) or a list of numbers."""
+    if isinstance(value, list):
+        return _vector()(value, field)
+    return (_number(value, field),)
+
+
+def _zeta_gain(value: Any, field: str) -> tuple:
+    """``[k0, k1]`` (per pair) or a 2x4 matrix, see ``mmctl.control.linear.zeta_gain_matrix``."""
+    if isinstance(value, list) and value and all(isinstance(row, list) for row in value):
+        return _matrix(2, 4)(value, field)
+    if isinstance(value, list):
+        if len(value) != 2:
+            raise MmctlInputError(
+                field, f"expected 2 entries [k0, k1] (gains on each pair (y, dy)) or a 2x4 matrix, got {len(value)} entries"
+            )
+        return _vector(2)(value, field)
+    raise MmctlInputError(field, f"expected 2 entries [k0, k1] or a 2x4 matrix, got {_typename(value)}")
+
+
+# --------------------------------------------------------------------------- table checks
+
+
+@dataclass(frozen=True)
+class _Key:
+    """One key of a table: its check and its default (``_REQUIRED`` or ``None`` = no default)."""
+
+    check: Callable[[Any, str], Any]
+    default: Any = None
+
+
+def _as_table(raw: Any, field: str) -> dict:
+    if not isinstance(raw, dict):
+        raise MmctlInputError(field, f"expected a table [{field}], got {_typename(raw)}")
+    return raw
+
+
+def _check_keys(raw: dict, field: str, allowed: Sequence[str]) -> None:
+    """Refuse keys outside ``allowed``, naming the table and the allowed keys."""
+    for key in raw:
+        if key not in allowed:
+            where = f"[{field}]" if field else "the top level"
+            raise MmctlInputError(
+                f"{field}.{key}" if field else key,
+                f"unknown key in {where} (allowed: {', '.join(allowed)})",
+            )
+
+
+def _table(raw: Any, field: str, keys: Mapping[str, _Key], *, check_unknown: bool = True) -> dict[str, Any]:
+    """Check a table against ``keys``; returns ``{key: cleaned value or default}``."""
+    raw = _as_table(raw, field)
+    if check_unknown:
+        _check_keys(raw, field, list(keys))
+    out: dict[str, Any] = {}
+    for name, key in keys.items():
+        dotted = f"{field}.{name}"
+        if name in raw:
+            out[name] = key.check(raw[name], dotted)
+        elif key.default is _REQUIRED:
+            raise MmctlInputError(dotted, f"missing required key in [{field}]")
+        else:
+            out[name] = key.default
+    return out
+
+
+# --------------------------------------------------------------------------- sections
+# Each parser takes (raw table or None if absent, field, context) where ``context``
+# holds the sections parsed before it (and ``"base_dir"``), and returns the dataclass.
+
+_POSITIVE = _real(gt=0.0)
+
+_ROBOT_KEYS = {f.name: _Key(_POSITIVE, f.default) for f in dataclasses.fields(RobotSection)}
+
+
+def _parse_robot(raw: Any, field: str, ctx: dict) -> RobotSection:
+    return RobotSection(**_table({} if raw is None else raw, field, _ROBOT_KEYS))
+
+
+def _parse_controller_robot(raw: Any, field: str, ctx: dict) -> RobotSection:
+    # Missing keys take the (final, post-override) [robot] values: the nominal model
+    # matches the plant unless a mismatch is asked for.
+    robot: RobotSection = ctx["robot"]
+    keys = {name: _Key(_POSITIVE, getattr(robot, name)) for name in _ROBOT_KEYS}
+    return RobotSection(**_table({} if raw is None else raw, field, keys))
+
+
+_PATH_KEYS: dict[str, _Key] = {
+    "radius": _Key(_POSITIVE, _REQUIRED),
+    "center": _Key(_vector(2), (0.0, 0.0)),
+    "a": _Key(_POSITIVE, _REQUIRED),
+    "b": _Key(_POSITIVE, _REQUIRED),
+    "angle": _Key(_real(), 0.0),
+    "waypoints": _Key(_matrix(None, 2, min_rows=4)),
+    "file": _Key(_string),
+    "x_cos": _Key(_vector(), _REQUIRED),
+    "x_sin": _Key(_vector(), _REQUIRED),
+    "y_cos": _Key(_vector(), _REQUIRED),
+    "y_sin": _Key(_vector(), _REQUIRED),
+}
+
+
+def _read_waypoint_csv(path: Path, field: str) -> None:
+    """Check a spline CSV file: header ``x,y`` then at least 4 rows of finite numbers."""
+    if not path.is_file():
+        raise MmctlInputError(field, f"spline file {str(path)!r} does not exist")
+    try:
+        with path.open(newline="") as fh:
+            rows = [row for row in csv.reader(fh) if row and any(c.strip() for c in row)]
+    except (OSError, UnicodeDecodeError) as exc:
+        raise MmctlInputError(field, f"cannot read spline file {str(path)!r}: {exc}") from None
+    if not rows or [c.strip() for c in rows[0]] != ["x", "y"]:
+        raise MmctlInputError(field, f"spline file {str(path)!r} must start with the header 'x,y'")
+    for lineno, row in enumerate(rows[1:], start=2):
+        try:
+            values = [float(c) for c in row]
+        except ValueError:
+            values = []
+        if len(values) != 2 or not all(math.isfinite(v) for v in values):
+            raise MmctlInputError(field, f"spline file {str(path)!r}, row {lineno}: expected two finite numbers, got {row}")
+    if len(rows) - 1 < 4:
+        raise MmctlInputError(field, f"spline file {str(path)!r} has {len(rows) - 1} points; at least 4 are needed")
+
+
+def _parse_path(raw: Any, field: str, ctx: dict) -> PathSection:
+    if raw is None:
+        raise MmctlInputError(field, "missing required table [path]")
+    raw = _as_table(raw, field)
+    if "kind" not in raw:
+        raise MmctlInputError(f"{field}.kind", f"missing required key (one of {', '.join(PATH_KINDS)})")
+    kind = _choice(tuple(PATH_KINDS))(raw["kind"], f"{field}.kind")
+    allowed = ("kind", *PATH_KINDS[kind])
+    for key in raw:
+        if key not in allowed:
+            if key in _PATH_KEYS:
+                message = f"not a key of a {kind} path (allowed: {', '.join(allowed)})"
+            else:
+                message = f"unknown key in [{field}] (allowed for a {kind} path: {', '.join(allowed)})"
+            raise MmctlInputError(f"{field}.{key}", message)
+    values = _table(raw, field, {name: _PATH_KEYS[name] for name in PATH_KINDS[kind]}, check_unknown=False)
+    if kind == "spline":
+        given = [k for k in ("waypoints", "file") if values[k] is not None]
+        if len(given) != 1:
+            raise MmctlInputError(
+                f"{field}.{given[-1] if given else 'waypoints'}",
+                "a spline path takes exactly one of waypoints or file"
+                + (" (both were given)" if given else " (neither was given)"),
+            )
+        if values["file"] is not None:
+            base = Path(ctx["base_dir"]) if ctx.get("base_dir") is not None else Path.cwd()
+            resolved = (base / Path(values["file"]).expanduser()).resolve()
+            _read_waypoint_csv(resolved, f"{field}.file")
+            values["file"] = str(resolved)
+    if kind == "fourier":
+        lengths = {name: len(values[name]) for name in PATH_KINDS[kind]}
+        if len(set(lengths.values())) > 1:
+            shown = ", ".join(f"{k}: {n}" for k, n in lengths.items())
+            raise MmctlInputError(f"{field}.x_sin", f"Fourier coefficient lists must have equal lengths, got {shown}")
+    return PathSection(kind=kind, **values)
+
+
+def _parse_controller(raw: Any, field: str, ctx: dict) -> ControllerSection:
+    if raw is None:
+        raise MmctlInputError(field, "missing required table [controller] (kind = \"pf1\" or \"pf2\")")
+    values = _table(
+        raw,
+        field,
+        {"kind": _Key(_choice(CONTROLLER_KINDS), _REQUIRED), "variant": _Key(_choice(PF1_VARIANTS)),
+         "level": _Key(_choice(PF1_LEVELS))},
+    )
+    path: PathSection = ctx["path"]
+    if values["kind"] == "pf2":
+        for key in ("variant", "level"):
+            if values[key] is not None:
+                raise MmctlInputError(
+                    f"{field}.{key}",
+                    f"only for pf1; pf2 uses the osculating circle of the closest point (Sec. 3.4), remove {key}",
+                )
+        return ControllerSection(kind="pf2")
+    variant = values["variant"] or "exact"
+    level = values["level"] or ("implicit" if path.kind in IMPLICIT_PATH_KINDS else "distance")
+    if level == "implicit" and path.kind not in IMPLICIT_PATH_KINDS:
+        raise MmctlInputError(
+            f"{field}.level",
+            f"'implicit' needs a path with a closed-form implicit function s (circle, Eq. (3.25); "
+            f"ellipse, Eq. (3.28)); a {path.kind} path has none, use level = \"distance\"",
+        )
+    return ControllerSection(kind="pf1", variant=variant, level=level)
+
+
+_TIMING_KEYS = {
+    "kind": _Key(_choice(TIMING_KINDS), "velocity"),
+    "S": _Key(_matrix(None, None)),
+    "Q": _Key(_vector()),
+    "w0": _Key(_vector()),
+    "eta2_ref": _Key(_real()),
+}
+
+
+def _parse_timing(raw: Any, field: str, ctx: dict) -> TimingSection:
+    if raw is None:
+        # Default: constant unit reference eta2_ref = 1, Eq. (3.33).
+        timing = TimingSection(kind="velocity", S=((0.0,),), Q=(1.0,), w0=(1.0,))
+    else:
+        values = _table(raw, field, _TIMING_KEYS)
+        kind = values["kind"]
+        exo = [k for k in ("S", "Q", "w0") if values[k] is not None]
+        if values["eta2_ref"] is not None:
+            if kind == "position":
+                raise MmctlInputError(f"{field}.eta2_ref", "only for velocity timing; position timing takes S, Q and w0 (Eq. (3.6))")
+            if exo:
+                raise MmctlInputError(
+                    f"{field}.eta2_ref", f"give either eta2_ref or S, Q and w0, not both (got eta2_ref and {', '.join(exo)})"
+                )
+            # Eq. (3.33): constant reference, w' = 0, eta2_ref = w.
+            timing = TimingSection(kind="velocity", S=((0.0,),), Q=(1.0,), w0=(values["eta2_ref"],))
+        elif not exo and kind == "velocity":
+            timing = TimingSection(kind="velocity", S=((0.0,),), Q=(1.0,), w0=(1.0,))
+        else:
+            for k in ("S", "Q", "w0"):
+                if values[k] is None:
+                    raise MmctlInputError(f"{field}.{k}", f"missing: {kind} timing needs S, Q and w0"
+                                          + (" (or eta2_ref alone)" if kind == "velocity" else ""))
+            S, Q, w0 = values["S"], values["Q"], values["w0"]
+            r = len(S)
+            if any(len(row) != r for row in S):
+                raise MmctlInputError(f"{field}.S", f"must be square, got {r}x{len(S[0])}")
+            if len(Q) != r:
+                raise MmctlInputError(f"{field}.Q", f"expected {r} entries to match S ({r}x{r}), got {len(Q)}")
+            if len(w0) != r:
+                raise MmctlInputError(f"{field}.w0", f"expected {r} entries to match S ({r}x{r}), got {len(w0)}")
+            timing = TimingSection(kind=kind, S=S, Q=Q, w0=w0)
+    controller: ControllerSection = ctx["controller"]
+    if controller.kind == "pf2" and timing.kind != "velocity":
+        raise MmctlInputError(
+            f"{field}.kind",
+            "controller pf2 requires velocity timing: its reference is eta2_ref * kappa(lambda*) "
+            "(Sec. 3.4, Eq. (3.39)); got position timing",
+        )
+    return timing
+
+
+#: The thesis's gains with their signs (ERRATA), Sec. 3.3.1 and Eq. (3.41).
+DEFAULT_GAINS = {
+    "F_t": (-25.0, -10.0),
+    "F_k": {"position": (-12.0, -7.0), "velocity": (-28.0,)},
+    "F_zeta": (-9.0, -6.0),
+}
+
+
+def _parse_gains(raw: Any, field: str, ctx: dict) -> GainsSection:
+    timing: TimingSection = ctx["timing"]
+    values = _table(
+        {} if raw is None else raw,
+        field,
+        {
+            "F_t": _Key(_vector(2), DEFAULT_GAINS["F_t"]),
+            "F_k": _Key(_scalar_or_vector, DEFAULT_GAINS["F_k"][timing.kind]),
+            "F_zeta": _Key(_zeta_gain, DEFAULT_GAINS["F_zeta"]),
+            "allow_unstable": _Key(_boolean, False),
+        },
+    )
+    expected = 2 if timing.kind == "position" else 1
+    if len(values["F_k"]) != expected:
+        law = "e = (e1, de1), Eq. (3.22b)" if expected == 2 else "eta2 - eta2_ref, Eq. (3.23)"
+        raise MmctlInputError(
+            f"{field}.F_k",
+            f"{timing.kind} timing expects {expected} entr{'ies' if expected == 2 else 'y'} (the gain on {law}), "
+            f"got {len(values['F_k'])}",
+        )
+    return GainsSection(**values)
+
+
+_INITIAL_KEYS = {"q": _Key(_vector(5), _REQUIRED), "v": _Key(_vector(4), (0.0, 0.0, 0.0, 0.0))}
+
+
+def _parse_initial(raw: Any, field: str, ctx: dict) -> InitialSection:
+    if raw is None:
+        raise MmctlInputError(field, "missing required table [initial] (q = [theta1, theta2, xb, yb, thetah])")
+    return InitialSection(**_table(raw, field, _INITIAL_KEYS))
+
+
+_SIM_KEYS = {
+    "t_final": _Key(_POSITIVE, 20.0),
+    "method": _Key(_choice(SIM_METHODS), "DOP853"),
+    "rtol": _Key(_real(gt=0.0, lt=1.0), 1e-9),
+    "atol": _Key(_POSITIVE, 1e-10),
+    "max_step": _Key(_real(gt=0.0, allow_inf=True), math.inf),
+    "dt_output": _Key(_POSITIVE, 0.01),
+    "det_min": _Key(_real(ge=0.0), 1e-3),
+    "margin_min": _Key(_real(ge=0.0), 1e-3),
+}
+
+
+def _parse_sim(raw: Any, field: str, ctx: dict) -> SimSection:
+    values = _table({} if raw is None else raw, field, _SIM_KEYS)
+    if values["dt_output"] > values["t_final"]:
+        raise MmctlInputError(
+            f"{field}.dt_output", f"must be <= t_final ({values['t_final']!r}), got {values['dt_output']!r}"
+        )
+    return SimSection(**values)
+
+
+@dataclass(frozen=True)
+class _Section:
+    """A table of the scenario: its parser and the keys it may hold (for overrides)."""
+
+    parse: Callable[[Any, str, dict], Any]
+    keys: tuple[str, ...]
+
+
+#: Sections in dependency order (a parser sees the sections parsed before it).
+_SECTIONS: dict[str, _Section] = {
+    "robot": _Section(_parse_robot, tuple(_ROBOT_KEYS)),
+    "controller_robot": _Section(_parse_controller_robot, tuple(_ROBOT_KEYS)),
+    "path": _Section(_parse_path, ("kind", *_PATH_KEYS)),
+    "controller": _Section(_parse_controller, ("kind", "variant", "level")),
+    "timing": _Section(_parse_timing, tuple(_TIMING_KEYS)),
+    "gains": _Section(_parse_gains, ("F_t", "F_k", "F_zeta", "allow_unstable")),
+    "initial": _Section(_parse_initial, tuple(_INITIAL_KEYS)),
+    "sim": _Section(_parse_sim, tuple(_SIM_KEYS)),
+}
+
+#: Top-level scalar keys: check and default.
+_SCALARS: dict[str, _Key] = {
+    "name": _Key(_name, _REQUIRED),
+    "description": _Key(_string, ""),
+    "notes": _Key(_string, ""),
+}
+
+TOP_LEVEL_KEYS = ("name", "description", "notes", *_SECTIONS)
+
+
+def parse_scenario(data: Mapping[str, Any], *, source: str = "<dict>", base_dir: str | Path | None = None) -> Scenario:
+    """Validate a raw scenario (a dict as ``tomllib`` returns it) into a :class:`Scenario`.
+
+    Parameters
+    ----------
+    data : mapping
+        The raw scenario.  Not modified.
+    source : str, optional
+        Where it came from; stored in ``Scenario.source``.
+    base_dir : str or Path, optional
+        Directory against which a relative ``path.file`` is resolved (default: the
+        current directory).
+
+    Returns
+    -------
+    Scenario
+
+    Raises
+    ------
+    MmctlInputError
+        With ``field`` the dotted key at fault (e.g. ``"path.radius"``).
+    """
+    if not isinstance(data, Mapping):
+        raise MmctlInputError("", f"a scenario must be a table, got {_typename(data)}")
+    data = dict(data)
+    _check_keys(data, "", TOP_LEVEL_KEYS)
+    out: dict[str, Any] = {}
+    for name, key in _SCALARS.items():
+        if name in data:
+            out[name] = key.check(data[name], name)
+        elif key.default is _REQUIRED:
+            raise MmctlInputError(name, "missing required top-level key")
+        else:
+            out[name] = key.default
+    ctx: dict[str, Any] = {"base_dir": base_dir}
+    for name, section in _SECTIONS.items():
+        ctx[name] = section.parse(data.get(name), name, ctx)
+        out[name] = ctx[name]
+    return Scenario(**out, source=source)
+
+
+# --------------------------------------------------------------------------- loading
+
+
+def _scenario_dir():
+    return resources.files("mmctl").joinpath("scenarios")
+
+
+def bundled_scenarios() -> list[str]:
+    """Names (file stems) of the scenarios bundled in ``mmctl/scenarios/``, sorted."""
+    return sorted(p.name[: -len(".toml")] for p in _scenario_dir().iterdir() if p.name.endswith(".toml"))
+
+
+def bundled_scenario_path(name: str):
+    """The file of bundled scenario ``name`` (a ``Path`` in a normal install).
+
+    Raises
+    ------
+    MmctlInputError
+        If there is no such bundled scenario (field ``"scenario"``).
+    """
+    item = _scenario_dir().joinpath(f"{name}.toml")
+    if not item.is_file():
+        raise MmctlInputError(
+            "scenario", f"no bundled scenario {name!r}; available: {', '.join(bundled_scenarios())}"
+        )
+    return item
+
+
+def _parse_toml(text: str, filename: str) -> dict:
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        # tomllib's message ends with "(at line L, column C)".
+        raise MmctlInputError(filename, f"malformed TOML: {exc}") from None
+
+
+_BARE_KEY = re.compile(r"^[A-Za-z0-9_-]+$")
+
+
+def _parse_override(item: str) -> tuple[list[str], str, Any]:
+    """``"robot.l1=0.7"`` -> (["robot", "l1"], "robot.l1", 0.7)."""
+    if "=" not in item:
+        raise MmctlInputError(item.strip() or "--set", f"expected KEY=VALUE in --set, got {item!r} (no '=')")
+    key, _, text = item.partition("=")
+    key, text = key.strip(), text.strip()
+    parts = key.split(".")
+    if not key or not all(_BARE_KEY.match(p) for p in parts):
+        raise MmctlInputError(key or "--set", f"expected a dotted key like robot.l1 in --set, got {key!r}")
+    try:
+        value = tomllib.loads(f"__value__ = {text}")["__value__"]
+    except tomllib.TOMLDecodeError as exc:
+        if text[:1] in "[{\"'" or not text:
+            raise MmctlInputError(key, f"cannot parse --set value {text!r} as TOML: {exc}") from None
+        value = text  # a bare string such as controller.kind=pf2
+    return parts, key, value
+
+
+def _apply_override(data: dict, parts: list[str], key: str, value: Any) -> None:
+    top = parts[0]
+    if top not in TOP_LEVEL_KEYS:
+        raise MmctlInputError(key, f"--set of an unknown key: no top-level key {top!r} (allowed: {', '.join(TOP_LEVEL_KEYS)})")
+    if len(parts) == 1:
+        data[top] = value
+        return
+    if top not in _SECTIONS:
+        raise MmctlInputError(key, f"--set of an unknown key: {top!r} is not a table")
+    if len(parts) > 2:
+        raise MmctlInputError(key, f"--set of an unknown key: [{top}].{parts[1]} is not a table")
+    allowed = _SECTIONS[top].keys
+    if parts[1] not in allowed:
+        raise MmctlInputError(key, f"--set of an unknown key in [{top}] (allowed: {', '.join(allowed)})")
+    table = data.setdefault(top, {})
+    if not isinstance(table, dict):
+        raise MmctlInputError(top, f"expected a table [{top}], got {_typename(table)}")
+    table[parts[1]] = value
+
+
+def _apply_overrides(data: dict, overrides: Sequence[str]) -> dict:
+    data = {k: (dict(v) if isinstance(v, dict) else v) for k, v in data.items()}
+    if isinstance(overrides, str):
+        overrides = [overrides]
+    for item in overrides:
+        _apply_override(data, *_parse_override(item))
+    return data
+
+
+def load_scenario(name_or_path: str | Path, overrides: Sequence[str] = ()) -> Scenario:
+    """Load, override and validate a scenario.
+
+    Parameters
+    ----------
+    name_or_path : str or Path
+        A bundled scenario name (see :func:`bundled_scenarios`) or a TOML file.  A
+        ``Path``, or a string with a ``.toml`` suffix or a path separator, is a file;
+        any other string is a bundled name first and a file second.
+    overrides : sequence of str, optional
+        ``KEY=VALUE`` strings (the CLI's ``--set``), applied in order to the raw table
+        *before* validation.  ``VALUE`` is a TOML value (``robot.l1=0.7``,
+        ``initial.q=[0,0,1,1,0]``, ``controller.kind="pf2"``); a value that does not
+        parse as TOML and does not start like an array, table or quoted string is a
+        bare string (``controller.kind=pf2``).  ``KEY`` is ``table.key`` or a whole
+        table / top-level key (``path={kind="circle", radius=2}`` replaces [path]).
+
+    Returns
+    -------
+    Scenario
+        ``name`` defaults to the file stem when the file has no ``name``.
+
+    Raises
+    ------
+    MmctlInputError
+        Malformed TOML (``field`` is the file name, the message has line and column),
+        an unknown scenario or file, a bad override, or any validation error.
+
+    Notes
+    -----
+    ``[controller_robot]`` keys that the file does not give are taken from the final
+    ``[robot]``, after the overrides: ``--set robot.l1=0.7`` on a scenario without
+    ``[controller_robot]`` keeps the controller's model matched to the robot; on a
+    scenario with an explicit ``[controller_robot]`` it changes the robot only.
+    """
+    as_path = Path(name_or_path)
+    text_name = str(name_or_path)
+    is_file = isinstance(name_or_path, Path) or as_path.suffix == ".toml" or any(sep in text_name for sep in "/\\")
+    if not is_file and text_name in bundled_scenarios():
+        item = bundled_scenario_path(text_name)
+        text = item.read_text(encoding="utf-8")
+        filename = f"{text_name}.toml"
+        source = str(item)
+        base_dir = item.parent if isinstance(item, Path) else None
+        stem = text_name
+    else:
+        if not as_path.is_file():
+            hint = "" if is_file else f"; bundled scenarios: {', '.join(bundled_scenarios())}"
+            raise MmctlInputError("scenario", f"no such scenario file or bundled name {text_name!r}{hint}")
+        try:
+            text = as_path.read_text(encoding="utf-8")
+        except (OSError, UnicodeDecodeError) as exc:
+            raise MmctlInputError(as_path.name, f"cannot read scenario file: {exc}") from None
+        filename = as_path.name
+        source = str(as_path)
+        base_dir = as_path.resolve().parent
+        stem = as_path.stem
+    data = _parse_toml(text, filename)
+    data.setdefault("name", stem)
+    data = _apply_overrides(data, overrides)
+    return parse_scenario(data, source=source, base_dir=base_dir)
+
+
+# --------------------------------------------------------------------------- writing
+
+_ESCAPES = {'"': '\\"', "\\": "\\\\", "\b": "\\b", "\t": "\\t", "\n": "\\n", "\f": "\\f", "\r": "\\r"}
+
+
+def _toml_string(text: str) -> str:
+    """A TOML basic string; multi-line (``\"\"\"``) when ``text`` has newlines."""
+    multiline = "\n" in text
+
+    def esc(i: int, ch: str) -> str:
+        if multiline and ch == "\n":
+            return "\n"
+        if multiline and ch == '"' and i + 1 < len(text) and text[i + 1] != '"':
+            return ch  # a lone quote needs no escape in a multi-line string (no run of three)
+        if ch in _ESCAPES:
+            return _ESCAPES[ch]
+        if ord(ch) < 0x20 or ord(ch) == 0x7F:
+            return f"\\u{ord(ch):04x}"
+        return ch
+
+    body = "".join(esc(i, ch) for i, ch in enumerate(text))
+    # A newline right after the opening delimiter is trimmed by TOML.
+    return f'"""\n{body}"""' if multiline else f'"{body}"'
+
+
+def _toml_value(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, int):
+        return str(value)
+    if isinstance(value, float):
+        if math.isnan(value):
+            return "nan"
+        if math.isinf(value):
+            return "inf" if value > 0 else "-inf"
+        return repr(value)  # shortest repr that round-trips, valid TOML (1e-09, 0.1, 1.0)
+    if isinstance(value, str):
+        return _toml_string(value)
+    if isinstance(value, (tuple, list)):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    raise TypeError(f"cannot write {type(value).__name__} as TOML")
+
+
+def scenario_to_toml(scenario: Scenario) -> str:
+    """The canonical TOML text of ``scenario``: every field explicit, ``None`` fields omitted.
+
+    ``parse_scenario(tomllib.loads(scenario_to_toml(s)))`` equals ``s`` up to ``source``.
+    """
+    head: list[str] = []
+    tables: list[str] = []
+    for f in dataclasses.fields(scenario):
+        if f.name == "source":
+            continue
+        value = getattr(scenario, f.name)
+        if dataclasses.is_dataclass(value):
+            lines = [f"[{f.name}]"]
+            for sub in dataclasses.fields(value):
+                v = getattr(value, sub.name)
+                if v is not None:
+                    lines.append(f"{sub.name} = {_toml_value(v)}")
+            tables.append("\n".join(lines))
+        elif value is not None:
+            head.append(f"{f.name} = {_toml_value(value)}")
+    return "\n".join(head) + "\n\n" + "\n\n".join(tables) + "\n"
+
+
+def scenario_hash(scenario: Scenario) -> str:
+    """First 16 hex digits of the SHA-256 of :func:`scenario_to_toml` (``source`` excluded)."""
+    return hashlib.sha256(scenario_to_toml(scenario).encode("utf-8")).hexdigest()[:16]
