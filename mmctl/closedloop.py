@@ -1,8 +1,10 @@
 """The closed loop as one system: plant + preliminary feedback + path-following controller.
 
 State :math:`x = (q, v, w)` with :math:`q \\in \\mathbb{R}^5` (2.29's configuration),
-:math:`v \\in \\mathbb{R}^4` (pseudo-velocities) and the timing law's exosystem state
-:math:`w \\in \\mathbb{R}^r` (3.6a).  The vector field is
+:math:`v \\in \\mathbb{R}^4` (pseudo-velocities) and the controller's own state
+:math:`w` (for PF1/PF2 the timing law's exosystem state, (3.6a)).  A controller
+provides ``n_states``, ``state_names``, ``initial_state``, ``state_rate(q, v, w)``,
+``evaluate(q, v, w) -> ControlSignals``, ``tau(q, v, w)`` and its nominal ``params``.  The vector field is
 
 .. math::
     \\dot q = G(q) v, \\qquad
@@ -24,6 +26,7 @@ which is what (2.27) makes of the plant, instead of solving with :math:`M`).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -55,22 +58,28 @@ class ClosedLoop:
 
     def __post_init__(self):
         object.__setattr__(self, "_matched", self.plant == self.controller.params)
+        output_map = getattr(self.controller, "output_map", None)
+        object.__setattr__(
+            self,
+            "_scalar_ok",
+            self._matched and hasattr(self.controller, "_tau_single") and hasattr(output_map, "_evaluate_single"),
+        )
 
     # -- layout -------------------------------------------------------------------
     @property
-    def n_exo(self) -> int:
-        """Dimension r of the exosystem state."""
-        return self.controller.timing.dim
+    def n_controller_states(self) -> int:
+        """Dimension of the controller's own state (the exosystem's r for PF1/PF2)."""
+        return self.controller.n_states
 
     @property
     def n_states(self) -> int:
-        """9 + r."""
-        return 9 + self.n_exo
+        """9 + the controller's states."""
+        return 9 + self.n_controller_states
 
     @property
     def state_names(self) -> tuple[str, ...]:
         """Names of the state components (``w1..wr`` for the exosystem)."""
-        return STATE_NAMES_QV + tuple(f"w{i + 1}" for i in range(self.n_exo))
+        return STATE_NAMES_QV + tuple(self.controller.state_names)
 
     @property
     def matched(self) -> bool:
@@ -81,7 +90,7 @@ class ClosedLoop:
         """Stack :math:`(q_0, v_0, w_0)` with the timing law's :math:`w_0`."""
         q0 = np.asarray(q0, dtype=float)
         v0 = np.zeros(q0.shape[:-1] + (4,)) if v0 is None else np.asarray(v0, dtype=float)
-        w0 = np.broadcast_to(self.controller.timing.w0, q0.shape[:-1] + (self.n_exo,))
+        w0 = np.broadcast_to(self.controller.initial_state, q0.shape[:-1] + (self.n_controller_states,))
         return np.concatenate([q0, v0, w0], axis=-1)
 
     def split(self, x):
@@ -99,12 +108,24 @@ class ClosedLoop:
         return model.forward_dynamics(q, v, u, self.plant)
 
     def _rhs(self, t, x, u_d=None):
-        """Fast path: the vector field without checks, ``x`` shape (..., n)."""
+        """Fast path: the vector field without checks, ``x`` shape (..., n).
+
+        One state with matched parameters (the integrators' case) goes through the
+        controller's scalar kernel ``_tau_single`` (plain floats, no array overhead).
+        """
+        if x.ndim == 1 and self._scalar_ok and u_d is None:
+            q, v, w = x[:5].tolist(), x[5:9].tolist(), x[9:].tolist()
+            tau = self.controller._tau_single(q, v, w)
+            thh, vb = q[4], v[2]
+            out = [v[0], v[1], math.cos(thh) * vb, math.sin(thh) * vb, v[3]]
+            out.extend(tau)
+            out.extend(self.controller.timing._exosystem_rate_single(w))
+            return np.array(out)
         q, v, w = x[..., :5], x[..., 5:9], x[..., 9:]
         tau = self.controller.tau(q, v, w)
         qdot = np.einsum("...ij,...j->...i", model.kinematic_matrix(q), v)
         vdot = self._plant_acceleration(q, v, tau, u_d)
-        wdot = self.controller.timing.exosystem_rate(w)
+        wdot = self.controller.state_rate(q, v, w)
         return np.concatenate([qdot, vdot, wdot], axis=-1)
 
     def vector_field(self, t, x, u_d=None) -> np.ndarray:

@@ -28,6 +28,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
+import math
+
 import numpy as np
 
 from mmctl.errors import MmctlInputError
@@ -119,6 +121,23 @@ def _circle_output(p, pdot, radius, center):
     return value, rate, jac, curv, rho
 
 
+def _circle_output_single(p0, p1, pd0, pd1, radius, c0, c1):
+    """Scalar twin of :func:`_circle_output` (fast path; same equations (3.25), (3.26)).
+
+    Returns ``(xi1, eta1, xi2, eta2, J00, J01, J10, J11, c_xi, c_eta)``.
+    """
+    d0, d1 = p0 - c0, p1 - c1
+    rho2 = d0 * d0 + d1 * d1
+    rho = math.sqrt(rho2)
+    cross = d0 * pd1 - d1 * pd0
+    radial = d0 * pd0 + d1 * pd1
+    return (
+        rho - radius, math.atan2(d1, d0), radial / rho, cross / rho2,
+        d0 / rho, d1 / rho, -d1 / rho2, d0 / rho2,
+        cross * cross / (rho2 * rho), -2.0 * radial * cross / (rho2 * rho2),
+    )
+
+
 @dataclass(frozen=True)
 class CircleOutput:
     """Path-following output of a circle in closed form, Eqs. (3.24)-(3.26).
@@ -131,6 +150,10 @@ class CircleOutput:
 
     radius: float
     center: tuple = (0.0, 0.0)
+
+    def _evaluate_single(self, p0, p1, pd0, pd1):
+        """Fast path for one point: the tuple of :func:`_circle_output_single` and the reference scale 1."""
+        return _circle_output_single(p0, p1, pd0, pd1, self.radius, self.center[0], self.center[1]) + (1.0,)
 
     def evaluate(self, p, pdot) -> PlanarOutput:
         """Output, rates and second-derivative data at positions ``p`` (..., 2), velocities ``pdot``."""

@@ -20,6 +20,7 @@ PF1 is this controller with a :class:`~mmctl.outputs.CircleOutput` or
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -113,6 +114,28 @@ class PathFollowingController:
         object.__setattr__(self, "_F_t", np.asarray(self.gains.F_t))
         object.__setattr__(self, "_F_k", np.asarray(self.gains.F_k))
         object.__setattr__(self, "_F_zeta", np.asarray(self.gains.F_zeta))
+        object.__setattr__(self, "_F_t_f", tuple(self.gains.F_t))
+        object.__setattr__(self, "_F_k_f", tuple(self.gains.F_k))
+        object.__setattr__(self, "_F_zeta_f", tuple(map(tuple, self.gains.F_zeta)))
+
+    @property
+    def n_states(self) -> int:
+        """The controller's own state is the timing law's exosystem state :math:`w` (3.6a)."""
+        return self.timing.dim
+
+    @property
+    def state_names(self) -> tuple[str, ...]:
+        """``w1..wr``."""
+        return tuple(f"w{i + 1}" for i in range(self.timing.dim))
+
+    @property
+    def initial_state(self) -> np.ndarray:
+        """:math:`w(0)`."""
+        return self.timing.w0
+
+    def state_rate(self, q, v, w):
+        """:math:`\\dot w = S w`, Eq. (3.6a)."""
+        return self.timing.exosystem_rate(w)
 
     @property
     def name(self) -> str:
@@ -165,3 +188,46 @@ class PathFollowingController:
     def tau(self, q, v, w):
         """Auxiliary input :math:`\\tau` only (see :meth:`evaluate`)."""
         return self.evaluate(q, v, w).tau
+
+    def _tau_single(self, q, v, w):
+        """Fast path: :math:`\\tau` at ONE state with plain floats (the same equations as :meth:`evaluate`).
+
+        Uses the block structure of the decoupling matrix: rows 3-4 give
+        :math:`\\tau_2 = v_{\\zeta,1}` and :math:`\\tau_1 - \\tau_4 = v_{\\zeta,2}`; rows 1-2 give the
+        required end-effector acceleration :math:`\\ddot p = J^{-1}(v_{t,k} - c)`, and then
+        :math:`(\\tau_1, \\tau_3)` from a 2x2 solve whose determinant is :math:`\\det dh_q G`.
+        Checked against :meth:`evaluate` in the tests.
+        """
+        th1, th2, xb, yb, thh = q
+        w1, w2, vb, wh = v
+        l1, l2 = self.params.l1, self.params.l2
+        s1, c1 = math.sin(th1), math.cos(th1)
+        s12, c12 = math.sin(th1 + th2), math.cos(th1 + th2)
+        sh, ch = math.sin(thh), math.cos(thh)
+        a, b = -l1 * s1 - l2 * s12, -l2 * s12
+        c, d = l1 * c1 + l2 * c12, l2 * c12
+        p0, p1 = xb + l1 * c1 + l2 * c12, yb + l1 * s1 + l2 * s12
+        pd0 = a * w1 + b * w2 + ch * vb
+        pd1 = c * w1 + d * w2 + sh * vb
+        w12 = w1 + w2
+        dr0 = -l1 * c1 * w1 * w1 - l2 * c12 * w12 * w12 - sh * vb * wh
+        dr1 = -l1 * s1 * w1 * w1 - l2 * s12 * w12 * w12 + ch * vb * wh
+        xi1, eta1, xi2, eta2, J00, J01, J10, J11, cx, ce, scale = self.output_map._evaluate_single(p0, p1, pd0, pd1)
+        y4 = th1 - thh
+        y4 = math.pi - (math.pi - y4) % (2.0 * math.pi)
+        zeta = (th2, y4, w2, w1 - wh)
+        Ft, Fz = self._F_t_f, self._F_zeta_f
+        v_t = Ft[0] * xi1 + Ft[1] * xi2
+        v_k = self.timing._tangential_single(eta1, eta2, w, self._F_k_f, scale)
+        vz1 = Fz[0][0] * zeta[0] + Fz[0][1] * zeta[1] + Fz[0][2] * zeta[2] + Fz[0][3] * zeta[3]
+        vz2 = Fz[1][0] * zeta[0] + Fz[1][1] * zeta[1] + Fz[1][2] * zeta[2] + Fz[1][3] * zeta[3]
+        r_t, r_k = v_t - cx, v_k - ce
+        detJ = J00 * J11 - J01 * J10
+        g0 = (J11 * r_t - J01 * r_k) / detJ - dr0
+        g1 = (-J10 * r_t + J00 * r_k) / detJ - dr1
+        tau2 = vz1
+        r0, r1 = g0 - b * tau2, g1 - d * tau2
+        det2 = a * sh - ch * c
+        tau1 = (sh * r0 - ch * r1) / det2
+        tau3 = (-c * r0 + a * r1) / det2
+        return (tau1, tau2, tau3, tau1 - vz2)

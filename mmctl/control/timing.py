@@ -12,6 +12,7 @@ Both are driven by a linear exosystem :math:`\\dot w = S w` (3.6a), whose state
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -50,6 +51,11 @@ class _Exosystem:
         object.__setattr__(self, "w0", w0)
         object.__setattr__(self, "_QS", Q @ S)
         object.__setattr__(self, "_QS2", Q @ S @ S)
+        # plain-float copies for the scalar fast path
+        object.__setattr__(self, "_Q_f", tuple(Q.tolist()))
+        object.__setattr__(self, "_QS_f", tuple((Q @ S).tolist()))
+        object.__setattr__(self, "_QS2_f", tuple((Q @ S @ S).tolist()))
+        object.__setattr__(self, "_S_f", tuple(map(tuple, S.tolist())))
 
     @property
     def dim(self) -> int:
@@ -59,6 +65,9 @@ class _Exosystem:
     def exosystem_rate(self, w):
         """:math:`\\dot w = S w`, Eq. (3.6a); ``w`` shape (..., r)."""
         return np.einsum("ij,...j->...i", self.S, w)
+
+    def _exosystem_rate_single(self, w):
+        return [sum(a * b for a, b in zip(row, w)) for row in self._S_f]
 
     def __eq__(self, other):
         return type(self) is type(other) and all(
@@ -96,6 +105,14 @@ class PositionTiming(_Exosystem):
         v_k = F_k[0] * e1 + F_k[1] * e2 + np.einsum("j,...j->...", self._QS2, w)
         return v_k, e1, e2
 
+    def _tangential_single(self, eta1, eta2, w, F_k, scale):
+        ref = sum(a * b for a, b in zip(self._Q_f, w))
+        ref = math.pi - (math.pi - ref) % (2.0 * math.pi)
+        e1 = eta1 - ref
+        e1 = math.pi - (math.pi - e1) % (2.0 * math.pi)
+        e2 = eta2 - sum(a * b for a, b in zip(self._QS_f, w))
+        return F_k[0] * e1 + F_k[1] * e2 + sum(a * b for a, b in zip(self._QS2_f, w))
+
 
 class VelocityTiming(_Exosystem):
     """Velocity tracking of :math:`\\eta_2^{ref} = Qw`, Eqs. (3.21), (3.23).
@@ -122,6 +139,11 @@ class VelocityTiming(_Exosystem):
         e1 = eta2 - ref
         v_k = F_k[0] * e1 + scale * np.einsum("j,...j->...", self._QS, w)
         return v_k, e1, np.zeros_like(e1)
+
+    def _tangential_single(self, eta1, eta2, w, F_k, scale):
+        ref = sum(a * b for a, b in zip(self._Q_f, w))
+        feedforward = sum(a * b for a, b in zip(self._QS_f, w))
+        return F_k[0] * (eta2 - scale * ref) + scale * feedforward
 
 
 def north_south_timing() -> PositionTiming:
