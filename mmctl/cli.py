@@ -15,6 +15,10 @@ from mmctl.errors import MmctlInputError
 __all__ = ["main", "build_parser"]
 
 
+#: Modules that add subcommands (gains synthesis, orbit analysis, excitation, reports).
+_PLUGINS = ("mmctl.cli_gains", "mmctl.cli_orbit", "mmctl.cli_pe", "mmctl.cli_report")
+
+
 class _Parser(argparse.ArgumentParser):
     """ArgumentParser whose usage errors are one line and exit 2."""
 
@@ -113,12 +117,21 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--jobs", type=int, default=2, help="parallel processes (default 2)")
     p.set_defaults(func=_cmd_reproduce)
 
-    try:
-        from mmctl import cli_gains
-    except ImportError:  # pragma: no cover - only while the gains module is absent
-        cli_gains = None
-    if cli_gains is not None:
-        cli_gains.register(sub)
+    # Subcommands living in their own modules: each has register(subparsers) and run(args).
+    import importlib
+
+    for module_name in _PLUGINS:
+        try:
+            module = importlib.import_module(module_name)
+        except ModuleNotFoundError as exc:  # pragma: no cover - a plugin not written yet
+            if exc.name != module_name:
+                raise
+            continue
+        before = set(sub.choices)
+        module.register(sub)
+        for command in set(sub.choices) - before:
+            if sub.choices[command].get_default("func") is None:
+                sub.choices[command].set_defaults(func=module.run)
     return parser
 
 
@@ -126,10 +139,6 @@ def main(argv=None) -> int:
     """Entry point of the ``mmctl`` console script."""
     parser = build_parser()
     args = parser.parse_args(argv)
-    if args.command == "gains":
-        from mmctl import cli_gains
-
-        return int(cli_gains.run(args))
     try:
         return int(args.func(args) or 0)
     except MmctlInputError as exc:

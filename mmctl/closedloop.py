@@ -187,6 +187,8 @@ class ClosedLoop:
             out[f"tau{i + 1}"] = sig.tau[..., i]
         for i in range(4):
             out[f"u{i + 1}"] = u[..., i]
+        for key, value in sig.extra.items():
+            out[key] = np.broadcast_to(value, x.shape[:-1])
         return out
 
     # -- python-control export ----------------------------------------------------

@@ -293,7 +293,8 @@ def simulate(loop: ClosedLoop, x0, *, options: SimOptions | None = None) -> Simu
     wall = time.perf_counter() - start
     states = np.array(samples_x)
     signals = loop.signals(np.array(samples_t), states)
-    ts = pd.DataFrame({k: np.asarray(signals[k], dtype=float) for k in TIMESERIES_COLUMNS + tuple(loop.state_names[9:])})
+    extra = [k for k in signals if k not in TIMESERIES_COLUMNS]  # controller states and extra signals
+    ts = pd.DataFrame({k: np.asarray(signals[k], dtype=float) for k in TIMESERIES_COLUMNS + tuple(extra)})
     finite_rows = np.all(np.isfinite(ts.drop(columns=["second_gap"]).to_numpy()), axis=1)
     if not finite_rows.all():
         first_bad = int(np.argmin(finite_rows))

@@ -21,7 +21,7 @@ PF1 is this controller with a :class:`~mmctl.outputs.CircleOutput` or
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -51,6 +51,9 @@ class ControlSignals:
     det_task : (...)      :math:`\\det dh_q G(q)` (ERRATA 4)
     y : (..., 4)          output (2.29)
     lam_star, distance, margin, second_gap : (...)  see :class:`~mmctl.outputs.PlanarOutput`
+    extra : dict of name -> (...) arrays
+        Controller-specific signals (e.g. an estimator's normalized error); they become
+        timeseries columns.
     """
 
     tau: np.ndarray
@@ -67,6 +70,7 @@ class ControlSignals:
     distance: np.ndarray
     margin: np.ndarray
     second_gap: np.ndarray
+    extra: dict = field(default_factory=dict)
 
 
 def decoupling_matrix(planar_jacobian, task_jac):
