@@ -55,6 +55,26 @@ def _rot90(a):
     return np.stack([-a[..., 1], a[..., 0]], axis=-1)
 
 
+def _scalar_d0123(curve, lam: float):
+    """sigma and its first three derivatives at one parameter, as 8 floats (fast path)."""
+    fast = getattr(curve, "_d0123", None)
+    if fast is not None:
+        return fast(lam)
+    sig, d1, d2, d3 = curve.derivatives(np.float64(lam))
+    return (*sig.tolist(), *d1.tolist(), *d2.tolist(), *d3.tolist())
+
+
+def _scalar_implicit(curve, px: float, py: float):
+    """``(s, s_x, s_y, s_xx, s_xy, s_yy)`` of a curve's implicit function at one point (fast path)."""
+    fast = getattr(curve, "_implicit_single", None)
+    if fast is not None:
+        return fast(px, py)
+    p = np.array((px, py))
+    g = curve.implicit_gradient(p)
+    H = curve.implicit_hessian(p)
+    return (float(curve.implicit(p)), float(g[0]), float(g[1]), float(H[0, 0]), float(H[0, 1]), float(H[1, 1]))
+
+
 @dataclass(frozen=True)
 class PlanarOutput:
     """Planar part of the path-following output and what (3.10) needs of it.
@@ -155,6 +175,11 @@ class CircleOutput:
         """Fast path for one point: the tuple of :func:`_circle_output_single` and the reference scale 1."""
         return _circle_output_single(p0, p1, pd0, pd1, self.radius, self.center[0], self.center[1]) + (1.0,)
 
+    def _domain_single(self, p0, p1):
+        """``(margin, second_gap)`` at one point: rho / r and inf (0 at the centre)."""
+        rho = math.hypot(p0 - self.center[0], p1 - self.center[1])
+        return rho / self.radius, (math.inf if rho > 0.0 else 0.0)
+
     def evaluate(self, p, pdot) -> PlanarOutput:
         """Output, rates and second-derivative data at positions ``p`` (..., 2), velocities ``pdot``."""
         c = np.asarray(self.center, dtype=float)
@@ -221,6 +246,49 @@ class CurveOutput:
                 "controller.level",
                 f"a {type(self.curve).__name__} has no implicit function s (Assumption 3.1); use level = \"distance\"",
             )
+
+    def _domain_single(self, p0, p1):
+        """``(margin, second_gap)`` of the projection at one point."""
+        proj = self.curve.project(np.array((p0, p1)))
+        return float(proj.margin), float(proj.second_gap)
+
+    def _evaluate_single(self, p0, p1, pd0, pd1):
+        """Fast path for one point: plain-float twin of :meth:`evaluate` (same equations)."""
+        lam = float(self.curve.project(np.array((p0, p1))).lam)
+        sx, sy, ax, ay, bx, by, cx, cy = _scalar_d0123(self.curve, lam)
+        ex, ey = p0 - sx, p1 - sy
+        speed2 = ax * ax + ay * ay
+        denom = speed2 - (bx * ex + by * ey)
+        a_pd = ax * pd0 + ay * pd1
+        b_pd = bx * pd0 + by * pd1
+        lam_dot = a_pd / denom
+        if self.variant == "exact":
+            denom_dot = 2.0 * lam_dot * (ax * bx + ay * by) - lam_dot * (cx * ex + cy * ey) - (
+                bx * (pd0 - ax * lam_dot) + by * (pd1 - ay * lam_dot)
+            )
+            eta2 = lam_dot
+            J10, J11 = ax / denom, ay / denom
+            c_eta = (lam_dot * b_pd - lam_dot * denom_dot) / denom
+        else:
+            eta2 = a_pd
+            J10, J11 = ax, ay
+            c_eta = eta2 * b_pd
+        if self.level == "implicit":
+            xi1, gx, gy, hxx, hxy, hyy = _scalar_implicit(self.curve, p0, p1)
+            J00, J01 = gx, gy
+            c_xi = hxx * pd0 * pd0 + 2.0 * hxy * pd0 * pd1 + hyy * pd1 * pd1
+        else:
+            speed = math.sqrt(speed2)
+            orient = float(self.curve.orientation)
+            tx, ty = ax / speed, ay / speed
+            # nu = -orient * R t with R = [[0, -1], [1, 0]]
+            J00, J01 = orient * ty, -orient * tx
+            k = (ax * bx + ay * by) / (speed2 * speed)
+            dtx, dty = bx / speed - ax * k, by / speed - ay * k
+            xi1 = ex * J00 + ey * J01
+            c_xi = lam_dot * (orient * dty * pd0 - orient * dtx * pd1)
+        xi2 = J00 * pd0 + J01 * pd1
+        return (xi1, lam, xi2, eta2, J00, J01, J10, J11, c_xi, c_eta, 1.0)
 
     def evaluate(self, p, pdot, lam0=None) -> PlanarOutput:
         """Output, rates and second-derivative data at positions ``p`` (..., 2), velocities ``pdot``."""
@@ -296,6 +364,23 @@ class OsculatingOutput:
 
     def __post_init__(self):
         self.curve.require_strictly_convex("path")
+
+    def _domain_single(self, p0, p1):
+        """``(margin, second_gap)`` of the projection onto the target curve at one point."""
+        proj = self.curve.project(np.array((p0, p1)))
+        return float(proj.margin), float(proj.second_gap)
+
+    def _evaluate_single(self, p0, p1, pd0, pd1):
+        """Fast path for one point: plain-float twin of :meth:`evaluate` (same equations)."""
+        lam = float(self.curve.project(np.array((p0, p1))).lam)
+        sx, sy, ax, ay, bx, by, _, _ = _scalar_d0123(self.curve, lam)
+        speed2 = ax * ax + ay * ay
+        speed = math.sqrt(speed2)
+        # Eq. (3.34) with ERRATA 6, Eq. (3.35) with ERRATA 7
+        kappa = (ax * by - ay * bx) / (speed2 * speed)
+        cx = sx - ay / (kappa * speed)
+        cy = sy + ax / (kappa * speed)
+        return _circle_output_single(p0, p1, pd0, pd1, 1.0 / abs(kappa), cx, cy) + (kappa,)
 
     def evaluate(self, p, pdot, lam0=None) -> PlanarOutput:
         """Output, rates and second-derivative data at positions ``p`` (..., 2), velocities ``pdot``."""

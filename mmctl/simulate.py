@@ -145,6 +145,13 @@ class _Stop(Exception):
 
 
 def _event_values(loop: ClosedLoop, x, options: SimOptions):
+    if x.ndim == 1 and hasattr(getattr(loop.controller, "output_map", None), "_domain_single"):
+        det, margin, gap = loop.controller._domain_single(x[:5].tolist())
+        return {
+            "det": abs(det) - options.det_min,
+            "margin": margin - options.margin_min,
+            "gap": min(gap, 1e6) - options.gap_min,
+        }
     sig = loop.controller_signals(x)
     gap = np.minimum(sig.second_gap, 1e6)
     return {

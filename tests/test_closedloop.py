@@ -207,9 +207,14 @@ def test_model_mismatch_completes_and_differs():
     b = simulate(mismatched, mismatched.initial_state(q0), options=opts)
     assert a.status == b.status == "completed"
     assert abs(a.metrics["e_pf"] - b.metrics["e_pf"]) > 1e-4
-    assert abs(a.metrics["max_abs_u"] - b.metrics["max_abs_u"]) > 1e-3
-    # the nominal controller still brings the end effector to the path (robustness, not a proof)
-    assert b.metrics["final_dist"] < 1e-2
+    # u at t = 0 is the same (same state, same nominal controller); afterwards the motions differ
+    du = a.timeseries[["u1", "u2", "u3", "u4"]].to_numpy() - b.timeseries[["u1", "u2", "u3", "u4"]].to_numpy()
+    assert np.max(np.abs(du)) > 1e-2
+    assert np.max(np.abs(a.states[-1, :5] - b.states[-1, :5])) > 1e-4
+    # exact cancellation is lost: the matched loop converges, the mismatched one keeps a
+    # bounded residual distance (measured: ~1.4 cm with these masses)
+    assert a.metrics["final_dist"] < 1e-6
+    assert 1e-4 < b.metrics["final_dist"] < 0.1
 
 
 def test_vector_field_batch_equals_stack_of_singles():

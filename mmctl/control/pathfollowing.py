@@ -193,6 +193,15 @@ class PathFollowingController:
         """Auxiliary input :math:`\\tau` only (see :meth:`evaluate`)."""
         return self.evaluate(q, v, w).tau
 
+    def _domain_single(self, q):
+        """``(det dh_q G, margin, second_gap)`` at one configuration (fast path of the domain events)."""
+        th1, th2, xb, yb, thh = q
+        l1, l2 = self.params.l1, self.params.l2
+        p0 = xb + l1 * math.cos(th1) + l2 * math.cos(th1 + th2)
+        p1 = yb + l1 * math.sin(th1) + l2 * math.sin(th1 + th2)
+        det = -(l1 * math.cos(th1 - thh) + l2 * math.cos(th1 + th2 - thh))
+        return (det,) + tuple(self.output_map._domain_single(p0, p1))
+
     def _tau_single(self, q, v, w):
         """Fast path: :math:`\\tau` at ONE state with plain floats (the same equations as :meth:`evaluate`).
 
