@@ -62,7 +62,7 @@ class ClosedLoop:
         object.__setattr__(
             self,
             "_scalar_ok",
-            self._matched and hasattr(self.controller, "_tau_single") and hasattr(output_map, "_evaluate_single"),
+            hasattr(self.controller, "_tau_single") and hasattr(output_map, "_evaluate_single"),
         )
 
     # -- layout -------------------------------------------------------------------
@@ -110,15 +110,19 @@ class ClosedLoop:
     def _rhs(self, t, x, u_d=None):
         """Fast path: the vector field without checks, ``x`` shape (..., n).
 
-        One state with matched parameters (the integrators' case) goes through the
-        controller's scalar kernel ``_tau_single`` (plain floats, no array overhead).
+        One state (the integrators' case) goes through the controller's scalar kernel
+        ``_tau_single`` (plain floats, no array overhead); under model mismatch the plant's
+        acceleration is then solved with :math:`M(q)`.
         """
         if x.ndim == 1 and self._scalar_ok and u_d is None:
             q, v, w = x[:5].tolist(), x[5:9].tolist(), x[9:].tolist()
             tau = self.controller._tau_single(q, v, w)
             thh, vb = q[4], v[2]
             out = [v[0], v[1], math.cos(thh) * vb, math.sin(thh) * vb, v[3]]
-            out.extend(tau)
+            if self._matched:
+                out.extend(tau)
+            else:
+                out.extend(self._plant_acceleration(x[:5], x[5:9], np.array(tau)).tolist())
             out.extend(self.controller.timing._exosystem_rate_single(w))
             return np.array(out)
         q, v, w = x[..., :5], x[..., 5:9], x[..., 9:]

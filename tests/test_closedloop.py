@@ -261,10 +261,12 @@ def test_singular_configuration_stops_with_reason():
      (CurveOutput(ELLIPSE, level="distance"), None), (OsculatingOutput(ELLIPSE), None)],
     ids=["circle-traverse", "circle-north-south", "ellipse-exact", "ellipse-3.30", "ellipse-distance", "osculating"],
 )
-def test_fast_path_equals_checked_batched_path(output_map, timing):
+@pytest.mark.parametrize("plant", [PARAMS, model.RobotParams(mb=7.0, m2=0.5)], ids=["matched", "mismatched"])
+def test_fast_path_equals_checked_batched_path(output_map, timing, plant):
     """The scalar kernel used by the integrators equals the public batched evaluation."""
     gains = THESIS_POSITION_GAINS if timing is not None else THESIS_VELOCITY_GAINS
-    loop = loop_for(output_map, gains, timing)
+    loop = loop_for(output_map, gains, timing, plant=plant)
+    assert loop._scalar_ok
     rng = np.random.default_rng(5)
     for _ in range(25):
         q = np.array([0.2, 0.4, 2.2, 2.1, 0.1]) + rng.normal(scale=0.3, size=5)
