@@ -1061,6 +1061,23 @@ class Circle(ClosedCurve):
             out.append(r * np.stack((s, -c), axis=-1))
         return tuple(out)
 
+    def _d012(self, lam):
+        c, s = math.cos(lam), math.sin(lam)
+        r = self.radius
+        return (r * c + self.center[0], r * s + self.center[1], -r * s, r * c, -r * c, -r * s)
+
+    def _d0123(self, lam):
+        """sigma and its first three derivatives at one parameter, as 8 floats."""
+        x, y, x1, y1, x2, y2 = self._d012(lam)
+        return (x, y, x1, y1, x2, y2, -x1, -y1)
+
+    def _implicit_single(self, px, py):
+        """``(s, s_x, s_y, s_xx, s_xy, s_yy)`` at one point, Eq. (3.25)."""
+        dx, dy = px - self.center[0], py - self.center[1]
+        rho = math.hypot(dx, dy)
+        nx, ny = dx / rho, dy / rho
+        return (rho - self.radius, nx, ny, (1.0 - nx * nx) / rho, -nx * ny / rho, (1.0 - ny * ny) / rho)
+
     @property
     def has_implicit(self) -> bool:
         return True
@@ -1243,6 +1260,24 @@ class Ellipse(ClosedCurve):
         H = self._Rm @ np.diag([2.0 / self.a**2, 2.0 / self.b**2]) @ self._Rm.T
         batch = np.shape(p)[:-1]
         return np.broadcast_to(H, batch + (2, 2)).copy()
+
+    # -- scalar kernels for the closed-loop fast path (mmctl.outputs)
+    def _d0123(self, lam):
+        """sigma and its first three derivatives at one parameter, as 8 floats (sigma3 = -sigma1)."""
+        x, y, x1, y1, x2, y2 = self._d012(lam)
+        return (x, y, x1, y1, x2, y2, -x1, -y1)
+
+    def _implicit_single(self, px, py):
+        """``(s, s_x, s_y, s_xx, s_xy, s_yy)`` at one point, Eq. (3.28)."""
+        co, si = math.cos(self.angle), math.sin(self.angle)
+        dx, dy = px - self.center[0], py - self.center[1]
+        u, w = co * dx + si * dy, -si * dx + co * dy  # R^T (p - c)
+        ia, ib = 1.0 / (self.a * self.a), 1.0 / (self.b * self.b)
+        gu, gw = 2.0 * u * ia, 2.0 * w * ib
+        hxx = 2.0 * (co * co * ia + si * si * ib)
+        hxy = 2.0 * co * si * (ia - ib)
+        hyy = 2.0 * (si * si * ia + co * co * ib)
+        return (u * u * ia + w * w * ib - 1.0, co * gu - si * gw, si * gu + co * gw, hxx, hxy, hyy)
 
 
 # ---------------------------------------------------------------------- Fourier
@@ -1613,6 +1648,14 @@ class SplineCurve(ClosedCurve):
             6.0 * c0x * t + 2.0 * c1x,
             6.0 * c0y * t + 2.0 * c1y,
         )
+
+    def _d0123(self, lam):
+        """sigma and its first three derivatives at one parameter, as 8 floats (sigma3 piecewise constant)."""
+        lam_w = lam % TWO_PI
+        k = self._knots_list
+        i = min(max(bisect.bisect_right(k, lam_w) - 1, 0), len(k) - 2)
+        c0x, c0y = self._seg_list[i][0], self._seg_list[i][1]
+        return self._d012(lam) + (6.0 * c0x, 6.0 * c0y)
 
     def _derivs(self, lam, order):
         # Piecewise-cubic evaluation from the CubicSpline coefficients (all orders at once).

@@ -592,3 +592,26 @@ def test_empty_batch_and_scalar_warm_start_broadcast():
         warm = curve.project(p, lam0=0.3)  # a scalar warm start broadcasts over the batch
         assert warm.lam.shape == (3,)
         np.testing.assert_allclose(warm.lam, curve.project(p).lam, atol=1e-12)
+
+
+# --- scalar kernels used by the closed-loop fast path (mmctl.outputs) -----------------
+def _scalar_curves():
+    return [Circle(radius=1.3, center=(0.2, -0.4)), Ellipse(a=2.0, b=1.0, center=(1.0, 1.0), angle=0.4),
+            SplineCurve(waypoints=[[0, 0], [2, 0.2], [2.5, 1.5], [1, 2.2], [-0.5, 1]])]
+
+
+@pytest.mark.parametrize("curve", _scalar_curves(), ids=["circle", "ellipse", "spline"])
+def test_scalar_derivative_kernels_match_batched(curve):
+    for lam in np.linspace(0.05, 2 * np.pi - 0.05, 17):
+        ref = np.concatenate([d for d in curve.derivatives(np.float64(lam))])
+        np.testing.assert_allclose(curve._d0123(float(lam)), ref, atol=1e-12)
+
+
+@pytest.mark.parametrize("curve", _scalar_curves()[:2], ids=["circle", "ellipse"])
+def test_scalar_implicit_kernel_matches_batched(curve):
+    rng = np.random.default_rng(4)
+    for p in rng.uniform(-2, 3, size=(20, 2)):
+        s, gx, gy, hxx, hxy, hyy = curve._implicit_single(float(p[0]), float(p[1]))
+        assert s == pytest.approx(float(curve.implicit(p)), abs=1e-12)
+        np.testing.assert_allclose([gx, gy], curve.implicit_gradient(p), atol=1e-12)
+        np.testing.assert_allclose([[hxx, hxy], [hxy, hyy]], curve.implicit_hessian(p), atol=1e-12)
