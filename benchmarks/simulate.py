@@ -61,9 +61,11 @@ def main():
     plant_params = loop.plant
 
     def plant_upd(tt, x, u, params):
+        plant_upd.calls += 1
         q, v = x[:5], x[5:]
         return np.concatenate([model.kinematic_matrix(q) @ v, model.forward_dynamics(q, v, u, plant_params)])
 
+    plant_upd.calls = 0
     plant = ct.nlsys(plant_upd, lambda tt, x, u, params: x, inputs=[f"u{i}" for i in range(4)],
                      outputs=[f"s{i}" for i in range(9)], states=9, name="plant")
 
@@ -77,16 +79,15 @@ def main():
 
     controller = ct.nlsys(ctrl_upd, ctrl_out, inputs=[f"s{i}" for i in range(9)], outputs=[f"u{i}" for i in range(4)],
                           states=ctrl.timing.dim, name="controller")
-    naive = ct.interconnect([plant, controller], inputs=[], outputs=[f"plant.s{i}" for i in range(9)],
+    naive = ct.interconnect([plant, controller], inplist=[], outlist=[f"plant.s{i}" for i in range(9)],
+                            outputs=[f"x{i}" for i in range(9)],
                             connections=[[f"plant.u{i}", f"controller.u{i}"] for i in range(4)]
                             + [[f"controller.s{i}", f"plant.s{i}"] for i in range(9)])
-    upd_naive = counted(naive.updfcn)
-    naive.updfcn = upd_naive
     start = time.perf_counter()
-    resp_naive = ct.input_output_response(naive, t, 0, np.concatenate([x0[:9], x0[9:]]), solve_ivp_method="DOP853",
+    resp_naive = ct.input_output_response(naive, t, np.zeros((0, len(t))), np.concatenate([x0[:9], x0[9:]]), solve_ivp_method="DOP853",
                                           solve_ivp_kwargs={"rtol": RTOL, "atol": ATOL})
     t_naive = time.perf_counter() - start
-    n_naive = upd_naive.calls
+    n_naive = plant_upd.calls
 
     dev_export = np.max(np.abs(resp.states[:, -1] - res.states[-1]))
     dev_naive = np.max(np.abs(resp_naive.states[:9, -1] - res.states[-1, :9]))

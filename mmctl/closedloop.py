@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -51,19 +52,35 @@ class ClosedLoop:
         The robot being controlled.
     controller : PathFollowingController
         Carries its own nominal RobotParams (``controller.params``).
+    sensor : mmctl.sensors.PathSensor, optional
+        Path sensors of Assumptions 4.1/4.2, required by (and only used for) controllers
+        that declare ``needs_sensor = True`` (the adaptive controllers of Ch. 4): the field
+        then measures the TRUE end effector (plant parameters) against the true path and
+        passes the reading as a fourth argument to ``controller.tau``/``state_rate``/``evaluate``.
     """
 
     plant: model.RobotParams
     controller: PathFollowingController
+    sensor: Any = None
 
     def __post_init__(self):
         object.__setattr__(self, "_matched", self.plant == self.controller.params)
+        sensed = bool(getattr(self.controller, "needs_sensor", False))
+        if sensed and self.sensor is None:
+            raise MmctlInputError("sensor", f"controller {getattr(self.controller, 'name', '')!r} needs a path sensor (Assumption 4.1/4.2)")
+        object.__setattr__(self, "_sensed", sensed)
         output_map = getattr(self.controller, "output_map", None)
         object.__setattr__(
             self,
             "_scalar_ok",
-            hasattr(self.controller, "_tau_single") and hasattr(output_map, "_evaluate_single"),
+            not sensed and hasattr(self.controller, "_tau_single") and hasattr(output_map, "_evaluate_single"),
         )
+
+    def _measure(self, t, q, v):
+        """Sensor reading of the TRUE end effector (plant parameters) at time ``t`` (None: noise-free)."""
+        p = model.end_effector(q, self.plant)
+        pdot = model.end_effector_velocity(q, v, self.plant)
+        return self.sensor.measure(t, p, pdot)
 
     # -- layout -------------------------------------------------------------------
     @property
@@ -114,22 +131,31 @@ class ClosedLoop:
         ``_tau_single`` (plain floats, no array overhead); under model mismatch the plant's
         acceleration is then solved with :math:`M(q)`.
         """
-        if x.ndim == 1 and self._scalar_ok and u_d is None:
+        if x.ndim == 1 and self._scalar_ok and (u_d is None or u_d.ndim == 1):
             q, v, w = x[:5].tolist(), x[5:9].tolist(), x[9:].tolist()
             tau = self.controller._tau_single(q, v, w)
             thh, vb = q[4], v[2]
             out = [v[0], v[1], math.cos(thh) * vb, math.sin(thh) * vb, v[3]]
-            if self._matched:
+            if u_d is not None and not u_d.any():
+                u_d = None
+            if self._matched and u_d is None:
                 out.extend(tau)
             else:
-                out.extend(self._plant_acceleration(x[:5], x[5:9], np.array(tau)).tolist())
+                out.extend(self._plant_acceleration(x[:5], x[5:9], np.array(tau), u_d).tolist())
             out.extend(self.controller.timing._exosystem_rate_single(w))
             return np.array(out)
         q, v, w = x[..., :5], x[..., 5:9], x[..., 9:]
-        tau = self.controller.tau(q, v, w)
+        if self._sensed:
+            sensed = self._measure(t, q, v)
+            if hasattr(self.controller, "tau_and_state_rate"):
+                tau, wdot = self.controller.tau_and_state_rate(q, v, w, sensed)
+            else:
+                tau, wdot = self.controller.tau(q, v, w, sensed), self.controller.state_rate(q, v, w, sensed)
+        else:
+            tau = self.controller.tau(q, v, w)
+            wdot = self.controller.state_rate(q, v, w)
         qdot = np.einsum("...ij,...j->...i", model.kinematic_matrix(q), v)
         vdot = self._plant_acceleration(q, v, tau, u_d)
-        wdot = self.controller.state_rate(q, v, w)
         return np.concatenate([qdot, vdot, wdot], axis=-1)
 
     def vector_field(self, t, x, u_d=None) -> np.ndarray:
@@ -157,9 +183,15 @@ class ClosedLoop:
         return self._rhs(t, x, u_d)
 
     # -- signals ------------------------------------------------------------------
-    def controller_signals(self, x) -> ControlSignals:
-        """The controller's signals (ξ, η, ζ, τ, λ*, distance, ...) at states ``x``."""
+    def controller_signals(self, x, t=None) -> ControlSignals:
+        """The controller's signals (ξ, η, ζ, τ, λ*, distance, ...) at states ``x``.
+
+        ``t`` matters only with a noisy or held sensor; ``None`` gives the noise-free reading
+        (what the domain checks use: they do not depend on the measurement).
+        """
         q, v, w = self.split(np.asarray(x, dtype=float))
+        if self._sensed:
+            return self.controller.evaluate(q, v, w, self._measure(t, q, v))
         return self.controller.evaluate(q, v, w)
 
     def signals(self, t, x) -> dict[str, np.ndarray]:
@@ -171,7 +203,7 @@ class ClosedLoop:
         """
         x = np.asarray(x, dtype=float)
         q, v, _ = self.split(x)
-        sig = self.controller.evaluate(q, v, x[..., 9:])
+        sig = self.controller_signals(x, t)
         u = model.preliminary_feedback(q, v, sig.tau, self.controller.params)
         out = {"t": np.broadcast_to(np.asarray(t, dtype=float), x.shape[:-1])}
         for i, name in enumerate(self.state_names):

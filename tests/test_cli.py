@@ -92,7 +92,7 @@ def test_malformed_scenario_exit_2_names_field(case, tmp_path, capsys):
         (["simulate", "no-such-scenario", "--out", "x"], "no-such-scenario"),
         (["simulate", "fig-3.2-known-circle", "--set", "robot.l9=1", "--out", "x"], "robot.l9"),
         (["simulate", "fig-3.2-known-circle", "--set", "robotl1", "--out", "x"], "robotl1"),
-        (["simulate", "fig-3.2-known-circle", "--set", "initial.q=[0,0,0,0,0]", "--out", "x"], "initial"),
+        (["simulate", "fig-3.2-known-circle", "--set", "initial.q=[0,0,-2,0,0]", "--out", "x"], "initial"),
     ],
 )
 def test_bad_cli_input_exit_2(argv, field, capsys, tmp_path, monkeypatch):
