@@ -197,8 +197,17 @@ class CircleOutput:
         )
 
 
+class _ProjectedOutput:
+    """Shared by the outputs built on the closest-point projection of ``self.curve``."""
+
+    def _domain_single(self, p0, p1):
+        """``(margin, second_gap)`` of the projection onto the target curve at one point."""
+        proj = self.curve.project(np.array((p0, p1)))
+        return float(proj.margin), float(proj.second_gap)
+
+
 @dataclass(frozen=True)
-class CurveOutput:
+class CurveOutput(_ProjectedOutput):
     """Path-following output of a general closed curve through the projection (3.7).
 
     Parameters
@@ -246,11 +255,6 @@ class CurveOutput:
                 "controller.level",
                 f"a {type(self.curve).__name__} has no implicit function s (Assumption 3.1); use level = \"distance\"",
             )
-
-    def _domain_single(self, p0, p1):
-        """``(margin, second_gap)`` of the projection at one point."""
-        proj = self.curve.project(np.array((p0, p1)))
-        return float(proj.margin), float(proj.second_gap)
 
     def _evaluate_single(self, p0, p1, pd0, pd1):
         """Fast path for one point: plain-float twin of :meth:`evaluate` (same equations)."""
@@ -344,7 +348,7 @@ class CurveOutput:
 
 
 @dataclass(frozen=True)
-class OsculatingOutput:
+class OsculatingOutput(_ProjectedOutput):
     """PF2: the circle output of the osculating circle at the closest point, Eq. (3.38).
 
     At :math:`\\lambda^* = \\varpi(p)` take :math:`r = 1/|\\kappa(\\lambda^*)|` and
@@ -364,11 +368,6 @@ class OsculatingOutput:
 
     def __post_init__(self):
         self.curve.require_strictly_convex("path")
-
-    def _domain_single(self, p0, p1):
-        """``(margin, second_gap)`` of the projection onto the target curve at one point."""
-        proj = self.curve.project(np.array((p0, p1)))
-        return float(proj.margin), float(proj.second_gap)
 
     def _evaluate_single(self, p0, p1, pd0, pd1):
         """Fast path for one point: plain-float twin of :meth:`evaluate` (same equations)."""
