@@ -18,7 +18,7 @@ from mmctl.model import RobotParams
 from mmctl.outputs import CircleOutput, CurveOutput, OsculatingOutput
 from mmctl.simulate import SimOptions, SimulationResult, simulate
 
-__all__ = ["build_path", "build_controller", "build_closed_loop", "sim_options", "initial_state", "run_scenario"]
+__all__ = ["build_path", "build_controller", "build_estimator", "build_adaptive_controller", "build_sensor", "build_closed_loop", "sim_options", "initial_state", "run_scenario"]
 
 
 def _robot(section, prefix) -> RobotParams:
@@ -60,6 +60,8 @@ def build_controller(scenario) -> PathFollowingController:
     ctrl = scenario.controller
     if ctrl.kind == "pf2":
         output_map = OsculatingOutput(curve)
+    elif ctrl.kind in ("adaptive-circle", "adaptive-convex"):
+        return build_adaptive_controller(scenario)
     elif ctrl.kind == "pf1":
         variant = ctrl.variant or "exact"
         level = ctrl.level or ("implicit" if curve.has_implicit else "distance")
@@ -80,9 +82,54 @@ def build_controller(scenario) -> PathFollowingController:
     )
 
 
+def build_estimator(section):
+    """The adaptive law of a scenario's ``[estimator]`` table (Sec. 4.1 and its variants)."""
+    from mmctl.control.adaptive import GradientLaw, LeastSquaresLaw, ProjectionLaw
+
+    if section.kind == "gradient":
+        return GradientLaw(gamma=section.gamma, beta=section.beta, omega0=section.omega0)
+    if section.kind == "projection":
+        return ProjectionLaw(gamma=section.gamma, beta=section.beta, omega0=section.omega0, r_min=section.r_min)
+    if section.kind == "least-squares":
+        return LeastSquaresLaw(beta=section.beta, omega0=section.omega0, p0=section.p0,
+                               forgetting=section.forgetting, p_max=section.p_max)
+    raise MmctlInputError("estimator.kind", f"unknown estimator kind {section.kind!r}")
+
+
+def build_adaptive_controller(scenario):
+    """The adaptive controller of Sec. 4.2 (``adaptive-circle``) or Sec. 4.3 (``adaptive-convex``)."""
+    from mmctl.control.adaptive import AdaptiveCircleController, AdaptiveConvexController
+
+    cls = AdaptiveConvexController if scenario.controller.kind == "adaptive-convex" else AdaptiveCircleController
+    g = scenario.gains
+    return cls(
+        estimator=build_estimator(scenario.estimator),
+        gains=Gains(F_t=g.F_t, F_k=g.F_k, F_zeta=g.F_zeta, allow_unstable=g.allow_unstable),
+        timing=build_timing(scenario.timing),
+        params=_robot(scenario.controller_robot, "controller_robot"),
+        radius=scenario.estimator.radius,
+    )
+
+
+def build_sensor(scenario, curve=None):
+    """The path sensor (Assumptions 4.1/4.2) on the TRUE path of a scenario, or None for PF1/PF2."""
+    if scenario.sensor is None:
+        return None
+    from mmctl.sensors import PathSensor, SampleTable
+
+    s = scenario.sensor
+    curve = build_path(scenario.path) if curve is None else curve
+    if scenario.controller.kind == "adaptive-convex":
+        curve.require_strictly_convex("path")
+    return PathSensor(
+        curve=curve, noise_std=s.noise_std, rate_noise_std=s.rate_noise_std, hold=s.hold, noise_dt=s.noise_dt,
+        seed=s.seed, table=SampleTable(s.hold) if s.hold > 0 else None,
+    )
+
+
 def build_closed_loop(scenario) -> ClosedLoop:
-    """The closed loop of a scenario: plant ``[robot]`` + controller (nominal ``[controller_robot]``)."""
-    return ClosedLoop(plant=_robot(scenario.robot, "robot"), controller=build_controller(scenario))
+    """The closed loop of a scenario: plant ``[robot]`` + controller (nominal ``[controller_robot]``) [+ sensor]."""
+    return ClosedLoop(plant=_robot(scenario.robot, "robot"), controller=build_controller(scenario), sensor=build_sensor(scenario))
 
 
 def sim_options(scenario) -> SimOptions:
@@ -102,4 +149,9 @@ def initial_state(scenario, loop: ClosedLoop):
 def run_scenario(scenario) -> tuple[ClosedLoop, SimulationResult]:
     """Build and simulate a scenario; returns the closed loop and the result."""
     loop = build_closed_loop(scenario)
+    if loop.sensor is not None and loop.sensor.hold > 0:
+        # sampled-data loop: exact interval-by-interval simulation (mmctl.sensors)
+        from mmctl.sensors import simulate_sampled
+
+        return loop, simulate_sampled(loop, initial_state(scenario, loop), options=sim_options(scenario))
     return loop, simulate(loop, initial_state(scenario, loop), options=sim_options(scenario))

@@ -17,14 +17,22 @@ Schema (defaults in parentheses; ``*`` = required)::
                         kind* = "ellipse": a*, b*, center ([0, 0]), angle (0)
                         kind* = "spline":  waypoints ([[x, y], ...], >= 4) | file (CSV, header x,y)
                         kind* = "fourier": x_cos*, x_sin*, y_cos*, y_sin* (equal lengths)
-    [controller]*       kind* ("pf1" | "pf2"), variant ("exact" | "thesis-3.30"; pf1 only),
-                        level ("implicit" | "distance"; pf1 only)
+    [controller]*       kind* ("pf1" | "pf2" | "adaptive-circle" | "adaptive-convex"),
+                        variant ("exact" | "thesis-3.30"; pf1 only), level ("implicit" | "distance"; pf1 only)
     [timing]            kind ("position" | "velocity"), S, Q, w0, eta2_ref (velocity only)
                         (absent: velocity, eta2_ref = 1.0)
     [gains]             F_t, F_k, F_zeta, allow_unstable (false)
     [initial]*          q* (5 entries), v (4 zeros)
     [sim]               t_final (20.0) method ("DOP853") rtol (1e-9) atol (1e-10)
                         max_step (inf) dt_output (0.01) det_min (1e-3) margin_min (1e-3)
+    [estimator]         adaptive controllers only (required there), Ch. 4:
+                        kind ("gradient" | "projection" | "least-squares"), omega0* (3 entries r, c1, c2),
+                        beta (0.8), radius ("estimated" | "algebraic");
+                        gradient/projection: gamma (20.0: a number, 3 diagonal entries or a 3x3 SPD
+                        matrix; stored as the 3x3 matrix); projection: r_min (0.1);
+                        least-squares: p0 (100.0), forgetting (0.1), p_max (1e4)
+    [sensor]            adaptive controllers only (always filled in there): noise_std (0.0)
+                        rate_noise_std (0.0) hold (0.0) noise_dt (0.01) seed (0)
 
 The validator is table driven: each section is one entry of ``_SECTIONS`` (a parser
 that turns the raw table into its dataclass, given the sections parsed before it)
@@ -79,9 +87,14 @@ __all__ = [
     "GainsSection",
     "InitialSection",
     "SimSection",
+    "EstimatorSection",
+    "SensorSection",
     "Scenario",
     "PATH_KINDS",
     "CONTROLLER_KINDS",
+    "ADAPTIVE_CONTROLLER_KINDS",
+    "ESTIMATOR_KINDS",
+    "RADIUS_MODES",
     "PF1_VARIANTS",
     "PF1_LEVELS",
     "TIMING_KINDS",
@@ -101,7 +114,13 @@ PATH_KINDS: dict[str, tuple[str, ...]] = {
     "spline": ("waypoints", "file"),
     "fourier": ("x_cos", "x_sin", "y_cos", "y_sin"),
 }
-CONTROLLER_KINDS = ("pf1", "pf2")
+CONTROLLER_KINDS = ("pf1", "pf2", "adaptive-circle", "adaptive-convex")
+#: Ch. 4's indirect adaptive controllers (Sec. 4.2 and Sec. 4.3); they take [estimator] and [sensor].
+ADAPTIVE_CONTROLLER_KINDS = ("adaptive-circle", "adaptive-convex")
+#: Adaptive laws: the thesis's gradient law (4.13), (a) projection, (b) least squares.
+ESTIMATOR_KINDS = ("gradient", "projection", "least-squares")
+#: Where r_hat comes from: the law, or (c) the algebraic r_hat = ||p - c_hat|| - s.
+RADIUS_MODES = ("estimated", "algebraic")
 #: ``"exact"``: exact derivative of the closest-point parameter (ERRATA 5);
 #: ``"thesis-3.30"``: the literal :math:`\eta_2 = \langle\sigma'(\lambda), \dot y\rangle` of Eq. (3.30).
 PF1_VARIANTS = ("exact", "thesis-3.30")
@@ -288,6 +307,63 @@ class SimSection:
 
 
 @dataclass(frozen=True)
+class EstimatorSection:
+    """Adaptive law of an adaptive controller (Ch. 4); fields not used by ``kind`` are ``None``.
+
+    Parameters
+    ----------
+    kind : {"gradient", "projection", "least-squares"}
+        The normalized gradient law (4.9)-(4.13); (a) with projection onto
+        :math:`\\hat r \\ge r_{min}`; (b) normalized least squares with forgetting.
+    omega0 : tuple of float, shape (3,)
+        :math:`\\Omega(0) = (\\hat r, \\hat c_1, \\hat c_2)(0)`.
+    beta : float
+        :math:`\\beta > 0` of the normalization (4.9).
+    radius : {"estimated", "algebraic"}
+        ``"algebraic"``: (c) :math:`\\hat r = \\|p - \\hat c\\| - s`.
+    gamma : tuple of tuple of float, shape (3, 3), optional
+        :math:`\\Gamma` (gradient, projection).
+    r_min : float, optional
+        Projection bound (projection).
+    p0, forgetting, p_max : float, optional
+        :math:`P(0) = p_0 I`, forgetting factor [1/s], bound on :math:`\\lambda_{max}(P)` (least squares).
+    """
+
+    kind: str
+    omega0: tuple[float, float, float]
+    beta: float = 0.8
+    radius: str = "estimated"
+    gamma: tuple[tuple[float, ...], ...] | None = None
+    r_min: float | None = None
+    p0: float | None = None
+    forgetting: float | None = None
+    p_max: float | None = None
+
+
+@dataclass(frozen=True)
+class SensorSection:
+    """Path sensors of Assumptions 4.1/4.2 (adaptive controllers); see :mod:`mmctl.sensors`.
+
+    Parameters
+    ----------
+    noise_std, rate_noise_std : float
+        Standard deviations of the additive Gaussian noise on :math:`s` and :math:`\\dot s` (>= 0).
+    hold : float
+        Sample-and-hold period [s] (0: continuous).
+    noise_dt : float
+        Period of the piecewise-constant noise when ``hold = 0`` [s] (> 0).
+    seed : int
+        Noise seed (>= 0).
+    """
+
+    noise_std: float = 0.0
+    rate_noise_std: float = 0.0
+    hold: float = 0.0
+    noise_dt: float = 0.01
+    seed: int = 0
+
+
+@dataclass(frozen=True)
 class Scenario:
     """One validated closed-loop simulation scenario (every default filled in).
 
@@ -305,6 +381,8 @@ class Scenario:
     gains: GainsSection
     initial: InitialSection
     sim: SimSection
+    estimator: EstimatorSection | None = None
+    sensor: SensorSection | None = None
     notes: str = ""
     source: str = "<dict>"
 
@@ -601,6 +679,14 @@ def _parse_controller(raw: Any, field: str, ctx: dict) -> ControllerSection:
          "level": _Key(_choice(PF1_LEVELS))},
     )
     path: PathSection = ctx["path"]
+    if values["kind"] in ADAPTIVE_CONTROLLER_KINDS:
+        for key in ("variant", "level"):
+            if values[key] is not None:
+                raise MmctlInputError(
+                    f"{field}.{key}",
+                    f"only for pf1; {values['kind']} uses the circle output of the estimated circle (Ch. 4), remove {key}",
+                )
+        return ControllerSection(kind=values["kind"])
     if values["kind"] == "pf2":
         for key in ("variant", "level"):
             if values[key] is not None:
@@ -663,6 +749,11 @@ def _parse_timing(raw: Any, field: str, ctx: dict) -> TimingSection:
                 raise MmctlInputError(f"{field}.w0", f"expected {r} entries to match S ({r}x{r}), got {len(w0)}")
             timing = TimingSection(kind=kind, S=S, Q=Q, w0=w0)
     controller: ControllerSection = ctx["controller"]
+    if controller.kind in ADAPTIVE_CONTROLLER_KINDS and timing.kind != "velocity":
+        raise MmctlInputError(
+            f"{field}.kind",
+            f"controller {controller.kind} requires velocity timing: it tracks eta2_ref by (4.16)/(4.26); got position timing",
+        )
     if controller.kind == "pf2" and timing.kind != "velocity":
         raise MmctlInputError(
             f"{field}.kind",
@@ -733,6 +824,100 @@ def _parse_sim(raw: Any, field: str, ctx: dict) -> SimSection:
     return SimSection(**values)
 
 
+def _integer(*, ge: int) -> Callable[[Any, str], int]:
+    def check(value: Any, field: str) -> int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise MmctlInputError(field, f"expected an integer, got {_typename(value)}")
+        if value < ge:
+            raise MmctlInputError(field, f"must be >= {ge}, got {value}")
+        return value
+
+    return check
+
+
+def _gain_3x3(value: Any, field: str) -> tuple[tuple[float, ...], ...]:
+    """A number (gamma I), 3 diagonal entries or a symmetric positive definite 3x3 matrix."""
+    if isinstance(value, list) and value and all(isinstance(row, list) for row in value):
+        G = [list(row) for row in _matrix(3, 3)(value, field)]
+    elif isinstance(value, list):
+        d = _vector(3)(value, field)
+        G = [[d[i] if i == j else 0.0 for j in range(3)] for i in range(3)]
+    else:
+        g = _number(value, field)
+        G = [[g if i == j else 0.0 for j in range(3)] for i in range(3)]
+    if any(G[i][j] != G[j][i] for i in range(3) for j in range(3)):
+        raise MmctlInputError(field, "must be symmetric")
+    # Sylvester's criterion: the leading principal minors are positive
+    m1 = G[0][0]
+    m2 = G[0][0] * G[1][1] - G[0][1] * G[1][0]
+    m3 = (G[0][0] * (G[1][1] * G[2][2] - G[1][2] * G[2][1]) - G[0][1] * (G[1][0] * G[2][2] - G[1][2] * G[2][0])
+          + G[0][2] * (G[1][0] * G[2][1] - G[1][1] * G[2][0]))
+    if not (m1 > 0 and m2 > 0 and m3 > 0):
+        raise MmctlInputError(field, "must be positive definite (Gamma = Gamma^T > 0, Eq. (4.11))")
+    return tuple(tuple(row) for row in G)
+
+
+#: Keys of [estimator] and the estimator kinds that take each (None: every kind).
+_ESTIMATOR_KEYS: dict[str, tuple[_Key, tuple[str, ...] | None]] = {
+    "kind": (_Key(_choice(ESTIMATOR_KINDS), "gradient"), None),
+    "omega0": (_Key(_vector(3), _REQUIRED), None),
+    "beta": (_Key(_POSITIVE, 0.8), None),
+    "radius": (_Key(_choice(RADIUS_MODES), "estimated"), None),
+    "gamma": (_Key(_gain_3x3, 20.0), ("gradient", "projection")),
+    "r_min": (_Key(_POSITIVE, 0.1), ("projection",)),
+    "p0": (_Key(_POSITIVE, 100.0), ("least-squares",)),
+    "forgetting": (_Key(_real(ge=0.0), 0.1), ("least-squares",)),
+    "p_max": (_Key(_POSITIVE, 1.0e4), ("least-squares",)),
+}
+
+
+def _parse_estimator(raw: Any, field: str, ctx: dict) -> EstimatorSection | None:
+    controller: ControllerSection = ctx["controller"]
+    if controller.kind not in ADAPTIVE_CONTROLLER_KINDS:
+        if raw is not None:
+            raise MmctlInputError(field, f"[estimator] is only for the adaptive controllers ({', '.join(ADAPTIVE_CONTROLLER_KINDS)}); "
+                                  f"controller.kind is {controller.kind!r}")
+        return None
+    if raw is None:
+        raise MmctlInputError(field, f"missing required table [estimator] for controller {controller.kind} (omega0 = [r, c1, c2], ...)")
+    raw = _as_table(raw, field)
+    _check_keys(raw, field, list(_ESTIMATOR_KEYS))
+    kind = _ESTIMATOR_KEYS["kind"][0].check(raw["kind"], f"{field}.kind") if "kind" in raw else "gradient"
+    keys = {}
+    for name, (key, kinds) in _ESTIMATOR_KEYS.items():
+        if kinds is None or kind in kinds:
+            keys[name] = key
+        elif name in raw:
+            raise MmctlInputError(f"{field}.{name}", f"not a key of a {kind} estimator (it is for: {', '.join(kinds)})")
+    values = _table(raw, field, keys, check_unknown=False)
+    if "gamma" in values and not isinstance(values["gamma"], tuple):
+        values["gamma"] = _gain_3x3(values["gamma"], f"{field}.gamma")
+    if kind == "projection" and values["omega0"][0] < values["r_min"]:
+        raise MmctlInputError(f"{field}.omega0", f"r_hat(0) = {values['omega0'][0]!r} is below r_min = {values['r_min']!r}")
+    if kind == "least-squares" and values["p_max"] < values["p0"]:
+        raise MmctlInputError(f"{field}.p_max", f"must be >= p0 = {values['p0']!r}, got {values['p_max']!r}")
+    return EstimatorSection(**values)
+
+
+_SENSOR_KEYS = {
+    "noise_std": _Key(_real(ge=0.0), 0.0),
+    "rate_noise_std": _Key(_real(ge=0.0), 0.0),
+    "hold": _Key(_real(ge=0.0), 0.0),
+    "noise_dt": _Key(_POSITIVE, 0.01),
+    "seed": _Key(_integer(ge=0), 0),
+}
+
+
+def _parse_sensor(raw: Any, field: str, ctx: dict) -> SensorSection | None:
+    controller: ControllerSection = ctx["controller"]
+    if controller.kind not in ADAPTIVE_CONTROLLER_KINDS:
+        if raw is not None:
+            raise MmctlInputError(field, f"[sensor] is only for the adaptive controllers ({', '.join(ADAPTIVE_CONTROLLER_KINDS)}); "
+                                  f"controller.kind is {controller.kind!r}")
+        return None
+    return SensorSection(**_table({} if raw is None else raw, field, _SENSOR_KEYS))
+
+
 @dataclass(frozen=True)
 class _Section:
     """A table of the scenario: its parser and the keys it may hold (for overrides)."""
@@ -751,6 +936,8 @@ _SECTIONS: dict[str, _Section] = {
     "gains": _Section(_parse_gains, ("F_t", "F_k", "F_zeta", "allow_unstable")),
     "initial": _Section(_parse_initial, tuple(_INITIAL_KEYS)),
     "sim": _Section(_parse_sim, tuple(_SIM_KEYS)),
+    "estimator": _Section(_parse_estimator, tuple(_ESTIMATOR_KEYS)),
+    "sensor": _Section(_parse_sensor, tuple(_SENSOR_KEYS)),
 }
 
 #: Top-level scalar keys: check and default.
