@@ -532,3 +532,4 @@ def test_notebook_executes(tmp_path):
     assert not [o for o in outputs if o.output_type == "error"]
     text = "".join(o.get("text", "") for o in outputs if o.output_type == "stream")
     assert "thesis" in text and "lmi" in text
+    assert "e_pf" in text and "completed" in text  # the full closed-loop runs of each design
