@@ -33,6 +33,13 @@ Schema (defaults in parentheses; ``*`` = required)::
                         least-squares: p0 (100.0), forgetting (0.1), p_max (1e4)
     [sensor]            adaptive controllers only (always filled in there): noise_std (0.0)
                         rate_noise_std (0.0) hold (0.0) noise_dt (0.01) seed (0)
+    [requirements]      what a design review checks (``mmctl report``); changes no simulation:
+                        completed (true) settling_time (none: within the run) distance_band (0.01)
+                        max_abs_u (none; a number or 4 entries) min_singular_distance (0.05)
+                        min_disk_margin (0.5) orbit_stable (false)
+                        persistently_excited ([]; true = all of "r", "c1", "c2"; adaptive only)
+                        (absent, or every key at its default: stored as None, so it leaves
+                        :func:`scenario_hash` unchanged)
 
 The validator is table driven: each section is one entry of ``_SECTIONS`` (a parser
 that turns the raw table into its dataclass, given the sections parsed before it)
@@ -89,6 +96,8 @@ __all__ = [
     "SimSection",
     "EstimatorSection",
     "SensorSection",
+    "RequirementsSection",
+    "PE_PARAMETERS",
     "Scenario",
     "PATH_KINDS",
     "CONTROLLER_KINDS",
@@ -363,6 +372,48 @@ class SensorSection:
     seed: int = 0
 
 
+#: Parameters a ``persistently_excited`` requirement may name, Eq. (4.6).
+PE_PARAMETERS = ("r", "c1", "c2")
+
+
+@dataclass(frozen=True)
+class RequirementsSection:
+    """Pass/fail requirements of a design review (``mmctl report``); they change no simulation.
+
+    Parameters
+    ----------
+    completed : bool
+        The run stays in the controller's domain up to ``sim.t_final`` (no stop event).
+    settling_time : float or None
+        Largest settling time [s] of the distance: the first time from which
+        :math:`|\\mathrm{dist}(t)| \\le` ``distance_band`` until the end of the run.  ``None``:
+        it must settle within the run.
+    distance_band : float
+        Settling band of the distance [m] (> 0).
+    max_abs_u : tuple of float, shape (1,) or (4,), or None
+        Bound on :math:`\\max_t |u_i(t)|`, one for all inputs or one per input.  ``None``: not required.
+    min_singular_distance : float
+        Smallest allowed distance [rad] of :math:`(y_3, y_4)` to the singular set of the
+        decoupling matrix, :math:`\\ell_1\\cos y_4 + \\ell_2\\cos(y_3 + y_4) = 0` (ERRATA 4); >= 0.
+    min_disk_margin : float
+        Smallest allowed balanced disk margin of the linear subsystems (>= 0).
+    orbit_stable : bool
+        The periodic orbit is orbitally asymptotically stable (Floquet); ``False``: not required.
+    persistently_excited : tuple of str
+        Parameters (of ``"r", "c1", "c2"``) whose regressor must be persistently exciting
+        (adaptive controllers only).
+    """
+
+    completed: bool = True
+    settling_time: float | None = None
+    distance_band: float = 0.01
+    max_abs_u: tuple[float, ...] | None = None
+    min_singular_distance: float = 0.05
+    min_disk_margin: float = 0.5
+    orbit_stable: bool = False
+    persistently_excited: tuple[str, ...] = ()
+
+
 @dataclass(frozen=True)
 class Scenario:
     """One validated closed-loop simulation scenario (every default filled in).
@@ -383,6 +434,7 @@ class Scenario:
     sim: SimSection
     estimator: EstimatorSection | None = None
     sensor: SensorSection | None = None
+    requirements: RequirementsSection | None = None
     notes: str = ""
     source: str = "<dict>"
 
@@ -918,6 +970,55 @@ def _parse_sensor(raw: Any, field: str, ctx: dict) -> SensorSection | None:
     return SensorSection(**_table({} if raw is None else raw, field, _SENSOR_KEYS))
 
 
+def _max_abs_u(value: Any, field: str) -> tuple[float, ...]:
+    """A positive bound for every input, or 4 bounds (one per input)."""
+    values = _scalar_or_vector(value, field)
+    if len(values) not in (1, 4):
+        raise MmctlInputError(field, f"expected a number or 4 entries (one per input u1..u4), got {len(values)} entries")
+    for x in values:
+        if not x > 0:
+            raise MmctlInputError(field, f"bounds must be > 0, got {x!r}")
+    return values
+
+
+def _pe_parameters(value: Any, field: str) -> tuple[str, ...]:
+    """``true`` (all of r, c1, c2), ``false`` (none) or a list of parameter names."""
+    if isinstance(value, bool):
+        return PE_PARAMETERS if value else ()
+    if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
+        raise MmctlInputError(field, f"expected true, false or a list of {', '.join(map(repr, PE_PARAMETERS))}, got {_typename(value)}")
+    for v in value:
+        if v not in PE_PARAMETERS:
+            raise MmctlInputError(field, f"unknown parameter {v!r}; expected some of {', '.join(PE_PARAMETERS)}")
+    return tuple(p for p in PE_PARAMETERS if p in value)
+
+
+_REQUIREMENT_KEYS = {
+    "completed": _Key(_boolean, True),
+    "settling_time": _Key(_POSITIVE),
+    "distance_band": _Key(_POSITIVE, 0.01),
+    "max_abs_u": _Key(_max_abs_u),
+    "min_singular_distance": _Key(_real(ge=0.0), 0.05),
+    "min_disk_margin": _Key(_real(ge=0.0), 0.5),
+    "orbit_stable": _Key(_boolean, False),
+    "persistently_excited": _Key(_pe_parameters, ()),
+}
+
+
+def _parse_requirements(raw: Any, field: str, ctx: dict) -> RequirementsSection | None:
+    if raw is None:
+        return None
+    req = RequirementsSection(**_table(raw, field, _REQUIREMENT_KEYS))
+    controller: ControllerSection = ctx["controller"]
+    if req.persistently_excited and controller.kind not in ADAPTIVE_CONTROLLER_KINDS:
+        raise MmctlInputError(
+            f"{field}.persistently_excited",
+            f"only for the adaptive controllers ({', '.join(ADAPTIVE_CONTROLLER_KINDS)}); controller.kind is {controller.kind!r}",
+        )
+    # every key at its default means the same as no table: store None (hash unchanged)
+    return None if req == RequirementsSection() else req
+
+
 @dataclass(frozen=True)
 class _Section:
     """A table of the scenario: its parser and the keys it may hold (for overrides)."""
@@ -938,6 +1039,7 @@ _SECTIONS: dict[str, _Section] = {
     "sim": _Section(_parse_sim, tuple(_SIM_KEYS)),
     "estimator": _Section(_parse_estimator, tuple(_ESTIMATOR_KEYS)),
     "sensor": _Section(_parse_sensor, tuple(_SENSOR_KEYS)),
+    "requirements": _Section(_parse_requirements, tuple(_REQUIREMENT_KEYS)),
 }
 
 #: Top-level scalar keys: check and default.

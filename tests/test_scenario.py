@@ -431,7 +431,8 @@ def test_overrides_are_validated():
     "override, field, match",
     [
         ("robot.l3=1.0", "robot.l3", r"unknown key in \[robot\] \(allowed: l1, l2"),
-        ("requirements.gain=1.0", "requirements.gain", "no top-level key 'requirements'"),
+        ("review.gain=1.0", "review.gain", "no top-level key 'review'"),
+        ("requirements.gain=1.0", "requirements.gain", r"unknown key in \[requirements\]"),
         ("estimator.gain=1.0", "estimator.gain", r"unknown key in \[estimator\] \(allowed: kind, omega0"),
         ("robot.l1.x=1.0", "robot.l1.x", "not a table"),
         ("name.x=1", "name.x", "not a table"),
@@ -493,3 +494,58 @@ def test_scenario_is_frozen():
     s = load_scenario("fig-3.2-known-circle")
     with pytest.raises(dataclasses.FrozenInstanceError):
         s.robot.l1 = 2.0  # type: ignore[misc]
+
+
+# --------------------------------------------------------------------------- [requirements]
+
+
+def test_requirements_absent_or_default_is_none_and_hash_unchanged():
+    a = load_scenario("fig-3.2-known-circle")
+    assert a.requirements is None
+    same = load_scenario("fig-3.2-known-circle", ["requirements.completed=true", "requirements.min_disk_margin=0.5"])
+    assert same.requirements is None and scenario_hash(same) == scenario_hash(a)
+    assert "[requirements]" not in scenario_to_toml(a)
+
+
+def test_requirements_round_trip_and_hash():
+    s = load_scenario("fig-3.2-known-circle", ["requirements.settling_time=5", "requirements.max_abs_u=[1e3, 1e3, 50, 50]",
+                                                "requirements.orbit_stable=true"])
+    r = s.requirements
+    assert r.settling_time == 5.0 and r.max_abs_u == (1e3, 1e3, 50.0, 50.0) and r.orbit_stable
+    assert r.distance_band == 0.01 and r.persistently_excited == ()
+    text = scenario_to_toml(s)
+    assert "[requirements]" in text and "settling_time = 5.0" in text
+    again = parse_scenario(tomllib.loads(text), source=s.source)
+    assert again == s and scenario_hash(again) == scenario_hash(s)
+    assert scenario_hash(s) != scenario_hash(load_scenario("fig-3.2-known-circle"))
+
+
+def test_requirements_pe_parameters():
+    s = load_scenario("fig-4.2-unknown-circle", ["requirements.persistently_excited=['c2', 'c1']"])
+    assert s.requirements.persistently_excited == ("c1", "c2")
+    assert load_scenario("fig-4.2-unknown-circle", ["requirements.persistently_excited=true"]).requirements.persistently_excited == ("r", "c1", "c2")
+    assert load_scenario("fig-4.2-unknown-circle", ["requirements.persistently_excited=false"]).requirements is None
+
+
+@pytest.mark.parametrize(
+    "override, field, match",
+    [
+        ("requirements.persistently_excited=true", "requirements.persistently_excited", "only for the adaptive"),
+        ("requirements.max_abs_u=[1, 2]", "requirements.max_abs_u", "a number or 4 entries"),
+        ("requirements.max_abs_u=-1", "requirements.max_abs_u", "> 0"),
+        ("requirements.settling_time=0", "requirements.settling_time", "> 0"),
+        ("requirements.orbit_stable=1", "requirements.orbit_stable", "boolean"),
+        ("requirements.min_singular_distance=nan", "requirements.min_singular_distance", "finite"),
+        ("requirements={speed=1}", "requirements.speed", r"unknown key in \[requirements\]"),
+    ],
+)
+def test_requirements_bad_input(override, field, match):
+    with pytest.raises(MmctlInputError, match=match) as info:
+        load_scenario("fig-3.2-known-circle", [override])
+    assert info.value.field == field
+
+
+def test_requirements_bad_pe_name():
+    with pytest.raises(MmctlInputError, match="unknown parameter 'x'") as info:
+        load_scenario("fig-4.2-unknown-circle", ["requirements.persistently_excited=['x']"])
+    assert info.value.field == "requirements.persistently_excited"
