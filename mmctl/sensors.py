@@ -17,15 +17,18 @@ circle, :math:`s = \\|p - c\\| - r` is Eq. (4.1) (ERRATA 11) and :math:`\\dot s`
 Optional imperfections (off by default), for robustness studies:
 
 * **noise**: additive Gaussian noise of standard deviations ``noise_std`` (on :math:`s`) and
-  ``rate_noise_std`` (on :math:`\\dot s`).  It is a *pre-generated, seeded, piecewise-constant
-  function of time* on the grid :math:`t_k = k\\,\\Delta` (:math:`\\Delta` = ``hold`` if a hold
-  is set, else ``noise_dt``): the sample of interval :math:`k` is drawn from
-  ``numpy.random.default_rng((seed, k // 4096))`` (blocks of 4096 samples, cached).  So the
-  closed-loop field stays a deterministic function :math:`f(t, x)`: an adaptive integrator
-  re-evaluating a rejected step sees the same noise, and two runs with one seed agree
-  bit for bit.  The field is discontinuous in :math:`t` at the :math:`t_k`; the
-  error-controlled integrator finds them by step rejection (set ``sim.max_step`` to at most
-  :math:`\\Delta` so that no interval is stepped over).
+  ``rate_noise_std`` (on :math:`\\dot s`).  It is a *pre-generated, seeded function of time*
+  on the grid :math:`t_k = k\\,\\Delta` (:math:`\\Delta` = ``hold`` if a hold is set, else
+  ``noise_dt``): sample :math:`n_k` is drawn from ``numpy.random.default_rng((seed, k // 4096))``
+  (blocks of 4096 samples, cached).  So the closed-loop field stays a deterministic function
+  :math:`f(t, x)`: an adaptive integrator re-evaluating a rejected step sees the same noise,
+  and two runs with one seed agree bit for bit.  Without a hold the noise is the
+  piecewise-LINEAR interpolation of the :math:`n_k` (band-limited to ~:math:`1/(2\\Delta)`,
+  variance between :math:`\\sigma^2/2` and :math:`\\sigma^2`): the field is then continuous in
+  :math:`t` with kinks at the :math:`t_k`, which an error-controlled integrator handles with a
+  few short steps (a piecewise-constant noise makes it reject steps at every jump: ~25x more
+  evaluations); set ``sim.max_step`` to at most :math:`\\Delta` so that no sample is stepped
+  over.  With a hold, :math:`n_k` is added to the sample taken at :math:`t_k` and held with it.
 * **sample-and-hold**: with ``hold = h > 0`` the controller sees the measurement taken at
   :math:`t_k = \\lfloor t/h \\rfloor h`, i.e. :math:`s(x(t_k))`, constant on :math:`[t_k, t_{k+1})`.
   That makes the closed loop a sampled-data (hybrid) system whose field depends on the
@@ -157,14 +160,9 @@ class PathSensor:
         """Grid of the piecewise-constant noise: ``hold`` if set, else ``noise_dt``."""
         return self.hold if self.hold > 0 else float(self.noise_dt)
 
-    def noise(self, t) -> np.ndarray:
-        """The seeded noise sample :math:`(n_s, n_{\\dot s})` at times ``t`` (...,), shape (..., 2).
-
-        Piecewise constant on :math:`[k\\Delta, (k+1)\\Delta)`; a pure function of ``t``.
-        """
-        t = np.asarray(t, dtype=float)
-        k = np.floor(t / self.period + 1e-9).astype(np.int64)
-        k = np.maximum(k, 0)
+    def noise_samples(self, k) -> np.ndarray:
+        """The seeded samples :math:`n_k` (integer ``k`` (...,) >= 0), shape (..., 2), unit variance times the stds."""
+        k = np.maximum(np.asarray(k, dtype=np.int64), 0)
         out = np.empty(k.shape + (2,))
         blocks = k // _BLOCK
         for b in np.unique(blocks):
@@ -176,6 +174,20 @@ class PathSensor:
             sel = blocks == b
             out[sel] = tab[k[sel] - b * _BLOCK]
         return out * np.array([self.noise_std, self.rate_noise_std])
+
+    def noise(self, t) -> np.ndarray:
+        """The noise :math:`(n_s, n_{\\dot s})` at times ``t`` (...,), shape (..., 2); a pure function of ``t``.
+
+        With a hold: the sample of the hold interval, :math:`n_{\\lfloor t/h \\rfloor}`.  Without: the
+        linear interpolation of :math:`n_k, n_{k+1}` on :math:`[k\\Delta, (k+1)\\Delta]`.
+        """
+        t = np.asarray(t, dtype=float)
+        x = t / self.period
+        k = np.floor(x + 1e-9).astype(np.int64)
+        if self.hold > 0:
+            return self.noise_samples(k)
+        frac = np.clip(x - k, 0.0, 1.0)[..., None]
+        return (1.0 - frac) * self.noise_samples(k) + frac * self.noise_samples(k + 1)
 
     def exact(self, p, pdot):
         """Noise-free :math:`(s, \\dot s)` and the projection at positions ``p`` (..., 2), velocities ``pdot``."""
@@ -224,7 +236,7 @@ class PathSensor:
     def sample(self, t_k: float, p, pdot) -> tuple[float, float]:
         """The held sample taken at :math:`t_k`: exact value plus the noise of interval k."""
         s, sdot, _ = self.exact(p, pdot)
-        n = self.noise(t_k) if self.noisy else np.zeros(2)
+        n = self.noise_samples(int(math.floor(t_k / self.hold + 1e-9))) if self.noisy else np.zeros(2)
         return float(s) + float(n[0]), float(sdot) + float(n[1])
 
 
