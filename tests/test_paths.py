@@ -581,7 +581,9 @@ def test_ellipse_projection_is_global_minimum(x, y, a, b, angle):
         assert (pr.distance < 0) == (s < 0)
     # Batch path agrees.
     batch = e.project(p[None, :])
-    assert _dlam(batch.lam[0], pr.lam) < 1e-13 or not pr.unique
+    # Near a centre of curvature (margin -> 0) lambda* is ill-conditioned (d lambda*/dp ~ 1/margin):
+    # found by hypothesis at p = (0, 2.4e-12) on a = b = 1, where the two paths differ by 7e-6.
+    assert _dlam(batch.lam[0], pr.lam) < 1e-13 or not pr.unique or pr.margin < 1e-8
 
 
 def test_empty_batch_and_scalar_warm_start_broadcast():
