@@ -1,0 +1,694 @@
+"""Floquet analysis of a periodic orbit of any autonomous vector field.
+
+Given a field :math:`\\dot x = f(t, x)` (BATCHED: ``f(t, X)`` with ``X`` of shape
+``(..., n)``), a period :math:`T` and a point :math:`x_0` of a periodic orbit
+(:math:`x(T) = x_0` up to whole turns of angle coordinates), this module computes
+
+* the variational equation :math:`\\dot\\Phi = A(t)\\Phi`, :math:`A(t) = Df(x(t))`, with
+  :math:`A` by central differences evaluated as ONE batched call of ``f`` at every node
+  of the orbit (:func:`central_difference_jacobian`);
+* the monodromy :math:`M = \\Phi(T)` as a product of well-conditioned factors, one per
+  sub-interval, each integrated by the sixth-order Magnus method (Gauss-Legendre nodes;
+  Blanes, Casas & Ros, BIT 40 (2000) 434-450) (:func:`monodromy_factors`);
+* the Floquet multipliers and exponents from the PERIODIC Schur decomposition of that
+  product, computed by periodic QR (simultaneous subspace) iteration over the factors
+  (:func:`periodic_schur`).  The monodromy matrix itself is useless for strongly stable
+  modes: :math:`e^{-28 \\cdot 2\\pi} \\approx 10^{-77}` is rounded away against the
+  trivial multiplier 1, while the diagonal of the triangular factors keeps it as a sum
+  of logarithms.  Modes whose invariant subspaces do not separate under the iteration
+  (repeated poles, defective Jordan blocks, complex pairs) are reported as BLOCKS: the
+  eigenvalues of a block's small matrix, and the block mean, which is well conditioned
+  even for a defective block;
+* the self-checks: the trivial multiplier (``M f(x_0) = f(x_0)``: the phase direction)
+  and the Liouville identity :math:`\\sum_i \\operatorname{Re}\\rho_i = \\frac1T\\int_0^T
+  \\operatorname{tr} A(t)\\,dt` (the trace integrated on a grid independent of the
+  Magnus nodes).
+
+Everything here is generic (the LTI and Hopf tests run the same code as the robot);
+:mod:`mmctl.analysis.orbits` applies it to the closed loop.
+
+References
+----------
+Floquet theory and the trivial multiplier: e.g. Guckenheimer & Holmes, *Nonlinear
+Oscillations, Dynamical Systems, and Bifurcations of Vector Fields*, Sec. 1.5.
+Periodic Schur decomposition: Bojanczyk, Golub & Van Dooren, Proc. SPIE 1770 (1992).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy import integrate, linalg
+
+from mmctl.errors import MmctlInputError
+
+__all__ = [
+    "FloquetOptions",
+    "MonodromyFactors",
+    "PeriodicSchur",
+    "FloquetResult",
+    "central_difference_jacobian",
+    "integrate_orbit",
+    "monodromy_factors",
+    "monodromy_matrix",
+    "periodic_schur",
+    "floquet_analysis",
+]
+
+# Gauss-Legendre nodes on [0, 1] for the sixth-order Magnus method
+_GL3 = np.array([0.5 - math.sqrt(15.0) / 10.0, 0.5, 0.5 + math.sqrt(15.0) / 10.0])
+
+
+@dataclass(frozen=True)
+class FloquetOptions:
+    """Numerical options of :func:`floquet_analysis` (keyword-only, all with defaults).
+
+    Parameters
+    ----------
+    rtol, atol : float
+        Tolerances of the orbit integration (DOP853) that supplies the Magnus nodes.
+    magnus_steps : int or None
+        Number of Magnus steps per period; ``None`` chooses
+        :math:`\\lceil T \\max_t\\|A(t)\\|_2 / \\text{step\\_norm}\\rceil` (at least 64).
+    step_norm : float
+        Target :math:`h\\,\\|A\\|_2` per Magnus step when ``magnus_steps`` is None.
+    group_range : float
+        Consecutive Magnus exponentials are multiplied into one factor while the
+        factor's growth range stays below :math:`e^{\\text{group\\_range}}`; the QR
+        accumulation runs over the factors.
+    jacobian_step : float or None
+        Relative step of the central differences (default :math:`\\epsilon^{1/3}`).
+    min_periods, max_periods : int
+        Bounds on the periodic QR iterations (passes over the period).
+    block_tol : float
+        Two groups of modes are separate blocks when the coupling between their
+        Schur subspaces after a pass is below this.
+    stability_tol : float
+        An exponent counts as zero when ``|Re| <= stability_tol`` (for the verdict).
+    """
+
+    rtol: float = 1e-12
+    atol: float = 1e-12
+    magnus_steps: int | None = None
+    step_norm: float = 0.5
+    group_range: float = 3.0
+    jacobian_step: float | None = None
+    min_periods: int = 20
+    max_periods: int = 4000
+    block_tol: float = 1e-8
+    stability_tol: float = 1e-6
+
+    def __post_init__(self):
+        for name in ("rtol", "atol", "step_norm", "group_range", "block_tol", "stability_tol"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and value > 0 and math.isfinite(value)):
+                raise MmctlInputError(f"floquet.{name}", f"must be positive and finite, got {value!r}")
+        if self.magnus_steps is not None and not (isinstance(self.magnus_steps, int) and self.magnus_steps >= 1):
+            raise MmctlInputError("floquet.magnus_steps", f"must be a positive integer or None, got {self.magnus_steps!r}")
+        if not (1 <= self.min_periods <= self.max_periods):
+            raise MmctlInputError("floquet.min_periods", f"need 1 <= min_periods <= max_periods, got {self.min_periods}, {self.max_periods}")
+
+
+# ----------------------------------------------------------------------------- Jacobians
+
+
+def central_difference_jacobian(f, t, x, *, rel_step: float | None = None) -> np.ndarray:
+    """:math:`Df(x)` by central differences, as ONE batched call of ``f``.
+
+    Parameters
+    ----------
+    f : callable
+        ``f(t, X) -> (..., n)`` for ``X`` of shape ``(..., n)`` (batched).
+    t : float or array_like, shape (...)
+        Time(s); broadcast against the batch.
+    x : array_like, shape (..., n)
+    rel_step : float, optional
+        Step relative to ``max(1, |x_j|)`` (default :math:`\\epsilon^{1/3} \\approx 6\\cdot10^{-6}`).
+
+    Returns
+    -------
+    ndarray, shape (..., n, n)
+        ``J[..., i, j] = d f_i / d x_j``.
+    """
+    x = np.asarray(x, dtype=float)
+    n = x.shape[-1]
+    step = (np.finfo(float).eps ** (1.0 / 3.0)) if rel_step is None else float(rel_step)
+    h = step * np.maximum(1.0, np.abs(x))  # (..., n)
+    eye = np.eye(n)
+    # X[..., k, :] = x + h_k e_k (k < n), x - h_k e_k (k >= n)
+    dx = eye * h[..., None, :]
+    X = np.concatenate([x[..., None, :] + dx, x[..., None, :] - dx], axis=-2)
+    tt = np.broadcast_to(np.asarray(t, dtype=float)[..., None], X.shape[:-1]) if np.ndim(t) else t
+    F = np.asarray(f(tt, X), dtype=float)
+    # central difference: column j of J is (F_+j - F_-j) / (2 h_j)
+    D = (F[..., :n, :] - F[..., n:, :]) / (2.0 * h[..., :, None])
+    return np.swapaxes(D, -1, -2)
+
+
+# ----------------------------------------------------------------------------- orbit
+
+
+def integrate_orbit(f, T, x0, *, rtol=1e-12, atol=1e-12, t_eval=None):
+    """Integrate :math:`\\dot x = f(t, x)` over :math:`[0, T]` with DOP853 and dense output.
+
+    ``f`` is called with ONE state of shape (n,) (its fast path).  Returns the
+    ``scipy.integrate.OdeSolution`` (callable, ``sol(t)`` of shape (n, ...)) and the
+    number of evaluations.
+    """
+    x0 = np.asarray(x0, dtype=float)
+    sol = integrate.solve_ivp(f, (0.0, float(T)), x0, method="DOP853", rtol=rtol, atol=atol, dense_output=True, t_eval=t_eval)
+    if sol.status != 0:
+        raise RuntimeError(f"orbit integration failed: {sol.message}")
+    return sol.sol, int(sol.nfev)
+
+
+# ----------------------------------------------------------------------------- monodromy
+
+
+@dataclass(frozen=True)
+class MonodromyFactors:
+    """The monodromy as a product :math:`M = F_{K-1} \\cdots F_1 F_0`.
+
+    Attributes
+    ----------
+    period : float
+    factors : ndarray, shape (K, n, n)
+        Transition matrices of consecutive sub-intervals, in time order.
+    boundaries : ndarray, shape (K + 1,)
+        Sub-interval end points (0 ... T).
+    magnus_steps : int
+    mean_trace : float
+        :math:`\\frac1T\\int_0^T \\operatorname{tr} A\\,dt` by the periodic trapezoid rule on a
+        uniform grid disjoint from the Magnus nodes (Liouville check).
+    max_jacobian_norm : float
+        :math:`\\max_t \\|A(t)\\|_2` over the nodes.
+    n_jacobians : int
+        Jacobians evaluated (each costs ``2n`` batched field evaluations).
+    """
+
+    period: float
+    factors: np.ndarray
+    boundaries: np.ndarray
+    magnus_steps: int
+    mean_trace: float
+    max_jacobian_norm: float
+    n_jacobians: int
+
+    @property
+    def n(self) -> int:
+        """State dimension."""
+        return self.factors.shape[-1]
+
+    def apply(self, v) -> np.ndarray:
+        """:math:`M v` without forming :math:`M` (``v`` shape (n,) or (n, k))."""
+        out = np.asarray(v, dtype=float)
+        for F in self.factors:
+            out = F @ out
+        return out
+
+    def matrix(self) -> np.ndarray:
+        """The monodromy matrix :math:`M` itself (its small eigenvalues are NOT resolved)."""
+        return self.apply(np.eye(self.n))
+
+
+def _commutator(a, b):
+    return a @ b - b @ a
+
+
+def _magnus6(A1, A2, A3, h):
+    """Sixth-order Magnus step from :math:`A` at the three Gauss nodes (batched over steps).
+
+    .. math::
+        \\alpha_1 = hA_2,\\ \\alpha_2 = \\tfrac{\\sqrt{15}h}{3}(A_3 - A_1),\\
+        \\alpha_3 = \\tfrac{10h}{3}(A_3 - 2A_2 + A_1),\\
+        C_1 = [\\alpha_1, \\alpha_2],\\ C_2 = -\\tfrac1{60}[\\alpha_1, 2\\alpha_3 + C_1],\\
+        \\Omega = \\alpha_1 + \\tfrac1{12}\\alpha_3 + \\tfrac1{240}[-20\\alpha_1 - \\alpha_3 + C_1, \\alpha_2 + C_2].
+    """
+    a1 = h * A2
+    a2 = (math.sqrt(15.0) * h / 3.0) * (A3 - A1)
+    a3 = (10.0 * h / 3.0) * (A3 - 2.0 * A2 + A1)
+    C1 = _commutator(a1, a2)
+    C2 = -_commutator(a1, 2.0 * a3 + C1) / 60.0
+    return a1 + a3 / 12.0 + _commutator(-20.0 * a1 - a3 + C1, a2 + C2) / 240.0
+
+
+def monodromy_factors(f, T, x0=None, *, orbit=None, jacobian=None, options: FloquetOptions | None = None) -> MonodromyFactors:
+    """Integrate the variational equation along the orbit; the monodromy as a product.
+
+    Parameters
+    ----------
+    f : callable
+        Batched vector field ``f(t, X)``; also called with one state (n,) to
+        integrate the orbit when ``orbit`` is not given.
+    T : float
+        Period.
+    x0 : array_like, shape (n,)
+        Orbit point at t = 0 (ignored when ``orbit`` is given).
+    orbit : callable, optional
+        ``orbit(t) -> (n, ...)`` dense representation of the orbit (e.g. an
+        ``OdeSolution``); saves the integration.
+    jacobian : callable, optional
+        ``jacobian(t, X) -> (..., n, n)``, batched; default central differences of ``f``.
+    options : FloquetOptions, optional
+
+    Returns
+    -------
+    MonodromyFactors
+
+    Notes
+    -----
+    All Jacobians (Magnus nodes and the Liouville grid) come from ONE batched call.
+    """
+    options = options or FloquetOptions()
+    T = float(T)
+    if not (T > 0 and math.isfinite(T)):
+        raise MmctlInputError("period", f"must be positive and finite, got {T!r}")
+    if orbit is None:
+        orbit, _ = integrate_orbit(f, T, x0, rtol=options.rtol, atol=options.atol)
+    if jacobian is None:
+        def jacobian(t, X):
+            return central_difference_jacobian(f, t, X, rel_step=options.jacobian_step)
+
+    def states(ts):
+        return np.asarray(orbit(ts), dtype=float).T  # (len(ts), n)
+
+    n_jac = 0
+    if options.magnus_steps is None:
+        probe_t = np.linspace(0.0, T, 33)[:-1]
+        A_probe = jacobian(probe_t, states(probe_t))
+        n_jac += len(probe_t)
+        rho = float(np.max(np.linalg.norm(A_probe, ord=2, axis=(-2, -1))))
+        N = max(64, int(math.ceil(T * rho / options.step_norm)))
+    else:
+        N = options.magnus_steps
+    h = T / N
+    t_left = h * np.arange(N)
+    t_nodes = (t_left[:, None] + h * _GL3[None, :]).reshape(-1)
+    # Liouville grid: the midpoints between Gauss nodes would coincide; use a uniform
+    # grid offset by h/7 (never a node)
+    M_grid = N
+    t_trace = (np.arange(M_grid) + 1.0 / 7.0) * (T / M_grid)
+    t_all = np.concatenate([t_nodes, t_trace])
+    A_all = jacobian(t_all, states(t_all))
+    n_jac += len(t_all)
+    if not np.all(np.isfinite(A_all)):
+        raise RuntimeError("the Jacobian of the vector field is not finite along the orbit")
+    A_nodes = A_all[: 3 * N].reshape(N, 3, *A_all.shape[-2:])
+    A_trace = A_all[3 * N:]
+    mean_trace = float(np.mean(np.trace(A_trace, axis1=-2, axis2=-1)))
+    max_norm = float(np.max(np.linalg.norm(A_nodes.reshape(-1, *A_all.shape[-2:]), ord=2, axis=(-2, -1))))
+    Omega = _magnus6(A_nodes[:, 0], A_nodes[:, 1], A_nodes[:, 2], h)
+    E = linalg.expm(Omega)  # (N, n, n)
+    # group consecutive steps while the growth range of the group stays modest
+    per_step = max(float(np.max(np.linalg.norm(Omega, ord=2, axis=(-2, -1)))), 1e-300)
+    g = max(1, int(options.group_range // per_step))
+    factors, bounds = [], [0.0]
+    for start in range(0, N, g):
+        stop = min(N, start + g)
+        F = E[start]
+        for k in range(start + 1, stop):
+            F = E[k] @ F
+        factors.append(F)
+        bounds.append(stop * h)
+    bounds[-1] = T
+    return MonodromyFactors(
+        period=T,
+        factors=np.array(factors),
+        boundaries=np.array(bounds),
+        magnus_steps=N,
+        mean_trace=mean_trace,
+        max_jacobian_norm=max_norm,
+        n_jacobians=n_jac,
+    )
+
+
+def monodromy_matrix(f, T, x0, **kwargs) -> np.ndarray:
+    """The monodromy matrix :math:`M = \\Phi(T)` of the orbit through ``x0`` (see :func:`monodromy_factors`).
+
+    Its eigenvalues below about ``1e-16 * ||M||`` are rounding noise; use
+    :func:`floquet_analysis` for the exponents.
+    """
+    return monodromy_factors(f, T, x0, **kwargs).matrix()
+
+
+# ----------------------------------------------------------------------------- periodic Schur
+
+
+@dataclass(frozen=True)
+class PeriodicSchur:
+    """Periodic real Schur form of a product :math:`M = F_{K-1}\\cdots F_0`.
+
+    :math:`F_k Q_k = Q_{k+1} R_k` with :math:`R_k` upper triangular and
+    :math:`Q_K = Q_0 C`, :math:`C` block diagonal and orthogonal, so that
+    :math:`Q_0^T M Q_0 = C\\, R_{K-1}\\cdots R_0` is block upper triangular.
+
+    Attributes
+    ----------
+    Q0 : ndarray, shape (n, n)
+        Schur vectors at t = 0.
+    R : ndarray, shape (K, n, n)
+        Triangular factors of the last pass.
+    C : ndarray, shape (n, n)
+        :math:`Q_0^T Q_K` of the last pass.
+    blocks : tuple of (start, stop)
+        Diagonal blocks that did not separate.
+    log_multipliers : ndarray of complex, shape (n,)
+        :math:`\\log\\mu_i` (real part :math:`\\log|\\mu_i|`), in Schur order.
+    passes : int
+        Passes of the periodic QR iteration.
+    coupling : ndarray, shape (n - 1,)
+        :math:`\\|C_{i+1:, :i+1}\\|` after the last pass (small: separated).
+    """
+
+    Q0: np.ndarray
+    R: np.ndarray
+    C: np.ndarray
+    blocks: tuple
+    log_multipliers: np.ndarray
+    passes: int
+    coupling: np.ndarray
+
+    def block_matrix(self, start, stop):
+        """``(B, log_scale)``: the diagonal block of :math:`Q_0^T M Q_0` is :math:`e^{\\text{log\\_scale}} B`."""
+        P = np.eye(stop - start)
+        log_scale = 0.0
+        for Rk in self.R:
+            P = Rk[start:stop, start:stop] @ P
+            nrm = np.linalg.norm(P)
+            P = P / nrm
+            log_scale += math.log(nrm)
+        return self.C[start:stop, start:stop] @ P, log_scale
+
+    def triangular(self) -> np.ndarray:
+        """:math:`Q_0^T M Q_0` formed in floating point (tiny trailing entries may underflow)."""
+        P = np.eye(self.R.shape[-1])
+        for Rk in self.R:
+            P = Rk @ P
+        return self.C @ P
+
+
+def _qr_pass(factors, Q):
+    Rs = []
+    for F in factors:
+        Qn, R = np.linalg.qr(F @ Q)
+        s = np.where(np.diag(R) < 0.0, -1.0, 1.0)
+        Q = Qn * s[None, :]
+        Rs.append(R * s[:, None])
+    return Q, np.array(Rs)
+
+
+def _couplings(C):
+    n = C.shape[0]
+    return np.array([np.linalg.norm(C[i + 1:, : i + 1]) for i in range(n - 1)])
+
+
+def periodic_schur(factors, *, options: FloquetOptions | None = None, Q0=None) -> PeriodicSchur:
+    """Periodic Schur decomposition of :math:`M = F_{K-1}\\cdots F_0` by periodic QR iteration.
+
+    Each pass runs the QR accumulation once round the period
+    (:math:`F_k Q_k = Q_{k+1} R_k`) and restarts from :math:`Q_K`; the Schur subspaces
+    converge at the rates :math:`|\\mu_{i+1}/\\mu_i|` per pass.  Groups of modes whose
+    coupling stops decaying geometrically (equal moduli: repeated or defective poles,
+    complex pairs) are kept as blocks, and their multipliers computed from the block's
+    small matrix :math:`C_{bb} \\prod_k (R_k)_{bb}` with the scale kept as a logarithm.
+
+    Parameters
+    ----------
+    factors : array_like, shape (K, n, n)
+    options : FloquetOptions, optional
+    Q0 : array_like, shape (n, n), optional
+        Starting orthogonal basis (default identity).
+
+    Returns
+    -------
+    PeriodicSchur
+    """
+    options = options or FloquetOptions()
+    factors = np.asarray(factors, dtype=float)
+    n = factors.shape[-1]
+    Q = np.eye(n) if Q0 is None else np.linalg.qr(np.asarray(Q0, dtype=float))[0]
+    history = []
+    passes = 0
+    while True:
+        Q_start = Q
+        Q, Rs = _qr_pass(factors, Q)
+        passes += 1
+        C = Q_start.T @ Q
+        cpl = _couplings(C) if n > 1 else np.zeros(0)
+        history.append(cpl)
+        if passes >= options.min_periods and n > 1:
+            old = history[-11] if len(history) > 10 else history[0]
+            settled = np.all(
+                (cpl < options.block_tol * 1e-4)
+                | ((cpl > options.block_tol) & (cpl > 0.5 * old))
+            )
+            if settled:
+                break
+        if n <= 1 and passes >= 1:
+            break
+        if passes >= options.max_periods:
+            break
+    # blocks: cut where the coupling is small
+    cuts = [0] + [i + 1 for i in range(n - 1) if cpl[i] < options.block_tol] + [n]
+    blocks = tuple((a, b) for a, b in zip(cuts[:-1], cuts[1:]))
+    log_mu = np.zeros(n, dtype=complex)
+    schur = PeriodicSchur(Q0=Q_start, R=Rs, C=C, blocks=blocks, log_multipliers=log_mu, passes=passes, coupling=cpl)
+    for a, b in blocks:
+        if b - a == 1:
+            d = Rs[:, a, a]
+            sign = C[a, a] * np.prod(np.sign(d))
+            log_mu[a] = np.sum(np.log(np.abs(d))) + (1j * math.pi if sign < 0 else 0.0)
+        else:
+            B, log_scale = schur.block_matrix(a, b)
+            ev = np.linalg.eigvals(B)
+            vals = np.log(ev.astype(complex)) + log_scale
+            order = np.lexsort((-vals.imag, -vals.real))
+            log_mu[a:b] = vals[order]
+    return schur
+
+
+# ----------------------------------------------------------------------------- Floquet
+
+
+@dataclass(frozen=True)
+class FloquetResult:
+    """Floquet multipliers, exponents and self-checks of one periodic orbit.
+
+    Attributes
+    ----------
+    period : float
+    x0 : ndarray, shape (n,)
+        The orbit point the monodromy refers to.
+    exponents : ndarray of complex, shape (n,)
+        :math:`\\rho_i = \\log\\mu_i / T`; the imaginary part is defined modulo
+        :math:`2\\pi/T` (principal value).  Schur order (decreasing real part, up to blocks).
+    log_multipliers : ndarray of complex, shape (n,)
+        :math:`\\log\\mu_i` (no underflow).
+    multipliers_abs : ndarray, shape (n,)
+        :math:`|\\mu_i|` (may underflow to 0 for very stable modes; see ``log_multipliers``).
+    block : ndarray of int, shape (n,)
+        Index of each mode's Schur block; ``blocks`` lists them as (start, stop).
+    block_mean : ndarray, shape (n,)
+        Mean real exponent of each mode's block (well conditioned for defective blocks).
+    blocks : tuple of (start, stop)
+    eigenvectors : ndarray of complex, shape (n, n)
+        Column i: eigenvector of :math:`M` for mode i at ``x0`` (NaN where the
+        multiplier is below the floating-point range).
+    trivial_index : int or None
+        The mode nearest to exponent 0 (the phase direction :math:`f(x_0)`).
+    trivial_residual : float
+        :math:`\\|M f(x_0) - f(x_0)\\| / \\|f(x_0)\\|` (NaN at an equilibrium).
+    liouville_sum : float
+        :math:`\\sum_i \\operatorname{Re}\\rho_i`.
+    mean_trace : float
+        :math:`\\frac1T\\int_0^T \\operatorname{tr}A\\,dt`.
+    liouville_residual : float
+        ``liouville_sum - mean_trace``.
+    schur : PeriodicSchur
+    factors : MonodromyFactors
+    options : FloquetOptions
+    wall_time : float
+    """
+
+    period: float
+    x0: np.ndarray
+    exponents: np.ndarray
+    log_multipliers: np.ndarray
+    multipliers_abs: np.ndarray
+    block: np.ndarray
+    block_mean: np.ndarray
+    blocks: tuple
+    eigenvectors: np.ndarray
+    trivial_index: int | None
+    trivial_residual: float
+    liouville_sum: float
+    mean_trace: float
+    liouville_residual: float
+    schur: PeriodicSchur = field(repr=False)
+    factors: MonodromyFactors = field(repr=False)
+    options: FloquetOptions = field(repr=False, default_factory=FloquetOptions)
+    wall_time: float = 0.0
+
+    @property
+    def n(self) -> int:
+        """Dimension."""
+        return self.exponents.size
+
+    @property
+    def transverse(self) -> np.ndarray:
+        """Indices of the nontrivial modes (the trivial one removed)."""
+        return np.array([i for i in range(self.n) if i != self.trivial_index], dtype=int)
+
+    @property
+    def transverse_exponents(self) -> np.ndarray:
+        """Exponents of the transverse linearization (phase direction removed)."""
+        return self.exponents[self.transverse]
+
+    @property
+    def trivial_exponent(self) -> complex:
+        """The exponent of the phase direction (should be 0)."""
+        return complex(self.exponents[self.trivial_index]) if self.trivial_index is not None else complex("nan")
+
+    @property
+    def max_transverse_real(self) -> float:
+        """Largest real part of a transverse exponent."""
+        tr = self.transverse_exponents
+        return float(np.max(tr.real)) if tr.size else float("-inf")
+
+    @property
+    def orbitally_stable(self) -> bool:
+        """Orbitally asymptotically stable: every transverse exponent has Re < -stability_tol."""
+        return self.max_transverse_real < -self.options.stability_tol
+
+    def transverse_monodromy(self) -> np.ndarray:
+        """The linearized Poincaré map in an orthonormal basis of :math:`f(x_0)^\\perp`, shape (n-1, n-1).
+
+        In the basis :math:`[f(x_0)/\\|f\\|, V]`, :math:`M = [[1, a], [0, B]]` and
+        :math:`B = V^T M V` has the nontrivial multipliers as eigenvalues (formed in
+        floating point: its tiny eigenvalues are not resolved; use ``exponents``).
+        """
+        if self.trivial_index is None:
+            raise ValueError("no trivial multiplier (an equilibrium?)")
+        v = self.eigenvectors[:, self.trivial_index].real
+        v = v / np.linalg.norm(v)
+        # orthonormal complement of v
+        Qf, _ = np.linalg.qr(np.column_stack([v, np.eye(self.n)]))
+        V = Qf[:, 1: self.n]
+        return V.T @ self.factors.apply(V)
+
+
+def _eigenvectors(schur: PeriodicSchur, log_mu):
+    """Eigenvectors of :math:`M` at t = 0 by block back substitution in the Schur form."""
+    n = log_mu.size
+    Tm = schur.triangular()
+    vecs = np.full((n, n), np.nan + 0j)
+    block_of = np.zeros(n, dtype=int)
+    for bi, (a, b) in enumerate(schur.blocks):
+        block_of[a:b] = bi
+    for i in range(n):
+        if log_mu[i].real < -600.0:
+            continue
+        mu = np.exp(log_mu[i])
+        bi = block_of[i]
+        a, b = schur.blocks[bi]
+        y = np.zeros(n, dtype=complex)
+        Bm = Tm[a:b, a:b].astype(complex)
+        if b - a == 1:
+            y[a] = 1.0
+        else:
+            # null vector of (B - mu I)
+            _, _, vh = np.linalg.svd(Bm - mu * np.eye(b - a))
+            y[a:b] = vh[-1].conj()
+        for bj in range(bi - 1, -1, -1):
+            c, d = schur.blocks[bj]
+            rhs = -Tm[c:d, d:b].astype(complex) @ y[d:b]
+            A = Tm[c:d, c:d].astype(complex) - mu * np.eye(d - c)
+            scale = max(np.abs(A).max(), np.abs(mu), 1e-300)
+            sol, *_ = np.linalg.lstsq(A / scale, rhs / scale, rcond=1e-13)
+            y[c:d] = sol
+        v = schur.Q0.astype(complex) @ y
+        k = int(np.argmax(np.abs(v)))
+        v = v / v[k] * abs(v[k])
+        vecs[:, i] = v / np.linalg.norm(v)
+    return vecs
+
+
+def floquet_analysis(f, T, x0, *, orbit=None, jacobian=None, options: FloquetOptions | None = None) -> FloquetResult:
+    """Floquet multipliers and exponents of the periodic orbit through ``x0``.
+
+    Parameters
+    ----------
+    f : callable
+        Batched vector field ``f(t, X)`` (also called with one state (n,)).
+    T : float
+        Period of the orbit.
+    x0 : array_like, shape (n,)
+        A point of the orbit (angle coordinates may close modulo whole turns).
+    orbit : callable, optional
+        Dense orbit ``orbit(t) -> (n, ...)``; integrated from ``x0`` when omitted.
+    jacobian : callable, optional
+        Batched Jacobian ``jacobian(t, X) -> (..., n, n)``; default central differences.
+    options : FloquetOptions, optional
+
+    Returns
+    -------
+    FloquetResult
+
+    Examples
+    --------
+    The monodromy of an LTI system is :math:`e^{AT}` and its exponents are the
+    eigenvalues of :math:`A`, however small :math:`e^{\\lambda T}` is:
+
+    >>> import numpy as np
+    >>> A = np.array([[-28.0, 0.0], [1.0, -0.5]])
+    >>> res = floquet_analysis(lambda t, x: x @ A.T, 2 * np.pi, np.zeros(2))
+    >>> np.round(res.exponents.real, 8).tolist()
+    [-0.5, -28.0]
+    """
+    options = options or FloquetOptions()
+    start = time.perf_counter()
+    x0 = np.asarray(x0, dtype=float)
+    fac = monodromy_factors(f, T, x0, orbit=orbit, jacobian=jacobian, options=options)
+    schur = periodic_schur(fac.factors, options=options)
+    log_mu = schur.log_multipliers
+    T = fac.period
+    exponents = log_mu / T
+    n = log_mu.size
+    block = np.zeros(n, dtype=int)
+    block_mean = np.zeros(n)
+    for bi, (a, b) in enumerate(schur.blocks):
+        block[a:b] = bi
+        block_mean[a:b] = float(np.mean(exponents[a:b].real))
+    vecs = _eigenvectors(schur, log_mu)
+    f0 = np.asarray(f(0.0, x0), dtype=float)
+    nf = float(np.linalg.norm(f0))
+    if nf > 0:
+        trivial_residual = float(np.linalg.norm(fac.apply(f0) - f0) / nf)
+        trivial_index = int(np.argmin(np.abs(log_mu)))
+    else:
+        trivial_residual = float("nan")
+        trivial_index = None
+    lsum = float(np.sum(exponents.real))
+    return FloquetResult(
+        period=T,
+        x0=x0,
+        exponents=exponents,
+        log_multipliers=log_mu,
+        multipliers_abs=np.exp(log_mu.real),
+        block=block,
+        block_mean=block_mean,
+        blocks=schur.blocks,
+        eigenvectors=vecs,
+        trivial_index=trivial_index,
+        trivial_residual=trivial_residual,
+        liouville_sum=lsum,
+        mean_trace=fac.mean_trace,
+        liouville_residual=lsum - fac.mean_trace,
+        schur=schur,
+        factors=fac,
+        options=options,
+        wall_time=time.perf_counter() - start,
+    )

@@ -1,0 +1,858 @@
+"""Zero dynamics of the path-following output (Lemma 3.2.1, Appendix B) and the internal mode.
+
+Three things, all numerical:
+
+1. :func:`zero_dynamics` -- the output-zeroing set :math:`Z = \\{y_{PF} = 0\\}` (3.12) and
+   the zero-dynamics manifold :math:`Z^*` (3.13), its largest controlled-invariant
+   subset, by the zero-dynamics (structure) algorithm of Appendix B evaluated at sampled
+   points: ranks of the constraint Jacobians give :math:`\\dim Z = 5` and
+   :math:`\\dim Z^* = 1`; the zeroing input :math:`u^* = -A_{PF}^{-1} b_{PF}` makes
+   :math:`f^* = 0` on :math:`Z^*` (equilibria); the closed-loop Jacobian there has the
+   designed poles and the eigenvalue 0 of the zero dynamics (minimum phase, not
+   strictly: Lemma 3.2.1).
+2. :func:`internal_return_map` -- the zero dynamics while MOVING along the path
+   (Remarks 3.2.1, 3.2.2): with :math:`\\xi = 0`, :math:`\\zeta = 0` and the reference
+   tracked, only :math:`(\\eta_1, z) = (\\lambda^*, \\theta_h)` evolve (3.18a), and one lap
+   of the path is a circle map :math:`\\theta_h \\mapsto P(\\theta_h)`.  Its fixed points are
+   the closed loop's periodic orbits, :math:`P'` their internal multiplier, and without a
+   fixed point the base heading rotates relative to the path: no periodic orbit
+   (quasi-periodic motion, rotation number).  On the path the arm is a rigid stick of
+   length :math:`L = \\ell_1 + \\ell_2` and the base is towed like a trailer; for a circle of
+   radius :math:`R` the internal exponents are :math:`\\pm|\\dot\\lambda|\\sqrt{(R/L)^2 - 1}`
+   for :math:`L < R` (:func:`trailer_circle_exponents`) and there is no orbit for
+   :math:`L > R`.
+3. :func:`domain_along_run` -- along a simulated run: the decoupling determinant
+   (ERRATA 4), the distance to its singular set
+   :math:`\\ell_1\\cos y_4 + \\ell_2\\cos(y_3 + y_4) = 0`, and membership of the domain
+   :math:`W` of Prop. 3.2.1 (an intersection, ERRATA 8).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import pandas as pd
+from scipy import integrate, interpolate, optimize
+
+from mmctl import model, paths
+from mmctl.errors import MmctlInputError
+from mmctl.outputs import CircleOutput
+
+__all__ = [
+    "path_curve",
+    "on_path_state",
+    "InternalFixedPoint",
+    "InternalReturnMap",
+    "internal_return_map",
+    "trailer_circle_exponents",
+    "internal_exponent_sweep",
+    "ZeroDynamicsResult",
+    "zero_dynamics",
+    "singular_set_distance",
+    "DomainReport",
+    "domain_along_run",
+    "designed_poles",
+    "attribute_eigenvalues",
+]
+
+TWO_PI = 2.0 * math.pi
+
+
+# ----------------------------------------------------------------------------- helpers
+
+
+def path_curve(output_map) -> paths.ClosedCurve:
+    """The target curve of a controller's output map (a :class:`~mmctl.paths.Circle` for PF1's closed form)."""
+    if isinstance(output_map, CircleOutput):
+        return paths.Circle(radius=output_map.radius, center=tuple(output_map.center))
+    curve = getattr(output_map, "curve", None)
+    if curve is None:
+        raise MmctlInputError("controller", f"cannot find the path of output map {type(output_map).__name__}")
+    return curve
+
+
+def _reference_rate(controller, sig, w):
+    """:math:`\\eta_2` on the orbit: the speed reference (velocity) or :math:`QSw` (position)."""
+    timing = controller.timing
+    if timing.kind == "velocity":
+        return np.asarray(sig.reference, dtype=float)
+    return np.einsum("j,...j->...", timing.Q @ timing.S, w) * np.ones_like(sig.reference)
+
+
+def on_path_state(controller, lam, theta_h, w, *, curve=None) -> np.ndarray:
+    """Closed-loop state on the path-following manifold (batched over ``lam``, ``theta_h``).
+
+    The end effector at :math:`\\sigma(\\lambda)`, the arm straight and aligned with the base
+    (:math:`y_3 = y_4 = 0`, i.e. :math:`\\theta_2 = 0`, :math:`\\theta_1 = \\theta_h`), and the
+    velocity of the orbit (3.17): :math:`v = A_{PF}(q)^{-1}(0, \\eta_2^{ref}, 0, 0)`
+    (:math:`\\xi_2 = 0`, :math:`\\zeta_3 = \\zeta_4 = 0`).  Uses the controller's nominal model.
+
+    Parameters
+    ----------
+    controller : PathFollowingController
+    lam, theta_h : array_like, shape (...)
+    w : array_like, shape (r,)
+        Exosystem state (a parameter here).
+    curve : ClosedCurve, optional
+        The path (default :func:`path_curve` of the controller; pass it in loops).
+
+    Returns
+    -------
+    ndarray, shape (..., 9 + r)
+    """
+    lam, theta_h = np.broadcast_arrays(np.asarray(lam, dtype=float), np.asarray(theta_h, dtype=float))
+    w = np.broadcast_to(np.asarray(w, dtype=float), lam.shape + (controller.n_states,))
+    L = controller.params.l1 + controller.params.l2
+    curve = path_curve(controller.output_map) if curve is None else curve
+    sigma = curve.derivatives(lam)[0]
+    # (3.15), (3.16) with zeta = 0: theta2 = 0, theta1 = theta_h, base = sigma - L e_h
+    q = np.stack(
+        [theta_h, np.zeros_like(lam), sigma[..., 0] - L * np.cos(theta_h), sigma[..., 1] - L * np.sin(theta_h), theta_h],
+        axis=-1,
+    )
+    sig = controller.evaluate(q, np.zeros(lam.shape + (4,)), w)
+    r = _reference_rate(controller, sig, w)
+    rhs = np.stack([np.zeros_like(r), r, np.zeros_like(r), np.zeros_like(r)], axis=-1)
+    # (3.17): v = A_PF^{-1} (xi2, eta2, zeta3, zeta4)
+    v = np.linalg.solve(sig.decoupling, rhs[..., None])[..., 0]
+    return np.concatenate([q, v, w], axis=-1)
+
+
+def designed_poles(gains) -> list[tuple[complex, str]]:
+    """The designed closed-loop poles ``[(pole, subsystem), ...]`` of (3.22)/(3.23)."""
+    out = []
+    for name, poles in gains.closed_loop_poles().items():
+        for p in np.asarray(poles):
+            out.append((complex(p), name))
+    return out
+
+
+def attribute_eigenvalues(values, designed, *, period=None, tol=1e-3, exclude=()):
+    """Match computed exponents/eigenvalues to designed poles (multiplicities respected).
+
+    Parameters
+    ----------
+    values : array_like of complex, shape (n,)
+    designed : list of (pole, subsystem)
+    period : float, optional
+        For Floquet exponents: imaginary parts are compared modulo :math:`2\\pi/T`.
+    tol : float
+        A cluster of m designed poles equal to p is matched by the m computed values
+        nearest to p when their MEAN is within ``tol`` of p and each is within
+        ``sqrt(tol)`` (defective blocks split by the square root of the error).
+    exclude : iterable of int
+        Indices not to attribute (e.g. the trivial multiplier).
+
+    Returns
+    -------
+    labels : list of str or None, shape (n,)
+        Subsystem name (several joined by ``"+"`` for a pole shared by subsystems), or
+        None for values no designed pole claims.
+    matched : list of (pole, subsystems, indices, mean)
+    unmatched : list of (pole, subsystems)
+    """
+    values = np.asarray(values, dtype=complex)
+    n = values.size
+    labels: list[str | None] = [None] * n
+    free = [i for i in range(n) if i not in set(exclude)]
+    # cluster equal designed poles
+    clusters: list[list] = []
+    for p, name in designed:
+        for c in clusters:
+            if abs(c[0] - p) <= 1e-6 * max(1.0, abs(p)):
+                c[1].append(name)
+                break
+        else:
+            clusters.append([p, [name]])
+    clusters.sort(key=lambda c: -c[0].real)
+
+    def dist(v, p):
+        d = v - p
+        if period:
+            w = TWO_PI / period
+            d = complex(d.real, (d.imag + 0.5 * w) % w - 0.5 * w)
+        return abs(d)
+
+    matched, unmatched = [], []
+    for p, names in clusters:
+        m = len(names)
+        order = sorted(free, key=lambda i: dist(values[i], p))
+        pick = order[:m]
+        if len(pick) < m:
+            unmatched.append((p, tuple(names)))
+            continue
+        mean = complex(np.mean([values[i] for i in pick]))
+        ok = dist(mean, p) <= tol * max(1.0, abs(p)) and all(dist(values[i], p) <= math.sqrt(tol) * max(1.0, abs(p)) for i in pick)
+        if not ok:
+            unmatched.append((p, tuple(names)))
+            continue
+        label = "+".join(sorted(set(names), key=names.index))
+        for i in pick:
+            labels[i] = label
+            free.remove(i)
+        matched.append((p, tuple(names), tuple(pick), mean))
+    return labels, matched, unmatched
+
+
+# ----------------------------------------------------------------------------- internal map
+
+
+@dataclass(frozen=True)
+class InternalFixedPoint:
+    """A fixed point of the internal return map: a periodic orbit of the closed loop.
+
+    Attributes
+    ----------
+    theta_h : float
+        Base heading at the section.
+    turns : int
+        Whole turns of the base heading per lap.
+    hitch : float
+        Base heading relative to the path tangent at the section [rad], in (-π, π].
+    multiplier : float
+        :math:`P'(\\theta_h)`.
+    exponent : float
+        :math:`\\log|P'|/T_{lap}` [1/s]: the internal Floquet exponent.
+    lap_time : float
+    stable : bool
+    """
+
+    theta_h: float
+    turns: int
+    hitch: float
+    multiplier: float
+    exponent: float
+    lap_time: float
+    stable: bool
+
+
+@dataclass(frozen=True)
+class InternalReturnMap:
+    """One lap of the zero dynamics on the path as a circle map of the base heading.
+
+    Attributes
+    ----------
+    section : float
+        :math:`\\lambda^*` of the section.
+    theta0 : ndarray, shape (N,)
+        Grid of base headings at the section.
+    advance : ndarray, shape (N,)
+        :math:`P(\\theta_0) - \\theta_0` [rad].
+    lap_time : ndarray, shape (N,)
+        Time for the lap from each start.
+    winding : int
+        Turns of the path's tangent per lap (+1 counter-clockwise, -1 clockwise).
+    fixed_points : tuple of InternalFixedPoint
+    rotation_number : float
+        Mean turns of the base heading per lap (:math:`\\lim (P^k(\\theta)-\\theta)/(2\\pi k)`).
+    relative_rotation : float
+        ``rotation_number - winding``: turns of the heading RELATIVE TO THE PATH TANGENT
+        per lap (0 on a periodic orbit).
+    classification : str
+        ``"hyperbolic"`` (an attracting and a repelling orbit), ``"elliptic"`` (no
+        fixed point: quasi-periodic or resonant motion), ``"parabolic"`` (a double
+        fixed point), or ``"other"``.
+    arm_length : float
+    explanation : str
+    """
+
+    section: float
+    theta0: np.ndarray
+    advance: np.ndarray
+    lap_time: np.ndarray
+    winding: int
+    fixed_points: tuple
+    rotation_number: float
+    relative_rotation: float
+    classification: str
+    arm_length: float
+    explanation: str
+
+    @property
+    def stable_fixed_point(self) -> InternalFixedPoint | None:
+        """The attracting fixed point (the orbit the closed loop settles on), if any."""
+        st = [fp for fp in self.fixed_points if fp.stable]
+        return min(st, key=lambda fp: fp.exponent) if st else None
+
+    def frame(self) -> pd.DataFrame:
+        """The map on its grid: ``theta0, advance, advance_turns, lap_time``."""
+        return pd.DataFrame({
+            "theta0": self.theta0,
+            "advance": self.advance,
+            "advance_turns": self.advance / TWO_PI,
+            "lap_time": self.lap_time,
+        })
+
+
+class _InternalField:
+    """:math:`d(\\theta_h, t)/d\\lambda` of the zero dynamics on the path (3.18a), batched."""
+
+    def __init__(self, controller, w):
+        self.controller = controller
+        self.w = np.asarray(w, dtype=float)
+        self.curve = path_curve(controller.output_map)
+
+    def rates(self, lam, theta_h):
+        """``(dlam/dt, dtheta_h/dt)`` on the path at ``(lam, theta_h)`` (batched)."""
+        x = on_path_state(self.controller, lam, theta_h, self.w, curve=self.curve)
+        q, v = x[..., :5], x[..., 5:9]
+        pdot = model.end_effector_velocity(q, v, self.controller.params)
+        d1 = self.curve.derivatives(np.broadcast_to(lam, theta_h.shape))[1]
+        # on the path the closest-point rate is <sigma', pdot> / ||sigma'||^2 (ERRATA 5, p = sigma)
+        lam_dot = np.einsum("...i,...i->...", d1, pdot) / np.einsum("...i,...i->...", d1, d1)
+        return lam_dot, v[..., 3]
+
+    def __call__(self, lam, y):
+        n = y.size // 2
+        th = y[:n]
+        lam_dot, th_dot = self.rates(np.full(n, lam), th)
+        return np.concatenate([th_dot / lam_dot, 1.0 / lam_dot])
+
+    def with_sensitivity(self, lam, y, sign, lam_mirror, delta=1e-6):
+        """States ``(theta (m), t (m), log P' (m))`` of m laps, forward (``sign`` +1) or backward (-1).
+
+        A backward lap runs at :math:`\\lambda = \\lambda_{mirror} - \\lambda'` with the rates
+        negated (the inverse map).  ``log P'`` by central differences of
+        :math:`d\\theta/d\\lambda`; all 3m states in one batched call.
+        """
+        m = y.size // 3
+        th = y[:m]
+        lam_i = np.where(sign > 0, lam, lam_mirror - lam)
+        lam3 = np.concatenate([lam_i, lam_i, lam_i])
+        lam_dot, th_dot = self.rates(lam3, np.concatenate([th, th + delta, th - delta]))
+        g = th_dot / lam_dot
+        return np.concatenate([sign * g[:m], sign / lam_dot[:m], sign * (g[m:2 * m] - g[2 * m:]) / (2 * delta)])
+
+
+def _lap(fieldfun, section, direction, y0, rtol, atol):
+    sol = integrate.solve_ivp(fieldfun, (section, section + direction * TWO_PI), y0, method="DOP853", rtol=rtol, atol=atol)
+    if sol.status != 0 or not np.all(np.isfinite(sol.y[:, -1])):
+        raise RuntimeError(f"integration of the internal dynamics failed: {sol.message}")
+    return sol.y[:, -1]
+
+
+def internal_return_map(controller, *, w=None, section: float = 0.0, n_grid: int = 64, rtol: float = 1e-11, atol: float = 1e-12) -> InternalReturnMap:
+    """The internal (zero-dynamics) return map of one lap of the path, and its fixed points.
+
+    Parameters
+    ----------
+    controller : PathFollowingController
+    w : array_like, shape (r,), optional
+        Exosystem state (default the timing law's :math:`w_0`).  With position timing
+        only the rate :math:`QSw` matters.
+    section : float
+        :math:`\\lambda^*` of the section.
+    n_grid : int
+        Starting headings sampled (all integrated together as one batched ODE).
+
+    Returns
+    -------
+    InternalReturnMap
+
+    Notes
+    -----
+    On the orbit manifold (:math:`\\xi = 0`, :math:`\\zeta = 0`, tracking), Eq. (3.18a):
+    :math:`\\dot z = e_4^T A_{PF}(q)^{-1}(0, \\eta_2^{ref}, 0, 0)` with
+    :math:`q = \\tilde T(\\xi_1 = 0, \\eta_1, \\zeta = 0, z)` (3.15)-(3.16), and
+    :math:`\\dot\\eta_1 = \\dot\\lambda^*`; integrated in :math:`\\lambda` over one lap.  The fixed
+    points' multipliers come from :math:`\\log P' = \\int \\partial_\\theta (d\\theta/d\\lambda)\\,d\\lambda`.
+    """
+    w = controller.initial_state if w is None else np.asarray(w, dtype=float)
+    f = _InternalField(controller, w)
+    L = controller.params.l1 + controller.params.l2
+    lam_dot0, _ = f.rates(np.array([section]), np.array([0.0]))
+    if not (np.isfinite(lam_dot0[0]) and abs(lam_dot0[0]) > 1e-12):
+        raise MmctlInputError("timing", "the reference does not move the end effector along the path (zero rate): no lap")
+    direction = 1.0 if lam_dot0[0] > 0 else -1.0
+    curve = f.curve
+    winding = int(round(direction * curve.orientation))
+    theta0 = np.arange(n_grid) * (TWO_PI / n_grid)
+    y = _lap(f, section, direction, np.concatenate([theta0, np.zeros(n_grid)]), rtol, atol)
+    advance, lap_time = y[:n_grid] - theta0, np.abs(y[n_grid:])
+
+    # periodic interpolant of the advance for the rotation number and the root brackets
+    spline = interpolate.CubicSpline(np.append(theta0, TWO_PI), np.append(advance, advance[0]), bc_type="periodic")
+
+    end = section + direction * TWO_PI
+
+    def laps(thetas, sign):
+        """Lap map minus identity, log-derivative and lap time for several starts at once.
+
+        ``sign = -1`` integrates that lap backwards: the inverse map, whose fixed points are
+        the same and attract where those of P repel.
+        """
+        m = thetas.size
+        sol = integrate.solve_ivp(
+            lambda lam, y: f.with_sensitivity(lam, y, sign, section + end),
+            (section, end), np.concatenate([thetas, np.zeros(2 * m)]), method="DOP853", rtol=rtol, atol=atol,
+        )
+        if sol.status != 0 or not np.all(np.isfinite(sol.y[:, -1])):
+            raise RuntimeError(f"integration of the internal dynamics failed: {sol.message}")
+        y = sol.y[:, -1]
+        return y[:m] - thetas, y[2 * m:], np.abs(y[m:2 * m])
+
+    # candidates: sign changes of the interpolated advance minus whole turns
+    fine = np.linspace(0.0, TWO_PI, 16 * n_grid + 1)
+    vals = spline(fine)
+    slope = spline.derivative()
+    cand, turns = [], []
+    for k in range(int(math.floor(vals.min() / TWO_PI)), int(math.ceil(vals.max() / TWO_PI)) + 1):
+        d = vals - TWO_PI * k
+        for i in np.flatnonzero(np.sign(d[:-1]) * np.sign(d[1:]) < 0):
+            cand.append(fine[i] - d[i] * (fine[i + 1] - fine[i]) / (d[i + 1] - d[i]))
+            turns.append(k)
+    fixed = []
+    d1 = curve.derivatives(np.array(section))[1]
+    psi = math.atan2(direction * d1[1], direction * d1[0])
+    if cand:
+        th = np.array(cand)
+        turns = np.array(turns, dtype=int)
+        # attracting candidates (P' < 1) on P, repelling ones on the inverse map
+        sign = np.where(1.0 + slope(th) < 1.0, 1.0, -1.0)
+        kk = turns * sign
+        # Newton on P(theta) - theta - 2 pi k = 0, P' from the variational equation
+        for _ in range(20):
+            D, logd, T_lap = laps(th, sign)
+            resid = D - TWO_PI * kk
+            step = np.clip(resid / (np.exp(logd) - 1.0), -0.5, 0.5)
+            if np.max(np.abs(resid)) < 1e-10 or np.max(np.abs(step)) < 1e-12:
+                break
+            th = th - step
+        for root, k, lg, tl, res, sg in zip(th, turns, logd, T_lap, resid, sign):
+            if abs(res) > 1e-8:
+                continue
+            lg = lg * sg  # log P' = -log (P^{-1})'
+            fixed.append(InternalFixedPoint(
+                theta_h=float(np.mod(root, TWO_PI)), turns=int(k), hitch=float(model.wrap_angle(root - psi)),
+                multiplier=float(math.exp(lg)), exponent=float(lg / tl), lap_time=float(tl), stable=bool(lg < 0),
+            ))
+    # de-duplicate (a root found from two brackets)
+    uniq = []
+    for fp in sorted(fixed, key=lambda fp: fp.theta_h):
+        if not any(abs(model.wrap_angle(fp.theta_h - u.theta_h)) < 1e-7 and fp.turns == u.turns for u in uniq):
+            uniq.append(fp)
+    fixed = tuple(uniq)
+
+    # rotation number by iterating the interpolated lift
+    th = 0.0
+    n_iter = 4000
+    for _ in range(n_iter):
+        th = th + float(spline(np.mod(th, TWO_PI)))
+    rho = th / (TWO_PI * n_iter)
+    rel = rho - winding
+    if len(fixed) >= 2 and any(fp.stable for fp in fixed) and any(not fp.stable for fp in fixed):
+        cls = "hyperbolic"
+    elif len(fixed) == 0:
+        cls = "elliptic"
+    elif len(fixed) == 1:
+        cls = "parabolic"
+    else:
+        cls = "other"
+    if fixed:
+        st = [fp for fp in fixed if fp.stable]
+        parts = [
+            f"{'attracting' if fp.stable else 'repelling'} orbit at theta_h = {fp.theta_h:.6f} rad "
+            f"(hitch angle {fp.hitch:+.4f} rad to the path tangent), internal exponent {fp.exponent:+.6f} 1/s "
+            f"(multiplier {fp.multiplier:.6g})"
+            for fp in fixed
+        ]
+        expl = f"the internal return map of one lap has {len(fixed)} fixed point(s): " + "; ".join(parts)
+        if not st:
+            expl += "; none attracts: the closed loop does not settle on an orbit"
+    else:
+        lo, hi = advance.min() / TWO_PI, advance.max() / TWO_PI
+        expl = (
+            f"no periodic orbit: over one lap the base heading advances by between {lo:.4f} and {hi:.4f} turns "
+            f"(whatever its start), never a whole number, so the return map of the base heading has no fixed point; "
+            f"the heading rotates relative to the path tangent by {rel:+.4f} turns per lap "
+            f"(rotation number {rho:.6f}): the motion is quasi-periodic (or resonant), not periodic"
+        )
+    return InternalReturnMap(
+        section=float(section), theta0=theta0, advance=advance, lap_time=lap_time, winding=winding,
+        fixed_points=fixed, rotation_number=float(rho), relative_rotation=float(rel), classification=cls,
+        arm_length=float(L), explanation=expl,
+    )
+
+
+def trailer_circle_exponents(radius: float, arm_length: float, rate: float) -> tuple[float, float] | None:
+    """Closed-form internal exponents on a circle: :math:`\\mp|\\dot\\lambda|\\sqrt{(R/L)^2 - 1}`.
+
+    The towed base ("trailer"): with the hitch angle :math:`\\varphi = \\theta_h - \\psi`
+    (:math:`\\psi` the path tangent's direction) and end-effector speed :math:`s = R|\\dot\\lambda|`,
+    :math:`\\dot\\varphi = -(s/L)\\sin\\varphi - s/R`; equilibria :math:`\\sin\\varphi^* = -L/R` exist
+    iff :math:`L < R`, with exponents :math:`-(s/L)\\cos\\varphi^*`.
+
+    Returns ``(stable, unstable)`` or None when :math:`L \\ge R` (no orbit).
+    """
+    if arm_length >= radius:
+        return None
+    s = math.sqrt((radius / arm_length) ** 2 - 1.0) * abs(rate)
+    return (-s, s)
+
+
+def internal_exponent_sweep(scenario, arm_lengths, *, section: float = 0.0, n_grid: int = 64) -> pd.DataFrame:
+    """Internal exponent of the orbit vs total arm length :math:`L = \\ell_1 + \\ell_2`.
+
+    The scenario's ratio :math:`\\ell_1/\\ell_2` is kept (on the path only :math:`L` matters:
+    the arm is straight).  Columns: ``L, l1, l2, classification, stable_exponent,
+    unstable_exponent, rotation_number, relative_rotation, hitch_stable,
+    closed_form_stable`` (circles only).
+    """
+    from mmctl.assemble import build_controller
+    from dataclasses import replace
+
+    rows = []
+    ratio = scenario.controller_robot.l1 / (scenario.controller_robot.l1 + scenario.controller_robot.l2)
+    for L in arm_lengths:
+        L = float(L)
+        if not (L > 0 and math.isfinite(L)):
+            raise MmctlInputError("arm_lengths", f"arm lengths must be positive, got {L!r}")
+        l1, l2 = ratio * L, (1.0 - ratio) * L
+        sc = replace(scenario, robot=replace(scenario.robot, l1=l1, l2=l2), controller_robot=replace(scenario.controller_robot, l1=l1, l2=l2))
+        ctrl = build_controller(sc)
+        imap = internal_return_map(ctrl, section=section, n_grid=n_grid)
+        st = [fp for fp in imap.fixed_points if fp.stable]
+        un = [fp for fp in imap.fixed_points if not fp.stable]
+        closed = float("nan")
+        if isinstance(ctrl.output_map, CircleOutput):
+            rate = float(_reference_rate(ctrl, ctrl.evaluate(np.zeros(5), np.zeros(4), ctrl.initial_state), ctrl.initial_state))
+            ce = trailer_circle_exponents(ctrl.output_map.radius, L, rate)
+            closed = ce[0] if ce else float("nan")
+        rows.append({
+            "L": L, "l1": l1, "l2": l2, "classification": imap.classification,
+            "stable_exponent": st[0].exponent if st else float("nan"),
+            "unstable_exponent": un[0].exponent if un else float("nan"),
+            "rotation_number": imap.rotation_number, "relative_rotation": imap.relative_rotation,
+            "hitch_stable": st[0].hitch if st else float("nan"),
+            "closed_form_stable": closed,
+        })
+    return pd.DataFrame(rows)
+
+
+# ----------------------------------------------------------------------------- Z and Z*
+
+
+@dataclass(frozen=True)
+class ZeroDynamicsResult:
+    """Numerical check of Lemma 3.2.1 near the path point :math:`\\sigma(\\lambda_0)`.
+
+    Attributes
+    ----------
+    lam0 : float
+        :math:`\\eta_1 = \\varpi = \\lambda_0` on :math:`Z` (the thesis takes :math:`y_{PF} = 0`).
+    points : pandas.DataFrame
+        One row per sampled point of :math:`Z^*`: ``theta_h, theta1, theta2, xb, yb``,
+        ``output_residual`` (:math:`\\|y_{PF} - (0, \\lambda_0, 0, 0)\\|`), ``rank_dh``
+        (rank of :math:`d y_{PF}`), ``dim_Z``, ``rank_constraints`` (rank of
+        :math:`d(y_{PF}, \\dot y_{PF})`), ``dim_Zstar``, ``rank_decoupling`` (rank of
+        :math:`L_gL_f y_{PF} = A_{PF}`), ``f_star_norm`` (:math:`\\|f^*\\|` with the zeroing
+        input: 0 at an equilibrium), ``jacobian_on_Zstar`` (:math:`\\|J t^*\\|`, the
+        closed-loop Jacobian on the tangent of :math:`Z^*`).
+    dim_Z, dim_Zstar : int
+    equilibria : bool
+        :math:`\\max\\|f^*\\| \\le` tolerance on :math:`Z^*`.
+    closed_curve : bool
+        The sampled :math:`Z^*` closes after one turn of :math:`\\theta_h` (diffeomorphic to :math:`S^1`).
+    spectrum : pandas.DataFrame
+        Eigenvalues of the closed-loop Jacobian at a point of :math:`Z^*` with the
+        reference at rest: ``real, imag, attribution``.
+    restricted_spectrum : ndarray
+        Eigenvalue(s) of the Jacobian restricted to :math:`TZ^*` (the zero dynamics).
+    findings : list of str
+    """
+
+    lam0: float
+    points: pd.DataFrame
+    dim_Z: int
+    dim_Zstar: int
+    equilibria: bool
+    closed_curve: bool
+    spectrum: pd.DataFrame
+    restricted_spectrum: np.ndarray
+    findings: list = field(default_factory=list)
+
+
+def _rank(A, tol=1e-8):
+    s = np.linalg.svd(A, compute_uv=False)
+    return int(np.sum(s > tol * max(1.0, s[0] if s.size else 1.0)))
+
+
+def _fd(fun, x, h=1e-6):
+    """Central-difference Jacobian of a batched ``fun(X) -> (..., m)`` at ``x`` (n,), one call."""
+    n = x.size
+    X = np.concatenate([x + h * np.eye(n), x - h * np.eye(n)])
+    F = fun(X)
+    return ((F[:n] - F[n:]) / (2 * h)).T
+
+
+def zero_dynamics(loop, *, lam0: float = 0.0, n_points: int = 16, tol: float = 1e-8) -> ZeroDynamicsResult:
+    """The output-zeroing set :math:`Z` (3.12) and the zero-dynamics manifold :math:`Z^*` (3.13), numerically.
+
+    The zero-dynamics algorithm (Appendix B) on the control-affine plant
+    :math:`\\dot q = G(q)v`, :math:`\\dot v = \\tau` with output :math:`y_{PF}` (3.11):
+
+    * :math:`Z_0 = \\{y_{PF} = 0\\}`: points found by Newton from the path (for each
+      :math:`\\theta_h`), :math:`\\dim Z = 9 - \\operatorname{rank} dy_{PF}`;
+    * :math:`y_{PF}` has relative degree 2 (:math:`L_g y_{PF} = 0`), so
+      :math:`Z_1 = Z_0 \\cap \\{\\dot y_{PF} = A_{PF}(q)v = 0\\}`,
+      :math:`\\dim Z_1 = 9 - \\operatorname{rank} d(y_{PF}, \\dot y_{PF})`;
+    * :math:`L_gL_f y_{PF} = A_{PF}` is non-singular on :math:`Z_1`, so the zeroing input
+      :math:`u^* = -A_{PF}^{-1} b_{PF}(q, v)` is unique and the algorithm stops:
+      :math:`Z^* = Z_1`.  On :math:`Z^*` (:math:`v = 0`) :math:`f^* = (G v, u^*) = 0`.
+
+    The closed-loop Jacobian is evaluated at :math:`Z^*` with the reference at rest
+    (velocity timing :math:`w = 0`; position timing :math:`w = (\\lambda_0/Q_1, 0)`): the
+    designed poles, and 0 for the zero dynamics along :math:`Z^*` (plus 0 for the
+    uncontrolled position :math:`\\eta_1` under velocity timing).
+
+    Parameters
+    ----------
+    loop : ClosedLoop
+    lam0 : float
+        The path point of :math:`Z` (the thesis's :math:`y_{PF} = 0` means :math:`\\varpi = 0`).
+    n_points : int
+        Samples of :math:`\\theta_h` over one turn.
+    tol : float
+        Rank and residual tolerance.
+    """
+    ctrl = loop.controller
+    params = ctrl.params
+    r = ctrl.n_states
+    timing = ctrl.timing
+    if timing.kind == "velocity":
+        w_rest = np.zeros(r)
+    else:
+        w_rest = np.zeros(r)
+        q1 = timing.Q[0] if timing.Q.size else 0.0
+        if q1 != 0:
+            w_rest[0] = lam0 / q1
+    target = np.array([0.0, lam0, 0.0, 0.0])
+
+    def y_pf(Xqv):
+        q, v = Xqv[..., :5], Xqv[..., 5:9]
+        sig = ctrl.evaluate(q, v, np.broadcast_to(w_rest, q.shape[:-1] + (r,)))
+        eta1 = model.wrap_angle(sig.eta[..., 0] - lam0) + lam0
+        return np.stack([sig.xi[..., 0], eta1, sig.zeta[..., 0], sig.zeta[..., 1]], axis=-1)
+
+    def constraints(Xqv):
+        q, v = Xqv[..., :5], Xqv[..., 5:9]
+        sig = ctrl.evaluate(q, v, np.broadcast_to(w_rest, q.shape[:-1] + (r,)))
+        ydot = np.einsum("...ij,...j->...i", sig.decoupling, v)
+        return np.concatenate([y_pf(Xqv) - target, ydot], axis=-1)
+
+    rows = []
+    thetas = np.arange(n_points) * (TWO_PI / n_points)
+    J_first = None
+    x_first = None
+    for th in thetas:
+        # Newton on y_PF(q) = target for (theta1, theta2, xb, yb) at fixed theta_h, from the path
+        x = on_path_state(ctrl, lam0, th, w_rest)[:9].copy()
+        x[5:9] = 0.0
+        x[0] += 0.05
+        x[2] += 0.05  # start off Z: the Newton solve must find it
+        for _ in range(30):
+            res = y_pf(x[None])[0] - target
+            if np.max(np.abs(res)) < 1e-13:
+                break
+            Jq = _fd(y_pf, x)[:, [0, 1, 2, 3]]
+            x[[0, 1, 2, 3]] -= np.linalg.solve(Jq, res)
+        res = y_pf(x[None])[0] - target
+        Jy = _fd(y_pf, x)
+        Jc = _fd(constraints, x)
+        sig = ctrl.evaluate(x[:5], x[5:9], w_rest)
+        rank_dh, rank_c, rank_dec = _rank(Jy, tol), _rank(Jc, tol), _rank(sig.decoupling, tol)
+        # zeroing input u* = -A^{-1} b_PF(q, v): b_PF = v_aux - A tau (ERRATA: drift with a minus)
+        b_pf = sig.v_aux - sig.decoupling @ sig.tau
+        u_star = -np.linalg.solve(sig.decoupling, b_pf)
+        f_star = np.concatenate([model.kinematic_matrix(x[:5]) @ x[5:9], u_star])
+        # closed-loop Jacobian at rest (w a parameter) and its action on the tangent of Z*
+        full = np.concatenate([x, w_rest])
+
+        def cl(X):
+            Xf = np.concatenate([X, np.broadcast_to(w_rest, X.shape[:-1] + (r,))], axis=-1)
+            return loop.vector_field(0.0, Xf)[..., :9]
+
+        J = _fd(cl, full[:9])
+        # tangent of Z*: the null space of the constraint Jacobian
+        _, s, vh = np.linalg.svd(Jc)
+        t_star = vh[-1]
+        if J_first is None:
+            J_first, x_first, t_first = J, x.copy(), t_star
+        rows.append({
+            "theta_h": th, "theta1": x[0], "theta2": x[1], "xb": x[2], "yb": x[3],
+            "output_residual": float(np.linalg.norm(res)), "rank_dh": rank_dh, "dim_Z": 9 - rank_dh,
+            "rank_constraints": rank_c, "dim_Zstar": 9 - rank_c, "rank_decoupling": rank_dec,
+            "f_star_norm": float(np.linalg.norm(f_star)), "jacobian_on_Zstar": float(np.linalg.norm(J @ t_star)),
+        })
+    pts = pd.DataFrame(rows)
+    dim_Z = int(pts["dim_Z"].mode()[0])
+    dim_Zs = int(pts["dim_Zstar"].mode()[0])
+    equilibria = bool(pts["f_star_norm"].max() <= 1e-9)
+    # closedness: theta1 - theta_h and the base position are 2π-periodic in theta_h
+    y4 = model.wrap_angle(pts["theta1"].to_numpy() - pts["theta_h"].to_numpy())
+    steps = np.hypot(np.diff(np.append(pts["xb"], pts["xb"].iloc[0])), np.diff(np.append(pts["yb"], pts["yb"].iloc[0])))
+    closed = bool(np.max(np.abs(y4)) < 1e-9 and steps.max() < 4 * steps.mean() + 1e-12)
+    ev = np.linalg.eigvals(J_first)
+    order = np.lexsort((ev.imag, -ev.real))
+    ev = ev[order]
+    labels, matched, unmatched = attribute_eigenvalues(ev, designed_poles(ctrl.gains), tol=1e-4)
+    # the remaining (zero) eigenvalues: along Z* (zero dynamics) or along the path (eta1)
+    restricted = np.array([float(t_first @ J_first @ t_first)])
+    attrib = []
+    null_J = [i for i, lab in enumerate(labels) if lab is None]
+    for i, lab in enumerate(labels):
+        if lab is not None:
+            attrib.append(lab)
+            continue
+        attrib.append("zero dynamics (along Z*)" if abs(ev[i]) < 1e-6 else "unattributed")
+    zeros = [i for i in null_J if abs(ev[i]) < 1e-6]
+    if len(zeros) == 2 and timing.kind == "velocity":
+        # one zero is Z*'s direction, the other the path position eta1 (velocity timing does not hold it)
+        attrib[zeros[1]] = "phase along the path (eta1, not held by velocity tracking)"
+    spectrum = pd.DataFrame({"real": ev.real, "imag": ev.imag, "attribution": attrib})
+    findings = [
+        f"Z = {{y_PF = (0, {lam0:g}, 0, 0)}}: rank d y_PF = {int(pts['rank_dh'].min())}..{int(pts['rank_dh'].max())} "
+        f"on {n_points} points, dim Z = {dim_Z} (9 - 4)",
+        f"relative degree 2: Z_1 = Z ∩ {{A_PF v = 0}}, rank d(y_PF, dy_PF) = {int(pts['rank_constraints'].min())}, "
+        f"dim Z* = {dim_Zs}",
+        f"L_g L_f y_PF = A_PF has rank {int(pts['rank_decoupling'].min())} on Z*: the zeroing input u* is unique, Z* = Z_1",
+        f"f* on Z*: max |f*| = {pts['f_star_norm'].max():.2e} -> Z* consists of equilibria: {equilibria}",
+        f"Z* closes after one turn of theta_h (theta1 = theta_h, theta2 = 0, base on a circle of radius "
+        f"{params.l1 + params.l2:g} about sigma({lam0:g})): {closed}",
+        "closed-loop Jacobian at Z* (reference at rest): "
+        + ", ".join(f"{e.real:+.6g}{'' if abs(e.imag) < 1e-9 else f'{e.imag:+.3g}j'} [{a}]" for e, a in zip(ev, attrib)),
+        f"Jacobian restricted to TZ*: {restricted[0]:+.2e} (max |J t*| = {pts['jacobian_on_Zstar'].max():.2e}): "
+        "the zero dynamics are neutral, minimum phase but not strictly (Lemma 3.2.1)",
+    ]
+    if unmatched:
+        findings.append("designed poles not found in the spectrum: " + ", ".join(f"{p:.4g} ({'+'.join(n)})" for p, n in unmatched))
+    return ZeroDynamicsResult(
+        lam0=float(lam0), points=pts, dim_Z=dim_Z, dim_Zstar=dim_Zs, equilibria=equilibria, closed_curve=closed,
+        spectrum=spectrum, restricted_spectrum=restricted, findings=findings,
+    )
+
+
+# ----------------------------------------------------------------------------- domain along a run
+
+
+def _singular_samples(l1, l2, n=4096):
+    """Points (y3, y4) of the singular set l1 cos y4 + l2 cos(y3 + y4) = 0 (both parametrizations)."""
+    s = np.arange(n) * (TWO_PI / n)
+    pts = []
+    # by a = y4: cos(b) = -l1 cos a / l2
+    c = -l1 * np.cos(s) / l2
+    ok = np.abs(c) <= 1
+    for sign in (1.0, -1.0):
+        b = sign * np.arccos(np.clip(c[ok], -1, 1))
+        pts.append(np.stack([b - s[ok], s[ok]], axis=-1))
+    # by b = y3 + y4: cos(a) = -l2 cos b / l1
+    c = -l2 * np.cos(s) / l1
+    ok = np.abs(c) <= 1
+    for sign in (1.0, -1.0):
+        a = sign * np.arccos(np.clip(c[ok], -1, 1))
+        pts.append(np.stack([s[ok] - a, a], axis=-1))
+    P = np.concatenate(pts)
+    return np.mod(P, TWO_PI)
+
+
+def singular_set_distance(y3, y4, l1, l2) -> np.ndarray:
+    """Distance [rad] in the :math:`(y_3, y_4)` torus to the singular set :math:`\\ell_1\\cos y_4 + \\ell_2\\cos(y_3+y_4) = 0`.
+
+    ERRATA 4: :math:`\\det dh_q G = -(\\ell_1\\cos y_4 + \\ell_2\\cos(y_3 + y_4))`.  Computed on
+    a dense sampling of the set (error below 1e-5 rad).
+    """
+    y = np.stack(np.broadcast_arrays(np.asarray(y3, dtype=float), np.asarray(y4, dtype=float)), axis=-1)
+    P = _singular_samples(l1, l2)
+    flat = y.reshape(-1, 2)
+    out = np.empty(flat.shape[0])
+    for start in range(0, flat.shape[0], 256):
+        chunk = flat[start:start + 256]
+        d = chunk[:, None, :] - P[None, :, :]
+        d = (d + math.pi) % TWO_PI - math.pi
+        out[start:start + 256] = np.sqrt(np.min(np.sum(d * d, axis=-1), axis=-1))
+    return out.reshape(y.shape[:-1])
+
+
+@dataclass(frozen=True)
+class DomainReport:
+    """The run against the singular set of the decoupling matrix and the domain W of Prop. 3.2.1.
+
+    Attributes
+    ----------
+    timeseries : pandas.DataFrame
+        ``t, det_task`` (ERRATA 4), ``det_decoupling`` (:math:`\\det A_{PF}`),
+        ``dist_singular`` [rad], ``w_margin`` (:math:`\\pi/2 - \\max(|y_4|, |y_3 + y_4|)`),
+        ``margin, second_gap`` (the projection's, i.e. :math:`U`), ``in_W``.
+    summary : dict
+        ``min_abs_det_task, t_min_det_task, min_abs_det_decoupling, min_dist_singular,
+        t_min_dist_singular, stayed_in_W, fraction_in_W, first_exit_W, run_status, run_reason``.
+    """
+
+    timeseries: pd.DataFrame
+    summary: dict
+
+    def lines(self) -> list[str]:
+        """The summary as printable lines."""
+        s = self.summary
+        out = [
+            f"run        {s['run_status']}" + (f" ({s['run_reason']})" if s["run_reason"] else ""),
+            f"min |det dh_q G| = {s['min_abs_det_task']:.6g} at t = {s['t_min_det_task']:.4g} s (ERRATA 4: -(l1 cos y4 + l2 cos(y3+y4)))",
+            f"min |det A_PF|   = {s['min_abs_det_decoupling']:.6g}",
+            f"min distance to the singular set l1 cos y4 + l2 cos(y3+y4) = 0: {s['min_dist_singular']:.6g} rad at t = {s['t_min_dist_singular']:.4g} s",
+            f"stayed in W (Prop. 3.2.1, ERRATA 8: intersection): {s['stayed_in_W']}  "
+            f"(fraction of samples in W {s['fraction_in_W']:.4f}"
+            + (f", first exit at t = {s['first_exit_W']:.4g} s" if s["first_exit_W"] == s["first_exit_W"] else "")
+            + ")",
+        ]
+        if not s["stayed_in_W"] and s["min_dist_singular"] > 0.05:
+            out.append("note: W is a sufficient condition (Lemma 3.2.3); the decoupling matrix stayed non-singular")
+        return out
+
+
+def domain_along_run(loop, result) -> DomainReport:
+    """The decoupling determinant, its singular set and the domain W along a simulated run.
+
+    Parameters
+    ----------
+    loop : ClosedLoop
+    result : SimulationResult
+
+    Notes
+    -----
+    :math:`W = h^{-1}(U \\times S^1 \\times S^1) \\cap \\{|\\theta_1 - \\theta_h| < \\pi/2,
+    |\\theta_2 + \\theta_1 - \\theta_h| < \\pi/2\\}` (Prop. 3.2.1 with ERRATA 8); :math:`U` is
+    where the projection is unique and smooth (``margin > 0``, ``second_gap > 0``).
+    """
+    ts = result.timeseries
+    params = loop.controller.params
+    sig = loop.controller_signals(result.states)
+    det_dec = np.linalg.det(sig.decoupling)
+    y3, y4 = ts["y3"].to_numpy(), ts["y4"].to_numpy()
+    dist = singular_set_distance(y3, y4, params.l1, params.l2)
+    w_margin = math.pi / 2 - np.maximum(np.abs(model.wrap_angle(y4)), np.abs(model.wrap_angle(y3 + y4)))
+    in_U = (ts["margin"].to_numpy() > 0) & (ts["second_gap"].to_numpy() > 0)
+    in_W = in_U & (w_margin > 0)
+    t = ts["t"].to_numpy()
+    out = pd.DataFrame({
+        "t": t, "det_task": ts["det_task"].to_numpy(), "det_decoupling": det_dec, "dist_singular": dist,
+        "w_margin": w_margin, "margin": ts["margin"].to_numpy(), "second_gap": ts["second_gap"].to_numpy(),
+        "in_W": in_W,
+    })
+    i_det = int(np.argmin(np.abs(out["det_task"])))
+    i_dist = int(np.argmin(dist))
+    exits = np.flatnonzero(~in_W)
+    summary = {
+        "min_abs_det_task": float(np.abs(out["det_task"]).min()),
+        "t_min_det_task": float(t[i_det]),
+        "min_abs_det_decoupling": float(np.abs(det_dec).min()),
+        "min_dist_singular": float(dist.min()),
+        "t_min_dist_singular": float(t[i_dist]),
+        "stayed_in_W": bool(in_W.all()),
+        "fraction_in_W": float(in_W.mean()),
+        "first_exit_W": float(t[exits[0]]) if exits.size else float("nan"),
+        "run_status": result.status,
+        "run_reason": result.reason,
+    }
+    return DomainReport(timeseries=out, summary=summary)
