@@ -1,4 +1,8 @@
-"""Reproduction of the thesis's Chapter 3: Figs. 3.2-3.8 and Table 3.1.
+"""Reproduction of the thesis's Chapters 3 and 4: Figs. 3.2-3.8, Table 3.1 and Figs. 4.2-4.8.
+
+Chapter 4 (adaptive) runs also get the persistence-of-excitation analysis
+(:mod:`mmctl.analysis.excitation`): ``pe.csv`` and ``estimates.csv`` in their folders, and the
+verdicts ``pe_r, pe_c1, pe_c2`` in ``runs.csv``.
 
 Table 3.1 is compared through ratios, never by fudging (ERRATA 10): we compute the
 integral (3.42) as written; the thesis's values are uniformly about 16.7 times larger.
@@ -15,7 +19,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-__all__ = ["THESIS_TABLE_3_1", "CHAPTER3_FIGURES", "table_3_1_scenarios", "fit_common_scale", "table_3_1", "reproduce"]
+__all__ = ["THESIS_TABLE_3_1", "CHAPTER3_FIGURES", "CHAPTER4_FIGURES", "table_3_1_scenarios", "fit_common_scale", "table_3_1", "reproduce"]
 
 #: Table 3.1 of the thesis: e_PF (3.42) per initial condition, (PF1, PF2).
 THESIS_TABLE_3_1 = {
@@ -28,6 +32,9 @@ THESIS_TABLE_3_1 = {
 
 #: Bundled scenarios behind the Chapter 3 figures.
 CHAPTER3_FIGURES = ("fig-3.2-known-circle", "fig-3.4-known-ellipse-pf1", "fig-3.7-ellipse-pf2")
+
+#: Bundled scenarios behind the Chapter 4 figures (and variant (c) of docs/adaptive.md).
+CHAPTER4_FIGURES = ("fig-4.2-unknown-circle", "fig-4.2-unknown-circle-algebraic", "fig-4.6-unknown-ellipse")
 
 #: Table 3.1 controller labels and which thesis column they are compared with.
 _TABLE_CONTROLLERS = {"pf1-thesis-3.30": 0, "pf1-exact": 0, "pf2": 1}
@@ -78,7 +85,17 @@ def _run_one(name: str, out_dir: str) -> dict:
     scenario = load_scenario(name)
     loop, result = run_scenario(scenario)
     write_run(Path(out_dir) / name, scenario, loop, result)
-    return {"name": name, **result.metrics, "wall_time": result.wall_time}
+    extra = {}
+    if scenario.estimator is not None:
+        # Chapter 4: persistence of excitation of the estimator's regressor
+        from mmctl.analysis.excitation import persistence_of_excitation
+        from mmctl.cli_pe import default_window, true_parameters
+
+        pe = persistence_of_excitation(result.timeseries, window=default_window(scenario), stride=0.5)
+        pe.frame.to_csv(Path(out_dir) / name / "pe.csv", index=False, float_format="%.12g")
+        true_parameters(scenario, result.timeseries).to_csv(Path(out_dir) / name / "estimates.csv", index=False, float_format="%.12g")
+        extra = {f"pe_{p}": v.excited for p, v in pe.verdicts.items()}
+    return {"name": name, **result.metrics, "wall_time": result.wall_time, **extra}
 
 
 def reproduce(out_dir, *, jobs: int = 2, echo=None, names=None) -> str:
@@ -102,7 +119,7 @@ def reproduce(out_dir, *, jobs: int = 2, echo=None, names=None) -> str:
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     table_runs = table_3_1_scenarios()
-    all_names = list(CHAPTER3_FIGURES) + [n for _, _, n in table_runs]
+    all_names = list(CHAPTER3_FIGURES) + [n for _, _, n in table_runs] + list(CHAPTER4_FIGURES)
     names = list(names) if names is not None else all_names
     results = {}
     if jobs > 1 and len(names) > 1:
