@@ -12,10 +12,12 @@ import pytest
 from mmctl.errors import MmctlInputError
 from mmctl.scenario import (
     ControllerSection,
+    EstimatorSection,
     GainsSection,
     PathSection,
     RobotSection,
     Scenario,
+    SensorSection,
     SimSection,
     TimingSection,
     bundled_scenario_path,
@@ -549,3 +551,101 @@ def test_requirements_bad_pe_name():
     with pytest.raises(MmctlInputError, match="unknown parameter 'x'") as info:
         load_scenario("fig-4.2-unknown-circle", ["requirements.persistently_excited=['x']"])
     assert info.value.field == "requirements.persistently_excited"
+
+
+# --------------------------------------------------------------------------- Chapter 4: [estimator], [sensor]
+
+ADAPTIVE = BASE.replace('kind = "pf1"', 'kind = "adaptive-circle"') + textwrap.dedent(
+    """
+    [estimator]
+    omega0 = [1.0, 0.2, 0.0]
+    """
+)
+
+
+def test_fig_4_2_as_printed():
+    s = load_scenario("fig-4.2-unknown-circle")
+    assert s.path == PathSection(kind="circle", radius=1.9, center=(1.0, 1.0))
+    assert s.controller == ControllerSection(kind="adaptive-circle")
+    assert s.estimator == EstimatorSection(kind="gradient", omega0=(1.0, 0.2, 0.0), beta=0.8, radius="estimated",
+                                           gamma=((20.0, 0.0, 0.0), (0.0, 20.0, 0.0), (0.0, 0.0, 20.0)))
+    assert s.sensor == SensorSection()
+    assert s.initial.q == (0.0, math.pi / 4, 3.0, 3.0, 0.0)
+    assert s.gains == GainsSection(F_t=(-81.0, -18.0), F_k=(-28.0,), F_zeta=(-9.0, -6.0))
+    assert s.timing == TimingSection(kind="velocity", S=((0.0,),), Q=(1.0,), w0=(0.5,))
+    alg = load_scenario("fig-4.2-unknown-circle-algebraic")
+    assert alg.estimator.radius == "algebraic"
+    assert dataclasses.replace(alg.estimator, radius="estimated") == s.estimator
+
+
+def test_fig_4_6_as_printed_and_filled():
+    s = load_scenario("fig-4.6-unknown-ellipse")
+    assert s.path == PathSection(kind="ellipse", a=3.0, b=1.0, center=(0.0, 0.0), angle=0.0)
+    assert s.controller == ControllerSection(kind="adaptive-convex")
+    assert s.estimator.gamma == tuple(tuple(700.0 if i == j else 0.0 for j in range(3)) for i in range(3))
+    assert s.estimator.beta == 0.8 and s.timing.w0 == (0.5,)  # c_k = 0.5
+    # ERRATA 9: q(0) and Omega(0) filled (4 -> 5 and 2 -> 3 entries) and said so
+    assert s.initial.q == (0.0, math.pi / 4, 3.0, 0.0, 0.0) and s.estimator.omega0 == (1.0, 0.0, 0.0)
+    assert "ERRATA 9" in s.notes
+    # the end effector starts 1.8 m outside the ellipse, beyond its right vertex
+    x, y = end_effector(s.initial.q, s.robot)
+    assert (x, y) == pytest.approx((4 + math.sqrt(0.5), math.sqrt(0.5)))
+    assert (x / 3) ** 2 + y**2 > 1
+
+
+def test_estimator_forms_and_defaults(tmp_path):
+    s = load_scenario(write(tmp_path, ADAPTIVE))
+    assert s.estimator.kind == "gradient" and s.estimator.gamma[0] == (20.0, 0.0, 0.0)
+    assert s.estimator.r_min is None and s.estimator.p0 is None
+    assert s.sensor == SensorSection()
+    s = load_scenario(write(tmp_path, ADAPTIVE), ["estimator.gamma=[1.0, 2.0, 3.0]"])
+    assert s.estimator.gamma == ((1.0, 0.0, 0.0), (0.0, 2.0, 0.0), (0.0, 0.0, 3.0))
+    s = load_scenario(write(tmp_path, ADAPTIVE), ["estimator.kind=projection"])
+    assert s.estimator.r_min == 0.1
+    s = load_scenario(write(tmp_path, ADAPTIVE), ["estimator.kind=least-squares"])
+    assert (s.estimator.gamma, s.estimator.p0, s.estimator.forgetting, s.estimator.p_max) == (None, 100.0, 0.1, 1e4)
+    s = load_scenario(write(tmp_path, ADAPTIVE), ["sensor.noise_std=0.01", "sensor.seed=3", "sensor.hold=0.05"])
+    assert s.sensor == SensorSection(noise_std=0.01, seed=3, hold=0.05)
+    text = scenario_to_toml(s)
+    assert same_up_to_source(parse_scenario(tomllib.loads(text)), s)
+    # a PF1 scenario has neither table and its canonical TOML (and hash) are unchanged
+    pf1 = load_scenario(write(tmp_path, BASE))
+    assert pf1.estimator is None and pf1.sensor is None
+    assert "[estimator]" not in scenario_to_toml(pf1) and "[sensor]" not in scenario_to_toml(pf1)
+
+
+@pytest.mark.parametrize("overrides, field, match", [
+    (["estimator.gamma=[[1.0, 2.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]"], "estimator.gamma", "symmetric"),
+    (["estimator.gamma=-1.0"], "estimator.gamma", "positive definite"),
+    (["estimator.omega0=[1.0, 0.0]"], "estimator.omega0", "expected 3 entries"),
+    (["estimator.kind=kalman"], "estimator.kind", "unknown value"),
+    (["estimator.r_min=0.5"], "estimator.r_min", "not a key of a gradient estimator"),
+    (["estimator.kind=least-squares"], "estimator.gamma", "not a key of a least-squares"),
+    (["estimator.kind=projection", "estimator.r_min=2.0"], "estimator.omega0", "below r_min"),
+    (["estimator.radius=exact"], "estimator.radius", "unknown value"),
+    (["estimator.beta=0"], "estimator.beta", "> 0"),
+    (["sensor.noise_std=-1"], "sensor.noise_std", ">= 0"),
+    (["sensor.seed=1.5"], "sensor.seed", "integer"),
+    (["controller.variant=exact"], "controller.variant", "only for pf1"),
+    (["timing={kind='position', S=[[0.0, 1.0], [0.0, 0.0]], Q=[1.0, 0.0], w0=[0.0, 1.0]}", "gains.F_k=[-12.0, -7.0]"],
+     "timing.kind", "requires velocity timing"),
+])
+def test_estimator_errors(tmp_path, overrides, field, match):
+    text = ADAPTIVE
+    if "estimator.kind=least-squares" in overrides:
+        text = ADAPTIVE.replace("[estimator]\n", "[estimator]\ngamma = 20.0\n")
+    with pytest.raises(MmctlInputError, match=match) as info:
+        load_scenario(write(tmp_path, text), overrides)
+    assert info.value.field == field
+
+
+def test_estimator_required_for_adaptive_and_refused_for_pf(tmp_path):
+    with pytest.raises(MmctlInputError, match="missing required table") as info:
+        load_scenario(write(tmp_path, BASE.replace('kind = "pf1"', 'kind = "adaptive-circle"')))
+    assert info.value.field == "estimator"
+    with pytest.raises(MmctlInputError, match="only for the adaptive") as info:
+        load_scenario(write(tmp_path, BASE), ["estimator.omega0=[1.0, 0.0, 0.0]"])
+    assert info.value.field == "estimator"
+    with pytest.raises(MmctlInputError, match="only for the adaptive") as info:
+        load_scenario(write(tmp_path, BASE), ["sensor.hold=0.1"])
+    assert info.value.field == "sensor"
