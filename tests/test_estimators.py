@@ -243,15 +243,20 @@ def test_sensor_rate_is_the_derivative_of_the_distance(curve):
         assert np.allclose(reading.distance, xi1) and np.allclose(reading.rate, xi2)  # (4.1), (4.2)
 
 
-def test_sensor_noise_is_seeded_piecewise_constant():
-    s1 = PathSensor(paths.Circle(1.0), noise_std=0.01, rate_noise_std=0.02, noise_dt=0.1, seed=3)
-    s2 = PathSensor(paths.Circle(1.0), noise_std=0.01, rate_noise_std=0.02, noise_dt=0.1, seed=3)
-    t = np.linspace(0, 1000, 200001)
-    n = s1.noise(t)
-    assert np.array_equal(n, s2.noise(t))  # deterministic
-    assert np.array_equal(s1.noise(0.05), s1.noise(0.0999)) and not np.array_equal(s1.noise(0.05), s1.noise(0.15))
+def test_sensor_noise_is_seeded_and_a_function_of_time():
+    mk = lambda seed, **kw: PathSensor(paths.Circle(1.0), noise_std=0.01, rate_noise_std=0.02, noise_dt=0.1, seed=seed, **kw)  # noqa: E731
+    s1, s2 = mk(3), mk(3)
+    k = np.arange(20000)
+    n = s1.noise(k * 0.1)
+    assert np.array_equal(n, s2.noise(k * 0.1))  # deterministic
+    assert np.allclose(n, s1.noise_samples(k))  # the samples on the grid ...
+    mid = s1.noise(0.15)
+    assert np.allclose(mid, 0.5 * (s1.noise_samples(1) + s1.noise_samples(2)))  # ... linearly interpolated
     assert np.std(n[:, 0]) == pytest.approx(0.01, rel=0.05) and np.std(n[:, 1]) == pytest.approx(0.02, rel=0.05)
-    assert not np.array_equal(n, PathSensor(paths.Circle(1.0), noise_std=0.01, rate_noise_std=0.02, noise_dt=0.1, seed=4).noise(t))
+    assert not np.array_equal(n, mk(4).noise(k * 0.1))
+    # with a hold the noise is constant over each hold interval (it is held with the sample)
+    held = mk(3, hold=0.1, table=SampleTable(0.1))
+    assert np.array_equal(held.noise(0.05), held.noise(0.0999)) and not np.array_equal(held.noise(0.05), held.noise(0.15))
     clean = PathSensor(paths.Circle(1.0))
     p, v = np.array([2.0, 0.0]), np.array([0.0, 1.0])
     assert s1.measure(0.05, p, v).distance == pytest.approx(clean.measure(0.05, p, v).distance + s1.noise(0.05)[0])
