@@ -168,12 +168,17 @@ _EVENT_REASONS = {
 }
 
 
-def _curve_centroid(controller):
-    """Area centroid of the target curve (a point inside it, for the winding number)."""
-    out = controller.output_map
-    if hasattr(out, "curve"):
+def _curve_centroid(loop: ClosedLoop):
+    """Area centroid of the TRUE target curve (a point inside it, for the winding number).
+
+    The sensor's curve when there is one (adaptive controllers do not know the path),
+    else the controller's.
+    """
+    out = loop.controller.output_map
+    curve = getattr(loop.sensor, "curve", None) or getattr(out, "curve", None)
+    if curve is not None:
         lam = np.linspace(0.0, 2.0 * np.pi, 721)[:-1]
-        pts = out.curve.derivatives(lam)[0]
+        pts = curve.derivatives(lam)[0]
         x, y = pts[:, 0], pts[:, 1]
         xn, yn = np.roll(x, -1), np.roll(y, -1)
         cross = x * yn - xn * y
@@ -186,7 +191,7 @@ def _metrics(loop: ClosedLoop, ts: pd.DataFrame, status, reason, n_rhs):
     t = ts["t"].to_numpy()
     dist = np.abs(ts["dist"].to_numpy())
     u = ts[["u1", "u2", "u3", "u4"]].to_numpy()
-    centroid = _curve_centroid(loop.controller)
+    centroid = _curve_centroid(loop)
     ang = np.unwrap(np.arctan2(ts["y2"].to_numpy() - centroid[1], ts["y1"].to_numpy() - centroid[0]))
     lam = np.unwrap(ts["lambda_star"].to_numpy())
     finite = len(t) > 1
