@@ -1,8 +1,22 @@
-"""Figures in the thesis's style, rendered to SVG strings with matplotlib (Agg backend)."""
+"""Figures in the thesis's style, rendered to SVG strings with matplotlib (Agg backend).
+
+Every figure is drawn from a DataFrame that a report also writes as CSV (the timeseries,
+``path.csv``, ``estimates.csv``, ``pe.csv``, ``floquet.csv``, ``domain.csv``), so what a
+reader sees is what the CSV holds.  :func:`inline_svg` makes an SVG safe to embed in an
+HTML page next to others: no XML prolog, no comments, and every ``id`` prefixed.
+
+Figures: :func:`trajectory_figure` (Fig. 3.2), :func:`outputs_figure` (Fig. 3.3:
+:math:`\\xi_1`, :math:`\\eta_1`, :math:`\\eta_2`), :func:`zeta_figure` (:math:`\\zeta`),
+:func:`inputs_figure` (:math:`u`), :func:`estimates_figure` (Fig. 4.4),
+:func:`excitation_figure` (eigenvalues of the PE Gram matrix), :func:`floquet_figure`
+(Floquet exponents against the designed poles), :func:`domain_figure` (distance to the
+decoupling singularity, ERRATA 4).
+"""
 
 from __future__ import annotations
 
 import io
+import re
 
 import matplotlib
 
@@ -10,27 +24,62 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-__all__ = ["trajectory_figure", "figure_to_svg", "trajectory_svg"]
+__all__ = [
+    "trajectory_figure",
+    "figure_to_svg",
+    "trajectory_svg",
+    "outputs_figure",
+    "zeta_figure",
+    "inputs_figure",
+    "estimates_figure",
+    "excitation_figure",
+    "floquet_figure",
+    "domain_figure",
+    "path_points",
+    "inline_svg",
+]
+
+# deterministic SVG ids (matplotlib hashes them with this salt)
+matplotlib.rcParams["svg.hashsalt"] = "mmctl"
+
+_WIDTH = 6.4  # inches
 
 
-def trajectory_figure(timeseries, curve, *, title: str = ""):
+def path_points(curve, n: int = 721):
+    """``(lam, points)``: the curve sampled at ``n`` parameters over one turn, points shape (n, 2)."""
+    lam = np.linspace(0.0, 2.0 * np.pi, n)
+    return lam, curve.derivatives(lam)[0]
+
+
+def trajectory_figure(timeseries, curve, *, title: str = "", path=None, circles=()):
     """End-effector and base paths over the target curve, as in Fig. 3.2.
 
     Parameters
     ----------
     timeseries : pandas.DataFrame
         With columns ``y1, y2, xb, yb``.
-    curve : mmctl.paths.ClosedCurve
-        The target curve (drawn dashed).
+    curve : mmctl.paths.ClosedCurve or None
+        The target curve (drawn dashed); ignored when ``path`` is given.
+    path : pandas.DataFrame, optional
+        The curve as points, columns ``x, y`` (e.g. ``path.csv`` of a report).
+    circles : sequence of (label, radius, (cx, cy))
+        Extra circles drawn dotted (e.g. the final estimated circle of Ch. 4).
     """
     fig, ax = plt.subplots(figsize=(6, 5))
-    lam = np.linspace(0.0, 2.0 * np.pi, 721)
-    pts = curve.derivatives(lam)[0]
-    ax.plot(pts[:, 0], pts[:, 1], "k--", lw=1.2, label="path")
+    if path is not None:
+        px, py = np.asarray(path["x"], dtype=float), np.asarray(path["y"], dtype=float)
+    else:
+        pts = path_points(curve)[1]
+        px, py = pts[:, 0], pts[:, 1]
+    ax.plot(px, py, "k--", lw=1.2, label="path")
     ax.plot(timeseries["y1"], timeseries["y2"], "C0", lw=1.5, label="end effector")
     ax.plot(timeseries["xb"], timeseries["yb"], "C1", lw=1.2, label="mobile base")
     ax.plot(timeseries["y1"].iloc[0], timeseries["y2"].iloc[0], "C0o", ms=5)
     ax.plot(timeseries["xb"].iloc[0], timeseries["yb"].iloc[0], "C1s", ms=5)
+    th = np.linspace(0.0, 2.0 * np.pi, 361)
+    for i, (label, radius, center) in enumerate(circles):
+        if np.isfinite(radius) and radius > 0:
+            ax.plot(center[0] + radius * np.cos(th), center[1] + radius * np.sin(th), ":", color=f"C{i + 2}", lw=1.2, label=label)
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
@@ -43,9 +92,9 @@ def trajectory_figure(timeseries, curve, *, title: str = ""):
 
 
 def figure_to_svg(fig) -> str:
-    """Render a figure to an SVG string and close it."""
+    """Render a figure to an SVG string (no date in its metadata) and close it."""
     buf = io.StringIO()
-    fig.savefig(buf, format="svg")
+    fig.savefig(buf, format="svg", metadata={"Date": None})
     plt.close(fig)
     return buf.getvalue()
 
@@ -53,3 +102,188 @@ def figure_to_svg(fig) -> str:
 def trajectory_svg(timeseries, curve, *, title: str = "") -> str:
     """:func:`trajectory_figure` as an SVG string."""
     return figure_to_svg(trajectory_figure(timeseries, curve, title=title))
+
+
+def _panels(n: int, height: float = 1.7):
+    fig, axes = plt.subplots(n, 1, figsize=(_WIDTH, 0.6 + height * n), sharex=True, squeeze=False)
+    axes = axes[:, 0]
+    for ax in axes:
+        ax.grid(True, alpha=0.3)
+        ax.tick_params(labelsize=8)
+    axes[-1].set_xlabel("t [s]")
+    return fig, axes
+
+
+def _finish(fig, axes):
+    for ax in axes:
+        # a signal that is zero up to rounding is drawn as zero, not as magnified noise
+        ys = [np.asarray(line.get_ydata(), dtype=float) for line in ax.get_lines() if len(line.get_ydata()) > 2]
+        if ys:
+            y = np.concatenate(ys)
+            y = y[np.isfinite(y)]
+            if y.size and np.ptp(y) < 1e-9 * max(1.0, float(np.max(np.abs(y)))):
+                c = float(np.mean(y))
+                span = max(1e-3, 1e-3 * abs(c))
+                ax.set_ylim(c - span, c + span)
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(loc="best", fontsize=7)
+    fig.tight_layout()
+    return fig
+
+
+def outputs_figure(timeseries, *, timing_kind: str = "velocity"):
+    """:math:`\\xi_1`, :math:`\\eta_1` and :math:`\\eta_2` against time, as Fig. 3.3.
+
+    With position timing :math:`\\eta_1` is drawn with :math:`\\lambda^{ref}`; with velocity
+    timing :math:`\\eta_2` with :math:`\\eta_2^{ref}` (times :math:`\\kappa` for PF2).
+    :math:`\\eta_1` is unwrapped (continuous turns).
+    """
+    t = timeseries["t"]
+    fig, axes = _panels(3)
+    axes[0].plot(t, timeseries["xi1"], "k", lw=1.2, label="ξ1")
+    axes[0].axhline(0.0, color="0.5", lw=0.6)
+    axes[0].set_ylabel("ξ1", fontsize=9)
+    eta1 = np.unwrap(np.asarray(timeseries["eta1"], dtype=float))
+    axes[1].plot(t, eta1, "k", lw=1.2, label="η1")
+    if timing_kind == "position":
+        # both unwrapped; the reference shifted by the whole turns that bring it closest to eta1
+        ref = np.unwrap(np.asarray(timeseries["reference"], dtype=float))
+        ref = ref + 2 * np.pi * np.round(np.mean(eta1 - ref) / (2 * np.pi))
+        axes[1].plot(t, ref, "C3--", lw=1.0, label="λ_ref")
+    axes[1].set_ylabel("η1 [rad]", fontsize=9)
+    axes[2].plot(t, timeseries["eta2"], "k", lw=1.2, label="η2")
+    if timing_kind == "velocity":
+        axes[2].plot(t, timeseries["reference"], "C3--", lw=1.0, label="η2_ref")
+    axes[2].set_ylabel("η2", fontsize=9)
+    return _finish(fig, axes)
+
+
+def zeta_figure(timeseries):
+    """:math:`\\zeta = (y_3, y_4)` (arm angle and link-1 angle relative to the base) against time."""
+    t = timeseries["t"]
+    fig, axes = _panels(2)
+    axes[0].plot(t, timeseries["y3"], "k", lw=1.2, label="ζ1 = y3")
+    axes[0].set_ylabel("y3 [rad]", fontsize=9)
+    axes[1].plot(t, timeseries["y4"], "k", lw=1.2, label="ζ2 = y4")
+    axes[1].set_ylabel("y4 [rad]", fontsize=9)
+    for ax in axes:
+        ax.axhline(0.0, color="0.5", lw=0.6)
+    return _finish(fig, axes)
+
+
+def inputs_figure(timeseries):
+    """The inputs :math:`u = (\\tau_1, \\tau_2, a, \\alpha)` against time, one panel each."""
+    t = timeseries["t"]
+    fig, axes = _panels(4, height=1.3)
+    for i, ax in enumerate(axes):
+        ax.plot(t, timeseries[f"u{i + 1}"], "k", lw=1.0)
+        ax.set_ylabel(f"u{i + 1}", fontsize=9)
+    return _finish(fig, axes)
+
+
+def estimates_figure(estimates):
+    """Estimates :math:`\\hat r, \\hat c_1, \\hat c_2` against the true values, as Fig. 4.4.
+
+    ``estimates`` has columns ``t, r_hat, c1_hat, c2_hat, r_true, c1_true, c2_true`` (for a
+    curve the true values are those of the osculating circle at the closest point).
+    """
+    t = estimates["t"]
+    fig, axes = _panels(3)
+    for ax, name, label in zip(axes, ("r", "c1", "c2"), ("r", "c1", "c2")):
+        ax.plot(t, estimates[f"{name}_hat"], "k", lw=1.2, label=f"{label} estimate")
+        ax.plot(t, estimates[f"{name}_true"], "C3--", lw=1.0, label=f"{label} true")
+        ax.set_ylabel(f"{label} [m]", fontsize=9)
+    return _finish(fig, axes)
+
+
+def excitation_figure(pe, *, threshold: float | None = None):
+    """Eigenvalues of the sliding-window Gram matrix and the per-parameter excitation.
+
+    ``pe`` has columns ``t, lambda_min, lambda_mid, lambda_max, rel_r, rel_c1, rel_c2``
+    (``pe.csv`` of :mod:`mmctl.analysis.excitation`).
+    """
+    t = pe["t"]
+    fig, axes = _panels(2, height=2.0)
+    floor = 1e-300
+    for col, style in (("lambda_max", "k"), ("lambda_mid", "C0"), ("lambda_min", "C3")):
+        if col in pe:
+            axes[0].semilogy(t, np.maximum(np.asarray(pe[col], dtype=float), floor), style, lw=1.1, label=col.replace("lambda_", "λ_"))
+    axes[0].set_ylabel("eig G", fontsize=9)
+    for col, style in (("rel_r", "C3"), ("rel_c1", "C0"), ("rel_c2", "C2")):
+        if col in pe:
+            axes[1].semilogy(t, np.maximum(np.asarray(pe[col], dtype=float), floor), style, lw=1.1, label=col.replace("rel_", "e/λmax: "))
+    if threshold is not None:
+        axes[1].axhline(threshold, color="0.3", ls="--", lw=0.9, label=f"δ = {threshold:g}")
+    axes[1].set_ylabel("e_i / λ_max", fontsize=9)
+    for ax in axes:
+        lo, hi = ax.get_ylim()
+        ax.set_ylim(max(lo, 1e-18), hi)
+    return _finish(fig, axes)
+
+
+def floquet_figure(floquet, designed=None):
+    """Floquet exponents (real, imaginary part) with the designed poles, in the complex plane.
+
+    ``floquet`` has columns ``exponent_real, exponent_imag``; ``designed`` (optional) is a
+    sequence of complex designed poles drawn as crosses.
+    """
+    fig, ax = plt.subplots(figsize=(_WIDTH, 3.6))
+    re_ = np.asarray(floquet["exponent_real"], dtype=float)
+    im_ = np.asarray(floquet["exponent_imag"], dtype=float)
+    ax.plot(re_, im_, "ko", ms=5, mfc="none", label="Floquet exponents")
+    if designed is not None and len(designed):
+        d = np.asarray(designed, dtype=complex)
+        ax.plot(d.real, d.imag, "C3x", ms=7, label="designed poles")
+    ax.axvline(0.0, color="0.5", lw=0.6)
+    ax.axhline(0.0, color="0.5", lw=0.6)
+    ax.set_xlabel("Re [1/s]")
+    ax.set_ylabel("Im [rad/s]")
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="best", fontsize=8)
+    fig.tight_layout()
+    return fig
+
+
+def domain_figure(domain, *, threshold: float | None = None):
+    """Distance of :math:`(y_3, y_4)` to the singular set of the decoupling matrix (ERRATA 4), and the determinant.
+
+    ``domain`` has columns ``t, dist_singular, det_task`` (``domain.csv``).
+    """
+    t = domain["t"]
+    fig, axes = _panels(2)
+    axes[0].plot(t, domain["dist_singular"], "k", lw=1.2, label="distance to singular set")
+    if threshold is not None:
+        axes[0].axhline(threshold, color="C3", ls="--", lw=0.9, label=f"required ≥ {threshold:g}")
+    axes[0].set_ylabel("[rad]", fontsize=9)
+    axes[1].plot(t, domain["det_task"], "k", lw=1.2, label="det dh_q G")
+    axes[1].axhline(0.0, color="0.5", lw=0.6)
+    axes[1].set_ylabel("det", fontsize=9)
+    return _finish(fig, axes)
+
+
+_COMMENT = re.compile(r"<!--.*?-->", re.S)
+_PROLOG = re.compile(r"<\?xml.*?\?>|<!DOCTYPE[^>]*>", re.S)
+_METADATA = re.compile(r"<metadata>.*?</metadata>", re.S)
+_SCRIPTISH = re.compile(r"<\s*/?\s*(script|foreignObject|iframe)\b", re.I)
+
+
+def inline_svg(svg: str, prefix: str) -> str:
+    """An SVG document made safe to inline in HTML beside other SVGs.
+
+    Removes the XML prolog, the DOCTYPE, comments and the metadata block, prefixes every
+    ``id`` (and the ``#id`` references to it) with ``prefix`` so that figures do not share
+    clip paths or glyphs, and refuses scripts.  The ``width``/``height`` attributes stay
+    (a figure keeps its size) and ``role="img"`` is added.
+    """
+    if not re.fullmatch(r"[A-Za-z][A-Za-z0-9_-]*", prefix):
+        raise ValueError(f"prefix must be an identifier, got {prefix!r}")
+    text = _PROLOG.sub("", svg)
+    text = _COMMENT.sub("", text)
+    text = _METADATA.sub("", text)
+    if _SCRIPTISH.search(text):
+        raise ValueError("refusing to inline an SVG with script-like content")
+    text = re.sub(r'\bid="([^"]+)"', lambda m: f'id="{prefix}-{m.group(1)}"', text)
+    text = re.sub(r'url\(#([^)]+)\)', lambda m: f"url(#{prefix}-{m.group(1)})", text)
+    text = re.sub(r'href="#([^"]+)"', lambda m: f'href="#{prefix}-{m.group(1)}"', text)
+    text = text.replace("<svg ", '<svg role="img" ', 1)
+    return text.strip()

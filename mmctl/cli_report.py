@@ -1,0 +1,71 @@
+"""``mmctl report``: a design-review report of one scenario (HTML + CSV).
+
+::
+
+    mmctl report SCENARIO [--set KEY=VALUE ...] --out DIR [--orbit auto|on|off] [--orbit-timeout S]
+
+Runs what applies to the scenario (simulation, gains check, domain and zero-dynamics
+checks, the periodic-orbit / Floquet analysis, persistence of excitation for adaptive
+controllers), writes ``DIR/index.html`` and every CSV it was built from, and prints the
+verdict.  Exit codes: 0 when every required check passes, 3 when one fails (so a design
+review can gate CI), 2 on bad input (one line on stderr, from :mod:`mmctl.cli`).
+"""
+
+from __future__ import annotations
+
+import shlex
+import sys
+from pathlib import Path
+
+__all__ = ["register", "run", "EXIT_FAILED_REQUIREMENT"]
+
+#: Exit code of ``mmctl report`` when a requirement fails.
+EXIT_FAILED_REQUIREMENT = 3
+
+
+def register(subparsers) -> None:
+    """Add the ``report`` subcommand (its ``func`` is :func:`run`)."""
+    p = subparsers.add_parser(
+        "report",
+        help="design-review report of a scenario: index.html + CSVs; exit 3 when a requirement fails",
+        description="Simulate a scenario, run the analyses that apply, check its [requirements] and write a "
+                    "self-contained DIR/index.html with every CSV it was built from. Exit 0: all required checks "
+                    "pass; 3: one fails; 2: bad input.",
+    )
+    p.add_argument("scenario", help="bundled name or path to a TOML file")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE",
+                   help="override a field with a TOML value, e.g. requirements.max_abs_u=50")
+    p.add_argument("--out", required=True, help="output directory")
+    p.add_argument("--orbit", choices=("auto", "on", "off"), default="auto",
+                   help="periodic-orbit / Floquet analysis: auto (velocity-tracking PF1/PF2, or when "
+                        "[requirements] orbit_stable asks), on, off")
+    p.add_argument("--orbit-timeout", dest="orbit_timeout", type=float, default=120.0, metavar="S",
+                   help="wall-clock limit of the orbit analysis in seconds (default 120)")
+    p.add_argument("--quiet", action="store_true", help="print only the verdict and where the report is")
+
+
+def run(args) -> int:
+    """Run ``mmctl report``; returns 0 (all pass) or 3 (a requirement fails)."""
+    from mmctl.report.html import write_report
+    from mmctl.report.review import ReviewOptions, review
+    from mmctl.scenario import load_scenario
+
+    options = ReviewOptions(orbit=args.orbit, orbit_timeout=args.orbit_timeout)
+    scenario = load_scenario(args.scenario, args.set or ())
+    echo = None if args.quiet else print
+    if echo:
+        echo(f"report     {scenario.name}")
+    command = "mmctl " + " ".join(shlex.quote(a) for a in sys.argv[1:]) if sys.argv and sys.argv[0].endswith("mmctl") else ""
+    rv = review(scenario, options=options, echo=echo, command=command)
+    path = write_report(rv, Path(args.out))
+    req = rv.requirements
+    for _, row in req.iterrows():
+        if args.quiet and row["status"] != "fail":
+            continue
+        print(f"  {row['status'].upper():12s} {row['requirement']:28s} {row['threshold']:34s} measured {row['measured']}")
+    if rv.failed:
+        print(f"verdict    FAIL: {', '.join(rv.failed)}")
+    else:
+        print(f"verdict    PASS ({int(req['required'].sum())} required checks)")
+    print(f"wrote      {path} (and {len(rv.frames)} CSV files beside it)")
+    return EXIT_FAILED_REQUIREMENT if rv.failed else 0

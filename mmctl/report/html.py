@@ -1,0 +1,472 @@
+"""Self-contained HTML design-review reports and the thesis reproduction index.
+
+:func:`write_report` writes ``DIR/index.html`` (one file: inline CSS and SVG, no script, no
+network access, opens from disk) and every CSV it was built from.  The HTML and the CSVs
+come from the same DataFrames: each table says which CSV it shows (``data-csv``), each row
+which CSV row (``data-row``), each cell which column (``data-column``) and the CSV's exact
+text (``data-value``); the cell's visible text is the value rounded to 6 significant
+digits.  Every string from a user (scenario name, description, notes, file names) goes
+through Jinja2's autoescaping; figures are matplotlib SVGs made inert by
+:func:`mmctl.report.figures.inline_svg`.
+
+Contents, in order (issue 6): 1. the verdict (requirements with pass/fail, threshold and
+measured value), 2. the scenario (robot: plant and controller model, path, controller,
+timing law, gains), 3. figures (Fig. 3.2, Fig. 3.3, ζ, u, Fig. 4.4, PE eigenvalues, Floquet
+exponents, distance to the decoupling singularity), 4. tables (metrics, poles and margins
+per subsystem, Floquet exponents with attribution, zero-dynamics findings, PE verdicts),
+5. provenance (mmctl version, scenario hash, solver settings, date).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+from markupsafe import Markup
+
+from mmctl.scenario import scenario_to_toml
+
+__all__ = [
+    "CSV_FLOAT_FORMAT",
+    "csv_text",
+    "Cell",
+    "Table",
+    "Figure",
+    "html_table",
+    "build_figures",
+    "describe_scenario",
+    "render_report",
+    "write_report",
+    "render_index",
+]
+
+#: How every report CSV writes floats (and what ``data-value`` holds).
+CSV_FLOAT_FORMAT = "%.12g"
+
+
+def csv_text(frame: pd.DataFrame) -> str:
+    """The CSV text of ``frame`` exactly as a report writes it."""
+    return frame.to_csv(index=False, float_format=CSV_FLOAT_FORMAT, lineterminator="\n")
+
+
+def _display(value) -> str:
+    """A value as shown in a table: floats to 6 significant digits."""
+    if value is None:
+        return ""
+    if isinstance(value, (bool, np.bool_)):
+        return "true" if value else "false"
+    if isinstance(value, (float, np.floating)):
+        x = float(value)
+        if math.isnan(x):
+            return "n/a"
+        if math.isinf(x):
+            return "inf" if x > 0 else "-inf"
+        return f"{x:.6g}"
+    return str(value)
+
+
+@dataclass(frozen=True)
+class Cell:
+    """One table cell: visible ``text``, the CSV's exact ``value``, its ``column`` and a CSS class."""
+
+    text: str
+    value: str
+    column: str
+    cls: str = ""
+
+
+@dataclass(frozen=True)
+class Table:
+    """An HTML table built from (some rows and columns of) one CSV."""
+
+    id: str
+    caption: str
+    csv: str
+    columns: list
+    rows: list
+    note: str = ""
+
+
+@dataclass(frozen=True)
+class Figure:
+    """An inline SVG figure (``svg`` None: not drawn, ``reason`` says why)."""
+
+    id: str
+    title: str
+    caption: str
+    csv: tuple
+    svg: Markup | None = None
+    reason: str = ""
+
+
+def html_table(frame: pd.DataFrame, csv_name: str, *, id: str, caption: str, columns=None, rows=None, note: str = "",
+               classes=None) -> Table:
+    """A :class:`Table` of ``frame`` (written as ``csv_name``).
+
+    Parameters
+    ----------
+    columns : sequence of str or (str, str), optional
+        Columns to show (optionally with a header label); default all.
+    rows : sequence of int, optional
+        Row positions to show; default all.
+    classes : callable, optional
+        ``classes(column, value) -> str``: a CSS class for a cell.
+    """
+    parsed = list(csv.reader(io.StringIO(csv_text(frame))))
+    header, body = parsed[0], parsed[1:]
+    cols = []
+    for c in (columns if columns is not None else list(frame.columns)):
+        key, label = (c, c) if isinstance(c, str) else c
+        if key not in header:
+            raise KeyError(f"{csv_name} has no column {key!r}")
+        cols.append((key, label))
+    out_rows = []
+    for i in (rows if rows is not None else range(len(frame))):
+        cells = []
+        for key, _ in cols:
+            raw = frame[key].iloc[i]
+            text = body[i][header.index(key)]
+            cells.append(Cell(text=_display(raw), value=text, column=key, cls=classes(key, raw) if classes else ""))
+        out_rows.append((int(i), cells))
+    return Table(id=id, caption=caption, csv=csv_name, columns=cols, rows=out_rows, note=note)
+
+
+# ----------------------------------------------------------------------------- figures
+
+
+def _svg(fig, prefix: str) -> Markup:
+    from mmctl.report.figures import figure_to_svg, inline_svg
+
+    # inline_svg removed comments, prolog and metadata and refuses scripts: the markup is inert
+    return Markup(inline_svg(figure_to_svg(fig), prefix))  # noqa: S704
+
+
+def _designed_poles(loop) -> list:
+    try:
+        return [complex(p) for poles in loop.controller.gains.closed_loop_poles().values() for p in np.asarray(poles)]
+    except Exception:  # noqa: BLE001 - the figure is drawn without them
+        return []
+
+
+def build_figures(rv) -> list[Figure]:
+    """The report's figures, each from the CSVs it names (a figure that does not apply says why)."""
+    from mmctl.report import figures as F
+
+    f = rv.frames
+    ts = f["timeseries.csv"]
+    s = rv.scenario
+    out = []
+    circles = []
+    if "estimates.csv" in f and len(f["estimates.csv"]):
+        last = f["estimates.csv"].iloc[-1]
+        circles.append(("estimated circle at t_end", float(last["r_hat"]), (float(last["c1_hat"]), float(last["c2_hat"]))))
+    out.append(Figure(
+        "fig-trajectory", "End effector and mobile base over the path (as Fig. 3.2)",
+        "The path (dashed), the end effector and the base; circle and square mark the start."
+        + (" Dotted: the estimated circle at the end of the run (Ch. 4)." if circles else ""),
+        ("timeseries.csv", "path.csv") + (("estimates.csv",) if circles else ()),
+        _svg(F.trajectory_figure(ts, None, path=f["path.csv"], circles=circles), "fig-trajectory"),
+    ))
+    out.append(Figure(
+        "fig-outputs", "ξ1, η1 and η2 against time (as Fig. 3.3)",
+        "ξ1: the transversal output (distance-like, Eq. (3.8)); η1: the path parameter λ* (unwrapped); η2: its rate. "
+        + ("The dashed line is the position reference λ_ref (Eq. (3.6))." if s.timing.kind == "position"
+           else "The dashed line is the speed reference η2_ref (Eq. (3.21); times κ for PF2, Eq. (3.39))."),
+        ("timeseries.csv",), _svg(F.outputs_figure(ts, timing_kind=s.timing.kind), "fig-outputs"),
+    ))
+    out.append(Figure(
+        "fig-zeta", "ζ = (y3, y4) against time",
+        "y3 = θ2 (elbow) and y4 = θ1 − θh (link 1 relative to the base), driven to 0 by F_ζ (Eq. (3.22c)).",
+        ("timeseries.csv",), _svg(F.zeta_figure(ts), "fig-zeta"),
+    ))
+    out.append(Figure(
+        "fig-inputs", "Inputs u against time",
+        "u = (τ1, τ2, a, α): the generalized forces of the plant (Sec. 2.2).",
+        ("timeseries.csv",), _svg(F.inputs_figure(ts), "fig-inputs"),
+    ))
+    if "domain.csv" in f:
+        thr = rv.scenario.requirements.min_singular_distance if rv.scenario.requirements else None
+        if thr is None:
+            from mmctl.scenario import RequirementsSection
+
+            thr = RequirementsSection().min_singular_distance
+        out.append(Figure(
+            "fig-domain", "Distance to the decoupling singularity",
+            "Distance of (y3, y4) to the singular set l1 cos y4 + l2 cos(y3 + y4) = 0 of det dh_q G (ERRATA 4), and the determinant.",
+            ("domain.csv",), _svg(F.domain_figure(f["domain.csv"], threshold=thr if thr > 0 else None), "fig-domain"),
+        ))
+    else:
+        out.append(Figure("fig-domain", "Distance to the decoupling singularity", "", ("domain.csv",),
+                          reason=_why(rv, "domain")))
+    if rv.adaptive:
+        if "estimates.csv" in f:
+            out.append(Figure(
+                "fig-estimates", "Estimates against the true values (as Fig. 4.4)",
+                "r̂, ĉ1, ĉ2 of the adaptive law and the true r, c (for a curve: of the osculating circle at the closest point).",
+                ("estimates.csv",), _svg(F.estimates_figure(f["estimates.csv"]), "fig-estimates"),
+            ))
+            thr = float(f["pe_verdicts.csv"]["threshold"].iloc[0])
+            out.append(Figure(
+                "fig-pe", "Persistence of excitation: eigenvalues of the Gram matrix",
+                "Eigenvalues of G(t) = ∫ φφᵀ over sliding windows of T0 (Eq. (4.6)), and per parameter e_i/λ_max with the threshold δ.",
+                ("pe.csv",), _svg(F.excitation_figure(f["pe.csv"], threshold=thr), "fig-pe"),
+            ))
+        else:
+            for fid, title in (("fig-estimates", "Estimates against the true values (as Fig. 4.4)"),
+                               ("fig-pe", "Persistence of excitation: eigenvalues of the Gram matrix")):
+                out.append(Figure(fid, title, "", ("estimates.csv",) if fid == "fig-estimates" else ("pe.csv",),
+                                  reason=_why(rv, "excitation")))
+    if "floquet.csv" in f:
+        out.append(Figure(
+            "fig-floquet", "Floquet exponents of the periodic orbit",
+            "Exponents log|μ|/T (with imaginary parts) of the monodromy matrix, and the designed poles of the linear subsystems.",
+            ("floquet.csv",), _svg(F.floquet_figure(f["floquet.csv"], _designed_poles(rv.loop)), "fig-floquet"),
+        ))
+    else:
+        out.append(Figure("fig-floquet", "Floquet exponents of the periodic orbit", "", ("floquet.csv",), reason=_why(rv, "orbit")))
+    return out
+
+
+def _why(rv, name: str) -> str:
+    sec = rv.sections.get(name)
+    if sec is None:
+        return "not run"
+    if sec.ok:
+        return sec.message
+    return f"{sec.status}: {sec.message}" if sec.message else sec.status
+
+
+# ----------------------------------------------------------------------------- scenario in words
+
+
+def _num(x) -> str:
+    return f"{x:.6g}"
+
+
+def _vec(v) -> str:
+    return "(" + ", ".join(_num(x) for x in v) + ")"
+
+
+def describe_scenario(scenario) -> dict:
+    """Plain-words lines on the robot, path, controller, timing law, gains (and estimator)."""
+    s = scenario
+    r, c = s.robot, s.controller_robot
+    mismatch = [f"{k} (plant {getattr(r, k):g}, model {getattr(c, k):g})" for k in ("l1", "l2", "mb", "m1", "m2", "Iz")
+                if getattr(r, k) != getattr(c, k)]
+    robot = (f"SCARA arm l1 = {r.l1:g} m, l2 = {r.l2:g} m on a differential-drive base; masses mb = {r.mb:g} kg, "
+             f"m1 = {r.m1:g} kg, m2 = {r.m2:g} kg (point masses at the link ends), Iz = {r.Iz:g} kg m². ")
+    robot += ("The controller's model differs from the plant in " + ", ".join(mismatch) + ".") if mismatch else \
+        "The controller's model equals the plant (exact cancellation)."
+    p = s.path
+    if p.kind == "circle":
+        path = f"circle of radius {p.radius:g} m centred at {_vec(p.center)} (Eq. (3.24))"
+    elif p.kind == "ellipse":
+        path = f"ellipse with semi-axes a = {p.a:g} m, b = {p.b:g} m centred at {_vec(p.center)}, rotated by {p.angle or 0:g} rad (Eq. (3.27))"
+    elif p.kind == "spline":
+        path = "periodic spline through " + (f"{len(p.waypoints)} waypoints" if p.waypoints else f"the waypoints of {p.file}")
+    else:
+        path = f"Fourier curve with {len(p.x_cos)} harmonics"
+    k = s.controller.kind
+    if k == "pf1":
+        ctrl = (f"PF1, feedback linearization of the path-following outputs (Sec. 3.2, Eq. (3.10)); η2 variant "
+                f"'{s.controller.variant}' ({'exact derivative of the closest-point parameter, ERRATA 5' if s.controller.variant == 'exact' else 'the literal Eq. (3.30)'}), "
+                f"ξ1 = {'the implicit function s of the path' if s.controller.level == 'implicit' else 'the signed distance'}")
+    elif k == "pf2":
+        ctrl = "PF2, the osculating-circle approximation (Sec. 3.4, Eq. (3.38))"
+    elif k == "adaptive-circle":
+        ctrl = "adaptive PF1 on an unknown circle (Sec. 4.2), estimates frozen in dh_PF; v_t uses the measured ξ (ERRATA 14)"
+    else:
+        ctrl = "adaptive controller for a strictly convex curve on the estimated osculating circle (Sec. 4.3, Eq. (4.26))"
+    t = s.timing
+    if t.kind == "position":
+        timing = (f"position tracking: λ_ref = arg exp(j Q w), ẇ = S w (Eq. (3.6)) with S = {[list(row) for row in t.S]}, "
+                  f"Q = {list(t.Q)}, w(0) = {list(t.w0)}")
+    elif len(t.S) == 1 and t.S[0][0] == 0.0:
+        timing = f"velocity tracking of a constant η2_ref = {t.Q[0] * t.w0[0]:g} (Eq. (3.21), (3.33))"
+    else:
+        timing = f"velocity tracking: η2_ref = Q w, ẇ = S w (Eq. (3.21)) with S = {[list(row) for row in t.S]}, Q = {list(t.Q)}, w(0) = {list(t.w0)}"
+    g = s.gains
+    gains = (f"F_t = {list(g.F_t)}, F_k = {list(g.F_k)}, F_ζ = {[list(x) if isinstance(x, tuple) else x for x in g.F_zeta]}"
+             " (with their signs, as they enter v = F x; the thesis prints them without)")
+    out = {"Robot": robot, "Path": path, "Controller": ctrl, "Timing law": timing, "Gains": gains}
+    if s.estimator is not None:
+        e = s.estimator
+        est = f"{e.kind} law, Ω(0) = {list(e.omega0)}, β = {e.beta:g}, radius {e.radius}"
+        if e.gamma is not None:
+            est += f", Γ = {[list(row) for row in e.gamma]}"
+        out["Estimator"] = est
+    if s.sensor is not None:
+        z = s.sensor
+        out["Sensor"] = (f"distance and rate sensors (Assumptions 4.1/4.2): noise std {z.noise_std:g} m, rate noise std "
+                         f"{z.rate_noise_std:g} m/s, hold {z.hold:g} s, seed {z.seed}")
+    q = s.initial.q
+    out["Initial state"] = f"q(0) = {list(q)}, v(0) = {list(s.initial.v)}"
+    sim = s.sim
+    out["Integrator"] = (f"{sim.method}, rtol = {sim.rtol:g}, atol = {sim.atol:g}, max_step = {sim.max_step:g}, "
+                         f"t_final = {sim.t_final:g} s, output every {sim.dt_output:g} s")
+    return out
+
+
+# ----------------------------------------------------------------------------- rendering
+
+
+def _environment():
+    import jinja2
+
+    return jinja2.Environment(
+        loader=jinja2.PackageLoader("mmctl.report", "templates"),
+        autoescape=True,
+        undefined=jinja2.StrictUndefined,
+        trim_blocks=True,
+        lstrip_blocks=True,
+        keep_trailing_newline=True,
+    )
+
+
+def _css() -> Markup:
+    from importlib import resources
+
+    return Markup(resources.files("mmctl.report").joinpath("templates", "style.css").read_text(encoding="utf-8"))  # noqa: S704
+
+
+def _status_class(column, value) -> str:
+    if column == "status":
+        return "status-" + str(value).replace(" ", "-")
+    return ""
+
+
+def _tables(rv) -> list[Table]:
+    f = rv.frames
+    out = [
+        html_table(f["metrics.csv"], "metrics.csv", id="table-metrics", caption="Metrics of the run",
+                   note="e_pf is Eq. (3.42) as written (trapezoid rule on the output grid); winding: turns of the end effector "
+                        "about the curve's centroid; laps: progress of λ*/2π."),
+    ]
+    if "gains.csv" in f:
+        out.append(html_table(f["gains.csv"], "gains.csv", id="table-gains", caption="Poles and margins per linear subsystem",
+                              note="Margins at the plant input of each linear subsystem (loop-at-a-time for ζ, worst channel); "
+                                   "gm is a factor, pm in degrees, delay margin and settling time in seconds, disk margin the "
+                                   "balanced α_max. These are the margins of the feedback-linearized loop (exact cancellation)."))
+    if "floquet.csv" in f:
+        out.append(html_table(f["floquet.csv"], "floquet.csv", id="table-floquet", caption="Floquet exponents with attribution",
+                              note=rv.sections["orbit"].message))
+    if "zero_dynamics.csv" in f:
+        out.append(html_table(f["zero_dynamics.csv"], "zero_dynamics.csv", id="table-zero-dynamics",
+                              caption="Zero-dynamics findings (Lemma 3.2.1, Appendix B)"))
+        out.append(html_table(f["zero_dynamics_spectrum.csv"], "zero_dynamics_spectrum.csv", id="table-zero-dynamics-spectrum",
+                              caption="Closed-loop Jacobian at a point of Z* (reference at rest): eigenvalues"))
+    if "internal_summary.csv" in f:
+        out.append(html_table(f["internal_summary.csv"], "internal_summary.csv", id="table-internal",
+                              caption="Internal dynamics on the path: return map of the base heading over one lap (Remarks 3.2.1, 3.2.2)"))
+        if len(f["internal_orbits.csv"]):
+            out.append(html_table(f["internal_orbits.csv"], "internal_orbits.csv", id="table-internal-orbits",
+                                  caption="Fixed points of the internal return map (periodic orbits of the closed loop)"))
+    if "domain_summary.csv" in f:
+        out.append(html_table(f["domain_summary.csv"], "domain_summary.csv", id="table-domain",
+                              caption="Domain along the run: decoupling determinant (ERRATA 4) and the domain W of Prop. 3.2.1"))
+    if "pe_verdicts.csv" in f:
+        out.append(html_table(f["pe_verdicts.csv"], "pe_verdicts.csv", id="table-pe",
+                              caption="Persistence of excitation per parameter (Eq. (4.6))",
+                              note="Excited iff e_i = 1/(G⁻¹)_ii ≥ δ λ_max(G) in every window of length T0 "
+                                   "(mmctl.analysis.excitation explains δ)."))
+        est = f["estimates.csv"]
+        cols = [c for c in ("t", "r_hat", "r_true", "c1_hat", "c1_true", "c2_hat", "c2_true", "r_err", "c_err") if c in est]
+        out.append(html_table(est, "estimates.csv", id="table-estimates", caption="Estimates at the end of the run",
+                              columns=cols, rows=[len(est) - 1]))
+    return out
+
+
+def _unavailable(rv) -> list[tuple[str, str, str]]:
+    """Analyses that did not run: (name, status, why)."""
+    labels = {"gains": "Poles and margins", "domain": "Domain along the run", "zero_dynamics": "Zero dynamics (Z, Z*)",
+              "internal_map": "Internal return map", "orbit": "Periodic orbit and Floquet exponents",
+              "excitation": "Persistence of excitation"}
+    return [(labels.get(k, k), sec.status, sec.message) for k, sec in rv.sections.items() if not sec.ok]
+
+
+def render_report(rv, *, figures=None) -> str:
+    """The report's HTML text (see the module notes for its contents)."""
+    figures = build_figures(rv) if figures is None else figures
+    req = rv.frames["requirements.csv"]
+    verdict_table = html_table(
+        req, "requirements.csv", id="table-requirements", caption="Requirements",
+        columns=[("requirement", "requirement"), ("description", "what"), ("threshold", "threshold"),
+                 ("measured", "measured"), ("status", "status"), ("note", "note")],
+        classes=_status_class,
+    )
+    scen = rv.frames["scenario.csv"]
+    robot_table = html_table(rv.frames["robot.csv"], "robot.csv", id="table-robot",
+                             caption="Robot: the plant and the controller's model")
+    scenario_tables = []
+    for section in [x for x in dict.fromkeys(scen["section"]) if x]:
+        idx = [i for i, v in enumerate(scen["section"]) if v == section]
+        scenario_tables.append(html_table(scen, "scenario.csv", id=f"table-scenario-{section}", caption=f"[{section}]",
+                                          columns=["key", "value"], rows=idx))
+    failed = rv.failed
+    n_required = int(req["required"].sum())
+    files = sorted(k for k in rv.frames) + ["scenario.toml"]
+    env = _environment()
+    return env.get_template("report.html.j2").render(
+        css=_css(),
+        scenario=rv.scenario,
+        description=describe_scenario(rv.scenario),
+        passed=not failed,
+        failed=failed,
+        n_required=n_required,
+        verdict_table=verdict_table,
+        robot_table=robot_table,
+        scenario_tables=scenario_tables,
+        toml=scenario_to_toml(rv.scenario),
+        figures=figures,
+        tables=_tables(rv),
+        unavailable=_unavailable(rv),
+        orbit_message=rv.sections["orbit"].message,
+        provenance=html_table(rv.frames["provenance.csv"], "provenance.csv", id="table-provenance", caption="Provenance"),
+        files=files,
+        status=rv.result.metrics["status"],
+        reason=rv.result.metrics["reason"],
+    )
+
+
+def write_report(rv, out_dir) -> Path:
+    """Write ``out_dir/index.html``, every CSV it was built from and ``scenario.toml``; returns the HTML's path."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    for name, frame in rv.frames.items():
+        (out / name).write_text(csv_text(frame), encoding="utf-8")
+    (out / "scenario.toml").write_text(scenario_to_toml(rv.scenario), encoding="utf-8")
+    html = render_report(rv)
+    path = out / "index.html"
+    path.write_text(html, encoding="utf-8")
+    return path
+
+
+# ----------------------------------------------------------------------------- reproduction index
+
+
+@dataclass(frozen=True)
+class IndexEntry:
+    """One per-figure report in the reproduction index."""
+
+    name: str
+    description: str
+    href: str
+    status: str
+    verdict: str
+    failed: tuple = ()
+    notes: str = ""
+
+
+def render_index(*, entries, table: Table | None, table_note: str, runs: Table | None, differences, provenance: Table,
+                 title: str = "mmctl: reproduction of the thesis") -> str:
+    """The reproduction's ``index.html``: the per-figure reports, Table 3.1 side by side, where we differ."""
+    env = _environment()
+    return env.get_template("index.html.j2").render(
+        css=_css(), title=title, entries=entries, table=table, table_note=table_note, runs=runs,
+        differences=differences, provenance=provenance,
+    )

@@ -1,0 +1,209 @@
+"""Design-review requirements: the scenario's ``[requirements]`` checked against what was measured.
+
+A requirement is *required* (its threshold comes from the scenario, or from a default that
+is on) or *not required* (shown for information, e.g. ``orbit_stable`` and ``max_abs_u`` by
+default).  Its status is ``"pass"``, ``"fail"`` or ``"not required"``; a required check whose
+measurement is not available (an analysis that does not apply, is missing or failed) FAILS,
+and its note says why: a property that could not be shown is not met.  Nothing is ever
+filled in: an unavailable measurement is ``NaN`` in the CSV and "not available" in the text.
+
+Defaults (:class:`mmctl.scenario.RequirementsSection`): the run completes (stays in the
+controller's domain to ``t_final``), the distance settles into a 1 cm band within the run,
+:math:`(y_3, y_4)` stays 0.05 rad away from the singular set of the decoupling matrix
+(ERRATA 4), every linear subsystem has a balanced disk margin of at least 0.5 (gain
+margins [0.6, 1.67], phase ±28°).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+
+from mmctl.scenario import PE_PARAMETERS, RequirementsSection
+
+__all__ = ["REQUIREMENT_COLUMNS", "Measurements", "settling_time", "evaluate_requirements", "failed_requirements"]
+
+#: Columns of ``requirements.csv``.
+REQUIREMENT_COLUMNS = ("requirement", "description", "required", "threshold", "measured", "status",
+                       "limit", "value", "unit", "note")
+
+
+def settling_time(t, dist, band: float) -> float:
+    """First time from which :math:`|d(t)| \\le` ``band`` until the end of the run (``inf`` if the last sample is outside).
+
+    Parameters
+    ----------
+    t, dist : array_like, shape (T,)
+    band : float
+    """
+    t = np.asarray(t, dtype=float)
+    outside = np.abs(np.asarray(dist, dtype=float)) > band
+    if t.size == 0 or outside[-1]:
+        return math.inf
+    idx = np.flatnonzero(outside)
+    return float(t[0] if idx.size == 0 else t[idx[-1] + 1])
+
+
+@dataclass(frozen=True)
+class Measurements:
+    """What the requirements are checked against (``None``: not available, with ``why``).
+
+    Attributes
+    ----------
+    status, reason : str
+        The run's status (``"completed"`` or ``"stopped"``) and why it stopped.
+    t_end, t_final : float
+    time, dist : ndarray
+        The run's output grid and signed distance to the path.
+    max_abs_u : tuple of float, shape (4,)
+    min_singular_distance : float or None
+    disk_margins : dict of str -> float or None
+        Balanced disk margin per linear subsystem.
+    orbit_stable : bool or None
+        Orbital asymptotic stability of the periodic orbit, when the orbit analysis ran.
+    pe : dict of str -> (bool, float) or None
+        Per parameter: persistently excited, and :math:`\\min e_i/\\lambda_{max}`.
+    pe_threshold : float or None
+    why : dict of str -> str
+        Why a measurement is not available (keys ``singular``, ``gains``, ``orbit``, ``pe``).
+    """
+
+    status: str
+    reason: str
+    t_end: float
+    t_final: float
+    time: np.ndarray
+    dist: np.ndarray
+    max_abs_u: tuple
+    min_singular_distance: float | None = None
+    disk_margins: dict | None = None
+    orbit_stable: bool | None = None
+    orbit_verdict: str = ""
+    pe: dict | None = None
+    pe_threshold: float | None = None
+    adaptive: bool = False
+    why: dict | None = None
+
+
+def _fmt(x: float, unit: str = "") -> str:
+    if x is None or (isinstance(x, float) and math.isnan(x)):
+        return "not available"
+    if math.isinf(x):
+        return "never" if unit == "s" else ("inf" if x > 0 else "-inf")
+    return f"{x:.6g}" + (f" {unit}" if unit else "")
+
+
+def _row(requirement, description, required, threshold, measured, ok, *, limit=math.nan, value=math.nan, unit="", note=""):
+    if not required:
+        status = "not required"
+    elif ok is None:
+        status = "fail"
+        note = ("not available: " + note) if note else "not available"
+    else:
+        status = "pass" if ok else "fail"
+    return {
+        "requirement": requirement, "description": description, "required": bool(required), "threshold": threshold,
+        "measured": measured, "status": status, "limit": float(limit), "value": float(value), "unit": unit, "note": note,
+    }
+
+
+def evaluate_requirements(requirements: RequirementsSection | None, m: Measurements) -> pd.DataFrame:
+    """The requirements table: one row per requirement, columns :data:`REQUIREMENT_COLUMNS`.
+
+    Parameters
+    ----------
+    requirements : RequirementsSection or None
+        ``None``: every default.
+    m : Measurements
+    """
+    req = requirements or RequirementsSection()
+    why = m.why or {}
+    rows = []
+    # the run stays in the controller's domain (no stop event) up to t_final
+    rows.append(_row(
+        "completed", "run stays in the controller's domain up to t_final", req.completed,
+        f"completed to t_final = {m.t_final:g} s" if req.completed else "—",
+        f"{m.status} at t = {m.t_end:g} s", m.status == "completed",
+        limit=m.t_final, value=m.t_end, unit="s", note=m.reason,
+    ))
+    # settling time of the distance into the band
+    ts = settling_time(m.time, m.dist, req.distance_band)
+    if req.settling_time is None:
+        limit, threshold = m.t_end, f"≤ t_end = {m.t_end:g} s (settles within the run)"
+    else:
+        limit, threshold = req.settling_time, f"≤ {req.settling_time:g} s"
+    rows.append(_row(
+        "settling_time", f"settling time of the distance into |dist| ≤ {req.distance_band:g} m", True,
+        threshold, _fmt(ts, "s"), bool(ts <= limit), limit=limit, value=ts, unit="s",
+        note="" if math.isfinite(ts) else f"final |dist| = {abs(float(m.dist[-1])) if len(m.dist) else math.nan:.3g} m is outside the band",
+    ))
+    # max |u_i|
+    if req.max_abs_u is None:
+        peak = float(max(m.max_abs_u))
+        rows.append(_row("max_abs_u", "max |u_i| over the run and the inputs", False, "—", _fmt(peak), None, value=peak,
+                         note="set [requirements] max_abs_u to require a bound"))
+    else:
+        bounds = req.max_abs_u * 4 if len(req.max_abs_u) == 1 else req.max_abs_u
+        for i, (bound, peak) in enumerate(zip(bounds, m.max_abs_u)):
+            rows.append(_row(f"max_abs_u{i + 1}", f"max |u{i + 1}| over the run", True, f"≤ {bound:g}", _fmt(peak),
+                             bool(peak <= bound), limit=bound, value=peak))
+    # decoupling singularity (ERRATA 4)
+    dsing = m.min_singular_distance
+    rows.append(_row(
+        "min_singular_distance", "min distance of (y3, y4) to the decoupling singular set l1 cos y4 + l2 cos(y3+y4) = 0",
+        req.min_singular_distance > 0, f"≥ {req.min_singular_distance:g} rad" if req.min_singular_distance > 0 else "—",
+        _fmt(dsing, "rad"), None if dsing is None else bool(dsing >= req.min_singular_distance),
+        limit=req.min_singular_distance, value=math.nan if dsing is None else dsing, unit="rad",
+        note="" if dsing is not None else why.get("singular", ""),
+    ))
+    # disk margins of the linear subsystems
+    if m.disk_margins:
+        worst_name = min(m.disk_margins, key=lambda k: (m.disk_margins[k] if m.disk_margins[k] == m.disk_margins[k] else -1))
+        worst = m.disk_margins[worst_name]
+        ok = None if worst != worst else bool(worst >= req.min_disk_margin)
+        measured = f"{worst:.6g} ({worst_name})" if worst == worst else f"not available ({worst_name}: the loop is not stable)"
+        note = "" if ok is not None else "margins of an unstable loop are undefined"
+    else:
+        worst, ok, measured, note = math.nan, None, "not available", why.get("gains", "")
+    rows.append(_row(
+        "min_disk_margin", "min balanced disk margin of the linear subsystems (xi, tangential, zeta)",
+        req.min_disk_margin > 0, f"≥ {req.min_disk_margin:g}" if req.min_disk_margin > 0 else "—", measured, ok,
+        limit=req.min_disk_margin, value=worst, note=note,
+    ))
+    # orbital stability (Floquet)
+    if m.orbit_stable is None:
+        measured = "not available"
+        note = why.get("orbit", "")
+    else:
+        measured = "orbitally asymptotically stable" if m.orbit_stable else "not orbitally asymptotically stable"
+        note = m.orbit_verdict
+    rows.append(_row(
+        "orbit_stable", "the periodic orbit is orbitally asymptotically stable (Floquet multipliers inside the unit circle)",
+        req.orbit_stable, "stable" if req.orbit_stable else "—", measured, m.orbit_stable,
+        value=math.nan if m.orbit_stable is None else float(m.orbit_stable), note=note,
+    ))
+    # persistence of excitation (adaptive only)
+    if m.adaptive:
+        for p in PE_PARAMETERS:
+            required = p in req.persistently_excited
+            if m.pe is None or p not in m.pe:
+                rows.append(_row(f"persistently_excited_{p}", f"regressor persistently exciting in the direction of {p}",
+                                 required, "excited" if required else "—", "not available", None,
+                                 note=why.get("pe", "")))
+                continue
+            excited, rel = m.pe[p]
+            rows.append(_row(
+                f"persistently_excited_{p}", f"regressor persistently exciting in the direction of {p} (Eq. (4.6))",
+                required, f"e/λmax ≥ δ = {m.pe_threshold:g} in every window" if required else "—",
+                ("excited" if excited else "not excited") + f" (min e/λmax = {rel:.3g})", bool(excited),
+                limit=m.pe_threshold if m.pe_threshold is not None else math.nan, value=rel,
+            ))
+    return pd.DataFrame(rows, columns=list(REQUIREMENT_COLUMNS))
+
+
+def failed_requirements(table: pd.DataFrame) -> list[str]:
+    """Names of the requirements whose status is ``"fail"``."""
+    return list(table.loc[table["status"] == "fail", "requirement"])

@@ -1,0 +1,530 @@
+"""A design review of one scenario: run what applies and collect the tables a report shows.
+
+:func:`review` simulates the scenario and runs, where they apply,
+
+* the gains check (:func:`mmctl.synthesis.check_gains`): poles, damping, natural
+  frequencies, settling times and loop margins of the linear subsystems (3.22)/(3.23);
+* the domain along the run (:func:`mmctl.analysis.zerodynamics.domain_along_run`): the
+  decoupling determinant (ERRATA 4), the distance to its singular set, the domain W of
+  Prop. 3.2.1;
+* the zero-dynamics checks (:func:`mmctl.analysis.zerodynamics.zero_dynamics`: Z, Z*,
+  Lemma 3.2.1) and, with velocity tracking, the internal return map of the base heading
+  (:func:`mmctl.analysis.zerodynamics.internal_return_map`): PF1/PF2 only;
+* the periodic-orbit / Floquet analysis (:mod:`mmctl.analysis.orbits`), optional and
+  bounded in time (it runs in a child process that is stopped at the time limit);
+* persistence of excitation and the estimates against the true values (adaptive
+  controllers, :mod:`mmctl.analysis.excitation`);
+
+and checks the scenario's ``[requirements]`` (:mod:`mmctl.report.requirements`).  Each
+analysis is a :class:`Section` with a status: ``"ok"``, ``"not applicable"``, ``"not
+available"`` (its module is missing), ``"failed"`` (it raised: the message is kept) or
+``"timed out"``.  Nothing is filled in for an analysis that did not run.
+
+Every table is a DataFrame in :attr:`Review.frames`, keyed by the CSV file name a report
+writes it to, so that the HTML and the CSVs are built from the same numbers.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import math
+import multiprocessing
+import platform
+import sys
+import time
+import traceback
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+import numpy as np
+import pandas as pd
+
+from mmctl.errors import MmctlInputError
+from mmctl.report.requirements import Measurements, evaluate_requirements, failed_requirements
+from mmctl.scenario import ADAPTIVE_CONTROLLER_KINDS, Scenario, scenario_hash
+
+__all__ = ["ReviewOptions", "Section", "Review", "review", "run_bounded", "scenario_frame", "robot_frame", "ORBIT_MODES"]
+
+#: ``auto``: the orbit analysis runs for velocity-tracking PF1/PF2 loops or when
+#: ``[requirements] orbit_stable`` asks for it; ``on``: always; ``off``: never.
+ORBIT_MODES = ("auto", "on", "off")
+
+
+@dataclass(frozen=True)
+class ReviewOptions:
+    """Options of :func:`review` (keyword-only, all with defaults).
+
+    Parameters
+    ----------
+    orbit : {"auto", "on", "off"}
+        When to run the periodic-orbit / Floquet analysis (see :data:`ORBIT_MODES`).
+    orbit_timeout : float
+        Wall-clock limit of the orbit analysis [s]; it is stopped there and the section
+        says so.
+    pe_window : float or None
+        Window :math:`T_0` of the PE analysis [s] (default :func:`mmctl.cli_pe.default_window`).
+    pe_stride : float or None
+        Spacing of the PE windows' ends [s] (default 0.5 s).
+    zero_dynamics : bool
+        Run the zero-dynamics checks (Z, Z*, the internal return map).
+    """
+
+    orbit: str = "auto"
+    orbit_timeout: float = 120.0
+    pe_window: float | None = None
+    pe_stride: float | None = 0.5
+    zero_dynamics: bool = True
+
+    def __post_init__(self):
+        if self.orbit not in ORBIT_MODES:
+            raise MmctlInputError("--orbit", f"expected one of {', '.join(ORBIT_MODES)}, got {self.orbit!r}")
+        if not (isinstance(self.orbit_timeout, (int, float)) and self.orbit_timeout > 0 and math.isfinite(self.orbit_timeout)):
+            raise MmctlInputError("--orbit-timeout", f"must be a positive number of seconds, got {self.orbit_timeout!r}")
+        for name in ("pe_window", "pe_stride"):
+            value = getattr(self, name)
+            if value is not None and not (value > 0 and math.isfinite(value)):
+                raise MmctlInputError(f"--{name.replace('_', '-')}", f"must be positive, got {value!r}")
+
+
+@dataclass(frozen=True)
+class Section:
+    """Outcome of one analysis.
+
+    Attributes
+    ----------
+    name : str
+    status : {"ok", "not applicable", "not available", "failed", "timed out"}
+    message : str
+        Why it did not run, or its verdict in words.
+    data : Any
+        The analysis's result (``None`` unless ``status == "ok"``).
+    wall_time : float
+        Seconds spent.
+    """
+
+    name: str
+    status: str
+    message: str = ""
+    data: Any = None
+    wall_time: float = 0.0
+
+    @property
+    def ok(self) -> bool:
+        return self.status == "ok"
+
+
+@dataclass(frozen=True)
+class Review:
+    """Everything a design-review report shows.
+
+    Attributes
+    ----------
+    scenario : Scenario
+    loop : ClosedLoop
+    result : SimulationResult
+    curve : ClosedCurve
+    sections : dict of str -> Section
+        ``simulation, gains, domain, zero_dynamics, internal_map, orbit, excitation``.
+    frames : dict of str -> DataFrame
+        Keyed by CSV file name (``metrics.csv``, ``requirements.csv``, ...).
+    requirements : DataFrame
+        :func:`mmctl.report.requirements.evaluate_requirements` (also ``frames["requirements.csv"]``).
+    provenance : dict
+    """
+
+    scenario: Scenario
+    loop: Any
+    result: Any
+    curve: Any
+    sections: dict
+    frames: dict
+    requirements: pd.DataFrame
+    provenance: dict = field(default_factory=dict)
+
+    @property
+    def failed(self) -> list[str]:
+        """Names of the failed requirements."""
+        return failed_requirements(self.requirements)
+
+    @property
+    def passed(self) -> bool:
+        """Whether every required requirement passes."""
+        return not self.failed
+
+    @property
+    def adaptive(self) -> bool:
+        return self.scenario.controller.kind in ADAPTIVE_CONTROLLER_KINDS
+
+
+# ----------------------------------------------------------------------------- helpers
+
+
+def _child(conn, fn):
+    try:
+        conn.send(("ok", fn()))
+    except BaseException as exc:  # noqa: BLE001 - reported to the parent
+        conn.send(("error", f"{type(exc).__name__}: {exc}", isinstance(exc, MmctlInputError)))
+    finally:
+        conn.close()
+
+
+def run_bounded(fn: Callable[[], Any], timeout: float):
+    """``fn()`` in a forked child process, stopped after ``timeout`` seconds.
+
+    Returns ``fn()``'s (picklable) result.
+
+    Raises
+    ------
+    TimeoutError
+        When the time limit is reached (the child is terminated).
+    MmctlInputError
+        When ``fn`` raised one (its message is kept).
+    RuntimeError
+        When ``fn`` raised anything else, or the child died.
+    """
+    ctx = multiprocessing.get_context("fork")
+    parent, child = ctx.Pipe(duplex=False)
+    proc = ctx.Process(target=_child, args=(child, fn), daemon=True)
+    proc.start()
+    child.close()
+    try:
+        if not parent.poll(timeout):
+            raise TimeoutError(f"stopped after {timeout:g} s")
+        try:
+            msg = parent.recv()
+        except EOFError:
+            raise RuntimeError(f"the analysis process died (exit code {proc.exitcode})") from None
+    finally:
+        if proc.is_alive():
+            proc.terminate()
+            proc.join(5)
+            if proc.is_alive():
+                proc.kill()
+        proc.join()
+        parent.close()
+    if msg[0] == "ok":
+        return msg[1]
+    if msg[2]:
+        raise MmctlInputError("orbit", msg[1].split(": ", 1)[-1])
+    raise RuntimeError(msg[1])
+
+
+def _section(name: str, fn: Callable[[], Section | Any]) -> Section:
+    """Run ``fn``; its result becomes an ``ok`` section unless it is a Section; exceptions become ``failed``."""
+    start = time.perf_counter()
+    try:
+        out = fn()
+    except MmctlInputError as exc:
+        return Section(name, "not applicable", str(exc), wall_time=time.perf_counter() - start)
+    except TimeoutError as exc:
+        return Section(name, "timed out", str(exc), wall_time=time.perf_counter() - start)
+    except Exception as exc:  # noqa: BLE001 - a report shows what failed instead of crashing
+        last = traceback.extract_tb(exc.__traceback__)[-1] if exc.__traceback__ else None
+        where = f" (at {last.filename.rsplit('/', 1)[-1]}:{last.lineno})" if last else ""
+        return Section(name, "failed", f"{type(exc).__name__}: {exc}{where}", wall_time=time.perf_counter() - start)
+    wall = time.perf_counter() - start
+    if isinstance(out, Section):
+        return Section(out.name, out.status, out.message, out.data, wall)
+    return Section(name, "ok", "", out, wall)
+
+
+def _versions() -> dict:
+    import control
+    import matplotlib
+    import scipy
+
+    from mmctl import __version__
+
+    return {
+        "mmctl": __version__, "python": platform.python_version(), "numpy": np.__version__, "scipy": scipy.__version__,
+        "control": control.__version__, "pandas": pd.__version__, "matplotlib": matplotlib.__version__,
+        "platform": platform.platform(),
+    }
+
+
+def _key_value_frame(d: dict) -> pd.DataFrame:
+    return pd.DataFrame({"key": list(d), "value": [("" if v is None else v) for v in d.values()]})
+
+
+def _text(value) -> str:
+    """A scenario value as short text: numbers as ``%.12g``, sequences as ``[a, b]``."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, float):
+        return f"{value:.12g}"
+    if isinstance(value, (tuple, list)):
+        return "[" + ", ".join(_text(v) for v in value) + "]"
+    return str(value)
+
+
+def scenario_frame(scenario: Scenario) -> pd.DataFrame:
+    """The scenario as rows ``section, key, value`` (robots and notes excluded: see :func:`robot_frame`)."""
+    import dataclasses
+
+    rows = [{"section": "", "key": "name", "value": scenario.name},
+            {"section": "", "key": "description", "value": scenario.description}]
+    for f in dataclasses.fields(scenario):
+        value = getattr(scenario, f.name)
+        if f.name in ("robot", "controller_robot") or not dataclasses.is_dataclass(value):
+            continue
+        for sub in dataclasses.fields(value):
+            v = getattr(value, sub.name)
+            if v is not None:
+                rows.append({"section": f.name, "key": sub.name, "value": _text(v)})
+    return pd.DataFrame(rows, columns=["section", "key", "value"])
+
+
+_ROBOT_UNITS = {"l1": "m", "l2": "m", "mb": "kg", "m1": "kg", "m2": "kg", "Iz": "kg m^2"}
+
+
+def robot_frame(scenario: Scenario) -> pd.DataFrame:
+    """Plant ``[robot]`` against the controller's model ``[controller_robot]``: ``parameter, unit, plant, controller, matched``."""
+    import dataclasses
+
+    rows = []
+    for f in dataclasses.fields(scenario.robot):
+        a, b = getattr(scenario.robot, f.name), getattr(scenario.controller_robot, f.name)
+        rows.append({"parameter": f.name, "unit": _ROBOT_UNITS.get(f.name, ""), "plant": a, "controller": b, "matched": a == b})
+    return pd.DataFrame(rows, columns=["parameter", "unit", "plant", "controller", "matched"])
+
+
+# ----------------------------------------------------------------------------- analyses
+
+
+def _gains(loop, scenario):
+    from mmctl.synthesis import check_gains, designs_to_dataframe
+
+    designs = check_gains(loop.controller.gains, timing_kind=scenario.timing.kind)
+    return designs, designs_to_dataframe(designs)
+
+
+def _domain(loop, result):
+    from mmctl.analysis.zerodynamics import domain_along_run
+
+    return domain_along_run(loop, result)
+
+
+def _zero_dynamics(loop, scenario):
+    if scenario.controller.kind in ADAPTIVE_CONTROLLER_KINDS:
+        return Section("zero_dynamics", "not applicable",
+                       "the adaptive controllers follow the ESTIMATED circle; Z and Z* (Lemma 3.2.1) are those of PF1/PF2 on a known path")
+    from mmctl.analysis.zerodynamics import zero_dynamics
+
+    return zero_dynamics(loop)
+
+
+def _internal_map(loop, scenario):
+    if scenario.controller.kind in ADAPTIVE_CONTROLLER_KINDS:
+        return Section("internal_map", "not applicable", "the internal return map is defined for PF1/PF2 on a known path")
+    if scenario.timing.kind != "velocity":
+        return Section("internal_map", "not applicable",
+                       "position tracking: the reference fixes the path position; the internal map of one lap is for velocity tracking")
+    from mmctl.analysis.zerodynamics import internal_return_map
+
+    return internal_return_map(loop.controller)
+
+
+def _orbit_applies(scenario, mode: str) -> tuple[bool, str]:
+    wanted = scenario.requirements is not None and scenario.requirements.orbit_stable
+    if mode == "off":
+        return False, "switched off (--orbit off)"
+    if mode == "on" or wanted:
+        return True, ""
+    if scenario.controller.kind in ADAPTIVE_CONTROLLER_KINDS:
+        return False, ("not run by default for adaptive loops (the estimates are part of the state and need not settle "
+                       "on an orbit); --orbit on or [requirements] orbit_stable = true runs it")
+    if scenario.timing.kind != "velocity":
+        return False, ("not run by default with position tracking (the orbit analysis is for velocity-tracking loops); "
+                       "--orbit on or [requirements] orbit_stable = true runs it")
+    return True, ""
+
+
+def _orbit(scenario, options: ReviewOptions):
+    """The periodic orbit and its Floquet exponents, through :mod:`mmctl.analysis.orbits` (issue 5)."""
+    run, why = _orbit_applies(scenario, options.orbit)
+    if not run:
+        return Section("orbit", "not applicable", why)
+    try:
+        from mmctl.analysis import orbits  # noqa: F401
+    except ModuleNotFoundError as exc:
+        if exc.name not in ("mmctl.analysis.orbits",):
+            raise
+        return Section("orbit", "not available",
+                       "the periodic-orbit / Floquet analysis (mmctl.analysis.orbits) is not part of this mmctl version")
+    from mmctl.report import orbit_adapter
+
+    return run_bounded(lambda: orbit_adapter.analyse(scenario), options.orbit_timeout)
+
+
+def _excitation(scenario, result, options: ReviewOptions):
+    if scenario.controller.kind not in ADAPTIVE_CONTROLLER_KINDS:
+        return Section("excitation", "not applicable", "no estimator: persistence of excitation concerns the adaptive controllers (Ch. 4)")
+    from mmctl.analysis.excitation import persistence_of_excitation
+    from mmctl.cli_pe import default_window, true_parameters
+
+    window = options.pe_window if options.pe_window is not None else default_window(scenario)
+    if window >= result.metrics["t_end"]:
+        raise MmctlInputError("pe_window", f"the window T0 = {window:g} s is not shorter than the run ({result.metrics['t_end']:g} s)")
+    pe = persistence_of_excitation(result.timeseries, window=window, stride=options.pe_stride)
+    return pe, true_parameters(scenario, result.timeseries)
+
+
+# ----------------------------------------------------------------------------- review
+
+
+def review(scenario: Scenario, *, options: ReviewOptions | None = None, echo: Callable[[str], None] | None = None,
+           command: str = "") -> Review:
+    """Simulate ``scenario``, run the analyses that apply and check its requirements.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    options : ReviewOptions, optional
+    echo : callable, optional
+        Called with one progress line per analysis.
+    command : str, optional
+        The command line, for the provenance.
+
+    Returns
+    -------
+    Review
+
+    Raises
+    ------
+    MmctlInputError
+        When the scenario cannot be built or simulated (bad input); analyses that fail do
+        not raise, their section says why.
+    """
+    from mmctl.assemble import build_path, run_scenario
+    from mmctl.report.figures import path_points
+
+    options = options or ReviewOptions()
+    say = echo or (lambda line: None)
+    date = _dt.datetime.now(_dt.timezone.utc).replace(microsecond=0).isoformat()
+    start = time.perf_counter()
+    loop, result = run_scenario(scenario)
+    sim_wall = time.perf_counter() - start
+    m = result.metrics
+    say(f"  simulation       {m['status']} to t = {m['t_end']:g} s ({sim_wall:.1f} s)")
+    curve = build_path(scenario.path)
+    sections = {"simulation": Section("simulation", "ok", m["reason"], result, sim_wall)}
+    frames: dict[str, pd.DataFrame] = {}
+    frames["timeseries.csv"] = result.timeseries
+    frames["metrics.csv"] = result.metrics_frame()
+    lam, pts = path_points(curve)
+    frames["path.csv"] = pd.DataFrame({"lam": lam, "x": pts[:, 0], "y": pts[:, 1]})
+    frames["scenario.csv"] = scenario_frame(scenario)
+    frames["robot.csv"] = robot_frame(scenario)
+
+    def add(name, fn):
+        sec = _section(name, fn)
+        sections[name] = sec
+        say(f"  {name:16s} {sec.status}" + (f": {sec.message}" if sec.message and not sec.ok else "") + f" ({sec.wall_time:.1f} s)")
+        return sec
+
+    sec = add("gains", lambda: _gains(loop, scenario))
+    if sec.ok:
+        frames["gains.csv"] = sec.data[1]
+    sec = add("domain", lambda: _domain(loop, result))
+    if sec.ok:
+        frames["domain.csv"] = sec.data.timeseries
+        frames["domain_summary.csv"] = pd.DataFrame([sec.data.summary])
+    if options.zero_dynamics:
+        sec = add("zero_dynamics", lambda: _zero_dynamics(loop, scenario))
+        if sec.ok:
+            z = sec.data
+            frames["zero_dynamics.csv"] = pd.DataFrame({"finding": list(z.findings)})
+            frames["zero_dynamics_spectrum.csv"] = z.spectrum
+            frames["zero_dynamics_points.csv"] = z.points
+        sec = add("internal_map", lambda: _internal_map(loop, scenario))
+        if sec.ok:
+            imap = sec.data
+            frames["internal_map.csv"] = imap.frame()
+            frames["internal_orbits.csv"] = pd.DataFrame(
+                [{"theta_h": fp.theta_h, "turns": fp.turns, "hitch": fp.hitch, "multiplier": fp.multiplier,
+                  "exponent": fp.exponent, "lap_time": fp.lap_time, "stable": fp.stable} for fp in imap.fixed_points],
+                columns=["theta_h", "turns", "hitch", "multiplier", "exponent", "lap_time", "stable"])
+            frames["internal_summary.csv"] = pd.DataFrame([{
+                "classification": imap.classification, "rotation_number": imap.rotation_number,
+                "relative_rotation": imap.relative_rotation, "winding": imap.winding, "arm_length": imap.arm_length,
+                "fixed_points": len(imap.fixed_points), "explanation": imap.explanation,
+            }])
+    else:
+        for name in ("zero_dynamics", "internal_map"):
+            sections[name] = Section(name, "not applicable", "switched off")
+    sec = add("orbit", lambda: _orbit(scenario, options))
+    if sec.ok:
+        for key, frame in sec.data.frames.items():
+            frames[key] = frame
+    sec = add("excitation", lambda: _excitation(scenario, result, options))
+    if sec.ok:
+        pe, est = sec.data
+        frames["pe.csv"] = pe.frame
+        frames["estimates.csv"] = est
+        frames["pe_verdicts.csv"] = pd.DataFrame([
+            {"parameter": v.parameter, "excited": v.excited, "min_relative": v.min_relative,
+             "final_relative": v.final_relative, "final_level": v.final_level, "threshold": pe.threshold, "window": pe.window}
+            for v in pe.verdicts.values()
+        ])
+
+    # requirements
+    why = {}
+    dsing = None
+    if sections["domain"].ok:
+        dsing = sections["domain"].data.summary["min_dist_singular"]
+    else:
+        why["singular"] = f"domain analysis {sections['domain'].status}: {sections['domain'].message}"
+    disk = None
+    if sections["gains"].ok:
+        disk = {d.subsystem: float(d.disk_margin) for d in sections["gains"].data[0]}
+    else:
+        why["gains"] = f"gains check {sections['gains'].status}: {sections['gains'].message}"
+    orbit_sec = sections["orbit"]
+    orbit_stable = orbit_sec.data.stable if orbit_sec.ok else None
+    if orbit_stable is None:
+        why["orbit"] = f"orbit analysis {orbit_sec.status}" + (f": {orbit_sec.message}" if orbit_sec.message else "")
+    pe = None
+    pe_threshold = None
+    if sections["excitation"].ok:
+        analysis = sections["excitation"].data[0]
+        pe = {p: (v.excited, v.min_relative) for p, v in analysis.verdicts.items()}
+        pe_threshold = analysis.threshold
+    else:
+        why["pe"] = f"excitation analysis {sections['excitation'].status}: {sections['excitation'].message}"
+    ts = result.timeseries
+    meas = Measurements(
+        status=m["status"], reason=m["reason"], t_end=float(m["t_end"]), t_final=float(scenario.sim.t_final),
+        time=ts["t"].to_numpy(), dist=ts["dist"].to_numpy(),
+        max_abs_u=tuple(float(m[f"max_abs_u{i}"]) for i in range(1, 5)),
+        min_singular_distance=dsing, disk_margins=disk, orbit_stable=orbit_stable,
+        orbit_verdict=orbit_sec.message if orbit_sec.ok else "", pe=pe, pe_threshold=pe_threshold,
+        adaptive=scenario.controller.kind in ADAPTIVE_CONTROLLER_KINDS, why=why,
+    )
+    requirements = evaluate_requirements(scenario.requirements, meas)
+    frames["requirements.csv"] = requirements
+
+    s = scenario.sim
+    provenance = {
+        "mmctl_version": _versions()["mmctl"],
+        "scenario": scenario.name,
+        "scenario_hash": scenario_hash(scenario),
+        "scenario_source": scenario.source,
+        "command": command,
+        "date_utc": date,
+        "integrator": s.method,
+        "rtol": s.rtol,
+        "atol": s.atol,
+        "max_step": s.max_step,
+        "dt_output": s.dt_output,
+        "t_final": s.t_final,
+        "det_min": s.det_min,
+        "margin_min": s.margin_min,
+        "n_rhs": int(m["n_rhs"]),
+        "orbit_mode": options.orbit,
+        "orbit_timeout_s": options.orbit_timeout,
+        **{f"wall_time_{k}_s": round(v.wall_time, 3) for k, v in sections.items()},
+        **{f"version_{k}": v for k, v in _versions().items() if k != "mmctl"},
+    }
+    frames["provenance.csv"] = _key_value_frame(provenance)
+    return Review(scenario=scenario, loop=loop, result=result, curve=curve, sections=sections, frames=frames,
+                  requirements=requirements, provenance=provenance)
