@@ -72,7 +72,7 @@ class FloquetOptions:
         Tolerances of the orbit integration (DOP853) that supplies the Magnus nodes.
     magnus_steps : int or None
         Number of Magnus steps per period; ``None`` chooses
-        :math:`\\lceil T \\max_t\\|A(t)\\|_2 / \\text{step\\_norm}\\rceil` (at least 64).
+        :math:`\\lceil T \\max_t\\|A(t)\\|_2 / \\text{step\\_norm}\\rceil` (at least 256).
     step_norm : float
         Target :math:`h\\,\\|A\\|_2` per Magnus step when ``magnus_steps`` is None.
     group_range : float
@@ -80,7 +80,9 @@ class FloquetOptions:
         factor's growth range stays below :math:`e^{\\text{group\\_range}}`; the QR
         accumulation runs over the factors.
     jacobian_step : float or None
-        Relative step of the central differences (default :math:`\\epsilon^{1/3}`).
+        Relative step of the central differences (default: see :func:`central_difference_jacobian`).
+    jacobian_order : {2, 4}
+        Order of the central-difference stencil (4: truncation error ~1e-11 instead of ~1e-8).
     min_periods, max_periods : int
         Bounds on the periodic QR iterations (passes over the period).
     block_tol : float
@@ -96,6 +98,7 @@ class FloquetOptions:
     step_norm: float = 0.5
     group_range: float = 3.0
     jacobian_step: float | None = None
+    jacobian_order: int = 4
     min_periods: int = 20
     max_periods: int = 4000
     block_tol: float = 1e-8
@@ -115,7 +118,7 @@ class FloquetOptions:
 # ----------------------------------------------------------------------------- Jacobians
 
 
-def central_difference_jacobian(f, t, x, *, rel_step: float | None = None) -> np.ndarray:
+def central_difference_jacobian(f, t, x, *, rel_step: float | None = None, order: int = 2, scale=None) -> np.ndarray:
     """:math:`Df(x)` by central differences, as ONE batched call of ``f``.
 
     Parameters
@@ -126,25 +129,38 @@ def central_difference_jacobian(f, t, x, *, rel_step: float | None = None) -> np
         Time(s); broadcast against the batch.
     x : array_like, shape (..., n)
     rel_step : float, optional
-        Step relative to ``max(1, |x_j|)`` (default :math:`\\epsilon^{1/3} \\approx 6\\cdot10^{-6}`).
+        Step relative to ``scale``; default :math:`\\epsilon^{1/3}` (order 2) or
+        :math:`\\epsilon^{1/5}` (order 4), which balance truncation and rounding.
+    order : {2, 4}
+        Order of the stencil: :math:`(f_{+1} - f_{-1})/2h` (2n evaluations) or
+        :math:`(-f_{+2} + 8f_{+1} - 8f_{-1} + f_{-2})/12h` (4n evaluations).
+    scale : array_like, shape (n,), optional
+        Typical magnitude of each coordinate (default 1).  NOT ``|x|``: an angle that has
+        accumulated several turns is no larger a quantity than one near 0.
 
     Returns
     -------
     ndarray, shape (..., n, n)
         ``J[..., i, j] = d f_i / d x_j``.
     """
+    if order not in (2, 4):
+        raise MmctlInputError("order", f"expected 2 or 4, got {order!r}")
     x = np.asarray(x, dtype=float)
     n = x.shape[-1]
-    step = (np.finfo(float).eps ** (1.0 / 3.0)) if rel_step is None else float(rel_step)
-    h = step * np.maximum(1.0, np.abs(x))  # (..., n)
-    eye = np.eye(n)
-    # X[..., k, :] = x + h_k e_k (k < n), x - h_k e_k (k >= n)
-    dx = eye * h[..., None, :]
-    X = np.concatenate([x[..., None, :] + dx, x[..., None, :] - dx], axis=-2)
+    eps = np.finfo(float).eps
+    step = (eps ** (1.0 / 3.0) if order == 2 else eps ** (1.0 / 5.0)) if rel_step is None else float(rel_step)
+    h = step * np.broadcast_to(np.ones(n) if scale is None else np.asarray(scale, dtype=float), x.shape)  # (..., n)
+    dx = np.eye(n) * h[..., None, :]
+    offsets = (1.0, -1.0) if order == 2 else (1.0, -1.0, 2.0, -2.0)
+    # X[..., m * n + k, :] = x + offsets[m] h_k e_k
+    X = np.concatenate([x[..., None, :] + c * dx for c in offsets], axis=-2)
     tt = np.broadcast_to(np.asarray(t, dtype=float)[..., None], X.shape[:-1]) if np.ndim(t) else t
     F = np.asarray(f(tt, X), dtype=float)
-    # central difference: column j of J is (F_+j - F_-j) / (2 h_j)
-    D = (F[..., :n, :] - F[..., n:, :]) / (2.0 * h[..., :, None])
+    Fk = [F[..., m * n:(m + 1) * n, :] for m in range(len(offsets))]
+    if order == 2:
+        D = (Fk[0] - Fk[1]) / (2.0 * h[..., :, None])
+    else:
+        D = (8.0 * (Fk[0] - Fk[1]) - (Fk[2] - Fk[3])) / (12.0 * h[..., :, None])
     return np.swapaxes(D, -1, -2)
 
 
@@ -270,7 +286,7 @@ def monodromy_factors(f, T, x0=None, *, orbit=None, jacobian=None, options: Floq
         orbit, _ = integrate_orbit(f, T, x0, rtol=options.rtol, atol=options.atol)
     if jacobian is None:
         def jacobian(t, X):
-            return central_difference_jacobian(f, t, X, rel_step=options.jacobian_step)
+            return central_difference_jacobian(f, t, X, rel_step=options.jacobian_step, order=options.jacobian_order)
 
     def states(ts):
         return np.asarray(orbit(ts), dtype=float).T  # (len(ts), n)
@@ -281,7 +297,7 @@ def monodromy_factors(f, T, x0=None, *, orbit=None, jacobian=None, options: Floq
         A_probe = jacobian(probe_t, states(probe_t))
         n_jac += len(probe_t)
         rho = float(np.max(np.linalg.norm(A_probe, ord=2, axis=(-2, -1))))
-        N = max(64, int(math.ceil(T * rho / options.step_norm)))
+        N = max(256, int(math.ceil(T * rho / options.step_norm)))
     else:
         N = options.magnus_steps
     h = T / N
@@ -420,7 +436,9 @@ def periodic_schur(factors, *, options: FloquetOptions | None = None, Q0=None) -
     factors : array_like, shape (K, n, n)
     options : FloquetOptions, optional
     Q0 : array_like, shape (n, n), optional
-        Starting orthogonal basis (default identity).
+        Starting basis (default: a fixed pseudo-random orthogonal matrix, so that no
+        starting vector is orthogonal to a left eigenvector, as coordinate vectors can be;
+        then the modes come out in decreasing modulus).
 
     Returns
     -------
@@ -429,7 +447,8 @@ def periodic_schur(factors, *, options: FloquetOptions | None = None, Q0=None) -
     options = options or FloquetOptions()
     factors = np.asarray(factors, dtype=float)
     n = factors.shape[-1]
-    Q = np.eye(n) if Q0 is None else np.linalg.qr(np.asarray(Q0, dtype=float))[0]
+    start = np.random.default_rng(20240611).normal(size=(n, n)) if Q0 is None else np.asarray(Q0, dtype=float)
+    Q = np.linalg.qr(start)[0]
     history = []
     passes = 0
     while True:

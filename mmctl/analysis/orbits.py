@@ -1,0 +1,870 @@
+"""Periodic orbits of the closed loop, their Floquet exponents and what the modes are.
+
+A closed loop with velocity tracking settles onto a periodic motion: the end effector
+goes round the curve at the commanded rate and the base follows with some heading
+pattern.  :func:`analyze_orbit` finds it and linearizes about it:
+
+1. integrate through the transient (:func:`mmctl.simulate.simulate`, which stops with a
+   reason when the run leaves the controller's domain);
+2. record Poincaré returns to the section :math:`\\lambda^* = \\lambda_{sec}`;
+3. solve the periodic boundary-value problem by shooting (:func:`shoot_periodic_orbit`:
+   Newton on :math:`x(T; x_0) - x_0 - 2\\pi k = 0`, :math:`s(x_0) = 0`, period unknown,
+   angles closed modulo whole turns) to ``tol`` (1e-9);
+4. Floquet analysis (:func:`mmctl.analysis.floquet.floquet_analysis`) with the
+   self-checks, and attribution of each exponent to the designed poles of the
+   :math:`\\xi`, tangential and :math:`\\zeta` subsystems (3.22)/(3.23); what remains is the
+   internal (zero-)dynamics mode (3.18a), reported with its eigenvector and a plain-words
+   reading of what moves.
+
+Where no periodic orbit exists, the result says so as a verdict with the evidence:
+the internal return map of the zero dynamics (:func:`~mmctl.analysis.zerodynamics.internal_return_map`)
+has no fixed point (the base heading rotates relative to the path: quasi-periodic
+motion), or the shooting does not converge, or the run left the controller's domain.
+
+Phase space (what the orbit lives in)
+-------------------------------------
+* :math:`\\theta_1, \\theta_2, \\theta_h` are angles: an orbit closes modulo :math:`2\\pi`.
+* Velocity tracking (:math:`S = 0`): :math:`w` is constant, a PARAMETER of the field, left
+  out of the state.  (Kept in, it would add a second multiplier 1, in a Jordan block with
+  the phase direction: a change of :math:`w` changes the period.)
+* Position tracking with a traverse exosystem :math:`S = [[0, a], [0, 0]]`: :math:`w_1` is in
+  the state (:math:`\\lambda^{ref} = \\arg e^{jQ_1 w_1}`, an angle of period :math:`2\\pi/Q_1`),
+  the rate :math:`w_2` is a parameter.  Other exosystems are refused.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+import pandas as pd
+from scipy import integrate
+
+from mmctl import model
+from mmctl.analysis.floquet import FloquetOptions, FloquetResult, central_difference_jacobian, floquet_analysis, integrate_orbit, monodromy_factors
+from mmctl.analysis.zerodynamics import (
+    InternalReturnMap,
+    attribute_eigenvalues,
+    designed_poles,
+    internal_return_map,
+    path_curve,
+    trailer_circle_exponents,
+)
+from mmctl.errors import MmctlInputError
+from mmctl.outputs import CircleOutput
+from mmctl.simulate import TIMESERIES_COLUMNS, SimOptions, simulate
+
+__all__ = [
+    "OrbitOptions",
+    "OrbitSpace",
+    "ShootingResult",
+    "InternalMode",
+    "OrbitAnalysis",
+    "shoot_periodic_orbit",
+    "analyze_orbit",
+    "FLOQUET_COLUMNS",
+]
+
+TWO_PI = 2.0 * math.pi
+_ANGLES_Q = (0, 1, 4)
+
+#: Columns of ``floquet.csv`` (the first five are the issue's contract).
+FLOQUET_COLUMNS = (
+    "mode", "exponent_real", "exponent_imag", "multiplier_abs", "attribution",
+    "log_multiplier_abs", "block", "block_size", "block_mean_real", "designed_pole_real", "designed_pole_imag",
+)
+
+
+@dataclass(frozen=True)
+class OrbitOptions:
+    """Options of :func:`analyze_orbit` (keyword-only, all with defaults).
+
+    Parameters
+    ----------
+    t_transient : float or None
+        Length of the transient simulation [s] (default: the scenario's ``sim.t_final``).
+    section : float
+        :math:`\\lambda^*` of the Poincaré section.
+    laps : int
+        Poincaré returns recorded after the transient (evidence, and the shooting's start).
+    tol : float
+        Shooting tolerance on :math:`\\max(|x(T) - x_0 - 2\\pi k|_\\infty, |s(x_0)|)`.
+    max_newton : int
+    rtol, atol : float
+        Integration tolerances of the shooting and the orbit (DOP853).
+    returns_rtol : float
+        Relative tolerance of the Poincaré returns after the transient (evidence and start).
+    match_tol : float
+        Attribution tolerance: a cluster of designed poles is matched when the mean of
+        its exponents is within ``match_tol`` (relative to max(1, |p|)).
+    newton_magnus_steps : int
+        Magnus steps of the monodromy used by the Newton iteration (a chord method).
+    use_internal_map : bool
+        With the nominal model (plant = controller model), decide non-existence from the
+        internal return map (no fixed point => no orbit) without a futile shooting.
+    floquet : FloquetOptions
+    """
+
+    t_transient: float | None = None
+    section: float = 0.0
+    laps: int = 3
+    tol: float = 1e-9
+    max_newton: int = 15
+    rtol: float = 1e-12
+    atol: float = 1e-12
+    returns_rtol: float = 1e-10
+    match_tol: float = 1e-3
+    newton_magnus_steps: int = 256
+    use_internal_map: bool = True
+    floquet: FloquetOptions = field(default_factory=FloquetOptions)
+
+    def __post_init__(self):
+        if self.t_transient is not None and not (self.t_transient > 0 and math.isfinite(self.t_transient)):
+            raise MmctlInputError("orbit.t_transient", f"must be positive and finite, got {self.t_transient!r}")
+        if not math.isfinite(self.section):
+            raise MmctlInputError("orbit.section", f"must be finite, got {self.section!r}")
+        if not (isinstance(self.laps, int) and self.laps >= 1):
+            raise MmctlInputError("orbit.laps", f"must be an integer >= 1, got {self.laps!r}")
+        for name in ("tol", "rtol", "atol", "match_tol"):
+            value = getattr(self, name)
+            if not (value > 0 and math.isfinite(value)):
+                raise MmctlInputError(f"orbit.{name}", f"must be positive and finite, got {value!r}")
+
+
+# ----------------------------------------------------------------------------- phase space
+
+
+@dataclass(frozen=True)
+class OrbitSpace:
+    """The closed loop's field on the orbit's phase space (parameters removed).
+
+    Attributes
+    ----------
+    loop : ClosedLoop
+    dynamic : ndarray of int
+        Indices of the full closed-loop state that are state here.
+    template : ndarray, shape (n_full,)
+        Full state holding the parameter values (the constant exosystem components).
+    angle_period : ndarray, shape (n,)
+        Period of each coordinate as an angle (0: not an angle).
+    names : tuple of str
+    """
+
+    loop: object
+    dynamic: np.ndarray
+    template: np.ndarray
+    angle_period: np.ndarray
+    names: tuple
+
+    @classmethod
+    def from_loop(cls, loop, x_full) -> "OrbitSpace":
+        """Phase space of ``loop`` with the parameters taken from the full state ``x_full``."""
+        timing = loop.controller.timing
+        S, Q = np.asarray(timing.S), np.asarray(timing.Q)
+        r = S.shape[0]
+        zero_rows = [i for i in range(r) if not np.any(S[i])]
+        moving = [i for i in range(r) if i not in zero_rows]
+        periods = {i: TWO_PI for i in _ANGLES_Q}
+        if moving:
+            ok = timing.kind == "position" and len(moving) == 1 and not np.any(S[np.ix_(moving, moving)]) and Q[moving[0]] != 0
+            if not ok:
+                raise MmctlInputError(
+                    "timing.S",
+                    "orbit analysis supports velocity timing with a constant reference (S = 0) and position timing with "
+                    "a traverse exosystem S = [[0, a], [0, 0]], Q = [q1, 0] (lambda_ref = arg exp(j q1 w1)); "
+                    f"got {timing.kind} timing with S = {S.tolist()}",
+                )
+            periods[9 + moving[0]] = TWO_PI / abs(Q[moving[0]])
+        dynamic = np.array(list(range(9)) + [9 + i for i in moving], dtype=int)
+        names = tuple(loop.state_names[i] for i in dynamic)
+        angle_period = np.array([periods.get(int(i), 0.0) for i in dynamic])
+        return cls(loop=loop, dynamic=dynamic, template=np.asarray(x_full, dtype=float).copy(), angle_period=angle_period, names=names)
+
+    @property
+    def n(self) -> int:
+        """Dimension of the phase space."""
+        return self.dynamic.size
+
+    @property
+    def parameters(self) -> dict:
+        """Names and values of the full-state components held as parameters."""
+        out = {}
+        for i, name in enumerate(self.loop.state_names):
+            if i not in set(self.dynamic.tolist()):
+                out[name] = float(self.template[i])
+        return out
+
+    def full(self, x) -> np.ndarray:
+        """Full closed-loop state(s) from phase-space state(s) (..., n)."""
+        x = np.asarray(x, dtype=float)
+        if x.ndim == 1:
+            X = self.template.copy()
+        else:
+            X = np.empty(x.shape[:-1] + self.template.shape)
+            X[...] = self.template
+        X[..., self.dynamic] = x
+        return X
+
+    def reduce(self, x_full) -> np.ndarray:
+        """Phase-space part of full state(s)."""
+        return np.asarray(x_full, dtype=float)[..., self.dynamic]
+
+    def field(self, t, x) -> np.ndarray:
+        """The closed-loop field on the phase space: one state (fast path) or a batch."""
+        x = np.asarray(x, dtype=float)
+        if x.ndim == 1:
+            return self.loop._rhs(t, self.full(x))[self.dynamic]
+        return self.loop.vector_field(t, self.full(x))[..., self.dynamic]
+
+    def lam_star(self, x) -> np.ndarray:
+        """Closest-point parameter :math:`\\lambda^*` at state(s) ``x`` (batched)."""
+        return self.loop.controller_signals(self.full(x)).lam_star
+
+    def section_function(self, section: float):
+        """The Poincaré section :math:`\\{\\lambda^*(x) = \\lambda_{sec}\\}` as a zero set (batched ``s(x)``).
+
+        Near the path the level set :math:`\\lambda^* = \\lambda_{sec}` of the closest-point
+        projection (3.7) IS the normal line through :math:`\\sigma(\\lambda_{sec})`, so
+        :math:`s(x) = \\langle \\sigma'(\\lambda_{sec}), p(x) - \\sigma(\\lambda_{sec}) \\rangle / \\|\\sigma'\\|`
+        (metres along the tangent; :math:`p` the end effector) has the same zero set there and
+        costs no projection.  It also vanishes where the normal line meets the curve again
+        far away: :func:`_returns` checks :math:`\\lambda^*` at each crossing.
+        """
+        curve = path_curve(self.loop.controller.output_map)
+        s0, d1 = (np.asarray(a, dtype=float) for a in curve.derivatives(np.array(section))[:2])
+        tangent = d1 / np.linalg.norm(d1)
+        params = self.loop.controller.params
+
+        def s(x):
+            x = np.asarray(x, dtype=float)
+            p = model.end_effector(x[..., :5], params)
+            return (p - s0) @ tangent
+        return s
+
+    def lap_shift(self, dx) -> np.ndarray:
+        """The whole-turn shift :math:`2\\pi k` nearest to a displacement ``dx`` over one lap."""
+        dx = np.asarray(dx, dtype=float)
+        per = self.angle_period
+        k = np.where(per > 0, np.round(dx / np.where(per > 0, per, 1.0)), 0.0)
+        return k * per
+
+
+# ----------------------------------------------------------------------------- shooting
+
+
+@dataclass(frozen=True)
+class ShootingResult:
+    """Outcome of :func:`shoot_periodic_orbit`.
+
+    Attributes
+    ----------
+    x0 : ndarray, shape (n,)
+    period : float
+    converged : bool
+    residual : float
+        :math:`\\max(|x(T) - x_0 - \\text{shift}|_\\infty, |s(x_0)|)` at the returned point.
+    history : tuple of float
+        The residual at each iteration.
+    iterations : int
+    monodromy_updates : int
+    message : str
+    orbit : object
+        Dense solution over one period (``orbit(t)`` of shape (n, ...)), or None.
+    """
+
+    x0: np.ndarray
+    period: float
+    converged: bool
+    residual: float
+    history: tuple
+    iterations: int
+    monodromy_updates: int
+    message: str
+    orbit: object = field(default=None, repr=False)
+
+
+def shoot_periodic_orbit(f, x0, T0, section, *, shift=None, tol: float = 1e-9, max_iter: int = 15,
+                         rtol: float = 1e-12, atol: float = 1e-12, magnus_steps: int = 256) -> ShootingResult:
+    """Periodic orbit by shooting on a Poincaré section, period unknown.
+
+    Solves :math:`F(x_0, T) = (x(T; x_0) - x_0 - \\text{shift},\\ s(x_0)) = 0` by Newton's
+    method with the bordered Jacobian
+
+    .. math:: \\begin{bmatrix} M - I & f(x(T)) \\\\ \\nabla s(x_0)^T & 0 \\end{bmatrix}
+              \\begin{bmatrix} \\delta x \\\\ \\delta T \\end{bmatrix} = -F,
+
+    :math:`M` the monodromy (variational equation, :func:`~mmctl.analysis.floquet.monodromy_factors`),
+    kept between iterations (chord method) and refreshed when the convergence slows.
+
+    Parameters
+    ----------
+    f : callable
+        Batched vector field ``f(t, X)`` (also called with one state).
+    x0 : array_like, shape (n,)
+        Start (close to the orbit, e.g. a Poincaré return).
+    T0 : float
+        Period guess.
+    section : callable
+        Batched ``s(X) -> (...)``, zero on the section.
+    shift : array_like, shape (n,), optional
+        Whole turns of angle coordinates over one period (default 0).
+    tol : float
+    max_iter : int
+
+    Returns
+    -------
+    ShootingResult
+    """
+    x = np.asarray(x0, dtype=float).copy()
+    n = x.size
+    T = float(T0)
+    shift = np.zeros(n) if shift is None else np.asarray(shift, dtype=float)
+    history = []
+    M = None
+    updates = 0
+    sol = None
+    message = ""
+    prev = math.inf
+    fl_opts = FloquetOptions(magnus_steps=magnus_steps, rtol=rtol, atol=atol)
+    for it in range(max_iter + 1):
+        if not (T > 0 and math.isfinite(T)) or not np.all(np.isfinite(x)):
+            message = "the Newton iteration left the admissible range (non-finite state or non-positive period)"
+            break
+        try:
+            sol, _ = integrate_orbit(f, T, x, rtol=rtol, atol=atol)
+        except (RuntimeError, np.linalg.LinAlgError, ValueError) as exc:
+            message = f"integration failed during the shooting: {exc}"
+            break
+        xT = sol(T)
+        r = xT - x - shift
+        sx = float(np.asarray(section(x[None]))[0])
+        res = max(float(np.max(np.abs(r))), abs(sx))
+        history.append(res)
+        if not math.isfinite(res):
+            message = "non-finite residual"
+            break
+        if res <= tol:
+            return ShootingResult(x0=x, period=T, converged=True, residual=res, history=tuple(history), iterations=it,
+                                  monodromy_updates=updates, message=f"converged in {it} Newton iteration(s)", orbit=sol)
+        if it == max_iter:
+            message = f"no convergence in {max_iter} Newton iterations (residual {res:.3e} > tol {tol:.1e})"
+            break
+        if M is None or res > 0.3 * prev:
+            M = monodromy_factors(f, T, orbit=sol, options=fl_opts).matrix()
+            updates += 1
+        prev = res
+        fT = np.asarray(f(T, xT), dtype=float)
+        gs = central_difference_jacobian(lambda t, X: np.asarray(section(X))[..., None], 0.0, x)[0]
+        J = np.zeros((n + 1, n + 1))
+        J[:n, :n] = M - np.eye(n)
+        J[:n, n] = fT
+        J[n, :n] = gs
+        try:
+            delta = np.linalg.solve(J, -np.concatenate([r, [sx]]))
+        except np.linalg.LinAlgError:
+            message = "singular shooting Jacobian (multiplier 1 is not simple, or the orbit is tangent to the section)"
+            break
+        step = float(np.max(np.abs(delta[:n])))
+        if step > 0.5:
+            delta *= 0.5 / step
+        x = x + delta[:n]
+        T = T + delta[n]
+    return ShootingResult(x0=x, period=T, converged=False, residual=history[-1] if history else math.inf,
+                          history=tuple(history), iterations=len(history), monodromy_updates=updates,
+                          message=message or "no convergence", orbit=sol)
+
+
+# ----------------------------------------------------------------------------- results
+
+
+@dataclass(frozen=True)
+class InternalMode:
+    """A Floquet mode left to the internal (zero) dynamics.
+
+    Attributes
+    ----------
+    index : int
+        Row of the mode table.
+    exponent : complex
+    multiplier_abs : float
+    eigenvector : dict
+        State name -> component (the eigenvector at the orbit point, on the section:
+        phase component removed; normalized to :math:`\\delta\\theta_h = 1` when it moves).
+    reading : dict
+        Named physical quantities -> their change along the eigenvector
+        (``xi1, xi2, lambda_star, eta2, y3, y4, dy3, dy4, thetah, hitch, base_x, base_y, ee_x, ee_y``).
+    words : str
+        What moves, in plain words.
+    """
+
+    index: int
+    exponent: complex
+    multiplier_abs: float
+    eigenvector: dict
+    reading: dict
+    words: str
+
+
+@dataclass(frozen=True)
+class OrbitAnalysis:
+    """Result of :func:`analyze_orbit`.
+
+    Attributes
+    ----------
+    status : str
+        ``"orbit"`` (found and linearized), ``"no-orbit"`` or ``"left-domain"``.
+    verdict : str
+        One line: orbitally asymptotically stable / unstable / no periodic orbit / ...
+    explanation : tuple of str
+        The evidence, line by line.
+    scenario : str
+    space : OrbitSpace
+    period : float
+        NaN without an orbit.
+    x0 : ndarray
+        Orbit point on the section (phase space); NaN without an orbit.
+    shooting : ShootingResult or None
+    floquet : FloquetResult or None
+    modes : pandas.DataFrame or None
+        The mode table (:data:`FLOQUET_COLUMNS`).
+    internal_modes : tuple of InternalMode
+    checks : dict
+    internal_map : InternalReturnMap or None
+    returns : pandas.DataFrame
+        Poincaré returns after the transient: ``lap, t, period, return_distance,
+        thetah_advance_turns``.
+    transient : SimulationResult
+    timings : dict
+    """
+
+    status: str
+    verdict: str
+    explanation: tuple
+    scenario: str
+    space: OrbitSpace = field(repr=False)
+    period: float = float("nan")
+    x0: np.ndarray = field(default=None, repr=False)
+    shooting: ShootingResult | None = field(default=None, repr=False)
+    floquet: FloquetResult | None = field(default=None, repr=False)
+    modes: pd.DataFrame | None = field(default=None, repr=False)
+    internal_modes: tuple = ()
+    checks: dict = field(default_factory=dict)
+    internal_map: InternalReturnMap | None = field(default=None, repr=False)
+    returns: pd.DataFrame | None = field(default=None, repr=False)
+    transient: object = field(default=None, repr=False)
+    timings: dict = field(default_factory=dict)
+
+    @property
+    def has_orbit(self) -> bool:
+        """True when a periodic orbit was found."""
+        return self.status == "orbit"
+
+    @property
+    def x0_full(self) -> np.ndarray:
+        """The orbit point as a full closed-loop state."""
+        return self.space.full(self.x0)
+
+    def orbit_frame(self, dt: float | None = None) -> pd.DataFrame:
+        """One period of the orbit as a timeseries (the columns of :data:`mmctl.simulate.TIMESERIES_COLUMNS` + ``w``)."""
+        if not self.has_orbit:
+            raise ValueError(f"no periodic orbit ({self.verdict})")
+        dt = 0.01 if dt is None else float(dt)
+        n = max(2, int(math.ceil(self.period / dt)) + 1)
+        t = np.linspace(0.0, self.period, n)
+        X = self.space.full(np.asarray(self.shooting.orbit(t)).T)
+        sig = self.space.loop.signals(t, X)
+        extra = [k for k in sig if k not in TIMESERIES_COLUMNS]
+        return pd.DataFrame({k: np.asarray(sig[k], dtype=float) for k in TIMESERIES_COLUMNS + tuple(extra)})
+
+    def report_lines(self) -> list[str]:
+        """The printable report: verdict, checks, modes, internal modes, evidence."""
+        out = [f"scenario   {self.scenario}", f"verdict    {self.verdict}"]
+        c = self.checks
+        if self.has_orbit:
+            out.append(f"period     T = {self.period:.12g} s" + (
+                f"   (reference 2*pi/|rate| = {c['period_reference']:.12g}, difference {c['period_error']:.2e})"
+                if "period_reference" in c else ""))
+            out.append(f"closing    max |x(T) - x0 - 2*pi*k| = {c['closing_residual']:.2e} (tol {c['tol']:.0e}), "
+                       f"{c['newton_iterations']} Newton iteration(s)")
+            out.append(f"check      trivial multiplier: exponent {c['trivial_exponent_real']:+.2e} "
+                       f"(|mu - 1| = {c['trivial_multiplier_error']:.2e}), |M f - f|/|f| = {c['trivial_residual']:.2e}")
+            out.append(f"check      Liouville: sum of exponents {c['liouville_sum']:.10g} vs mean trace {c['mean_trace']:.10g}: "
+                       f"residual {c['liouville_residual']:.2e} (relative {c['liouville_relative']:.2e})")
+            out.append(f"numerics   {c['magnus_steps']} Magnus steps, {c['schur_passes']} periodic-QR passes, "
+                       f"blocks {c['blocks']}")
+            if "designed_max_error" in c:
+                out.append(f"designed   max |block mean - designed pole| = {c['designed_max_error']:.2e}")
+            if "internal_map_exponent" in c:
+                out.append(f"zero dyn.  internal exponent from the zero-dynamics return map {c['internal_map_exponent']:+.9f} "
+                           f"(Floquet {c['internal_floquet_exponent']:+.9f}, difference {c['internal_map_difference']:.1e})")
+            if "closed_form_exponent" in c:
+                out.append(f"closed     towed-base formula -|rate| sqrt((R/L)^2 - 1) = {c['closed_form_exponent']:+.9f}")
+            out.append("modes      exponent (real, imag)            |multiplier|     attribution")
+            for _, row in self.modes.iterrows():
+                out.append(f"  {int(row['mode']):2d}  {row['exponent_real']:+15.9f} {row['exponent_imag']:+12.6f}   "
+                           f"{row['multiplier_abs']:11.4e}   {row['attribution']}"
+                           + (f"  [block of {int(row['block_size'])}, mean {row['block_mean_real']:+.9f}]" if row["block_size"] > 1 else ""))
+            for im in self.internal_modes:
+                out.append(f"internal   mode {im.index}: exponent {im.exponent.real:+.9f} 1/s -> {im.words}")
+                comp = ", ".join(f"{k} {v:+.4f}" for k, v in im.eigenvector.items() if abs(v) > 1e-6)
+                out.append(f"           eigenvector (state coordinates, on the section): {comp}")
+        for line in self.explanation:
+            out.append(f"evidence   {line}")
+        if self.timings:
+            out.append("time       " + ", ".join(f"{k} {v:.2f} s" for k, v in self.timings.items()))
+        return out
+
+
+# ----------------------------------------------------------------------------- helpers
+
+
+def _returns(space: OrbitSpace, x_start, T_est, direction, section, laps, rtol, atol):
+    """Integrate from ``x_start`` and collect ``laps + 1`` section crossings."""
+    s = space.section_function(section)
+
+    def event(t, x):
+        return float(s(x[None])[0])
+
+    event.direction = direction
+    want = laps + 1
+    t_end = (want + 0.5) * T_est
+    sol = integrate.solve_ivp(space.field, (0.0, t_end), np.asarray(x_start, dtype=float), method="DOP853",
+                              rtol=rtol, atol=atol, events=event)
+    te, ye = sol.t_events[0], sol.y_events[0]
+    # keep the crossings where lambda* is the section's (not where the normal line meets the curve again)
+    keep = [i for i in range(len(te)) if te[i] > 1e-9
+            and abs(float(model.wrap_angle(space.lam_star(ye[i][None])[0] - section))) < 1e-3]
+    return te[keep][:want], ye[keep][:want], sol
+
+
+def _reading(space: OrbitSpace, x, section):
+    """Named physical quantities at phase-space states ``x`` (batched), continuous near the section."""
+    X = space.full(x)
+    sig = space.loop.controller_signals(X)
+    curve = path_curve(space.loop.controller.output_map)
+    lam = sig.lam_star
+    d1 = curve.derivatives(lam)[1]
+    psi = np.arctan2(d1[..., 1], d1[..., 0])
+    thh = X[..., 4]
+    return {
+        "xi1": sig.xi[..., 0], "xi2": sig.xi[..., 1],
+        "lambda_star": model.wrap_angle(lam - section), "eta2": sig.eta[..., 1],
+        "y3": sig.zeta[..., 0], "y4": sig.zeta[..., 1], "dy3": sig.zeta[..., 2], "dy4": sig.zeta[..., 3],
+        "thetah": thh, "hitch": thh - psi,
+        "base_x": X[..., 2], "base_y": X[..., 3], "ee_x": sig.y[..., 0], "ee_y": sig.y[..., 1],
+        "v": X[..., 7], "dthetah": X[..., 8],
+    }
+
+
+def _reading_jacobian(space, x0, section):
+    n = x0.size
+    h = np.full(n, 1e-6)
+    X = np.concatenate([x0 + np.diag(h), x0 - np.diag(h)])
+    r = _reading(space, X, section)
+    out = {}
+    for k, val in r.items():
+        d = val[:n] - val[n:]
+        if k in ("hitch", "lambda_star"):
+            d = model.wrap_angle(d)
+        out[k] = d / (2 * h)
+    return out
+
+
+def _words(reading, L):
+    """A plain-words reading of an internal eigenvector (normalized to d theta_h = 1)."""
+    designed = ("xi1", "xi2", "y3", "y4", "dy3", "dy4", "eta2")
+    scale = max(abs(v) for v in reading.values()) or 1.0
+    still = [k for k in designed if abs(reading[k]) <= 1e-6 * scale]
+    parts = []
+    if abs(reading["thetah"]) > 1e-6 * scale:
+        parts.append(f"the base heading theta_h turns (d theta_h = {reading['thetah']:+.3g})")
+        if abs(reading["hitch"] - reading["thetah"]) <= 1e-6 * scale:
+            parts.append("and with it the heading RELATIVE TO THE PATH TANGENT (hitch angle; the end effector's place on the path does not change)")
+        base = math.hypot(reading["base_x"], reading["base_y"])
+        ee = math.hypot(reading["ee_x"], reading["ee_y"])
+        if ee <= 1e-6 * scale:
+            parts.append(f"the base swings about the end effector, which stays put (|d base| = {base:.3g} = L |d theta_h| with L = {L:g} m)")
+        else:
+            parts.append(f"the base moves by {base:.3g} and the end effector by {ee:.3g}")
+    else:
+        big = sorted(reading, key=lambda k: -abs(reading[k]))[:3]
+        parts.append("moves mostly " + ", ".join(f"{k} ({reading[k]:+.3g})" for k in big))
+    if len(still) == len(designed):
+        parts.append("the arm stays straight and aligned and the end effector on the path at the commanded rate "
+                     "(xi, zeta and the speed error do not change: the zero dynamics, Eq. (3.18a))")
+    else:
+        moving = [k for k in designed if k not in still]
+        parts.append("also changes " + ", ".join(f"{k} ({reading[k]:+.3g})" for k in moving))
+    return "; ".join(parts)
+
+
+def _rate_reference(loop):
+    """:math:`\\dot\\lambda^*` the timing law asks for, when it is a constant (else None)."""
+    ctrl = loop.controller
+    out = ctrl.output_map
+    if isinstance(out, CircleOutput) or getattr(out, "variant", None) == "exact":
+        timing = ctrl.timing
+        if timing.kind == "velocity":
+            return float(timing.Q @ timing.w0)
+        return float(timing.Q @ timing.S @ timing.w0)
+    return None
+
+
+# ----------------------------------------------------------------------------- the analysis
+
+
+def analyze_orbit(scenario=None, *, loop=None, x0=None, sim_options: SimOptions | None = None,
+                  options: OrbitOptions | None = None) -> OrbitAnalysis:
+    """Find the closed loop's periodic orbit, linearize about it and attribute the modes.
+
+    Parameters
+    ----------
+    scenario : Scenario, optional
+        Gives the loop, the initial state and the transient's integrator settings.
+    loop : ClosedLoop, optional
+        Instead of ``scenario`` (with ``x0``).
+    x0 : array_like, shape (n_full,), optional
+        Initial state of the transient (default: the scenario's).
+    sim_options : SimOptions, optional
+        Transient integration (default: the scenario's ``[sim]``).
+    options : OrbitOptions, optional
+
+    Returns
+    -------
+    OrbitAnalysis
+        Never raises for a missing orbit: ``status`` and ``verdict`` say what was found.
+
+    Raises
+    ------
+    MmctlInputError
+        For a timing law the orbit analysis does not support, or a bad initial state.
+    """
+    from mmctl.assemble import build_closed_loop, initial_state, sim_options as scenario_sim_options
+
+    options = options or OrbitOptions()
+    timings = {}
+    t_start = time.perf_counter()
+    name = getattr(scenario, "name", "<loop>")
+    if loop is None:
+        if scenario is None:
+            raise MmctlInputError("scenario", "give a scenario or a loop")
+        loop = build_closed_loop(scenario)
+    if x0 is None:
+        if scenario is None:
+            raise MmctlInputError("x0", "give the initial state with a loop")
+        x0 = initial_state(scenario, loop)
+    x0 = np.asarray(x0, dtype=float)
+    space = OrbitSpace.from_loop(loop, x0)  # refuses unsupported timing laws
+    if sim_options is None:
+        sim_options = scenario_sim_options(scenario) if scenario is not None else SimOptions()
+    t_tr = options.t_transient or sim_options.t_final
+    sim_options = replace(sim_options, t_final=float(t_tr))
+    ctrl = loop.controller
+    L = ctrl.params.l1 + ctrl.params.l2
+
+    # 1. the transient
+    transient = simulate(loop, x0, options=sim_options)
+    timings["transient"] = time.perf_counter() - t_start
+    common = dict(scenario=name, space=space, transient=transient, timings=timings)
+    if transient.status != "completed":
+        return OrbitAnalysis(
+            status="left-domain",
+            verdict=f"no periodic orbit: the run left the controller's domain during the transient ({transient.reason})",
+            explanation=(f"transient stopped at t = {transient.metrics['t_end']:.6g} s: {transient.reason}",
+                         f"min |det dh_q G| over the run {transient.metrics['min_abs_det']:.4g}"),
+            **common,
+        )
+    ts = transient.timeseries
+    lam = np.unwrap(ts["lambda_star"].to_numpy())
+    t = ts["t"].to_numpy()
+    tail = t >= t[-1] - 0.3 * (t[-1] - t[0])
+    rate = float(np.polyfit(t[tail], lam[tail], 1)[0]) if tail.sum() > 2 else 0.0
+    if not abs(rate) > 1e-6:
+        return OrbitAnalysis(
+            status="no-orbit",
+            verdict="no periodic orbit: the end effector does not travel along the path (the reference is at rest)",
+            explanation=(f"mean rate of lambda* over the end of the transient {rate:.3e} rad/s",), **common)
+    direction = 1.0 if rate > 0 else -1.0
+    T_est = TWO_PI / abs(rate)
+    final_dist = float(abs(ts["dist"].iloc[-1]))
+
+    # 2. Poincaré returns after the transient
+    t1 = time.perf_counter()
+    xs = space.reduce(transient.states[-1])
+    te, ye, _ = _returns(space, xs, T_est, direction, options.section, options.laps, options.returns_rtol, options.atol)
+    timings["returns"] = time.perf_counter() - t1
+    if len(te) < 2:
+        return OrbitAnalysis(
+            status="no-orbit",
+            verdict="no periodic orbit: fewer than two returns to the section after the transient",
+            explanation=(f"{len(te)} crossing(s) of lambda* = {options.section:g} in {(options.laps + 1.5) * T_est:.4g} s",), **common)
+    shift = space.lap_shift(ye[1] - ye[0])
+    rows = []
+    for k in range(len(te) - 1):
+        d = ye[k + 1] - ye[k]
+        rows.append({
+            "lap": k + 1, "t": te[k + 1], "period": te[k + 1] - te[k],
+            "return_distance": float(np.max(np.abs(d - space.lap_shift(d)))),
+            "thetah_advance_turns": float(d[4] / TWO_PI),
+        })
+    returns = pd.DataFrame(rows)
+    common["returns"] = returns
+    evidence = [
+        f"transient {t_tr:g} s completed; final distance to the path {final_dist:.2e} m",
+        "Poincaré returns to lambda* = {:g}: distance between consecutive returns (modulo whole turns) {}; "
+        "base heading advance per lap {} turns".format(
+            options.section,
+            ", ".join(f"{v:.2e}" for v in returns["return_distance"]),
+            ", ".join(f"{v:.6f}" for v in returns["thetah_advance_turns"]),
+        ),
+    ]
+
+    # 3. the zero dynamics' return map (exact on the path with the nominal model)
+    imap = None
+    if loop.matched:
+        t1 = time.perf_counter()
+        try:
+            imap = internal_return_map(ctrl, w=x0[9:], section=options.section)
+        except (RuntimeError, MmctlInputError, np.linalg.LinAlgError) as exc:
+            evidence.append(f"internal return map not available: {exc}")
+        timings["internal_map"] = time.perf_counter() - t1
+    common["internal_map"] = imap
+    if imap is not None:
+        evidence.append("zero dynamics on the path (Remark 3.2.2; arm straight, base towed by the end effector): " + imap.explanation)
+        if not imap.fixed_points and options.use_internal_map:
+            return OrbitAnalysis(
+                status="no-orbit",
+                verdict=(f"no periodic orbit: the internal motion is quasi-periodic: the base heading rotates relative to the path "
+                         f"by {imap.relative_rotation:+.4f} turns per lap (L = {L:g} m)"),
+                explanation=tuple(evidence + [
+                    "every periodic orbit of the closed loop lies on the path with the designed coordinates at zero "
+                    "(they obey stable LTI dynamics, Eq. (3.18)) and is therefore a fixed point of this map: there is none",
+                ]), **common)
+
+    # 4. shooting
+    t1 = time.perf_counter()
+    shoot = shoot_periodic_orbit(space.field, ye[-1], te[-1] - te[-2], space.section_function(options.section), shift=shift,
+                                 tol=options.tol, max_iter=options.max_newton, rtol=options.rtol, atol=options.atol,
+                                 magnus_steps=options.newton_magnus_steps)
+    timings["shooting"] = time.perf_counter() - t1
+    common["shooting"] = shoot
+    evidence.append(f"shooting: {shoot.message}; residuals " + ", ".join(f"{v:.2e}" for v in shoot.history))
+    if not shoot.converged:
+        return OrbitAnalysis(
+            status="no-orbit",
+            verdict="no periodic orbit found: the periodic boundary-value problem has no solution near the returns",
+            explanation=tuple(evidence), **common)
+
+    # 5. Floquet
+    t1 = time.perf_counter()
+    fl = floquet_analysis(space.field, shoot.period, shoot.x0, orbit=shoot.orbit, options=options.floquet)
+    timings["floquet"] = time.perf_counter() - t1
+    T = shoot.period
+    designed = designed_poles(ctrl.gains)
+    labels, matched, unmatched = attribute_eigenvalues(fl.exponents, designed, period=T, tol=options.match_tol,
+                                                       exclude=() if fl.trivial_index is None else (fl.trivial_index,))
+    attrib = []
+    pole_of = {}
+    for p, names, idx, mean in matched:
+        for i in idx:
+            pole_of[i] = p
+    for i in range(fl.n):
+        if i == fl.trivial_index:
+            attrib.append("phase (trivial multiplier)")
+        elif labels[i] is not None:
+            attrib.append(labels[i])
+        else:
+            attrib.append("internal (zero dynamics)")
+    n_internal_expected = fl.n - 1 - len(designed)
+    internal_idx = [i for i, a in enumerate(attrib) if a.startswith("internal")]
+    sizes = np.array([b - a for a, b in fl.blocks])
+    modes = pd.DataFrame({
+        "mode": np.arange(fl.n),
+        "exponent_real": fl.exponents.real,
+        "exponent_imag": fl.exponents.imag,
+        "multiplier_abs": fl.multipliers_abs,
+        "attribution": attrib,
+        "log_multiplier_abs": fl.log_multipliers.real,
+        "block": fl.block,
+        "block_size": sizes[fl.block],
+        "block_mean_real": fl.block_mean,
+        "designed_pole_real": [pole_of[i].real if i in pole_of else np.nan for i in range(fl.n)],
+        "designed_pole_imag": [pole_of[i].imag if i in pole_of else np.nan for i in range(fl.n)],
+    })[list(FLOQUET_COLUMNS)]
+
+    # internal modes: eigenvectors on the section and their reading
+    s_fun = space.section_function(options.section)
+    f0 = space.field(0.0, shoot.x0)
+    gs = central_difference_jacobian(lambda t, X: np.asarray(s_fun(X))[..., None], 0.0, shoot.x0)[0]
+    R = _reading_jacobian(space, shoot.x0, options.section)
+    internal_modes = []
+    for i in internal_idx:
+        v = fl.eigenvectors[:, i]
+        if not np.all(np.isfinite(v)):
+            continue
+        v = v.real if abs(fl.exponents[i].imag) < 1e-12 else v
+        v = np.real_if_close(v - f0 * (gs @ v) / (gs @ f0))
+        reading = {k: complex(row @ v) for k, row in R.items()}
+        norm = reading["thetah"] if abs(reading["thetah"]) > 1e-8 * max(abs(z) for z in reading.values()) else max(reading.values(), key=abs)
+        reading = {k: float(np.real(z / norm)) for k, z in reading.items()}
+        vec = {name_: float(np.real(c / norm)) for name_, c in zip(space.names, v)}
+        internal_modes.append(InternalMode(index=i, exponent=complex(fl.exponents[i]), multiplier_abs=float(fl.multipliers_abs[i]),
+                                           eigenvector=vec, reading=reading, words=_words(reading, L)))
+
+    # checks
+    ti = fl.trivial_index
+    checks = {
+        "tol": options.tol,
+        "closing_residual": shoot.residual,
+        "newton_iterations": shoot.iterations,
+        "trivial_exponent_real": float(fl.exponents[ti].real) if ti is not None else float("nan"),
+        "trivial_exponent_imag": float(fl.exponents[ti].imag) if ti is not None else float("nan"),
+        "trivial_multiplier_error": float(abs(np.exp(fl.log_multipliers[ti]) - 1.0)) if ti is not None else float("nan"),
+        "trivial_residual": fl.trivial_residual,
+        "liouville_sum": fl.liouville_sum,
+        "mean_trace": fl.mean_trace,
+        "liouville_residual": fl.liouville_residual,
+        "liouville_relative": abs(fl.liouville_residual) / max(1.0, abs(fl.mean_trace)),
+        "magnus_steps": fl.factors.magnus_steps,
+        "schur_passes": fl.schur.passes,
+        "blocks": [b - a for a, b in fl.blocks],
+        "n_internal": len(internal_idx),
+        "n_internal_expected": n_internal_expected,
+    }
+    rate_ref = _rate_reference(loop)
+    if rate_ref:
+        checks["period_reference"] = TWO_PI / abs(rate_ref)
+        checks["period_error"] = abs(T - TWO_PI / abs(rate_ref))
+    if matched:
+        checks["designed_max_error"] = float(max(abs(mean - p) if abs(p.imag) == 0 else abs(mean.real - p.real) for p, _, _, mean in matched))
+    if imap is not None and imap.stable_fixed_point is not None and internal_idx:
+        fp = min(imap.fixed_points, key=lambda f_: abs(f_.exponent - fl.exponents[internal_idx[0]].real))
+        checks["internal_map_exponent"] = fp.exponent
+        checks["internal_floquet_exponent"] = float(fl.exponents[internal_idx[0]].real)
+        checks["internal_map_difference"] = abs(fp.exponent - fl.exponents[internal_idx[0]].real)
+    if isinstance(ctrl.output_map, CircleOutput) and rate_ref:
+        ce = trailer_circle_exponents(ctrl.output_map.radius, L, rate_ref)
+        if ce:
+            checks["closed_form_exponent"] = ce[0]
+
+    # verdict
+    maxre = fl.max_transverse_real
+    if unmatched:
+        evidence.append("designed poles without a matching exponent: " + ", ".join(f"{p:.6g} ({'+'.join(nm)})" for p, nm in unmatched))
+    if len(internal_idx) != n_internal_expected:
+        evidence.append(f"{len(internal_idx)} mode(s) left to the internal dynamics, {n_internal_expected} expected")
+    lead = max(fl.transverse, key=lambda i: fl.exponents[i].real) if fl.transverse.size else None
+    lead_txt = f"{attrib[lead]} mode, exponent {fl.exponents[lead].real:+.6f} 1/s" if lead is not None else ""
+    if fl.orbitally_stable:
+        verdict = f"orbitally asymptotically stable periodic orbit (T = {T:.9g} s); slowest transverse mode: {lead_txt}"
+    elif maxre > fl.options.stability_tol:
+        verdict = f"UNSTABLE periodic orbit (T = {T:.9g} s); growing mode: {lead_txt}"
+    else:
+        verdict = f"periodic orbit (T = {T:.9g} s), not asymptotically stable at first order: {lead_txt}"
+    timings["total"] = time.perf_counter() - t_start
+    return OrbitAnalysis(
+        status="orbit", verdict=verdict, explanation=tuple(evidence), period=T, x0=shoot.x0, floquet=fl, modes=modes,
+        internal_modes=tuple(internal_modes), checks=checks, **common,
+    )
