@@ -77,7 +77,12 @@ def table_3_1(e_pf: dict[tuple[int, str], float]) -> pd.DataFrame:
     return pd.DataFrame(rows, columns=["ic", "controller", "e_pf", "e_pf_thesis", "scale", "ratio"])
 
 
-def _run_one(name: str, out_dir: str) -> dict:
+def _run_one(name: str, out_dir: str, report: bool = False) -> dict:
+    if report:
+        # a figure: the full design-review report (mmctl report) in its folder
+        from mmctl.report.reproduction import figure_report
+
+        return figure_report(name, out_dir)
     from mmctl.assemble import run_scenario
     from mmctl.cli import write_run
     from mmctl.scenario import load_scenario
@@ -98,8 +103,14 @@ def _run_one(name: str, out_dir: str) -> dict:
     return {"name": name, **result.metrics, "wall_time": result.wall_time, **extra}
 
 
-def reproduce(out_dir, *, jobs: int = 2, echo=None, names=None) -> str:
-    """Run the Chapter 3 scenarios and write their files and ``table_3_1.csv`` under ``out_dir``.
+def reproduce(out_dir, *, jobs: int = 2, echo=None, names=None, reports: bool = True) -> str:
+    """Run the thesis scenarios and write their files, ``table_3_1.csv`` and ``index.html`` under ``out_dir``.
+
+    Each figure scenario (:data:`CHAPTER3_FIGURES`, :data:`CHAPTER4_FIGURES`) gets a
+    design-review report (``out_dir/<name>/index.html``, see :mod:`mmctl.report`); the Table 3.1
+    runs get their timeseries, metrics and trajectory; ``out_dir/index.html`` links the
+    reports, shows Table 3.1 beside the thesis's values and lists where we differ
+    (:mod:`mmctl.report.reproduction`).
 
     Parameters
     ----------
@@ -110,6 +121,8 @@ def reproduce(out_dir, *, jobs: int = 2, echo=None, names=None) -> str:
         Called with a progress line per finished run.
     names : sequence of str, optional
         Restrict to these scenarios (default: all figures and Table 3.1 runs).
+    reports : bool
+        Write a report per figure and the index (default); ``False``: only the runs' files.
 
     Returns
     -------
@@ -121,16 +134,21 @@ def reproduce(out_dir, *, jobs: int = 2, echo=None, names=None) -> str:
     table_runs = table_3_1_scenarios()
     all_names = list(CHAPTER3_FIGURES) + [n for _, _, n in table_runs] + list(CHAPTER4_FIGURES)
     names = list(names) if names is not None else all_names
+    figure_names = [n for n in list(CHAPTER3_FIGURES) + list(CHAPTER4_FIGURES) if n in names] if reports else []
+    # the long Chapter 4 reports first, so that the pool's workers finish together
+    order = [n for n in CHAPTER4_FIGURES if n in figure_names] + [n for n in names if n not in CHAPTER4_FIGURES or n not in figure_names]
+    flags = [n in figure_names for n in order]
     results = {}
     if jobs > 1 and len(names) > 1:
         with ProcessPoolExecutor(max_workers=jobs) as pool:
-            for res in pool.map(_run_one, names, [str(out_dir)] * len(names)):
+            for res in pool.map(_run_one, order, [str(out_dir)] * len(order), flags):
                 results[res["name"]] = res
                 if echo:
-                    echo(f"  {res['name']:36s} {res['status']:9s} e_pf = {res['e_pf']:.6g}  ({res['wall_time']:.1f} s)")
+                    echo(f"  {res['name']:36s} {res['status']:9s} e_pf = {res['e_pf']:.6g}  ({res['wall_time']:.1f} s)"
+                         + (f"  report: {res['verdict']}" if "verdict" in res else ""))
     else:
-        for name in names:
-            res = _run_one(name, str(out_dir))
+        for name, flag in zip(order, flags):
+            res = _run_one(name, str(out_dir), flag)
             results[name] = res
             if echo:
                 echo(f"  {res['name']:36s} {res['status']:9s} e_pf = {res['e_pf']:.6g}  ({res['wall_time']:.1f} s)")
@@ -140,6 +158,15 @@ def reproduce(out_dir, *, jobs: int = 2, echo=None, names=None) -> str:
     table = table_3_1(e_pf)
     table.to_csv(out_dir / "table_3_1.csv", index=False, float_format="%.12g")
     lines = [f"wrote {out_dir}/ (one folder per scenario, runs.csv, table_3_1.csv)"]
+    if reports:
+        from mmctl.report.reproduction import write_index
+
+        index = write_index(out_dir, runs=runs, table=table, figure_names=figure_names,
+                            table_names=[n for _, _, n in table_runs if n in results])
+        failing = [n for n in figure_names if results[n].get("verdict") == "fail"]
+        lines[0] = f"wrote {index.absolute()} (a report per figure: {len(figure_names)}; runs.csv, table_3_1.csv)"
+        if failing:
+            lines.append(f"figure reports with a failed requirement: {', '.join(failing)}")
     if len(table):
         for ctrl, grp in table.groupby("controller", sort=False):
             lines.append(

@@ -42,6 +42,7 @@ __all__ = [
     "describe_scenario",
     "render_report",
     "write_report",
+    "IndexEntry",
     "render_index",
 ]
 
