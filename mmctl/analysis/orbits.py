@@ -520,6 +520,17 @@ class OrbitAnalysis:
 # ----------------------------------------------------------------------------- helpers
 
 
+class _ShiftedOrbit:
+    """A dense orbit shifted by whole turns: ``orbit(t) - offset``."""
+
+    def __init__(self, orbit, offset):
+        self.orbit, self.offset = orbit, np.asarray(offset, dtype=float)
+
+    def __call__(self, t):
+        y = np.asarray(self.orbit(t))
+        return y - (self.offset if y.ndim == 1 else self.offset[:, None])
+
+
 def _returns(space: OrbitSpace, x_start, T_est, direction, section, laps, rtol, atol):
     """Integrate from ``x_start`` and collect ``laps + 1`` section crossings."""
     s = space.section_function(section)
@@ -756,6 +767,12 @@ def analyze_orbit(scenario=None, *, loop=None, x0=None, sim_options: SimOptions 
             status="no-orbit",
             verdict="no periodic orbit found: the periodic boundary-value problem has no solution near the returns",
             explanation=tuple(evidence), **common)
+
+    # angles of the orbit point to (-pi, pi] (the field does not see whole turns)
+    offset = space.lap_shift(shoot.x0)
+    if np.any(offset):
+        shoot = replace(shoot, x0=shoot.x0 - offset, orbit=_ShiftedOrbit(shoot.orbit, offset))
+        common["shooting"] = shoot
 
     # 5. Floquet
     t1 = time.perf_counter()
