@@ -236,6 +236,9 @@ def floquet_figure(floquet, designed=None):
         ax.plot(d.real, d.imag, "C3x", ms=7, label="designed poles")
     ax.axvline(0.0, color="0.5", lw=0.6)
     ax.axhline(0.0, color="0.5", lw=0.6)
+    # imaginary parts at rounding level (defective blocks) are not magnified
+    span = max(1.0, 1.15 * float(np.max(np.abs(im_), initial=0.0)))
+    ax.set_ylim(-span, span)
     ax.set_xlabel("Re [1/s]")
     ax.set_ylabel("Im [rad/s]")
     ax.grid(True, alpha=0.3)

@@ -353,9 +353,26 @@ def _tables(rv) -> list[Table]:
                               note="Margins at the plant input of each linear subsystem (loop-at-a-time for ζ, worst channel); "
                                    "gm is a factor, pm in degrees, delay margin and settling time in seconds, disk margin the "
                                    "balanced α_max. These are the margins of the feedback-linearized loop (exact cancellation)."))
+    if "orbit_summary.csv" in f:
+        out.append(html_table(f["orbit_summary.csv"], "orbit_summary.csv", id="table-orbit",
+                              caption="Periodic orbit: verdict and evidence (mmctl.analysis.orbits)"))
     if "floquet.csv" in f:
-        out.append(html_table(f["floquet.csv"], "floquet.csv", id="table-floquet", caption="Floquet exponents with attribution",
-                              note=rv.sections["orbit"].message))
+        fl = f["floquet.csv"]
+        cols = [c for c in ("mode", "exponent_real", "exponent_imag", "multiplier_abs", "attribution", "block_size",
+                            "block_mean_real", "designed_pole_real", "designed_pole_imag") if c in fl]
+        out.append(html_table(fl, "floquet.csv", id="table-floquet", caption="Floquet exponents with attribution",
+                              columns=cols,
+                              note="Exponents log|μ|/T from the periodic Schur decomposition; repeated designed poles are "
+                                   "matched as blocks (block mean). What no designed pole explains is the internal "
+                                   "(zero-dynamics) mode. All columns are in floquet.csv."))
+    if "internal_modes.csv" in f and len(f["internal_modes.csv"]):
+        im = f["internal_modes.csv"]
+        out.append(html_table(im, "internal_modes.csv", id="table-internal-modes",
+                              caption="Internal modes: what moves (eigenvector in internal_modes.csv)",
+                              columns=[c for c in ("mode", "exponent_real", "exponent_imag", "multiplier_abs", "words") if c in im]))
+    if "floquet_checks.csv" in f:
+        out.append(html_table(f["floquet_checks.csv"], "floquet_checks.csv", id="table-floquet-checks",
+                              caption="Floquet self-checks (trivial multiplier, Liouville identity) and numerics"))
     if "zero_dynamics.csv" in f:
         out.append(html_table(f["zero_dynamics.csv"], "zero_dynamics.csv", id="table-zero-dynamics",
                               caption="Zero-dynamics findings (Lemma 3.2.1, Appendix B)"))

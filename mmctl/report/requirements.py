@@ -178,7 +178,9 @@ def evaluate_requirements(requirements: RequirementsSection | None, m: Measureme
         measured = "not available"
         note = why.get("orbit", "")
     else:
-        measured = "orbitally asymptotically stable" if m.orbit_stable else "not orbitally asymptotically stable"
+        # the verdict's first clause ("no periodic orbit", "orbitally asymptotically stable periodic orbit (T = ...)")
+        measured = m.orbit_verdict.split(";")[0].split(": ")[0] if m.orbit_verdict else (
+            "orbitally asymptotically stable" if m.orbit_stable else "not orbitally asymptotically stable")
         note = m.orbit_verdict
     rows.append(_row(
         "orbit_stable", "the periodic orbit is orbitally asymptotically stable (Floquet multipliers inside the unit circle)",

@@ -27,6 +27,7 @@ writes it to, so that the HTML and the CSVs are built from the same numbers.
 from __future__ import annotations
 
 import datetime as _dt
+import importlib
 import math
 import multiprocessing
 import platform
@@ -345,7 +346,7 @@ def _orbit(scenario, options: ReviewOptions):
     if not run:
         return Section("orbit", "not applicable", why)
     try:
-        from mmctl.analysis import orbits  # noqa: F401
+        importlib.import_module("mmctl.analysis.orbits")
     except ModuleNotFoundError as exc:
         if exc.name not in ("mmctl.analysis.orbits",):
             raise
@@ -353,7 +354,8 @@ def _orbit(scenario, options: ReviewOptions):
                        "the periodic-orbit / Floquet analysis (mmctl.analysis.orbits) is not part of this mmctl version")
     from mmctl.report import orbit_adapter
 
-    return run_bounded(lambda: orbit_adapter.analyse(scenario), options.orbit_timeout)
+    outcome = run_bounded(lambda: orbit_adapter.analyse(scenario), options.orbit_timeout)
+    return Section("orbit", "ok", outcome.verdict, outcome)
 
 
 def _excitation(scenario, result, options: ReviewOptions):
