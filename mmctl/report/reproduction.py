@@ -143,10 +143,12 @@ def differences(out_dir, table: pd.DataFrame) -> pd.DataFrame:
             rel = float(np.max(np.abs(ours / np.asarray(designed) - 1)))
             design_text = (f"; it equals ∫|ξ1| of the designed linear response from ξ1(0) (double pole of F_t) to within "
                            f"{rel:.1e}")
+        pf2_scale = float(table.loc[table["controller"] == "pf2", "scale"].iloc[0])
         add("Table 3.1: PF2 rows 1-4",
             "PF2 column of Table 3.1 (rows 1-4 differ)",
-            f"our PF2 e_PF is {ours.min():.4g} .. {ours.max():.4g} for rows 1-4 (spread {_pct(ours.max() / ours.min() - 1)})"
-            f"{design_text}, whereas the thesis's PF2 column spreads by {_pct(thesis.max() / thesis.min() - 1)} over rows 1-4",
+            f"our PF2 e_PF is {ours.min():.4f} .. {ours.max():.4f} for rows 1-4 (spread {_pct(ours.max() / ours.min() - 1)})"
+            f"{design_text}, whereas the thesis's PF2 column spreads by {_pct(thesis.max() / thesis.min() - 1)} over rows 1-4; "
+            f"PF2's common scale is {pf2_scale:.4g}, not the PF1 column's",
             "for PF2 the distance to the osculating circle equals the distance to the ellipse on the normal line, and the "
             "frozen-κ differential is exact for ξ1, so ξ1 decays exactly as designed from the same ξ1(0) = 0.1 m in every "
             "row; the thesis's row-to-row differences are not explained by the controller as printed",
