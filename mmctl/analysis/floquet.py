@@ -82,7 +82,7 @@ class FloquetOptions:
     jacobian_step : float or None
         Relative step of the central differences (default: see :func:`central_difference_jacobian`).
     jacobian_order : {2, 4}
-        Order of the central-difference stencil (4: truncation error ~1e-11 instead of ~1e-8).
+        Order of the central-difference stencil (2: 2n evaluations per Jacobian; 4: 4n).
     min_periods, max_periods : int
         Bounds on the periodic QR iterations (passes over the period).
     block_tol : float
@@ -96,9 +96,9 @@ class FloquetOptions:
     atol: float = 1e-12
     magnus_steps: int | None = None
     step_norm: float = 0.5
-    group_range: float = 3.0
+    group_range: float = 6.0
     jacobian_step: float | None = None
-    jacobian_order: int = 4
+    jacobian_order: int = 2
     min_periods: int = 20
     max_periods: int = 4000
     block_tol: float = 1e-8
@@ -303,10 +303,10 @@ def monodromy_factors(f, T, x0=None, *, orbit=None, jacobian=None, options: Floq
     h = T / N
     t_left = h * np.arange(N)
     t_nodes = (t_left[:, None] + h * _GL3[None, :]).reshape(-1)
-    # Liouville grid: the midpoints between Gauss nodes would coincide; use a uniform
-    # grid offset by h/7 (never a node)
-    M_grid = N
-    t_trace = (np.arange(M_grid) + 1.0 / 7.0) * (T / M_grid)
+    # Liouville grid: uniform, offset so that it never meets a Gauss node; the periodic
+    # trapezoid rule converges spectrally, a quarter of the steps is plenty
+    M_grid = max(64, N // 4)
+    t_trace = (np.arange(M_grid) + 1.0 / 7.0) * (T / M_grid)  # offset 1/7 of a grid step
     t_all = np.concatenate([t_nodes, t_trace])
     A_all = jacobian(t_all, states(t_all))
     n_jac += len(t_all)

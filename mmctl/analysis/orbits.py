@@ -45,9 +45,11 @@ from scipy import integrate
 from mmctl import model
 from mmctl.analysis.floquet import FloquetOptions, FloquetResult, central_difference_jacobian, floquet_analysis, integrate_orbit, monodromy_factors
 from mmctl.analysis.zerodynamics import (
+    InternalFixedPoint,
     InternalReturnMap,
     attribute_eigenvalues,
     designed_poles,
+    internal_fixed_point,
     internal_return_map,
     path_curve,
     trailer_circle_exponents,
@@ -104,12 +106,18 @@ class OrbitOptions:
     use_internal_map : bool
         With the nominal model (plant = controller model), decide non-existence from the
         internal return map (no fixed point => no orbit) without a futile shooting.
+    internal_map : {"auto", "full", "off"}
+        The zero dynamics' return map (:func:`~mmctl.analysis.zerodynamics.internal_return_map`)
+        as evidence and cross-check: ``"full"`` always (all fixed points, the rotation
+        number); ``"auto"`` only when the Poincaré returns do not converge, else just its
+        fixed point from the last return (:func:`~mmctl.analysis.zerodynamics.internal_fixed_point`,
+        the cross-check of the internal exponent); ``"off"`` never.
     floquet : FloquetOptions
     """
 
     t_transient: float | None = None
     section: float = 0.0
-    laps: int = 3
+    laps: int = 2
     tol: float = 1e-9
     max_newton: int = 15
     rtol: float = 1e-12
@@ -118,6 +126,7 @@ class OrbitOptions:
     match_tol: float = 1e-3
     newton_magnus_steps: int = 256
     use_internal_map: bool = True
+    internal_map: str = "auto"
     floquet: FloquetOptions = field(default_factory=FloquetOptions)
 
     def __post_init__(self):
@@ -127,6 +136,8 @@ class OrbitOptions:
             raise MmctlInputError("orbit.section", f"must be finite, got {self.section!r}")
         if not (isinstance(self.laps, int) and self.laps >= 1):
             raise MmctlInputError("orbit.laps", f"must be an integer >= 1, got {self.laps!r}")
+        if self.internal_map not in ("auto", "full", "off"):
+            raise MmctlInputError("orbit.internal_map", f"expected 'auto', 'full' or 'off', got {self.internal_map!r}")
         for name in ("tol", "rtol", "atol", "match_tol"):
             value = getattr(self, name)
             if not (value > 0 and math.isfinite(value)):
@@ -432,6 +443,8 @@ class OrbitAnalysis:
     internal_modes : tuple of InternalMode
     checks : dict
     internal_map : InternalReturnMap or None
+    internal_fixed : InternalFixedPoint or None
+        The zero dynamics' fixed point nearest the orbit (from the map, or found alone).
     returns : pandas.DataFrame
         Poincaré returns after the transient: ``lap, t, period, return_distance,
         thetah_advance_turns``.
@@ -452,6 +465,7 @@ class OrbitAnalysis:
     internal_modes: tuple = ()
     checks: dict = field(default_factory=dict)
     internal_map: InternalReturnMap | None = field(default=None, repr=False)
+    internal_fixed: InternalFixedPoint | None = field(default=None, repr=False)
     returns: pd.DataFrame | None = field(default=None, repr=False)
     transient: object = field(default=None, repr=False)
     timings: dict = field(default_factory=dict)
@@ -733,15 +747,30 @@ def analyze_orbit(scenario=None, *, loop=None, x0=None, sim_options: SimOptions 
     ]
 
     # 3. the zero dynamics' return map (exact on the path with the nominal model)
-    imap = None
-    if loop.matched:
+    imap, ifix = None, None
+    dists = returns["return_distance"].to_numpy()
+    converging = dists[-1] < 1e-8 or (dists[-1] < 1e-2 and dists.size >= 2 and dists[-1] < 0.9 * dists[-2])
+    mode = options.internal_map
+    use_map = loop.matched and mode != "off"
+
+    def whole_map():
         t1 = time.perf_counter()
         try:
-            imap = internal_return_map(ctrl, w=x0[9:], section=options.section)
+            return internal_return_map(ctrl, w=x0[9:], section=options.section)
         except (RuntimeError, MmctlInputError, np.linalg.LinAlgError) as exc:
             evidence.append(f"internal return map not available: {exc}")
-        timings["internal_map"] = time.perf_counter() - t1
+            return None
+        finally:
+            timings["internal_map"] = timings.get("internal_map", 0.0) + time.perf_counter() - t1
+
+    if use_map and (mode == "full" or not converging):
+        imap = whole_map()
+        ifix = imap.stable_fixed_point if imap is not None else None
     common["internal_map"] = imap
+    common["internal_fixed"] = ifix
+    if converging and dists.size >= 2 and dists[-2] > 1e-9:
+        evidence.append(f"ratio of the last two return distances {dists[-1] / dists[-2]:.4g} "
+                        "(the slowest transverse multiplier when the transient has decayed)")
     if imap is not None:
         evidence.append("zero dynamics on the path (Remark 3.2.2; arm straight, base towed by the end effector): " + imap.explanation)
         if not imap.fixed_points and options.use_internal_map:
@@ -767,6 +796,20 @@ def analyze_orbit(scenario=None, *, loop=None, x0=None, sim_options: SimOptions 
             status="no-orbit",
             verdict="no periodic orbit found: the periodic boundary-value problem has no solution near the returns",
             explanation=tuple(evidence), **common)
+
+    # the zero dynamics' fixed point from the orbit's base heading (cross-check of the internal exponent)
+    if use_map and imap is None:
+        t1 = time.perf_counter()
+        try:
+            ifix = internal_fixed_point(ctrl, float(shoot.x0[4]), w=x0[9:], section=options.section,
+                                        turns=int(round(shift[4] / TWO_PI)))
+        except (RuntimeError, MmctlInputError, np.linalg.LinAlgError) as exc:
+            evidence.append(f"internal fixed point not available: {exc}")
+        timings["internal_map"] = time.perf_counter() - t1
+        common["internal_fixed"] = ifix
+        if ifix is not None:
+            evidence.append(f"zero dynamics on the path (Remark 3.2.2): fixed point of the lap map at theta_h = {ifix.theta_h:.6f} rad "
+                            f"(hitch angle {ifix.hitch:+.4f} rad to the path tangent), internal exponent {ifix.exponent:+.9f} 1/s")
 
     # angles of the orbit point to (-pi, pi] (the field does not see whole turns)
     offset = space.lap_shift(shoot.x0)
@@ -856,8 +899,9 @@ def analyze_orbit(scenario=None, *, loop=None, x0=None, sim_options: SimOptions 
         checks["period_error"] = abs(T - TWO_PI / abs(rate_ref))
     if matched:
         checks["designed_max_error"] = float(max(abs(mean - p) if abs(p.imag) == 0 else abs(mean.real - p.real) for p, _, _, mean in matched))
-    if imap is not None and imap.stable_fixed_point is not None and internal_idx:
-        fp = min(imap.fixed_points, key=lambda f_: abs(f_.exponent - fl.exponents[internal_idx[0]].real))
+    fps = list(imap.fixed_points) if imap is not None else ([ifix] if ifix is not None else [])
+    if fps and internal_idx:
+        fp = min(fps, key=lambda f_: abs(f_.exponent - fl.exponents[internal_idx[0]].real))
         checks["internal_map_exponent"] = fp.exponent
         checks["internal_floquet_exponent"] = float(fl.exponents[internal_idx[0]].real)
         checks["internal_map_difference"] = abs(fp.exponent - fl.exponents[internal_idx[0]].real)

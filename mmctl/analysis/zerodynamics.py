@@ -46,6 +46,7 @@ __all__ = [
     "InternalFixedPoint",
     "InternalReturnMap",
     "internal_return_map",
+    "internal_fixed_point",
     "trailer_circle_exponents",
     "internal_exponent_sweep",
     "ZeroDynamicsResult",
@@ -333,7 +334,74 @@ def _lap(fieldfun, section, direction, y0, rtol, atol):
     return sol.y[:, -1]
 
 
-def internal_return_map(controller, *, w=None, section: float = 0.0, n_grid: int = 64, rtol: float = 1e-11, atol: float = 1e-12) -> InternalReturnMap:
+def _lap_direction(f, section):
+    lam_dot0, _ = f.rates(np.array([section]), np.array([0.0]))
+    if not (np.isfinite(lam_dot0[0]) and abs(lam_dot0[0]) > 1e-12):
+        raise MmctlInputError("timing", "the reference does not move the end effector along the path (zero rate): no lap")
+    return 1.0 if lam_dot0[0] > 0 else -1.0
+
+
+def _newton_fixed_points(f, section, direction, cand, turns, sign, rtol, atol):
+    """Newton on :math:`P(\\theta) - \\theta - 2\\pi k = 0` for several candidates at once.
+
+    ``sign`` +1: the lap forwards (for attracting fixed points); -1: backwards, the inverse
+    map, whose fixed points are the same and attract where those of P repel.  P' from the
+    variational equation.  Returns a list of :class:`InternalFixedPoint` (converged ones).
+    """
+    end = section + direction * TWO_PI
+
+    def laps(thetas):
+        m = thetas.size
+        sol = integrate.solve_ivp(
+            lambda lam, y: f.with_sensitivity(lam, y, sign, section + end),
+            (section, end), np.concatenate([thetas, np.zeros(2 * m)]), method="DOP853", rtol=rtol, atol=atol,
+        )
+        if sol.status != 0 or not np.all(np.isfinite(sol.y[:, -1])):
+            raise RuntimeError(f"integration of the internal dynamics failed: {sol.message}")
+        y = sol.y[:, -1]
+        return y[:m] - thetas, y[2 * m:], np.abs(y[m:2 * m])
+
+    th = np.asarray(cand, dtype=float).copy()
+    turns = np.asarray(turns, dtype=int)
+    kk = turns * sign
+    for _ in range(20):
+        D, logd, T_lap = laps(th)
+        resid = D - TWO_PI * kk
+        step = np.clip(resid / (np.exp(logd) - 1.0), -0.5, 0.5)
+        if np.max(np.abs(resid)) < 1e-10 or np.max(np.abs(step)) < 1e-12:
+            break
+        th = th - step
+    d1 = f.curve.derivatives(np.array(section))[1]
+    psi = math.atan2(direction * d1[1], direction * d1[0])
+    fixed = []
+    for root, k, lg, tl, res, sg in zip(th, turns, logd, T_lap, resid, sign):
+        if abs(res) > 1e-8:
+            continue
+        lg = lg * sg  # log P' = -log (P^{-1})'
+        fixed.append(InternalFixedPoint(
+            theta_h=float(np.mod(root, TWO_PI)), turns=int(k), hitch=float(model.wrap_angle(root - psi)),
+            multiplier=float(math.exp(lg)), exponent=float(lg / tl), lap_time=float(tl), stable=bool(lg < 0),
+        ))
+    return fixed
+
+
+def internal_fixed_point(controller, theta_h: float, *, w=None, section: float = 0.0, turns: int | None = None,
+                         rtol: float = 1e-11, atol: float = 1e-12) -> InternalFixedPoint | None:
+    """The attracting fixed point of the internal return map near the base heading ``theta_h``.
+
+    A cheap version of :func:`internal_return_map` for a start already near the orbit
+    (e.g. a Poincaré return of the closed loop): Newton on the lap map only.  ``turns``
+    defaults to the path's winding (+1 counter-clockwise).  Returns None without convergence.
+    """
+    w = controller.initial_state if w is None else np.asarray(w, dtype=float)
+    f = _InternalField(controller, w)
+    direction = _lap_direction(f, section)
+    k = int(round(direction * f.curve.orientation)) if turns is None else int(turns)
+    fps = _newton_fixed_points(f, section, direction, [theta_h], [k], np.array([1.0]), rtol, atol)
+    return fps[0] if fps else None
+
+
+def internal_return_map(controller, *, w=None, section: float = 0.0, n_grid: int = 128, rtol: float = 1e-11, atol: float = 1e-12) -> InternalReturnMap:
     """The internal (zero-dynamics) return map of one lap of the path, and its fixed points.
 
     Parameters
@@ -345,7 +413,8 @@ def internal_return_map(controller, *, w=None, section: float = 0.0, n_grid: int
     section : float
         :math:`\\lambda^*` of the section.
     n_grid : int
-        Starting headings sampled (all integrated together as one batched ODE).
+        Starting headings sampled (all integrated together as one batched ODE); without a
+        fixed point the map is resampled on twice as many for the rotation number.
 
     Returns
     -------
@@ -362,10 +431,7 @@ def internal_return_map(controller, *, w=None, section: float = 0.0, n_grid: int
     w = controller.initial_state if w is None else np.asarray(w, dtype=float)
     f = _InternalField(controller, w)
     L = controller.params.l1 + controller.params.l2
-    lam_dot0, _ = f.rates(np.array([section]), np.array([0.0]))
-    if not (np.isfinite(lam_dot0[0]) and abs(lam_dot0[0]) > 1e-12):
-        raise MmctlInputError("timing", "the reference does not move the end effector along the path (zero rate): no lap")
-    direction = 1.0 if lam_dot0[0] > 0 else -1.0
+    direction = _lap_direction(f, section)
     curve = f.curve
     winding = int(round(direction * curve.orientation))
     theta0 = np.arange(n_grid) * (TWO_PI / n_grid)
@@ -374,24 +440,6 @@ def internal_return_map(controller, *, w=None, section: float = 0.0, n_grid: int
 
     # periodic interpolant of the advance for the rotation number and the root brackets
     spline = interpolate.CubicSpline(np.append(theta0, TWO_PI), np.append(advance, advance[0]), bc_type="periodic")
-
-    end = section + direction * TWO_PI
-
-    def laps(thetas, sign):
-        """Lap map minus identity, log-derivative and lap time for several starts at once.
-
-        ``sign = -1`` integrates that lap backwards: the inverse map, whose fixed points are
-        the same and attract where those of P repel.
-        """
-        m = thetas.size
-        sol = integrate.solve_ivp(
-            lambda lam, y: f.with_sensitivity(lam, y, sign, section + end),
-            (section, end), np.concatenate([thetas, np.zeros(2 * m)]), method="DOP853", rtol=rtol, atol=atol,
-        )
-        if sol.status != 0 or not np.all(np.isfinite(sol.y[:, -1])):
-            raise RuntimeError(f"integration of the internal dynamics failed: {sol.message}")
-        y = sol.y[:, -1]
-        return y[:m] - thetas, y[2 * m:], np.abs(y[m:2 * m])
 
     # candidates: sign changes of the interpolated advance minus whole turns
     fine = np.linspace(0.0, TWO_PI, 16 * n_grid + 1)
@@ -404,30 +452,11 @@ def internal_return_map(controller, *, w=None, section: float = 0.0, n_grid: int
             cand.append(fine[i] - d[i] * (fine[i + 1] - fine[i]) / (d[i + 1] - d[i]))
             turns.append(k)
     fixed = []
-    d1 = curve.derivatives(np.array(section))[1]
-    psi = math.atan2(direction * d1[1], direction * d1[0])
     if cand:
         th = np.array(cand)
-        turns = np.array(turns, dtype=int)
         # attracting candidates (P' < 1) on P, repelling ones on the inverse map
         sign = np.where(1.0 + slope(th) < 1.0, 1.0, -1.0)
-        kk = turns * sign
-        # Newton on P(theta) - theta - 2 pi k = 0, P' from the variational equation
-        for _ in range(20):
-            D, logd, T_lap = laps(th, sign)
-            resid = D - TWO_PI * kk
-            step = np.clip(resid / (np.exp(logd) - 1.0), -0.5, 0.5)
-            if np.max(np.abs(resid)) < 1e-10 or np.max(np.abs(step)) < 1e-12:
-                break
-            th = th - step
-        for root, k, lg, tl, res, sg in zip(th, turns, logd, T_lap, resid, sign):
-            if abs(res) > 1e-8:
-                continue
-            lg = lg * sg  # log P' = -log (P^{-1})'
-            fixed.append(InternalFixedPoint(
-                theta_h=float(np.mod(root, TWO_PI)), turns=int(k), hitch=float(model.wrap_angle(root - psi)),
-                multiplier=float(math.exp(lg)), exponent=float(lg / tl), lap_time=float(tl), stable=bool(lg < 0),
-            ))
+        fixed = _newton_fixed_points(f, section, direction, th, turns, sign, rtol, atol)
     # de-duplicate (a root found from two brackets)
     uniq = []
     for fp in sorted(fixed, key=lambda fp: fp.theta_h):
@@ -435,12 +464,24 @@ def internal_return_map(controller, *, w=None, section: float = 0.0, n_grid: int
             uniq.append(fp)
     fixed = tuple(uniq)
 
-    # rotation number by iterating the interpolated lift
-    th = 0.0
-    n_iter = 4000
-    for _ in range(n_iter):
-        th = th + float(spline(np.mod(th, TWO_PI)))
-    rho = th / (TWO_PI * n_iter)
+    # rotation number: the turns of a fixed point if there is one (a circle homeomorphism with a
+    # fixed point of P - 2 pi k has rotation number k); else by iterating the interpolated lift
+    if fixed:
+        rho = float(fixed[0].turns)
+    else:
+        # no fixed point: resample finer, the rotation number comes from the interpolated map
+        n2 = 2 * n_grid
+        theta2 = np.arange(n2) * (TWO_PI / n2)
+        y2 = _lap(f, section, direction, np.concatenate([theta2, np.zeros(n2)]), rtol, atol)
+        theta0, advance, lap_time = theta2, y2[:n2] - theta2, np.abs(y2[n2:])
+        spline = interpolate.CubicSpline(np.append(theta0, TWO_PI), np.append(advance, advance[0]), bc_type="periodic")
+        th, n_skip, n_iter = 0.0, 200, 4000
+        for _ in range(n_skip):
+            th = th + float(spline(np.mod(th, TWO_PI)))
+        th0 = th
+        for _ in range(n_iter):
+            th = th + float(spline(np.mod(th, TWO_PI)))
+        rho = (th - th0) / (TWO_PI * n_iter)
     rel = rho - winding
     if len(fixed) >= 2 and any(fp.stable for fp in fixed) and any(not fp.stable for fp in fixed):
         cls = "hyperbolic"
@@ -760,18 +801,27 @@ def _singular_samples(l1, l2, n=4096):
 def singular_set_distance(y3, y4, l1, l2) -> np.ndarray:
     """Distance [rad] in the :math:`(y_3, y_4)` torus to the singular set :math:`\\ell_1\\cos y_4 + \\ell_2\\cos(y_3+y_4) = 0`.
 
-    ERRATA 4: :math:`\\det dh_q G = -(\\ell_1\\cos y_4 + \\ell_2\\cos(y_3 + y_4))`.  Computed on
-    a dense sampling of the set (error below 1e-5 rad).
+    ERRATA 4: :math:`\\det dh_q G = -(\\ell_1\\cos y_4 + \\ell_2\\cos(y_3 + y_4))`.  The nearest of
+    a dense sampling of the set (periodic k-d tree), refined by projecting onto the
+    set's normal there (error below 1e-6 rad away from the set's crossing points).
     """
+    from scipy.spatial import cKDTree
+
     y = np.stack(np.broadcast_arrays(np.asarray(y3, dtype=float), np.asarray(y4, dtype=float)), axis=-1)
     P = _singular_samples(l1, l2)
-    flat = y.reshape(-1, 2)
-    out = np.empty(flat.shape[0])
-    for start in range(0, flat.shape[0], 256):
-        chunk = flat[start:start + 256]
-        d = chunk[:, None, :] - P[None, :, :]
-        d = (d + math.pi) % TWO_PI - math.pi
-        out[start:start + 256] = np.sqrt(np.min(np.sum(d * d, axis=-1), axis=-1))
+    tree = cKDTree(np.minimum(P, np.nextafter(TWO_PI, 0.0)), boxsize=TWO_PI)
+    flat = np.mod(y.reshape(-1, 2), TWO_PI)
+    flat = np.minimum(flat, np.nextafter(TWO_PI, 0.0))
+    dist, idx = tree.query(flat)
+    S = P[idx]
+    d = (flat - S + math.pi) % TWO_PI - math.pi
+    # normal of F = l1 cos y4 + l2 cos(y3 + y4) at the sample
+    g3 = -l2 * np.sin(S[:, 0] + S[:, 1])
+    g4 = -l1 * np.sin(S[:, 1]) + g3
+    gn = np.hypot(g3, g4)
+    ok = gn > 1e-3 * (l1 + l2)
+    proj = np.abs(d[:, 0] * g3 + d[:, 1] * g4) / np.where(ok, gn, 1.0)
+    out = np.where(ok, np.minimum(proj, dist), dist)
     return out.reshape(y.shape[:-1])
 
 
