@@ -14,7 +14,6 @@ review can gate CI), 2 on bad input (one line on stderr, from :mod:`mmctl.cli`).
 from __future__ import annotations
 
 import shlex
-import sys
 from pathlib import Path
 
 __all__ = ["register", "run", "EXIT_FAILED_REQUIREMENT"]
@@ -55,7 +54,11 @@ def run(args) -> int:
     echo = None if args.quiet else print
     if echo:
         echo(f"report     {scenario.name}")
-    command = "mmctl " + " ".join(shlex.quote(a) for a in sys.argv[1:]) if sys.argv and sys.argv[0].endswith("mmctl") else ""
+    parts = ["mmctl", "report", args.scenario]
+    for item in args.set or ():
+        parts += ["--set", item]
+    parts += ["--out", str(args.out), "--orbit", args.orbit, "--orbit-timeout", f"{args.orbit_timeout:g}"]
+    command = " ".join(shlex.quote(p) for p in parts)
     rv = review(scenario, options=options, echo=echo, command=command)
     path = write_report(rv, Path(args.out))
     req = rv.requirements

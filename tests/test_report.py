@@ -367,3 +367,18 @@ def test_orbit_timeout_is_reported(tmp_path):
     rv = review(s, options=ReviewOptions(orbit_timeout=0.05, zero_dynamics=False))
     assert rv.sections["orbit"].status == "timed out"
     assert "not available" in rv.requirements.set_index("requirement").loc["orbit_stable", "measured"]
+
+
+def test_a_run_that_leaves_the_domain_fails_completed(tmp_path):
+    out, rc, _ = _report(tmp_path, "stopped", "fig-3.4-known-ellipse-pf1",
+                         ["gains.F_zeta=[1.0, 0.5]", "gains.allow_unstable=true", "initial.q=[0.1, 0.2, 2.0, 2.0, 0.0]",
+                          "sim.t_final=10"], extra=["--orbit", "off"])
+    assert rc == 3
+    req = pd.read_csv(out / "requirements.csv").set_index("requirement")
+    assert req.loc["completed", "status"] == "fail" and "det" in req.loc["completed", "note"]
+    assert req.loc["min_singular_distance", "status"] == "fail"
+    # the unstable zeta loop has no margins: the check fails without a number
+    assert req.loc["min_disk_margin", "status"] == "fail" and "not stable" in req.loc["min_disk_margin", "measured"]
+    assert check_report(out / "index.html") == []
+    prov = pd.read_csv(out / "provenance.csv").set_index("key")["value"]
+    assert prov["command"].startswith("mmctl report fig-3.4-known-ellipse-pf1 --set")
