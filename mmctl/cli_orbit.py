@@ -8,8 +8,10 @@
 ``orbit`` writes ``floquet.csv`` (``mode, exponent_real, exponent_imag, multiplier_abs,
 attribution``, then block and designed-pole columns), ``orbit.csv`` (one period, the
 timeseries columns), ``returns.csv`` (Poincaré returns after the transient),
-``internal_modes.csv`` (eigenvectors of the internal modes), ``internal_map.csv`` (the
-zero dynamics' return map) and ``report.txt``, and prints the verdict and the
+``internal_modes.csv`` (eigenvectors of the internal modes), ``transverse_monodromy.csv``
+(the linearized Poincaré map in an orthonormal basis of :math:`f(x_0)^\\perp`; its tiny
+eigenvalues are not resolved in floating point, the exponents in ``floquet.csv`` are),
+``internal_map.csv`` (the zero dynamics' return map) and ``report.txt``, and prints the verdict and the
 self-checks.  Without a periodic orbit the verdict says why; ``floquet.csv`` and
 ``orbit.csv`` are then written with their header only.  Exit code 0 either way.
 
@@ -129,6 +131,8 @@ def _cmd_orbit(args) -> int:
             row.update({f"reading_{k}": v for k, v in im.reading.items()})
             rows.append(row)
         pd.DataFrame(rows).to_csv(out / "internal_modes.csv", index=False, float_format=fmt)
+        B = result.floquet.transverse_monodromy()
+        pd.DataFrame(B, columns=[f"c{i}" for i in range(B.shape[1])]).to_csv(out / "transverse_monodromy.csv", index=False, float_format="%.17g")
     else:
         pd.DataFrame(columns=list(FLOQUET_COLUMNS)).to_csv(out / "floquet.csv", index=False)
         pd.DataFrame(columns=list(TIMESERIES_COLUMNS)).to_csv(out / "orbit.csv", index=False)

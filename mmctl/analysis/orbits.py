@@ -76,7 +76,11 @@ _ANGLES_Q = (0, 1, 4)
 FLOQUET_COLUMNS = (
     "mode", "exponent_real", "exponent_imag", "multiplier_abs", "attribution",
     "log_multiplier_abs", "block", "block_size", "block_mean_real", "designed_pole_real", "designed_pole_imag",
+    "designed_share",
 )
+
+#: Readings that are designed coordinates (xi, zeta, the tracking error): zero along an internal mode.
+_DESIGNED_READING = ("xi1", "xi2", "y3", "y4", "dy3", "dy4", "e1", "e2")
 
 
 @dataclass(frozen=True)
@@ -515,6 +519,9 @@ class OrbitAnalysis:
                            f"(Floquet {c['internal_floquet_exponent']:+.9f}, difference {c['internal_map_difference']:.1e})")
             if "closed_form_exponent" in c:
                 out.append(f"closed     towed-base formula -|rate| sqrt((R/L)^2 - 1) = {c['closed_form_exponent']:+.9f}")
+            out.append(f"transverse linearization (phase direction removed): {len(self.floquet.transverse)} exponents, "
+                       f"max real part {self.floquet.max_transverse_real:+.9f} 1/s (the Poincare map's multipliers: "
+                       f"|mu| <= {math.exp(self.floquet.max_transverse_real * self.period):.4g})")
             out.append("modes      exponent (real, imag)            |multiplier|     attribution")
             for _, row in self.modes.iterrows():
                 out.append(f"  {int(row['mode']):2d}  {row['exponent_real']:+15.9f} {row['exponent_imag']:+12.6f}   "
@@ -580,6 +587,7 @@ def _reading(space: OrbitSpace, x, section):
         "thetah": thh, "hitch": thh - psi,
         "base_x": X[..., 2], "base_y": X[..., 3], "ee_x": sig.y[..., 0], "ee_y": sig.y[..., 1],
         "v": X[..., 7], "dthetah": X[..., 8],
+        "e1": sig.tracking_error[..., 0], "e2": sig.tracking_error[..., 1],
     }
 
 
@@ -591,7 +599,7 @@ def _reading_jacobian(space, x0, section):
     out = {}
     for k, val in r.items():
         d = val[:n] - val[n:]
-        if k in ("hitch", "lambda_star"):
+        if k in ("hitch", "lambda_star", "e1"):
             d = model.wrap_angle(d)
         out[k] = d / (2 * h)
     return out
@@ -825,20 +833,48 @@ def analyze_orbit(scenario=None, *, loop=None, x0=None, sim_options: SimOptions 
     designed = designed_poles(ctrl.gains)
     labels, matched, unmatched = attribute_eigenvalues(fl.exponents, designed, period=T, tol=options.match_tol,
                                                        exclude=() if fl.trivial_index is None else (fl.trivial_index,))
-    attrib = []
     pole_of = {}
     for p, names, idx, mean in matched:
         for i in idx:
             pole_of[i] = p
+
+    # eigenvectors on the section (phase component removed) and what they move
+    s_fun = space.section_function(options.section)
+    f0 = space.field(0.0, shoot.x0)
+    gs = central_difference_jacobian(lambda t, X: np.asarray(s_fun(X))[..., None], 0.0, shoot.x0)[0]
+    R = _reading_jacobian(space, shoot.x0, options.section)
+    readings, vectors, share = {}, {}, np.full(fl.n, np.nan)
+    for i in range(fl.n):
+        v = fl.eigenvectors[:, i]
+        if i == fl.trivial_index or not np.all(np.isfinite(v)):
+            continue
+        v = v.real if abs(fl.exponents[i].imag) < 1e-12 else v
+        v = np.real_if_close(v - f0 * (gs @ v) / (gs @ f0))
+        reading = {k: complex(row @ v) for k, row in R.items()}
+        big = max(abs(z) for z in reading.values()) or 1.0
+        norm = reading["thetah"] if abs(reading["thetah"]) > 1e-8 * big else max(reading.values(), key=abs)
+        readings[i] = {k: float(np.real(z / norm)) for k, z in reading.items()}
+        vectors[i] = {name_: float(np.real(c / norm)) for name_, c in zip(space.names, v)}
+        d = math.sqrt(sum(abs(reading[k]) ** 2 for k in _DESIGNED_READING))
+        share[i] = d / (d + abs(reading["hitch"])) if d + abs(reading["hitch"]) > 0 else np.nan
+
+    # labels: designed poles matched by exponent; of the rest, the modes that move no designed
+    # coordinate (their eigenvector has no xi, zeta, tracking-error part) are the internal ones
+    n_internal_expected = fl.n - 1 - len(designed)
+    attrib = []
     for i in range(fl.n):
         if i == fl.trivial_index:
             attrib.append("phase (trivial multiplier)")
         elif labels[i] is not None:
             attrib.append(labels[i])
         else:
-            attrib.append("internal (zero dynamics)")
-    n_internal_expected = fl.n - 1 - len(designed)
-    internal_idx = [i for i, a in enumerate(attrib) if a.startswith("internal")]
+            attrib.append(None)
+    rest = [i for i in range(fl.n) if attrib[i] is None]
+    rest.sort(key=lambda i: (np.nan_to_num(share[i], nan=1.0), -fl.exponents[i].real))
+    for rank, i in enumerate(rest):
+        internal = rank < max(n_internal_expected, 0) and np.nan_to_num(share[i], nan=1.0) < 0.5
+        attrib[i] = "internal (zero dynamics)" if internal else "unattributed"
+    internal_idx = [i for i in range(fl.n) if attrib[i].startswith("internal")]
     sizes = np.array([b - a for a, b in fl.blocks])
     modes = pd.DataFrame({
         "mode": np.arange(fl.n),
@@ -852,26 +888,13 @@ def analyze_orbit(scenario=None, *, loop=None, x0=None, sim_options: SimOptions 
         "block_mean_real": fl.block_mean,
         "designed_pole_real": [pole_of[i].real if i in pole_of else np.nan for i in range(fl.n)],
         "designed_pole_imag": [pole_of[i].imag if i in pole_of else np.nan for i in range(fl.n)],
+        "designed_share": share,
     })[list(FLOQUET_COLUMNS)]
-
-    # internal modes: eigenvectors on the section and their reading
-    s_fun = space.section_function(options.section)
-    f0 = space.field(0.0, shoot.x0)
-    gs = central_difference_jacobian(lambda t, X: np.asarray(s_fun(X))[..., None], 0.0, shoot.x0)[0]
-    R = _reading_jacobian(space, shoot.x0, options.section)
-    internal_modes = []
-    for i in internal_idx:
-        v = fl.eigenvectors[:, i]
-        if not np.all(np.isfinite(v)):
-            continue
-        v = v.real if abs(fl.exponents[i].imag) < 1e-12 else v
-        v = np.real_if_close(v - f0 * (gs @ v) / (gs @ f0))
-        reading = {k: complex(row @ v) for k, row in R.items()}
-        norm = reading["thetah"] if abs(reading["thetah"]) > 1e-8 * max(abs(z) for z in reading.values()) else max(reading.values(), key=abs)
-        reading = {k: float(np.real(z / norm)) for k, z in reading.items()}
-        vec = {name_: float(np.real(c / norm)) for name_, c in zip(space.names, v)}
-        internal_modes.append(InternalMode(index=i, exponent=complex(fl.exponents[i]), multiplier_abs=float(fl.multipliers_abs[i]),
-                                           eigenvector=vec, reading=reading, words=_words(reading, L)))
+    internal_modes = tuple(
+        InternalMode(index=i, exponent=complex(fl.exponents[i]), multiplier_abs=float(fl.multipliers_abs[i]),
+                     eigenvector=vectors[i], reading=readings[i], words=_words(readings[i], L))
+        for i in internal_idx if i in readings
+    )
 
     # checks
     ti = fl.trivial_index
@@ -913,7 +936,9 @@ def analyze_orbit(scenario=None, *, loop=None, x0=None, sim_options: SimOptions 
     # verdict
     maxre = fl.max_transverse_real
     if unmatched:
-        evidence.append("designed poles without a matching exponent: " + ", ".join(f"{p:.6g} ({'+'.join(nm)})" for p, nm in unmatched))
+        evidence.append("designed poles without a matching exponent: " + ", ".join(f"{p:.6g} ({'+'.join(nm)})" for p, nm in unmatched)
+                        + ("" if loop.matched else " (the controller's model differs from the plant: the loop is not exactly "
+                           "linearized and the designed poles move)"))
     if len(internal_idx) != n_internal_expected:
         evidence.append(f"{len(internal_idx)} mode(s) left to the internal dynamics, {n_internal_expected} expected")
     lead = max(fl.transverse, key=lambda i: fl.exponents[i].real) if fl.transverse.size else None
@@ -927,5 +952,5 @@ def analyze_orbit(scenario=None, *, loop=None, x0=None, sim_options: SimOptions 
     timings["total"] = time.perf_counter() - t_start
     return OrbitAnalysis(
         status="orbit", verdict=verdict, explanation=tuple(evidence), period=T, x0=shoot.x0, floquet=fl, modes=modes,
-        internal_modes=tuple(internal_modes), checks=checks, **common,
+        internal_modes=internal_modes, checks=checks, **common,
     )
