@@ -193,10 +193,15 @@ def differences(out_dir, table: pd.DataFrame) -> pd.DataFrame:
         orbit = _read(folder / "orbit_summary.csv")
         if orbit is not None and len(orbit):
             o = orbit.iloc[0]
+            evidence = [e.strip() for e in str(o.get("explanation", "") or "").split(" | ") if e.strip()]
+            key = [e for e in evidence if "return map" in e] or evidence[:1]
+            has_floquet = (folder / "floquet.csv").is_file()
             add(f"{folder.name}: periodic orbit",
                 "no stability statement (the thesis leaves stability proofs to future work)",
-                str(o.get("verdict", "")), str(o.get("explanation", "")),
-                f"{folder.name}/orbit_summary.csv, floquet.csv")
+                str(o.get("verdict", "")),
+                "Floquet analysis of the orbit found by shooting (mmctl.analysis.orbits)" if has_floquet and not key
+                else "; ".join(key) + " (all evidence in orbit_summary.csv)",
+                f"{folder.name}/orbit_summary.csv" + (", floquet.csv" if has_floquet else ""))
         elif internal is not None and len(internal):
             i = internal.iloc[0]
             add(f"{folder.name}: internal dynamics",
@@ -249,7 +254,11 @@ def write_index(out_dir, *, runs: pd.DataFrame, table: pd.DataFrame, figure_name
         note = ("ours = the integral (3.42) as written; scaled = ours × the common scale of the controller "
                 "(least squares over the rows, ERRATA 10): " + ", ".join(f"{c}: {s:.4g}" for c, s in scales.items())
                 + "; ratio = thesis / scaled. The thesis's PF1 column is compared with both PF1 variants.")
-        table_html = html_table(sbs, "table_3_1_side_by_side.csv", id="table-3-1", caption="Table 3.1: e_PF, the thesis beside ours")
+        names = {"pf1_literal": "PF1 (3.30)", "pf1_exact": "PF1 exact", "pf2": "PF2"}
+        parts = {"thesis": "thesis", "ours": "ours (3.42)", "scaled": "ours × scale", "ratio": "ratio"}
+        labels = [("ic", "IC")] + [(c, f"{names[c.rsplit('_', 1)[0]]}: {parts[c.rsplit('_', 1)[1]]}") for c in sbs.columns if c != "ic"]
+        table_html = html_table(sbs, "table_3_1_side_by_side.csv", id="table-3-1", caption="Table 3.1: e_PF, the thesis beside ours",
+                                columns=labels)
     diffs = differences(out_dir, table)
     (out_dir / "differences.csv").write_text(csv_text(diffs), encoding="utf-8")
     runs_html = None
