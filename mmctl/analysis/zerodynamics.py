@@ -311,7 +311,7 @@ class _InternalField:
         lam_dot, th_dot = self.rates(np.full(n, lam), th)
         return np.concatenate([th_dot / lam_dot, 1.0 / lam_dot])
 
-    def with_sensitivity(self, lam, y, sign, lam_mirror, delta=1e-6):
+    def with_sensitivity(self, lam, y, sign, lam_mirror, delta=1e-5):
         """States ``(theta (m), t (m), log P' (m))`` of m laps, forward (``sign`` +1) or backward (-1).
 
         A backward lap runs at :math:`\\lambda = \\lambda_{mirror} - \\lambda'` with the rates
@@ -352,9 +352,12 @@ def _newton_fixed_points(f, section, direction, cand, turns, sign, rtol, atol):
 
     def laps(thetas):
         m = thetas.size
+        # log P' is integrated from central differences (noise ~1e-10): an absolute tolerance
+        # below that noise would only shrink the steps (it did, to 10^4 per lap, at P' = 1)
+        tol_abs = np.concatenate([np.full(2 * m, atol), np.full(m, max(atol, 1e-8))])
         sol = integrate.solve_ivp(
             lambda lam, y: f.with_sensitivity(lam, y, sign, section + end),
-            (section, end), np.concatenate([thetas, np.zeros(2 * m)]), method="DOP853", rtol=rtol, atol=atol,
+            (section, end), np.concatenate([thetas, np.zeros(2 * m)]), method="DOP853", rtol=rtol, atol=tol_abs,
         )
         if sol.status != 0 or not np.all(np.isfinite(sol.y[:, -1])):
             raise RuntimeError(f"integration of the internal dynamics failed: {sol.message}")
@@ -367,10 +370,13 @@ def _newton_fixed_points(f, section, direction, cand, turns, sign, rtol, atol):
     for _ in range(20):
         D, logd, T_lap = laps(th)
         resid = D - TWO_PI * kk
-        step = np.clip(resid / (np.exp(logd) - 1.0), -0.5, 0.5)
-        if np.max(np.abs(resid)) < 1e-10 or np.max(np.abs(step)) < 1e-12:
+        slope1 = np.exp(logd) - 1.0
+        # a double fixed point (P' = 1) converges only linearly: accept it at 1e-8
+        done = (np.abs(resid) < 1e-10) | ((np.abs(slope1) < 1e-3) & (np.abs(resid) < 1e-8))
+        step = np.clip(resid / np.where(slope1 == 0.0, 1e-300, slope1), -0.5, 0.5)
+        if np.all(done) or np.max(np.abs(step)) < 1e-12:
             break
-        th = th - step
+        th = th - np.where(done, 0.0, step)
     d1 = f.curve.derivatives(np.array(section))[1]
     psi = math.atan2(direction * d1[1], direction * d1[0])
     fixed = []
@@ -441,16 +447,29 @@ def internal_return_map(controller, *, w=None, section: float = 0.0, n_grid: int
     # periodic interpolant of the advance for the rotation number and the root brackets
     spline = interpolate.CubicSpline(np.append(theta0, TWO_PI), np.append(advance, advance[0]), bc_type="periodic")
 
-    # candidates: sign changes of the interpolated advance minus whole turns
+    # candidates: sign changes of the interpolated advance minus whole turns, and tangencies
+    # (a double fixed point, L = R on a circle) where it touches a whole turn without crossing
     fine = np.linspace(0.0, TWO_PI, 16 * n_grid + 1)
     vals = spline(fine)
     slope = spline.derivative()
     cand, turns = [], []
     for k in range(int(math.floor(vals.min() / TWO_PI)), int(math.ceil(vals.max() / TWO_PI)) + 1):
         d = vals - TWO_PI * k
+        found = []
         for i in np.flatnonzero(np.sign(d[:-1]) * np.sign(d[1:]) < 0):
-            cand.append(fine[i] - d[i] * (fine[i + 1] - fine[i]) / (d[i + 1] - d[i]))
-            turns.append(k)
+            found.append(fine[i] - d[i] * (fine[i + 1] - fine[i]) / (d[i + 1] - d[i]))
+        if not found and np.min(np.abs(d)) < 1e-6:
+            found.append(fine[int(np.argmin(np.abs(d)))])
+        # merge candidates closer than a grid step (a tangency crossed twice, or noise)
+        merged = []
+        for c in sorted(found):
+            if merged and abs(c - merged[-1]) < TWO_PI / n_grid:
+                continue
+            merged.append(c)
+        if len(merged) > 1 and abs(merged[0] + TWO_PI - merged[-1]) < TWO_PI / n_grid:
+            merged.pop()
+        cand += merged
+        turns += [k] * len(merged)
     fixed = []
     if cand:
         th = np.array(cand)
@@ -500,6 +519,9 @@ def internal_return_map(controller, *, w=None, section: float = 0.0, n_grid: int
             for fp in fixed
         ]
         expl = f"the internal return map of one lap has {len(fixed)} fixed point(s): " + "; ".join(parts)
+        if cls == "parabolic":
+            expl += ("; a double (tangent) fixed point: the orbit is at the border of existence "
+                     "(on a circle L = R, hitch angle -pi/2), with a zero internal exponent")
         if not st:
             expl += "; none attracts: the closed loop does not settle on an orbit"
     else:
