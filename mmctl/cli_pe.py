@@ -14,9 +14,10 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from mmctl.analysis.excitation import default_window, true_parameters
 from mmctl.errors import MmctlInputError
 
-__all__ = ["register", "run", "default_window", "true_parameters"]
+__all__ = ["register", "run"]
 
 
 def register(subparsers) -> None:
@@ -31,41 +32,6 @@ def register(subparsers) -> None:
     p.add_argument("--timeseries", default=None, metavar="CSV", help="analyse this timeseries.csv instead of simulating")
     p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a scenario field")
     p.add_argument("--out", required=True, help="output directory")
-
-
-def default_window(scenario) -> float:
-    """One turn of the reference, :math:`2\\pi/\\eta_2^{ref}`, for the circle; 40 s for a curve."""
-    if scenario.controller.kind == "adaptive-circle":
-        rate = abs(float(np.dot(scenario.timing.Q, scenario.timing.w0)))
-        if rate > 0:
-            return 2.0 * np.pi / rate
-    return 40.0
-
-
-def true_parameters(scenario, timeseries: pd.DataFrame) -> pd.DataFrame:
-    """Estimates and the TRUE :math:`\\Omega^*` along a run (the simulator knows the path).
-
-    For a circle :math:`\\Omega^* = (r, c)`; for a curve the osculating circle at the closest
-    point, :math:`(1/|\\kappa(\\lambda^*)|, \\epsilon(\\lambda^*))` (Sec. 4.3, (3.35)).
-    """
-    from mmctl.assemble import build_path
-
-    curve = build_path(scenario.path)
-    lam = timeseries["lambda_star"].to_numpy(dtype=float)
-    if scenario.path.kind == "circle":
-        r = np.full_like(lam, curve.radius)
-        c = np.broadcast_to(np.asarray(curve.center, dtype=float), lam.shape + (2,))
-    else:
-        r, c = curve.osculating_circle(lam)
-    out = pd.DataFrame({"t": timeseries["t"].to_numpy(dtype=float)})
-    for col in ("r_hat", "c1_hat", "c2_hat", "eps_est"):
-        if col in timeseries:
-            out[col] = timeseries[col].to_numpy(dtype=float)
-    out["r_true"], out["c1_true"], out["c2_true"] = r, c[..., 0], c[..., 1]
-    if "r_hat" in out:
-        out["r_err"] = out["r_hat"] - out["r_true"]
-        out["c_err"] = np.hypot(out["c1_hat"] - out["c1_true"], out["c2_hat"] - out["c2_true"])
-    return out
 
 
 def run(args) -> int:

@@ -94,7 +94,7 @@ def _run_one(name: str, out_dir: str, report: bool = False) -> dict:
     if scenario.estimator is not None:
         # Chapter 4: persistence of excitation of the estimator's regressor
         from mmctl.analysis.excitation import persistence_of_excitation
-        from mmctl.cli_pe import default_window, true_parameters
+        from mmctl.analysis.excitation import default_window, true_parameters
 
         pe = persistence_of_excitation(result.timeseries, window=default_window(scenario), stride=0.5)
         pe.frame.to_csv(Path(out_dir) / name / "pe.csv", index=False, float_format="%.12g")

@@ -4,7 +4,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from mmctl.reproduce import THESIS_TABLE_3_1, fit_common_scale, reproduce, table_3_1
+from mmctl.reproduce import CHAPTER3_FIGURES, THESIS_TABLE_3_1, fit_common_scale, reproduce, table_3_1, table_3_1_scenarios
 
 
 def test_common_scale_is_least_squares():
@@ -27,7 +27,9 @@ def test_table_rows_and_ratios():
 @pytest.mark.slow
 def test_reproduce_table_3_1(tmp_path):
     """Our (3.42) times one common scale matches the thesis's PF1 column with the literal (3.30)."""
-    summary = reproduce(tmp_path, jobs=2)
+    # Chapter 3 only, without the per-figure reports (those are tested in test_reproduce_report.py)
+    names = list(CHAPTER3_FIGURES) + [n for _, _, n in table_3_1_scenarios()]
+    summary = reproduce(tmp_path, jobs=2, reports=False, names=names)
     assert str(tmp_path) in summary
     table = pd.read_csv(tmp_path / "table_3_1.csv")
     assert len(table) == 15

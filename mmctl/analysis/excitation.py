@@ -46,6 +46,8 @@ import pandas as pd
 from mmctl.errors import MmctlInputError
 
 __all__ = [
+    "default_window",
+    "true_parameters",
     "PARAMETERS",
     "DEFAULT_THRESHOLD",
     "regressor_from_timeseries",
@@ -284,3 +286,38 @@ def persistence_of_excitation(timeseries: pd.DataFrame, *, window: float, thresh
             final_level=float(exc[-1, i] / window),
         )
     return ExcitationAnalysis(frame=frame, verdicts=verdicts, window=float(window), threshold=float(threshold))
+
+
+def default_window(scenario) -> float:
+    """One turn of the reference, :math:`2\\pi/\\eta_2^{ref}`, for the circle; 40 s for a curve."""
+    if scenario.controller.kind == "adaptive-circle":
+        rate = abs(float(np.dot(scenario.timing.Q, scenario.timing.w0)))
+        if rate > 0:
+            return 2.0 * np.pi / rate
+    return 40.0
+
+
+def true_parameters(scenario, timeseries: pd.DataFrame) -> pd.DataFrame:
+    """Estimates and the TRUE :math:`\\Omega^*` along a run (the simulator knows the path).
+
+    For a circle :math:`\\Omega^* = (r, c)`; for a curve the osculating circle at the closest
+    point, :math:`(1/|\\kappa(\\lambda^*)|, \\epsilon(\\lambda^*))` (Sec. 4.3, (3.35)).
+    """
+    from mmctl.assemble import build_path
+
+    curve = build_path(scenario.path)
+    lam = timeseries["lambda_star"].to_numpy(dtype=float)
+    if scenario.path.kind == "circle":
+        r = np.full_like(lam, curve.radius)
+        c = np.broadcast_to(np.asarray(curve.center, dtype=float), lam.shape + (2,))
+    else:
+        r, c = curve.osculating_circle(lam)
+    out = pd.DataFrame({"t": timeseries["t"].to_numpy(dtype=float)})
+    for col in ("r_hat", "c1_hat", "c2_hat", "eps_est"):
+        if col in timeseries:
+            out[col] = timeseries[col].to_numpy(dtype=float)
+    out["r_true"], out["c1_true"], out["c2_true"] = r, c[..., 0], c[..., 1]
+    if "r_hat" in out:
+        out["r_err"] = out["r_hat"] - out["r_true"]
+        out["c_err"] = np.hypot(out["c1_hat"] - out["c1_true"], out["c2_hat"] - out["c2_true"])
+    return out

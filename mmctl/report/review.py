@@ -63,7 +63,7 @@ class ReviewOptions:
         Wall-clock limit of the orbit analysis [s]; it is stopped there and the section
         says so.
     pe_window : float or None
-        Window :math:`T_0` of the PE analysis [s] (default :func:`mmctl.cli_pe.default_window`).
+        Window :math:`T_0` of the PE analysis [s] (default :func:`mmctl.analysis.excitation.default_window`).
     pe_stride : float or None
         Spacing of the PE windows' ends [s] (default 0.5 s).
     zero_dynamics : bool
@@ -362,7 +362,7 @@ def _excitation(scenario, result, options: ReviewOptions):
     if scenario.controller.kind not in ADAPTIVE_CONTROLLER_KINDS:
         return Section("excitation", "not applicable", "no estimator: persistence of excitation concerns the adaptive controllers (Ch. 4)")
     from mmctl.analysis.excitation import persistence_of_excitation
-    from mmctl.cli_pe import default_window, true_parameters
+    from mmctl.analysis.excitation import default_window, true_parameters
 
     window = options.pe_window if options.pe_window is not None else default_window(scenario)
     if window >= result.metrics["t_end"]:
