@@ -516,7 +516,12 @@ class OrbitAnalysis:
                 out.append(f"designed   max |block mean - designed pole| = {c['designed_max_error']:.2e}")
             if "internal_map_exponent" in c:
                 out.append(f"zero dyn.  internal exponent from the zero-dynamics return map {c['internal_map_exponent']:+.9f} "
-                           f"(Floquet {c['internal_floquet_exponent']:+.9f}, difference {c['internal_map_difference']:.1e})")
+                           f"(Floquet {c['internal_floquet_exponent']:+.9f}, difference {c['internal_map_difference']:.1e}); "
+                           f"log multiplier per lap {c['internal_map_log_multiplier']:+.9f} (Floquet "
+                           f"{c['internal_floquet_log_multiplier']:+.9f})")
+                if getattr(self.space.loop.controller.output_map, "variant", None) == "thesis-3.30":
+                    out.append("           (the literal (3.30) variant does not track eta2_ref exactly (ERRATA 5): the map's lap "
+                               "time, hence its exponent, is approximate; the multiplier per lap is geometric and agrees)")
             if "closed_form_exponent" in c:
                 out.append(f"closed     towed-base formula -|rate| sqrt((R/L)^2 - 1) = {c['closed_form_exponent']:+.9f}")
             out.append(f"transverse linearization (phase direction removed): {len(self.floquet.transverse)} exponents, "
@@ -928,6 +933,10 @@ def analyze_orbit(scenario=None, *, loop=None, x0=None, sim_options: SimOptions 
         checks["internal_map_exponent"] = fp.exponent
         checks["internal_floquet_exponent"] = float(fl.exponents[internal_idx[0]].real)
         checks["internal_map_difference"] = abs(fp.exponent - fl.exponents[internal_idx[0]].real)
+        # the multiplier per lap is geometric (path and L only: the lap map does not depend on the timing);
+        # the exponent also needs the lap time, which the map takes from exact tracking of eta2_ref
+        checks["internal_map_log_multiplier"] = math.log(fp.multiplier)
+        checks["internal_floquet_log_multiplier"] = float(fl.log_multipliers[internal_idx[0]].real)
     if isinstance(ctrl.output_map, CircleOutput) and rate_ref:
         ce = trailer_circle_exponents(ctrl.output_map.radius, L, rate_ref)
         if ce:
