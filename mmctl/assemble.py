@@ -151,7 +151,7 @@ def run_scenario(scenario) -> tuple[ClosedLoop, SimulationResult]:
     loop = build_closed_loop(scenario)
     if loop.sensor is not None and loop.sensor.hold > 0:
         # sampled-data loop: exact interval-by-interval simulation (mmctl.sensors)
-        from mmctl.sensors import simulate_sampled
+        from mmctl.simulate import simulate_sampled
 
         return loop, simulate_sampled(loop, initial_state(scenario, loop), options=sim_options(scenario))
     return loop, simulate(loop, initial_state(scenario, loop), options=sim_options(scenario))

@@ -11,6 +11,7 @@ import sys
 from pathlib import Path
 
 from mmctl.errors import MmctlInputError
+from mmctl.report.runfiles import write_run
 
 __all__ = ["main", "build_parser"]
 
@@ -39,18 +40,6 @@ def _cmd_scenario(args) -> int:
 
     sys.stdout.write(scenario_to_toml(load_scenario(args.name, args.set or ())))
     return 0
-
-
-def write_run(out_dir: Path, scenario, loop, result) -> None:
-    """Write ``timeseries.csv``, ``metrics.csv`` and ``trajectory.svg`` of a run into ``out_dir``."""
-    from mmctl.assemble import build_path
-    from mmctl.report.figures import trajectory_svg
-
-    out_dir.mkdir(parents=True, exist_ok=True)
-    result.timeseries.to_csv(out_dir / "timeseries.csv", index=False, float_format="%.12g")
-    result.metrics_frame().to_csv(out_dir / "metrics.csv", index=False, float_format="%.12g")
-    svg = trajectory_svg(result.timeseries, build_path(scenario.path), title=scenario.name)
-    (out_dir / "trajectory.svg").write_text(svg, encoding="utf-8")
 
 
 def _summary(scenario, result) -> str:

@@ -53,7 +53,7 @@ def run(args) -> int:
         print(f"timeseries {path} ({len(ts)} rows)")
     else:
         from mmctl.assemble import run_scenario
-        from mmctl.cli import write_run
+        from mmctl.report.runfiles import write_run
 
         loop, result = run_scenario(scenario)
         write_run(out, scenario, loop, result)

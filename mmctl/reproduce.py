@@ -84,7 +84,7 @@ def _run_one(name: str, out_dir: str, report: bool = False) -> dict:
 
         return figure_report(name, out_dir)
     from mmctl.assemble import run_scenario
-    from mmctl.cli import write_run
+    from mmctl.report.runfiles import write_run
     from mmctl.scenario import load_scenario
 
     scenario = load_scenario(name)

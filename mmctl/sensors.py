@@ -33,7 +33,7 @@ Optional imperfections (off by default), for robustness studies:
   :math:`t_k = \\lfloor t/h \\rfloor h`, i.e. :math:`s(x(t_k))`, constant on :math:`[t_k, t_{k+1})`.
   That makes the closed loop a sampled-data (hybrid) system whose field depends on the
   PAST state :math:`x(t_k)`; it cannot be written as :math:`f(t, x(t))`.  It is therefore
-  simulated exactly, interval by interval, by :func:`simulate_sampled`: at each
+  simulated exactly, interval by interval, by :func:`mmctl.simulate.simulate_sampled`: at each
   :math:`t_k` the sensor is sampled on the true state, the sample is frozen in a
   :class:`SampleTable`, and the ODE is integrated over :math:`[t_k, t_{k+1}]` with the
   held value (a smooth field there).  Afterwards the table makes the held signal a known
@@ -50,7 +50,7 @@ import numpy as np
 
 from mmctl.errors import MmctlInputError
 
-__all__ = ["SensorReading", "PathSensor", "SampleTable", "simulate_sampled"]
+__all__ = ["SensorReading", "PathSensor", "SampleTable"]
 
 _BLOCK = 4096
 
@@ -94,7 +94,7 @@ def _finite_nonneg(value, field_name):
 class SampleTable:
     """Held sensor samples of a sampled-data run: ``values[k] = (s, sdot)`` taken at :math:`t_k = k h`.
 
-    Mutable on purpose (filled by :func:`simulate_sampled` as the run proceeds); a
+    Mutable on purpose (filled by :func:`mmctl.simulate.simulate_sampled` as the run proceeds); a
     :class:`PathSensor` with ``hold > 0`` reads it.
     """
 
@@ -106,7 +106,7 @@ class SampleTable:
         t = np.asarray(t, dtype=float)
         k = np.floor(t / self.hold + 1e-9).astype(int)
         if not self.values:
-            raise MmctlInputError("sensor.hold", "no sample taken yet: a held sensor is simulated by mmctl.sensors.simulate_sampled")
+            raise MmctlInputError("sensor.hold", "no sample taken yet: a held sensor is simulated by mmctl.simulate.simulate_sampled")
         k = np.clip(k, 0, len(self.values) - 1)
         arr = np.asarray(self.values, dtype=float)
         return arr[k, 0], arr[k, 1]
@@ -131,7 +131,7 @@ class PathSensor:
     seed : int
         Seed of the noise.
     table : SampleTable, optional
-        Held samples (set by :func:`simulate_sampled`; required when ``hold > 0``).
+        Held samples (set by :func:`mmctl.simulate.simulate_sampled`; required when ``hold > 0``).
     """
 
     curve: Any
@@ -216,7 +216,7 @@ class PathSensor:
             if self.hold > 0:
                 if self.table is None:
                     raise MmctlInputError(
-                        "sensor.hold", "a held sensor needs its sample table: simulate with mmctl.sensors.simulate_sampled"
+                        "sensor.hold", "a held sensor needs its sample table: simulate with mmctl.simulate.simulate_sampled"
                     )
                 ms, mr = self.table.lookup(t)
                 ms = np.broadcast_to(ms, np.shape(s))
@@ -238,84 +238,3 @@ class PathSensor:
         s, sdot, _ = self.exact(p, pdot)
         n = self.noise_samples(int(math.floor(t_k / self.hold + 1e-9))) if self.noisy else np.zeros(2)
         return float(s) + float(n[0]), float(sdot) + float(n[1])
-
-
-def simulate_sampled(loop, x0, *, options=None):
-    """Simulate a closed loop whose sensor has a sample-and-hold (``loop.sensor.hold > 0``).
-
-    Exact sampled-data simulation: for :math:`k = 0, 1, \\dots` the sensor is sampled on the
-    true state at :math:`t_k = k h` (plus its seeded noise), the sample is held in the
-    sensor's :class:`SampleTable`, and the (then smooth) field is integrated over
-    :math:`[t_k, t_{k+1}]` with ``scipy.integrate.solve_ivp`` and the method and
-    tolerances of ``options``.  After each interval the domain conditions of
-    :func:`mmctl.simulate.simulate` (det, margin) are checked at the interval's end; a
-    violation stops the run there (located to the hold grid, not by root finding).
-
-    Parameters
-    ----------
-    loop : ClosedLoop
-        With ``loop.sensor.hold > 0`` and ``loop.sensor.table`` an empty :class:`SampleTable`.
-    x0 : array_like, shape (n,)
-    options : SimOptions, optional
-
-    Returns
-    -------
-    SimulationResult
-        As :func:`mmctl.simulate.simulate` (same columns and metrics).
-    """
-    import time
-
-    import pandas as pd
-    from scipy.integrate import solve_ivp
-
-    from mmctl import model
-    from mmctl import simulate as sim
-
-    options = options or sim.SimOptions()
-    sensor = loop.sensor
-    if sensor is None or sensor.hold <= 0 or sensor.table is None:
-        raise MmctlInputError("sensor.hold", "simulate_sampled needs a sensor with hold > 0 and a SampleTable")
-    table = sensor.table
-    table.values.clear()
-    h = sensor.hold
-    x = np.asarray(x0, dtype=float).copy()
-    grid = np.arange(0.0, options.t_final + 0.5 * options.dt_output, options.dt_output)
-    grid = grid[grid <= options.t_final + 1e-12]
-    n_int = int(math.ceil(options.t_final / h - 1e-9))
-    ts_t, ts_x = [], []
-    status, reason = "completed", ""
-    n_rhs = 0
-    start = time.perf_counter()
-    plant = loop.plant
-    for k in range(n_int):
-        t0, t1 = k * h, min((k + 1) * h, options.t_final)
-        q, v = x[:5], x[5:9]
-        table.values.append(sensor.sample(t0, model.end_effector(q, plant), model.end_effector_velocity(q, v, plant)))
-        last = k == n_int - 1
-        sel = (grid >= t0 - 1e-12) & ((grid <= t1 + 1e-12) if last else (grid < t1 - 1e-12))
-        sol = solve_ivp(
-            loop._rhs, (t0, t1), x, method=options.method, rtol=options.rtol, atol=options.atol,
-            max_step=min(options.max_step, h), dense_output=True,
-        )
-        n_rhs += sol.nfev
-        if not sol.success or not np.all(np.isfinite(sol.y)):
-            status, reason = "stopped", f"integrator failed in [{t0:.6g}, {t1:.6g}]: {sol.message}"
-            break
-        for tg in grid[sel]:
-            ts_t.append(float(tg))
-            ts_x.append(sol.sol(tg))
-        x = sol.y[:, -1].copy()
-        ev = sim._event_values(loop, x, options)
-        bad = [name for name, value in ev.items() if not value > 0]
-        if bad:
-            status, reason = "stopped", f"{bad[0]} at t = {t1:.6g} (sampled-data run; checked on the hold grid)"
-            break
-    wall = time.perf_counter() - start
-    if not ts_t:
-        ts_t, ts_x = [0.0], [np.asarray(x0, dtype=float).tolist()]
-    states = np.asarray(ts_x)
-    signals = loop.signals(np.asarray(ts_t), states)
-    extra = [k for k in signals if k not in sim.TIMESERIES_COLUMNS]
-    frame = pd.DataFrame({k: np.asarray(signals[k], dtype=float) for k in sim.TIMESERIES_COLUMNS + tuple(extra)})
-    metrics = sim._metrics(loop, frame, status, reason, n_rhs)
-    return sim.SimulationResult(timeseries=frame, metrics=metrics, status=status, reason=reason, states=states, wall_time=wall)

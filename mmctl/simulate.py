@@ -29,7 +29,7 @@ from scipy import integrate, optimize
 from mmctl.closedloop import ClosedLoop
 from mmctl.errors import MmctlInputError
 
-__all__ = ["SimOptions", "SimulationResult", "simulate", "METHODS", "TIMESERIES_COLUMNS", "METRIC_COLUMNS"]
+__all__ = ["SimOptions", "SimulationResult", "simulate", "simulate_sampled", "METHODS", "TIMESERIES_COLUMNS", "METRIC_COLUMNS"]
 
 METHODS = {
     "RK45": integrate.RK45,
@@ -316,3 +316,78 @@ def simulate(loop: ClosedLoop, x0, *, options: SimOptions | None = None) -> Simu
             status, reason = "stopped", "non-finite signals"
     metrics = _metrics(loop, ts, status, reason, n_rhs[0])
     return SimulationResult(timeseries=ts, metrics=metrics, status=status, reason=reason, states=states, wall_time=wall)
+
+
+def simulate_sampled(loop, x0, *, options=None):
+    """Simulate a closed loop whose sensor has a sample-and-hold (``loop.sensor.hold > 0``).
+
+    Exact sampled-data simulation: for :math:`k = 0, 1, \\dots` the sensor is sampled on the
+    true state at :math:`t_k = k h` (plus its seeded noise), the sample is held in the
+    sensor's :class:`SampleTable`, and the (then smooth) field is integrated over
+    :math:`[t_k, t_{k+1}]` with ``scipy.integrate.solve_ivp`` and the method and
+    tolerances of ``options``.  After each interval the domain conditions of
+    :func:`simulate` (det, margin) are checked at the interval's end; a
+    violation stops the run there (located to the hold grid, not by root finding).
+
+    Parameters
+    ----------
+    loop : ClosedLoop
+        With ``loop.sensor.hold > 0`` and ``loop.sensor.table`` an empty :class:`SampleTable`.
+    x0 : array_like, shape (n,)
+    options : SimOptions, optional
+
+    Returns
+    -------
+    SimulationResult
+        As :func:`simulate` (same columns and metrics).
+    """
+    from mmctl import model
+
+    options = options or SimOptions()
+    sensor = loop.sensor
+    if sensor is None or sensor.hold <= 0 or sensor.table is None:
+        raise MmctlInputError("sensor.hold", "simulate_sampled needs a sensor with hold > 0 and a SampleTable")
+    table = sensor.table
+    table.values.clear()
+    h = sensor.hold
+    x = np.asarray(x0, dtype=float).copy()
+    grid = np.arange(0.0, options.t_final + 0.5 * options.dt_output, options.dt_output)
+    grid = grid[grid <= options.t_final + 1e-12]
+    n_int = int(math.ceil(options.t_final / h - 1e-9))
+    ts_t, ts_x = [], []
+    status, reason = "completed", ""
+    n_rhs = 0
+    start = time.perf_counter()
+    plant = loop.plant
+    for k in range(n_int):
+        t0, t1 = k * h, min((k + 1) * h, options.t_final)
+        q, v = x[:5], x[5:9]
+        table.values.append(sensor.sample(t0, model.end_effector(q, plant), model.end_effector_velocity(q, v, plant)))
+        last = k == n_int - 1
+        sel = (grid >= t0 - 1e-12) & ((grid <= t1 + 1e-12) if last else (grid < t1 - 1e-12))
+        sol = integrate.solve_ivp(
+            loop._rhs, (t0, t1), x, method=options.method, rtol=options.rtol, atol=options.atol,
+            max_step=min(options.max_step, h), dense_output=True,
+        )
+        n_rhs += sol.nfev
+        if not sol.success or not np.all(np.isfinite(sol.y)):
+            status, reason = "stopped", f"integrator failed in [{t0:.6g}, {t1:.6g}]: {sol.message}"
+            break
+        for tg in grid[sel]:
+            ts_t.append(float(tg))
+            ts_x.append(sol.sol(tg))
+        x = sol.y[:, -1].copy()
+        ev = _event_values(loop, x, options)
+        bad = [name for name, value in ev.items() if not value > 0]
+        if bad:
+            status, reason = "stopped", f"{bad[0]} at t = {t1:.6g} (sampled-data run; checked on the hold grid)"
+            break
+    wall = time.perf_counter() - start
+    if not ts_t:
+        ts_t, ts_x = [0.0], [np.asarray(x0, dtype=float).tolist()]
+    states = np.asarray(ts_x)
+    signals = loop.signals(np.asarray(ts_t), states)
+    extra = [k for k in signals if k not in TIMESERIES_COLUMNS]
+    frame = pd.DataFrame({k: np.asarray(signals[k], dtype=float) for k in TIMESERIES_COLUMNS + tuple(extra)})
+    metrics = _metrics(loop, frame, status, reason, n_rhs)
+    return SimulationResult(timeseries=frame, metrics=metrics, status=status, reason=reason, states=states, wall_time=wall)
