@@ -7,7 +7,6 @@
 * the decoupling determinant (ERRATA 4), its singular set and the domain W (ERRATA 8).
 """
 
-import dataclasses
 import math
 
 import numpy as np
@@ -92,6 +91,7 @@ def test_internal_exponent_scales_with_the_rate():
     b = internal_fixed_point(controller("orbit-circle-l0.5", "timing.eta2_ref=0.5"), 1.0165)
     assert b.exponent == pytest.approx(0.5 * a.exponent, abs=1e-8)  # the hitch dynamics scale with the speed
     assert b.lap_time == pytest.approx(2 * a.lap_time, rel=1e-9)
+    assert b.multiplier == pytest.approx(a.multiplier, rel=1e-7)  # per lap: geometric (path and L only)
 
 
 def test_sweep_over_arm_lengths():

@@ -20,7 +20,14 @@ Three things, all numerical:
    length :math:`L = \\ell_1 + \\ell_2` and the base is towed like a trailer; for a circle of
    radius :math:`R` the internal exponents are :math:`\\pm|\\dot\\lambda|\\sqrt{(R/L)^2 - 1}`
    for :math:`L < R` (:func:`trailer_circle_exponents`) and there is no orbit for
-   :math:`L > R`.
+   :math:`L > R`.  In general the towed heading obeys a Riccati equation in
+   :math:`\\tan(\\theta_h/2)`, so the lap map is a Möbius map of the heading circle (the
+   "bicycle monodromy"): hyperbolic (an attracting and a repelling orbit, multipliers
+   :math:`\\mu` and :math:`1/\\mu`), parabolic (the border) or elliptic (no orbit).  The
+   map is the same for any timing law along the path, so the multiplier per lap depends
+   on the path and :math:`L` only; the exponent is its logarithm over the lap time.
+   (For ovals of area at least :math:`\\pi L^2` the map is hyperbolic: Menzin's
+   conjecture, proved by Levi & Tabachnikov, Experiment. Math. 18 (2009).)
 3. :func:`domain_along_run` -- along a simulated run: the decoupling determinant
    (ERRATA 4), the distance to its singular set
    :math:`\\ell_1\\cos y_4 + \\ell_2\\cos(y_3 + y_4) = 0`, and membership of the domain
@@ -34,7 +41,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import pandas as pd
-from scipy import integrate, interpolate, optimize
+from scipy import integrate, interpolate
 
 from mmctl import model, paths
 from mmctl.errors import MmctlInputError
