@@ -166,18 +166,30 @@ def _cmd_zero_dynamics(args) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     fmt = "%.12g"
-    zd = zero_dynamics(loop, lam0=lam0)
-    zd.points.to_csv(out / "zstar.csv", index=False, float_format=fmt)
-    zd.spectrum.to_csv(out / "spectrum.csv", index=False, float_format=fmt)
+    lines = [f"scenario   {scenario.name}"]
+    try:
+        zd = zero_dynamics(loop, lam0=lam0)
+    except MmctlInputError as exc:
+        known = False
+        lines.append(f"Lemma 3.2.1 (Z, Z*): not applicable ({exc.message})")
+    else:
+        known = True
+        zd.points.to_csv(out / "zstar.csv", index=False, float_format=fmt)
+        zd.spectrum.to_csv(out / "spectrum.csv", index=False, float_format=fmt)
+        lines += ["Lemma 3.2.1 (Z, Z*):"] + [f"  {f}" for f in zd.findings]
     dom = domain_along_run(loop, result)
     dom.timeseries.to_csv(out / "domain.csv", index=False, float_format=fmt)
-    lines = [f"scenario   {scenario.name}", "Lemma 3.2.1 (Z, Z*):"] + [f"  {f}" for f in zd.findings]
     lines += ["along the run (ERRATA 4, Prop. 3.2.1):"] + [f"  {x}" for x in dom.lines()]
     try:
+        if not known:
+            raise MmctlInputError("controller.kind", "the internal return map is for PF1/PF2 on a known path")
         OrbitSpace.from_loop(loop, loop.initial_state(scenario.initial.q, scenario.initial.v))  # supported timing laws
         imap = internal_return_map(loop.controller, section=section)
     except (MmctlInputError, RuntimeError, np.linalg.LinAlgError) as exc:
         lines.append(f"internal return map: not available ({exc})")
+        if arms is not None:
+            lines.append("internal exponent vs arm length: not available (needs the internal return map)")
+            arms = None
     else:
         imap.frame().to_csv(out / "internal_map.csv", index=False, float_format=fmt)
         lines += ["zero dynamics moving along the path (Remarks 3.2.1, 3.2.2):",
@@ -192,7 +204,7 @@ def _cmd_zero_dynamics(args) -> int:
                          f"{r['unstable_exponent']:+12.6f}   {r['relative_rotation']:+12.6f}   {r['closed_form_stable']:+.9f}")
     (out / "report.txt").write_text("\n".join(lines) + "\n", encoding="utf-8")
     print("\n".join(lines))
-    print(f"wrote      {out}/zstar.csv, spectrum.csv, domain.csv, report.txt")
+    print(f"wrote      {out}/" + ("zstar.csv, spectrum.csv, " if known else "") + "domain.csv, report.txt")
     return 0
 
 

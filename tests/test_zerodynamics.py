@@ -182,3 +182,14 @@ def test_cli_zero_dynamics(tmp_path, capsys):
     assert list(sweep["classification"]) == ["hyperbolic", "elliptic"]
     assert main(["zero-dynamics", "orbit-circle-l1.0", "--out", str(out), "--arm-lengths", "1,-2"]) == 2
     assert "--arm-lengths" in capsys.readouterr().err
+
+
+def test_adaptive_controllers_are_refused_with_a_reason():
+    from mmctl.analysis.orbits import OrbitSpace
+    from mmctl.errors import MmctlInputError
+
+    loop = build_closed_loop(load_scenario("fig-4.2-unknown-circle"))
+    with pytest.raises(MmctlInputError, match="known path"):
+        zero_dynamics(loop)
+    with pytest.raises(MmctlInputError, match="controller.kind"):
+        OrbitSpace.from_loop(loop, np.zeros(loop.n_states))

@@ -176,7 +176,14 @@ class OrbitSpace:
     @classmethod
     def from_loop(cls, loop, x_full) -> "OrbitSpace":
         """Phase space of ``loop`` with the parameters taken from the full state ``x_full``."""
-        timing = loop.controller.timing
+        timing = getattr(loop.controller, "timing", None)
+        if timing is None or loop.controller.n_states != timing.dim:
+            raise MmctlInputError(
+                "controller.kind",
+                "orbit analysis supports PF1/PF2, whose only controller state is the exosystem's; "
+                f"{type(loop.controller).__name__} has {loop.controller.n_states} controller states "
+                "(an adaptive law's estimates need not settle on an orbit)",
+            )
         S, Q = np.asarray(timing.S), np.asarray(timing.Q)
         r = S.shape[0]
         zero_rows = [i for i in range(r) if not np.any(S[i])]

@@ -71,6 +71,18 @@ TWO_PI = 2.0 * math.pi
 # ----------------------------------------------------------------------------- helpers
 
 
+def _require_known_path(controller) -> None:
+    """Z, Z* and the internal map are those of PF1/PF2 on a known path (Sec. 3.2-3.4)."""
+    timing = getattr(controller, "timing", None)
+    if timing is None or controller.n_states != timing.dim or not (
+            isinstance(controller.output_map, CircleOutput) or hasattr(controller.output_map, "curve")):
+        raise MmctlInputError(
+            "controller.kind",
+            f"the zero-dynamics analysis is for PF1/PF2 on a known path; {type(controller).__name__} with "
+            f"{type(controller.output_map).__name__} follows an estimated path (Ch. 4)",
+        )
+
+
 def path_curve(output_map) -> paths.ClosedCurve:
     """The target curve of a controller's output map (a :class:`~mmctl.paths.Circle` for PF1's closed form)."""
     if isinstance(output_map, CircleOutput):
@@ -406,6 +418,7 @@ def internal_fixed_point(controller, theta_h: float, *, w=None, section: float =
     (e.g. a Poincaré return of the closed loop): Newton on the lap map only.  ``turns``
     defaults to the path's winding (+1 counter-clockwise).  Returns None without convergence.
     """
+    _require_known_path(controller)
     w = controller.initial_state if w is None else np.asarray(w, dtype=float)
     f = _InternalField(controller, w)
     direction = _lap_direction(f, section)
@@ -441,6 +454,7 @@ def internal_return_map(controller, *, w=None, section: float = 0.0, n_grid: int
     :math:`\\dot\\eta_1 = \\dot\\lambda^*`; integrated in :math:`\\lambda` over one lap.  The fixed
     points' multipliers come from :math:`\\log P' = \\int \\partial_\\theta (d\\theta/d\\lambda)\\,d\\lambda`.
     """
+    _require_known_path(controller)
     w = controller.initial_state if w is None else np.asarray(w, dtype=float)
     f = _InternalField(controller, w)
     L = controller.params.l1 + controller.params.l2
@@ -688,6 +702,7 @@ def zero_dynamics(loop, *, lam0: float = 0.0, n_points: int = 16, tol: float = 1
         Rank and residual tolerance.
     """
     ctrl = loop.controller
+    _require_known_path(ctrl)
     params = ctrl.params
     r = ctrl.n_states
     timing = ctrl.timing
