@@ -1170,12 +1170,23 @@ def _apply_override(data: dict, parts: list[str], key: str, value: Any) -> None:
     table[parts[1]] = value
 
 
+def _path_file(data: dict):
+    path = data.get("path")
+    return path.get("file") if isinstance(path, dict) else None
+
+
 def _apply_overrides(data: dict, overrides: Sequence[str]) -> dict:
     data = {k: (dict(v) if isinstance(v, dict) else v) for k, v in data.items()}
     if isinstance(overrides, str):
         overrides = [overrides]
+    before = _path_file(data)
     for item in overrides:
         _apply_override(data, *_parse_override(item))
+    after = _path_file(data)
+    if isinstance(after, str) and after != before and not Path(after).is_absolute():
+        # a file named on the command line is relative to where the command runs,
+        # not to the scenario file's folder
+        data["path"]["file"] = str(Path.cwd() / after)
     return data
 
 

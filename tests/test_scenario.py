@@ -649,3 +649,11 @@ def test_estimator_required_for_adaptive_and_refused_for_pf(tmp_path):
     with pytest.raises(MmctlInputError, match="only for the adaptive") as info:
         load_scenario(write(tmp_path, BASE), ["sensor.hold=0.1"])
     assert info.value.field == "sensor"
+
+
+def test_override_spline_file_is_relative_to_the_working_directory(tmp_path, monkeypatch):
+    (tmp_path / "wp.csv").write_text("x,y\n3,0\n0,2\n-3,0\n0,-2\n1.5,-1.5\n")
+    monkeypatch.chdir(tmp_path)
+    sc = load_scenario("fig-3.2-known-circle", ["path={kind='spline', file='wp.csv'}", "controller={kind='pf1'}",
+                                                "timing={eta2_ref=1.0}", "gains.F_k=[-28]"])
+    assert sc.path.file == str(tmp_path / "wp.csv")
