@@ -40,6 +40,9 @@ METHODS = {
     "LSODA": integrate.LSODA,
 }
 
+#: Largest output grid a run may ask for (34 columns of float64: ~1.4 GB at this size).
+MAX_OUTPUT_SAMPLES = 5_000_000
+
 #: Columns of the timeseries, in order.
 TIMESERIES_COLUMNS = (
     "t", "theta1", "theta2", "xb", "yb", "thetah", "dtheta1", "dtheta2", "v", "dthetah",
@@ -99,6 +102,13 @@ class SimOptions:
                 raise MmctlInputError(f"sim.{name}", f"must be positive, got {value!r}")
         if not math.isfinite(self.t_final):
             raise MmctlInputError("sim.t_final", "must be finite")
+        n_samples = self.t_final / self.dt_output
+        if n_samples > MAX_OUTPUT_SAMPLES:
+            raise MmctlInputError(
+                "sim.dt_output",
+                f"t_final / dt_output = {n_samples:.3g} output rows exceeds {MAX_OUTPUT_SAMPLES:.0e}; "
+                "increase dt_output or shorten t_final",
+            )
         for name in ("det_min", "margin_min", "gap_min"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and value >= 0 and math.isfinite(value)):

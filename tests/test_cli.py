@@ -93,6 +93,7 @@ def test_malformed_scenario_exit_2_names_field(case, tmp_path, capsys):
         (["simulate", "fig-3.2-known-circle", "--set", "robot.l9=1", "--out", "x"], "robot.l9"),
         (["simulate", "fig-3.2-known-circle", "--set", "robotl1", "--out", "x"], "robotl1"),
         (["simulate", "fig-3.2-known-circle", "--set", "initial.q=[0,0,-2,0,0]", "--out", "x"], "initial"),
+        (["simulate", "fig-3.2-known-circle", "--set", "sim.t_final=1e6", "--out", "x"], "sim.dt_output"),
     ],
 )
 def test_bad_cli_input_exit_2(argv, field, capsys, tmp_path, monkeypatch):
