@@ -50,6 +50,7 @@ __all__ = [
     "MonodromyFactors",
     "PeriodicSchur",
     "FloquetResult",
+    "FloquetGates",
     "central_difference_jacobian",
     "integrate_orbit",
     "monodromy_factors",
@@ -90,6 +91,16 @@ class FloquetOptions:
         Schur subspaces after a pass is below this.
     stability_tol : float
         An exponent counts as zero when ``|Re| <= stability_tol`` (for the verdict).
+    check_doubling : bool
+        Repeat the monodromy with twice the Magnus steps (sub-intervals) and report the
+        spread of the exponents (an accuracy gate, :class:`FloquetGates`; costs one more
+        monodromy and periodic Schur decomposition).
+    trivial_gate, liouville_gate, doubling_gate : float
+        Tolerances of the accuracy gates: :math:`|\\mu_{triv} - 1|`, the Liouville residual
+        relative to :math:`\\max(1, |\\frac1T\\int \\operatorname{tr}A|)` and the doubling spread [1/s].
+    near_one : float
+        A verdict is "near 1" when the deciding multiplier has :math:`|\\log|\\mu|| <` ``near_one``;
+        near 1 with a failed gate the verdict is ``"undecided"``.
     """
 
     rtol: float = 1e-12
@@ -103,9 +114,15 @@ class FloquetOptions:
     max_periods: int = 4000
     block_tol: float = 1e-8
     stability_tol: float = 1e-6
+    check_doubling: bool = True
+    trivial_gate: float = 1e-6
+    liouville_gate: float = 1e-8
+    doubling_gate: float = 1e-6
+    near_one: float = 0.1
 
     def __post_init__(self):
-        for name in ("rtol", "atol", "step_norm", "group_range", "block_tol", "stability_tol"):
+        for name in ("rtol", "atol", "step_norm", "group_range", "block_tol", "stability_tol",
+                     "trivial_gate", "liouville_gate", "doubling_gate", "near_one"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and value > 0 and math.isfinite(value)):
                 raise MmctlInputError(f"floquet.{name}", f"must be positive and finite, got {value!r}")
@@ -113,6 +130,17 @@ class FloquetOptions:
             raise MmctlInputError("floquet.magnus_steps", f"must be a positive integer or None, got {self.magnus_steps!r}")
         if not (1 <= self.min_periods <= self.max_periods):
             raise MmctlInputError("floquet.min_periods", f"need 1 <= min_periods <= max_periods, got {self.min_periods}, {self.max_periods}")
+
+
+def _one_blas_thread():
+    """Context limiting BLAS/OpenMP to one thread (the matrices here are n x n with n ~ 10)."""
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:  # pragma: no cover - threadpoolctl is a dependency of scikit-style stacks, optional here
+        import contextlib
+
+        return contextlib.nullcontext()
+    return threadpool_limits(limits=1)
 
 
 # ----------------------------------------------------------------------------- Jacobians
@@ -317,7 +345,9 @@ def monodromy_factors(f, T, x0=None, *, orbit=None, jacobian=None, options: Floq
     mean_trace = float(np.mean(np.trace(A_trace, axis1=-2, axis2=-1)))
     max_norm = float(np.max(np.linalg.norm(A_nodes.reshape(-1, *A_all.shape[-2:]), ord=2, axis=(-2, -1))))
     Omega = _magnus6(A_nodes[:, 0], A_nodes[:, 1], A_nodes[:, 2], h)
-    E = linalg.expm(Omega)  # (N, n, n)
+    with _one_blas_thread():
+        # small matrices: a threaded BLAS only adds overhead (150x slower on a loaded 2-core machine)
+        E = linalg.expm(Omega)  # (N, n, n)
     # group consecutive steps while the growth range of the group stays modest
     per_step = max(float(np.max(np.linalg.norm(Omega, ord=2, axis=(-2, -1)))), 1e-300)
     g = max(1, int(options.group_range // per_step))
@@ -445,6 +475,11 @@ def periodic_schur(factors, *, options: FloquetOptions | None = None, Q0=None) -
     PeriodicSchur
     """
     options = options or FloquetOptions()
+    with _one_blas_thread():
+        return _periodic_schur(factors, options, Q0)
+
+
+def _periodic_schur(factors, options, Q0) -> PeriodicSchur:
     factors = np.asarray(factors, dtype=float)
     n = factors.shape[-1]
     start = np.random.default_rng(20240611).normal(size=(n, n)) if Q0 is None else np.asarray(Q0, dtype=float)
@@ -490,6 +525,78 @@ def periodic_schur(factors, *, options: FloquetOptions | None = None, Q0=None) -
 
 
 # ----------------------------------------------------------------------------- Floquet
+
+
+@dataclass(frozen=True)
+class FloquetGates:
+    """Accuracy gates of one Floquet result (printed with it and written in the CSVs).
+
+    Attributes
+    ----------
+    trivial_distance : float
+        :math:`|\\mu_{triv} - 1|` of the phase multiplier (NaN at an equilibrium).
+    liouville_relative : float
+        :math:`|\\sum_i \\operatorname{Re}\\rho_i - \\frac1T\\int_0^T \\operatorname{tr}A\\,dt|`
+        relative to :math:`\\max(1, |\\frac1T\\int \\operatorname{tr}A|)`.
+    doubling_spread : float
+        Largest change [1/s] of a reported exponent when the Magnus steps (sub-intervals of
+        the monodromy product) are doubled: each single mode's exponent, and the block mean
+        of each block of modes that did not separate (repeated or defective poles; its
+        individual exponents are ill conditioned, see ``doubling_spread_within_blocks``).
+        NaN when not checked.
+    doubling_spread_within_blocks : float
+        The same for the individual exponents inside blocks (informational: a defective
+        block's exponents split by :math:`\\sqrt{\\text{error}}`).
+    magnus_steps : tuple of int
+        Steps of the two computations compared.
+    tolerances : dict
+        ``trivial``, ``liouville``, ``doubling``.
+    """
+
+    trivial_distance: float
+    liouville_relative: float
+    doubling_spread: float
+    doubling_spread_within_blocks: float
+    magnus_steps: tuple
+    tolerances: dict
+
+    @property
+    def failed(self) -> tuple:
+        """Names of the gates that do not hold (a NaN that should be a number fails)."""
+        out = []
+        tol = self.tolerances
+        if not math.isnan(self.trivial_distance) and not self.trivial_distance <= tol["trivial"]:
+            out.append("trivial")
+        if not self.liouville_relative <= tol["liouville"]:
+            out.append("liouville")
+        if self.magnus_steps[1:] and not self.doubling_spread <= tol["doubling"]:
+            out.append("doubling")
+        return tuple(out)
+
+    @property
+    def hold(self) -> bool:
+        """True when every gate holds."""
+        return not self.failed
+
+    def as_dict(self) -> dict:
+        """Flat columns for the CSVs (``gate_*``)."""
+        return {
+            "gate_trivial_distance": self.trivial_distance,
+            "gate_liouville_relative": self.liouville_relative,
+            "gate_doubling_spread": self.doubling_spread,
+            "gate_doubling_spread_within_blocks": self.doubling_spread_within_blocks,
+            "gates_hold": self.hold,
+            "gates_failed": "+".join(self.failed),
+        }
+
+    def line(self) -> str:
+        """One printable line."""
+        d = f"{self.doubling_spread:.2e}" if self.magnus_steps[1:] else "not checked"
+        return (f"gates      |mu_trivial - 1| = {self.trivial_distance:.2e} (tol {self.tolerances['trivial']:.0e}), "
+                f"Liouville relative {self.liouville_relative:.2e} (tol {self.tolerances['liouville']:.0e}), "
+                f"doubling {self.magnus_steps[0]} -> {self.magnus_steps[-1]} Magnus steps: spread {d} "
+                f"(tol {self.tolerances['doubling']:.0e}; within blocks {self.doubling_spread_within_blocks:.2e}): "
+                + ("hold" if self.hold else "FAILED: " + ", ".join(self.failed)))
 
 
 @dataclass(frozen=True)
@@ -550,6 +657,7 @@ class FloquetResult:
     factors: MonodromyFactors = field(repr=False)
     options: FloquetOptions = field(repr=False, default_factory=FloquetOptions)
     wall_time: float = 0.0
+    gates: FloquetGates | None = None
 
     @property
     def n(self) -> int:
@@ -578,9 +686,32 @@ class FloquetResult:
         return float(np.max(tr.real)) if tr.size else float("-inf")
 
     @property
+    def stability(self) -> str:
+        """``"stable"``, ``"unstable"``, ``"neutral"`` (a transverse exponent within ``stability_tol`` of 0)
+        or ``"undecided"``.
+
+        Undecided: the deciding multiplier is near 1 (:math:`|\\log|\\mu|| <` ``near_one``) and an
+        accuracy gate does not hold, or the doubling spread exceeds the distance of the deciding
+        exponent to 0.
+        """
+        maxre = self.max_transverse_real
+        opts = self.options
+        if self.gates is not None:
+            near = abs(maxre) * self.period < opts.near_one
+            spread = self.gates.doubling_spread
+            if (near and not self.gates.hold) or (math.isfinite(spread) and spread >= abs(maxre)):
+                return "undecided"
+        if maxre < -opts.stability_tol:
+            return "stable"
+        if maxre > opts.stability_tol:
+            return "unstable"
+        return "neutral"
+
+    @property
     def orbitally_stable(self) -> bool:
-        """Orbitally asymptotically stable: every transverse exponent has Re < -stability_tol."""
-        return self.max_transverse_real < -self.options.stability_tol
+        """Orbitally asymptotically stable: every transverse exponent has Re < -stability_tol, gates permitting
+        (see :attr:`stability`)."""
+        return self.stability == "stable"
 
     def transverse_monodromy(self) -> np.ndarray:
         """The linearized Poincaré map in an orthonormal basis of :math:`f(x_0)^\\perp`, shape (n-1, n-1).
@@ -691,6 +822,7 @@ def floquet_analysis(f, T, x0, *, orbit=None, jacobian=None, options: FloquetOpt
         trivial_residual = float("nan")
         trivial_index = None
     lsum = float(np.sum(exponents.real))
+    gates = _gates(f, T, x0, orbit, jacobian, options, fac, schur, exponents, block, trivial_index, lsum)
     return FloquetResult(
         period=T,
         x0=x0,
@@ -710,4 +842,55 @@ def floquet_analysis(f, T, x0, *, orbit=None, jacobian=None, options: FloquetOpt
         factors=fac,
         options=options,
         wall_time=time.perf_counter() - start,
+        gates=gates,
     )
+
+
+def _reported(exponents, blocks):
+    """The well-conditioned reported values: single modes' exponents and block means (complex)."""
+    return [complex(exponents[a]) if b - a == 1 else complex(np.mean(exponents[a:b].real)) for a, b in blocks]
+
+
+def _match_spread(e1, e2, T):
+    """Largest distance between two sets of exponents matched one to one (imaginary parts modulo 2 pi / T)."""
+    from scipy.optimize import linear_sum_assignment
+
+    e1, e2 = np.asarray(e1, dtype=complex), np.asarray(e2, dtype=complex)
+    if e1.size == 0 or e1.size != e2.size:
+        return float("nan") if e1.size != e2.size else 0.0
+    dre = e1.real[:, None] - e2.real[None, :]
+    w = 2.0 * math.pi / T
+    dim = e1.imag[:, None] - e2.imag[None, :]
+    dim = dim - w * np.round(dim / w)
+    D = np.hypot(dre, dim)
+    r, c = linear_sum_assignment(D)
+    return float(np.max(D[r, c]))
+
+
+def _gates(f, T, x0, orbit, jacobian, options, fac, schur, exponents, block, trivial_index, lsum) -> FloquetGates:
+    """The accuracy gates: trivial multiplier, Liouville, spread on doubling the Magnus steps."""
+    if trivial_index is not None:
+        trivial = float(abs(np.exp(exponents[trivial_index] * T) - 1.0))
+    else:
+        trivial = float("nan")
+    liouville = abs(lsum - fac.mean_trace) / max(1.0, abs(fac.mean_trace))
+    steps = (fac.magnus_steps,)
+    spread = within = float("nan")
+    if options.check_doubling:
+        from dataclasses import replace as _replace
+
+        fine_opts = _replace(options, magnus_steps=2 * fac.magnus_steps)
+        fac2 = monodromy_factors(f, T, x0, orbit=orbit, jacobian=jacobian, options=fine_opts)
+        schur2 = periodic_schur(fac2.factors, options=fine_opts)
+        e2 = schur2.log_multipliers / T
+        steps = (fac.magnus_steps, fac2.magnus_steps)
+        if schur2.blocks == schur.blocks:
+            spread = _match_spread(_reported(exponents, schur.blocks), _reported(e2, schur2.blocks), T)
+        else:
+            # the blocks differ: compare every exponent (the conservative reading)
+            spread = _match_spread(exponents, e2, T)
+        within = _match_spread(exponents, e2, T)
+    return FloquetGates(trivial_distance=trivial, liouville_relative=float(liouville), doubling_spread=spread,
+                        doubling_spread_within_blocks=within, magnus_steps=steps,
+                        tolerances={"trivial": options.trivial_gate, "liouville": options.liouville_gate,
+                                    "doubling": options.doubling_gate})

@@ -517,6 +517,8 @@ class OrbitAnalysis:
                        f"(|mu - 1| = {c['trivial_multiplier_error']:.2e}), |M f - f|/|f| = {c['trivial_residual']:.2e}")
             out.append(f"check      Liouville: sum of exponents {c['liouville_sum']:.10g} vs mean trace {c['mean_trace']:.10g}: "
                        f"residual {c['liouville_residual']:.2e} (relative {c['liouville_relative']:.2e})")
+            if self.floquet.gates is not None:
+                out.append(self.floquet.gates.line())
             out.append(f"numerics   {c['magnus_steps']} Magnus steps, {c['schur_passes']} periodic-QR passes, "
                        f"blocks {c['blocks']}")
             if "designed_max_error" in c:
@@ -928,6 +930,10 @@ def analyze_orbit(scenario=None, *, loop=None, x0=None, sim_options: SimOptions 
         "n_internal": len(internal_idx),
         "n_internal_expected": n_internal_expected,
     }
+    if fl.gates is not None:
+        # the accuracy gates (a verdict near 1 whose gates fail is "undecided")
+        checks.update(fl.gates.as_dict())
+        checks["stability"] = fl.stability
     rate_ref = _rate_reference(loop)
     if rate_ref:
         checks["period_reference"] = TWO_PI / abs(rate_ref)
@@ -959,9 +965,13 @@ def analyze_orbit(scenario=None, *, loop=None, x0=None, sim_options: SimOptions 
         evidence.append(f"{len(internal_idx)} mode(s) left to the internal dynamics, {n_internal_expected} expected")
     lead = max(fl.transverse, key=lambda i: fl.exponents[i].real) if fl.transverse.size else None
     lead_txt = f"{attrib[lead]} mode, exponent {fl.exponents[lead].real:+.6f} 1/s" if lead is not None else ""
-    if fl.orbitally_stable:
+    stability = fl.stability
+    if stability == "undecided":
+        verdict = (f"periodic orbit (T = {T:.9g} s), stability UNDECIDED: the deciding multiplier is near 1 and the accuracy "
+                   f"gates do not hold ({', '.join(fl.gates.failed) or 'doubling spread above the margin'}): {lead_txt}")
+    elif stability == "stable":
         verdict = f"orbitally asymptotically stable periodic orbit (T = {T:.9g} s); slowest transverse mode: {lead_txt}"
-    elif maxre > fl.options.stability_tol:
+    elif stability == "unstable":
         verdict = f"UNSTABLE periodic orbit (T = {T:.9g} s); growing mode: {lead_txt}"
     else:
         verdict = f"periodic orbit (T = {T:.9g} s), not asymptotically stable at first order: {lead_txt}"
