@@ -1,4 +1,4 @@
-"""`mmctl gains` (mmctl.cli_gains): designs, outputs, error paths (exit 2, one line)."""
+"""`mmctl gains` (mmctl.cli.gains): designs, outputs, error paths (exit 2, one line)."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from mmctl import cli_gains
+from mmctl.cli import gains as cli_gains
 from mmctl.control.linear import Gains, subsystem_matrices, zeta_gain_matrix
 
 
@@ -217,7 +217,7 @@ def test_check_scenario(capsys):
 
 
 def test_main_cli_dispatches_to_gains(capsys):
-    cli = pytest.importorskip("mmctl.cli")
+    from mmctl import cli
     code = cli.main(["gains", "--subsystem", "xi", "--method", "poles", "--poles=-5,-5"])
     out, err = capsys.readouterr()
     assert code == 0, err

@@ -28,10 +28,6 @@ LAYERS = {
     "mmctl.report": 9,
     "mmctl.reproduce": 9,
     "mmctl.cli": 10,
-    "mmctl.cli_gains": 10,
-    "mmctl.cli_orbit": 10,
-    "mmctl.cli_pe": 10,
-    "mmctl.cli_report": 10,
 }
 
 

@@ -14,7 +14,7 @@ with ``=`` (``--poles=-5,-5``, the portable form).  ``--out`` writes a ``[gains]
 :func:`mmctl.synthesis.designs_to_dataframe`.  Bad input is one line on stderr,
 ``mmctl gains: error: <field>: <message>``, and exit code 2.
 
-The main CLI calls :func:`register` on its subparsers and dispatches to :func:`run`;
+The main CLI (:mod:`mmctl.cli`) calls :func:`register` on its subparsers and dispatches to :func:`run`;
 :func:`main` is a standalone entry with only this subcommand.
 """
 
@@ -30,6 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from mmctl import synthesis
+from mmctl.cli._common import report_error
 from mmctl.control.linear import SUBSYSTEMS, Gains
 from mmctl.errors import MmctlInputError
 
@@ -147,10 +148,8 @@ def _load_spec(path: str) -> dict:
 
 
 def _check(args) -> list[synthesis.Design]:
-    try:
-        from mmctl.scenario import load_scenario
-    except ImportError as exc:  # pragma: no cover - only while the scenario module is missing
-        raise MmctlInputError("--check", f"scenario loading is not available ({exc})") from None
+    from mmctl.scenario import load_scenario
+
     scenario = load_scenario(args.check, args.overrides)
     gains = scenario.gains
     if not isinstance(gains, Gains):
@@ -232,9 +231,7 @@ def run(args) -> int:
             print(f"wrote {path}")
         return 0
     except MmctlInputError as exc:
-        where = f"{exc.field}: " if exc.field else ""
-        print(f"mmctl gains: error: {where}{exc.message}", file=sys.stderr)
-        return 2
+        return report_error("gains", exc)
 
 
 def main(argv=None) -> int:

@@ -8,7 +8,7 @@ Runs what applies to the scenario (simulation, gains check, domain and zero-dyna
 checks, the periodic-orbit / Floquet analysis, persistence of excitation for adaptive
 controllers), writes ``DIR/index.html`` and every CSV it was built from, and prints the
 verdict.  Exit codes: 0 when every required check passes, 3 when one fails (so a design
-review can gate CI), 2 on bad input (one line on stderr, from :mod:`mmctl.cli`).
+review can gate CI), 2 on bad input (one line on stderr, from :mod:`mmctl.cli._common`).
 """
 
 from __future__ import annotations
@@ -41,6 +41,7 @@ def register(subparsers) -> None:
     p.add_argument("--orbit-timeout", dest="orbit_timeout", type=float, default=120.0, metavar="S",
                    help="wall-clock limit of the orbit analysis in seconds (default 120)")
     p.add_argument("--quiet", action="store_true", help="print only the verdict and where the report is")
+    p.set_defaults(func=run)
 
 
 def run(args) -> int:

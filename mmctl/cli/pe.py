@@ -32,6 +32,7 @@ def register(subparsers) -> None:
     p.add_argument("--timeseries", default=None, metavar="CSV", help="analyse this timeseries.csv instead of simulating")
     p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a scenario field")
     p.add_argument("--out", required=True, help="output directory")
+    p.set_defaults(func=run)
 
 
 def run(args) -> int:

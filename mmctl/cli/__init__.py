@@ -1,0 +1,55 @@
+"""Command-line interface: a thin layer that parses, calls the library and writes files.
+
+One module per subcommand, each with ``register(subparsers)`` (which sets the
+subcommand's ``func``)::
+
+    scenarios      list the bundled scenarios            (mmctl.cli.scenarios)
+    scenario       print a scenario's full TOML          (mmctl.cli.scenario)
+    simulate       simulate and write the run's files    (mmctl.cli.simulate)
+    reproduce      the thesis's figures and Table 3.1    (mmctl.cli.reproduce)
+    gains          design / check the linear gains       (mmctl.cli.gains)
+    orbit          periodic orbit and Floquet exponents  (mmctl.cli.orbit)
+    zero-dynamics  Z, Z*, the internal return map        (mmctl.cli.zero_dynamics)
+    pe             persistence of excitation             (mmctl.cli.pe)
+    report         design-review report (HTML + CSV)     (mmctl.cli.report)
+
+Bad input (a scenario field, an option) gives one line on stderr naming the field and
+exit code 2, never a traceback (:mod:`mmctl.cli._common`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+
+from mmctl.errors import MmctlInputError
+
+__all__ = ["main", "build_parser"]
+
+#: The subcommand modules, in the order ``mmctl --help`` lists them.
+SUBCOMMAND_MODULES = ("scenarios", "scenario", "simulate", "reproduce", "gains", "orbit", "zero_dynamics", "pe", "report")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The ``mmctl`` argument parser."""
+    from mmctl import __version__
+    from mmctl.cli._common import Parser
+
+    parser = Parser(prog="mmctl", description="Path-following control analysis for a SCARA mobile manipulator.")
+    parser.add_argument("--version", action="version", version=f"mmctl {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=Parser)
+    for name in SUBCOMMAND_MODULES:
+        importlib.import_module(f"mmctl.cli.{name}").register(sub)
+    return parser
+
+
+def main(argv=None) -> int:
+    """Entry point of the ``mmctl`` console script."""
+    from mmctl.cli._common import report_error
+
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except (MmctlInputError, OSError) as exc:
+        return report_error(args.command, exc)

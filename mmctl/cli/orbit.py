@@ -1,0 +1,100 @@
+"""``mmctl orbit``: the periodic orbit, its Floquet exponents and what each mode is.
+
+::
+
+    mmctl orbit SCENARIO --out DIR [--set robot.l1=0.7] [--section LAMBDA] [--transient T]
+
+``orbit`` writes ``floquet.csv`` (``mode, exponent_real, exponent_imag, multiplier_abs,
+attribution``, then block and designed-pole columns), ``orbit.csv`` (one period, the
+timeseries columns), ``returns.csv`` (Poincaré returns after the transient),
+``internal_modes.csv`` (eigenvectors of the internal modes), ``transverse_monodromy.csv``
+(the linearized Poincaré map in an orthonormal basis of :math:`f(x_0)^\\perp`; its tiny
+eigenvalues are not resolved in floating point, the exponents in ``floquet.csv`` are),
+``internal_map.csv`` (the zero dynamics' return map) and ``report.txt``, and prints the verdict and the
+self-checks.  Without a periodic orbit the verdict says why; ``floquet.csv`` and
+``orbit.csv`` are then written with their header only.  Exit code 0 either way.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pandas as pd
+
+from mmctl.cli._common import parse_float
+from mmctl.errors import MmctlInputError
+
+__all__ = ["register", "run"]
+
+
+def register(subparsers) -> None:
+    """Add the ``orbit`` subcommand."""
+    p = subparsers.add_parser(
+        "orbit",
+        help="find the periodic orbit, its Floquet exponents and what each mode is",
+        description=(
+            "Integrate through the transient, solve the periodic boundary-value problem by shooting on the "
+            "section lambda* = SECTION, and report Floquet multipliers/exponents (periodic Schur), the "
+            "self-checks (trivial multiplier, Liouville), the attribution of each exponent to the designed "
+            "poles, and the internal (zero-dynamics) mode. Without an orbit, a verdict with the evidence."
+        ),
+    )
+    p.add_argument("scenario", help="bundled name or path to a TOML file")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a field, e.g. robot.l1=0.7")
+    p.add_argument("--out", required=True, help="output directory")
+    p.add_argument("--section", default="0", help="lambda* of the Poincare section (default 0)")
+    p.add_argument("--transient", default=None, help="transient length [s] (default: the scenario's sim.t_final)")
+    p.add_argument("--laps", default="3", help="Poincare returns recorded after the transient (default 3)")
+    p.add_argument("--tol", default="1e-9", help="shooting tolerance (default 1e-9)")
+    p.add_argument("--always-shoot", action="store_true",
+                   help="attempt the shooting even when the zero dynamics prove there is no orbit")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    """Run ``mmctl orbit``: find the orbit, write its CSVs and print the report."""
+    from mmctl.analysis.orbits import FLOQUET_COLUMNS, OrbitOptions, analyze_orbit
+    from mmctl.scenario import load_scenario
+    from mmctl.simulate import TIMESERIES_COLUMNS
+
+    scenario = load_scenario(args.scenario, args.set or ())
+    laps = parse_float(args.laps, "--laps")
+    if laps != int(laps) or laps < 1:
+        raise MmctlInputError("--laps", f"must be a positive integer, got {args.laps!r}")
+    options = OrbitOptions(
+        section=parse_float(args.section, "--section"),
+        t_transient=None if args.transient is None else parse_float(args.transient, "--transient"),
+        laps=int(laps),
+        tol=parse_float(args.tol, "--tol"),
+        use_internal_map=not args.always_shoot,
+    )
+    result = analyze_orbit(scenario, options=options)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    fmt = "%.12g"
+    if result.has_orbit:
+        result.modes.to_csv(out / "floquet.csv", index=False, float_format=fmt)
+        result.orbit_frame(scenario.sim.dt_output).to_csv(out / "orbit.csv", index=False, float_format=fmt)
+        rows = []
+        for im in result.internal_modes:
+            row = {"mode": im.index, "exponent_real": im.exponent.real, "exponent_imag": im.exponent.imag,
+                   "multiplier_abs": im.multiplier_abs, "words": im.words}
+            row.update({f"d_{k}": v for k, v in im.eigenvector.items()})
+            row.update({f"reading_{k}": v for k, v in im.reading.items()})
+            rows.append(row)
+        pd.DataFrame(rows).to_csv(out / "internal_modes.csv", index=False, float_format=fmt)
+        B = result.floquet.transverse_monodromy()
+        pd.DataFrame(B, columns=[f"c{i}" for i in range(B.shape[1])]).to_csv(out / "transverse_monodromy.csv", index=False, float_format="%.17g")
+    else:
+        pd.DataFrame(columns=list(FLOQUET_COLUMNS)).to_csv(out / "floquet.csv", index=False)
+        pd.DataFrame(columns=list(TIMESERIES_COLUMNS)).to_csv(out / "orbit.csv", index=False)
+    if result.returns is not None:
+        result.returns.to_csv(out / "returns.csv", index=False, float_format=fmt)
+    if result.internal_map is not None:
+        result.internal_map.frame().to_csv(out / "internal_map.csv", index=False, float_format=fmt)
+    lines = result.report_lines()
+    (out / "report.txt").write_text("\n".join(lines) + "\n", encoding="utf-8")
+    print("\n".join(lines))
+    written = "floquet.csv, orbit.csv" + ("" if result.has_orbit else " (header only: no orbit)")
+    print(f"wrote      {out}/{written}, report.txt")
+    return 0

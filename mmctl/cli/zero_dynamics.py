@@ -1,0 +1,104 @@
+"""``mmctl zero-dynamics``: Z, Z* (Lemma 3.2.1), the internal return map, the domain along the run.
+
+::
+
+    mmctl zero-dynamics SCENARIO --out DIR [--set ...] [--lam0 LAMBDA] [--arm-lengths 1.0,1.2,1.4]
+
+``zero-dynamics`` writes ``zstar.csv`` (sampled points of :math:`Z^*` with the ranks of
+the zero-dynamics algorithm), ``spectrum.csv`` (closed-loop Jacobian on :math:`Z^*`),
+``domain.csv`` (decoupling determinant, distance to its singular set and membership of
+W along the scenario's run), ``internal_map.csv``, optionally ``internal_sweep.csv``
+(internal exponent vs total arm length) and ``report.txt``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from mmctl.cli._common import parse_float, parse_floats
+from mmctl.errors import MmctlInputError
+
+__all__ = ["register", "run"]
+
+
+def register(subparsers) -> None:
+    """Add the ``zero-dynamics`` subcommand."""
+    p = subparsers.add_parser(
+        "zero-dynamics",
+        help="Z, Z* (Lemma 3.2.1), the internal return map, and the decoupling determinant along the run",
+        description=(
+            "Numerically: the output-zeroing set Z and the zero-dynamics manifold Z* near the path (dimensions, "
+            "equilibria, spectrum of the closed-loop Jacobian on Z*); the zero dynamics while moving along the "
+            "path (one lap as a circle map of the base heading); and, along the scenario's run, the decoupling "
+            "determinant (ERRATA 4), the distance to its singular set and whether the run stayed in W (Prop. 3.2.1)."
+        ),
+    )
+    p.add_argument("scenario", help="bundled name or path to a TOML file")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a field, e.g. robot.l1=0.7")
+    p.add_argument("--out", required=True, help="output directory")
+    p.add_argument("--lam0", default="0", help="path parameter of Z (y_PF = (0, lam0, 0, 0); default 0)")
+    p.add_argument("--section", default="0", help="lambda* of the internal return map's section (default 0)")
+    p.add_argument("--arm-lengths", dest="arm_lengths", default=None, metavar="L1,L2,...",
+                   help="also tabulate the internal exponent for these total arm lengths l1 + l2 (ratio kept)")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    """Run ``mmctl zero-dynamics``: Z, Z*, the internal return map and the domain along the run."""
+    import numpy as np
+
+    from mmctl.analysis.orbits import OrbitSpace
+    from mmctl.analysis.zerodynamics import domain_along_run, internal_exponent_sweep, internal_return_map, zero_dynamics
+    from mmctl.assemble import run_scenario
+    from mmctl.scenario import load_scenario
+
+    scenario = load_scenario(args.scenario, args.set or ())
+    lam0 = parse_float(args.lam0, "--lam0")
+    section = parse_float(args.section, "--section")
+    arms = None if args.arm_lengths is None else parse_floats(args.arm_lengths, "--arm-lengths")
+    if arms is not None and any(a <= 0 for a in arms):
+        raise MmctlInputError("--arm-lengths", f"arm lengths must be positive, got {args.arm_lengths!r}")
+    loop, result = run_scenario(scenario)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    fmt = "%.12g"
+    lines = [f"scenario   {scenario.name}"]
+    try:
+        zd = zero_dynamics(loop, lam0=lam0)
+    except MmctlInputError as exc:
+        known = False
+        lines.append(f"Lemma 3.2.1 (Z, Z*): not applicable ({exc.message})")
+    else:
+        known = True
+        zd.points.to_csv(out / "zstar.csv", index=False, float_format=fmt)
+        zd.spectrum.to_csv(out / "spectrum.csv", index=False, float_format=fmt)
+        lines += ["Lemma 3.2.1 (Z, Z*):"] + [f"  {f}" for f in zd.findings]
+    dom = domain_along_run(loop, result)
+    dom.timeseries.to_csv(out / "domain.csv", index=False, float_format=fmt)
+    lines += ["along the run (ERRATA 4, Prop. 3.2.1):"] + [f"  {x}" for x in dom.lines()]
+    try:
+        if not known:
+            raise MmctlInputError("controller.kind", "the internal return map is for PF1/PF2 on a known path")
+        OrbitSpace.from_loop(loop, loop.initial_state(scenario.initial.q, scenario.initial.v))  # supported timing laws
+        imap = internal_return_map(loop.controller, section=section)
+    except (MmctlInputError, RuntimeError, np.linalg.LinAlgError) as exc:
+        lines.append(f"internal return map: not available ({exc})")
+        if arms is not None:
+            lines.append("internal exponent vs arm length: not available (needs the internal return map)")
+            arms = None
+    else:
+        imap.frame().to_csv(out / "internal_map.csv", index=False, float_format=fmt)
+        lines += ["zero dynamics moving along the path (Remarks 3.2.1, 3.2.2):",
+                  f"  L = l1 + l2 = {imap.arm_length:g} m: {imap.classification}; {imap.explanation}"]
+    if arms is not None:
+        sweep = internal_exponent_sweep(scenario, arms, section=section)
+        sweep.to_csv(out / "internal_sweep.csv", index=False, float_format=fmt)
+        lines.append("internal exponent vs total arm length (ratio l1/l2 kept; only L matters on the path):")
+        lines.append("  L [m]    classification   stable exp [1/s]   unstable exp   rel. rotation [turns/lap]   closed form")
+        for _, r in sweep.iterrows():
+            lines.append(f"  {r['L']:6.3f}   {r['classification']:<14s}   {r['stable_exponent']:+14.9f}   "
+                         f"{r['unstable_exponent']:+12.6f}   {r['relative_rotation']:+12.6f}   {r['closed_form_stable']:+.9f}")
+    (out / "report.txt").write_text("\n".join(lines) + "\n", encoding="utf-8")
+    print("\n".join(lines))
+    print(f"wrote      {out}/" + ("zstar.csv, spectrum.csv, " if known else "") + "domain.csv, report.txt")
+    return 0
