@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import doctest
+import importlib
 import math
+import pkgutil
 import tomllib
 from pathlib import Path
 
@@ -126,14 +128,14 @@ def pole_sets(draw):
 @given(pole_sets())
 def test_multi_input_placement_property(poles):
     A, B = subsystem_matrices("zeta")
-    K, algorithm = synthesis._place(A, B, poles)
+    K, algorithm = synthesis.poles._place(A, B, poles)
     assert _charpoly_error("zeta", K, poles) < 1e-8, algorithm
 
 
 def test_cyclic_fallback():
     A, B = subsystem_matrices("zeta")
     poles = np.array([-1, -2, -3, -4], dtype=complex)
-    assert _charpoly_error("zeta", synthesis._place_cyclic(A, B, poles), poles) < 1e-8
+    assert _charpoly_error("zeta", synthesis.poles._place_cyclic(A, B, poles), poles) < 1e-8
 
 
 def test_poles_from_damping():
@@ -514,8 +516,12 @@ def test_analyze_gain_box_validation():
 
 
 def test_doctests():
-    result = doctest.testmod(synthesis, optionflags=doctest.NORMALIZE_WHITESPACE)
-    assert result.failed == 0 and result.attempted > 0
+    failed = attempted = 0
+    for info in pkgutil.iter_modules(synthesis.__path__):
+        module = importlib.import_module(f"mmctl.synthesis.{info.name}")
+        result = doctest.testmod(module, optionflags=doctest.NORMALIZE_WHITESPACE)
+        failed, attempted = failed + result.failed, attempted + result.attempted
+    assert failed == 0 and attempted > 0
 
 
 # ----------------------------------------------------------------------------- notebook

@@ -171,7 +171,7 @@ def _describe(d: synthesis.Design) -> str:
     how = d.method + (f", {d.extra['algorithm']}" if "algorithm" in d.extra else "")
     lines.append(f"{d.subsystem} ({how})")
     lines.append(f"  {synthesis.thesis_layout(d)}")
-    lines.append(f"  poles: {', '.join(synthesis._fmt_number(p) for p in d.poles)}")
+    lines.append(f"  poles: {', '.join(synthesis.gains_files._fmt_number(p) for p in d.poles)}")
     lines.append(f"  damping: {', '.join(_f(z) for z in d.damping)};  wn: {', '.join(_f(w) for w in d.wn)} rad/s")
     box = ", ".join(f"{b:g}" for b in d.extra["box"])
     lines.append(f"  2 % settling time: {_f(d.settling_time, ' s')};  peak |v|: {_f(d.peak_input)}"
