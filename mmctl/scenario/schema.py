@@ -1,0 +1,357 @@
+"""The scenario's schema: one frozen dataclass per TOML table, and the kinds each table accepts.
+
+The tables, their keys and defaults are listed in :mod:`mmctl.scenario`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+__all__ = [
+    "RobotSection",
+    "PathSection",
+    "ControllerSection",
+    "TimingSection",
+    "GainsSection",
+    "InitialSection",
+    "SimSection",
+    "EstimatorSection",
+    "SensorSection",
+    "RequirementsSection",
+    "PE_PARAMETERS",
+    "Scenario",
+    "PATH_KINDS",
+    "CONTROLLER_KINDS",
+    "ADAPTIVE_CONTROLLER_KINDS",
+    "ESTIMATOR_KINDS",
+    "RADIUS_MODES",
+    "PF1_VARIANTS",
+    "PF1_LEVELS",
+    "IMPLICIT_PATH_KINDS",
+    "TIMING_KINDS",
+    "SIM_METHODS",
+]
+
+
+#: Path kinds and the keys (besides ``kind``) each accepts.
+PATH_KINDS: dict[str, tuple[str, ...]] = {
+    "circle": ("radius", "center"),
+    "ellipse": ("a", "b", "center", "angle"),
+    "spline": ("waypoints", "file"),
+    "fourier": ("x_cos", "x_sin", "y_cos", "y_sin"),
+}
+CONTROLLER_KINDS = ("pf1", "pf2", "adaptive-circle", "adaptive-convex")
+#: Ch. 4's indirect adaptive controllers (Sec. 4.2 and Sec. 4.3); they take [estimator] and [sensor].
+ADAPTIVE_CONTROLLER_KINDS = ("adaptive-circle", "adaptive-convex")
+#: Adaptive laws: the thesis's gradient law (4.13), (a) projection, (b) least squares.
+ESTIMATOR_KINDS = ("gradient", "projection", "least-squares")
+#: Where r_hat comes from: the law, or (c) the algebraic r_hat = ||p - c_hat|| - s.
+RADIUS_MODES = ("estimated", "algebraic")
+#: ``"exact"``: exact derivative of the closest-point parameter (ERRATA 5);
+#: ``"thesis-3.30"``: the literal :math:`\eta_2 = \langle\sigma'(\lambda), \dot y\rangle` of Eq. (3.30).
+PF1_VARIANTS = ("exact", "thesis-3.30")
+#: What :math:`\xi_1` is for PF1: the implicit function ``s`` of the path or the signed distance.
+PF1_LEVELS = ("implicit", "distance")
+#: Path kinds with a closed-form implicit function, Eq. (3.25) and Eq. (3.28).
+IMPLICIT_PATH_KINDS = ("circle", "ellipse")
+TIMING_KINDS = ("position", "velocity")
+SIM_METHODS = ("RK45", "RK23", "DOP853", "Radau", "BDF", "LSODA")
+
+
+# --------------------------------------------------------------------------- dataclasses
+
+
+@dataclass(frozen=True)
+class RobotSection:
+    """Physical parameters of the SCARA mobile manipulator (all > 0, finite).
+
+    Parameters
+    ----------
+    l1, l2 : float
+        Link lengths [m].  Not stated in the thesis; 1 m each (ERRATA).
+    mb, m1, m2 : float
+        Base mass and point masses at the end of each link [kg].
+    Iz : float
+        Moment of inertia of the base about its vertical axis [kg m^2].
+    """
+
+    l1: float = 1.0
+    l2: float = 1.0
+    mb: float = 5.0
+    m1: float = 1.0
+    m2: float = 1.0
+    Iz: float = 1.0
+
+
+@dataclass(frozen=True)
+class PathSection:
+    """The path to follow; fields not used by ``kind`` are ``None``.
+
+    Parameters
+    ----------
+    kind : {"circle", "ellipse", "spline", "fourier"}
+    radius : float, optional
+        Circle radius, Eq. (3.24).
+    center : tuple of float, shape (2,), optional
+        Circle or ellipse centre.
+    a, b : float, optional
+        Ellipse semi-axes, Eq. (3.27).
+    angle : float, optional
+        Rotation of the ellipse's ``a`` axis from the x axis [rad].
+    waypoints : tuple of tuple of float, shape (N, 2), optional
+        Spline waypoints (``N >= 4``).
+    file : str, optional
+        Spline waypoints as a CSV file with header ``x,y``; the absolute, resolved path.
+    x_cos, x_sin, y_cos, y_sin : tuple of float, optional
+        Fourier coefficients (equal lengths).
+    """
+
+    kind: str
+    radius: float | None = None
+    center: tuple[float, float] | None = None
+    a: float | None = None
+    b: float | None = None
+    angle: float | None = None
+    waypoints: tuple[tuple[float, float], ...] | None = None
+    file: str | None = None
+    x_cos: tuple[float, ...] | None = None
+    x_sin: tuple[float, ...] | None = None
+    y_cos: tuple[float, ...] | None = None
+    y_sin: tuple[float, ...] | None = None
+
+
+@dataclass(frozen=True)
+class ControllerSection:
+    """Which path-following controller.
+
+    Parameters
+    ----------
+    kind : {"pf1", "pf2"}
+        ``pf1``: the controller of Sec. 3.2 on the path itself; ``pf2``: the circular
+        approximation (osculating circle) of Sec. 3.4.
+    variant : {"exact", "thesis-3.30"} or None
+        PF1 only: how :math:`\\eta_2` is computed (ERRATA 5).  ``None`` for PF2.
+    level : {"implicit", "distance"} or None
+        PF1 only: :math:`\\xi_1` is the implicit function ``s`` of the path (circle
+        Eq. (3.25), ellipse Eq. (3.28)) or the signed distance.  ``None`` for PF2.
+    """
+
+    kind: str
+    variant: str | None = None
+    level: str | None = None
+
+
+@dataclass(frozen=True)
+class TimingSection:
+    """Exosystem of the timing law.
+
+    Parameters
+    ----------
+    kind : {"position", "velocity"}
+        ``position``: :math:`\\dot w = S w`, :math:`\\lambda^{ref} = \\arg\\exp(jQw)`,
+        Eq. (3.6); ``velocity``: :math:`\\dot w = S w`, :math:`\\eta_2^{ref} = Q w`,
+        Eq. (3.21).
+    S : tuple of tuple of float, shape (r, r)
+    Q : tuple of float, shape (r,)
+    w0 : tuple of float, shape (r,)
+    """
+
+    kind: str
+    S: tuple[tuple[float, ...], ...]
+    Q: tuple[float, ...]
+    w0: tuple[float, ...]
+
+
+@dataclass(frozen=True)
+class GainsSection:
+    """Linear gains of Eq. (3.22)/(3.23), with their signs (ERRATA).
+
+    Parameters
+    ----------
+    F_t : tuple of float, shape (2,)
+    F_k : tuple of float, shape (2,) (position timing) or (1,) (velocity timing)
+    F_zeta : tuple of float, shape (2,), or tuple of tuple of float, shape (2, 4)
+        See :func:`mmctl.control.linear.zeta_gain_matrix`.
+    allow_unstable : bool
+        Passed on to :class:`mmctl.control.linear.Gains`.
+    """
+
+    F_t: tuple[float, float]
+    F_k: tuple[float, ...]
+    F_zeta: tuple[float, ...] | tuple[tuple[float, ...], ...]
+    allow_unstable: bool = False
+
+
+@dataclass(frozen=True)
+class InitialSection:
+    """Initial state.
+
+    Parameters
+    ----------
+    q : tuple of float, shape (5,)
+        ``[theta1, theta2, xb, yb, thetah]``.
+    v : tuple of float, shape (4,)
+        ``[dtheta1, dtheta2, v, dthetah]``.
+    """
+
+    q: tuple[float, ...]
+    v: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0)
+
+
+@dataclass(frozen=True)
+class SimSection:
+    """Integrator settings and stop conditions.
+
+    Parameters
+    ----------
+    t_final : float
+        Horizon [s] (> 0).
+    method : {"RK45", "RK23", "DOP853", "Radau", "BDF", "LSODA"}
+        ``scipy.integrate.solve_ivp`` method.
+    rtol : float
+        In (0, 1).
+    atol : float
+        > 0.
+    max_step : float
+        > 0, may be ``inf``.
+    dt_output : float
+        Output grid step, in (0, t_final].
+    det_min : float
+        Stop when :math:`|\\det(dh_q G(q))|` falls below it (>= 0).
+    margin_min : float
+        Stop when the projection's non-degeneracy margin falls below it (>= 0).
+    """
+
+    t_final: float = 20.0
+    method: str = "DOP853"
+    rtol: float = 1e-9
+    atol: float = 1e-10
+    max_step: float = math.inf
+    dt_output: float = 0.01
+    det_min: float = 1e-3
+    margin_min: float = 1e-3
+
+
+@dataclass(frozen=True)
+class EstimatorSection:
+    """Adaptive law of an adaptive controller (Ch. 4); fields not used by ``kind`` are ``None``.
+
+    Parameters
+    ----------
+    kind : {"gradient", "projection", "least-squares"}
+        The normalized gradient law (4.9)-(4.13); (a) with projection onto
+        :math:`\\hat r \\ge r_{min}`; (b) normalized least squares with forgetting.
+    omega0 : tuple of float, shape (3,)
+        :math:`\\Omega(0) = (\\hat r, \\hat c_1, \\hat c_2)(0)`.
+    beta : float
+        :math:`\\beta > 0` of the normalization (4.9).
+    radius : {"estimated", "algebraic"}
+        ``"algebraic"``: (c) :math:`\\hat r = \\|p - \\hat c\\| - s`.
+    gamma : tuple of tuple of float, shape (3, 3), optional
+        :math:`\\Gamma` (gradient, projection).
+    r_min : float, optional
+        Projection bound (projection).
+    p0, forgetting, p_max : float, optional
+        :math:`P(0) = p_0 I`, forgetting factor [1/s], bound on :math:`\\lambda_{max}(P)` (least squares).
+    """
+
+    kind: str
+    omega0: tuple[float, float, float]
+    beta: float = 0.8
+    radius: str = "estimated"
+    gamma: tuple[tuple[float, ...], ...] | None = None
+    r_min: float | None = None
+    p0: float | None = None
+    forgetting: float | None = None
+    p_max: float | None = None
+
+
+@dataclass(frozen=True)
+class SensorSection:
+    """Path sensors of Assumptions 4.1/4.2 (adaptive controllers); see :mod:`mmctl.sensors`.
+
+    Parameters
+    ----------
+    noise_std, rate_noise_std : float
+        Standard deviations of the additive Gaussian noise on :math:`s` and :math:`\\dot s` (>= 0).
+    hold : float
+        Sample-and-hold period [s] (0: continuous).
+    noise_dt : float
+        Period of the piecewise-constant noise when ``hold = 0`` [s] (> 0).
+    seed : int
+        Noise seed (>= 0).
+    """
+
+    noise_std: float = 0.0
+    rate_noise_std: float = 0.0
+    hold: float = 0.0
+    noise_dt: float = 0.01
+    seed: int = 0
+
+
+#: Parameters a ``persistently_excited`` requirement may name, Eq. (4.6).
+PE_PARAMETERS = ("r", "c1", "c2")
+
+
+@dataclass(frozen=True)
+class RequirementsSection:
+    """Pass/fail requirements of a design review (``mmctl report``); they change no simulation.
+
+    Parameters
+    ----------
+    completed : bool
+        The run stays in the controller's domain up to ``sim.t_final`` (no stop event).
+    settling_time : float or None
+        Largest settling time [s] of the distance: the first time from which
+        :math:`|\\mathrm{dist}(t)| \\le` ``distance_band`` until the end of the run.  ``None``:
+        it must settle within the run.
+    distance_band : float
+        Settling band of the distance [m] (> 0).
+    max_abs_u : tuple of float, shape (1,) or (4,), or None
+        Bound on :math:`\\max_t |u_i(t)|`, one for all inputs or one per input.  ``None``: not required.
+    min_singular_distance : float
+        Smallest allowed distance [rad] of :math:`(y_3, y_4)` to the singular set of the
+        decoupling matrix, :math:`\\ell_1\\cos y_4 + \\ell_2\\cos(y_3 + y_4) = 0` (ERRATA 4); >= 0.
+    min_disk_margin : float
+        Smallest allowed balanced disk margin of the linear subsystems (>= 0).
+    orbit_stable : bool
+        The periodic orbit is orbitally asymptotically stable (Floquet); ``False``: not required.
+    persistently_excited : tuple of str
+        Parameters (of ``"r", "c1", "c2"``) whose regressor must be persistently exciting
+        (adaptive controllers only).
+    """
+
+    completed: bool = True
+    settling_time: float | None = None
+    distance_band: float = 0.01
+    max_abs_u: tuple[float, ...] | None = None
+    min_singular_distance: float = 0.05
+    min_disk_margin: float = 0.5
+    orbit_stable: bool = False
+    persistently_excited: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One validated closed-loop simulation scenario (every default filled in).
+
+    ``source`` is where it was read from (a file path, or ``"<dict>"``); it is not part
+    of :func:`scenario_to_toml` nor of :func:`scenario_hash`.
+    """
+
+    name: str
+    description: str
+    robot: RobotSection
+    controller_robot: RobotSection
+    path: PathSection
+    controller: ControllerSection
+    timing: TimingSection
+    gains: GainsSection
+    initial: InitialSection
+    sim: SimSection
+    estimator: EstimatorSection | None = None
+    sensor: SensorSection | None = None
+    requirements: RequirementsSection | None = None
+    notes: str = ""
+    source: str = "<dict>"
