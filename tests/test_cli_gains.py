@@ -163,7 +163,7 @@ def test_spec_out_and_csv(capsys, tmp_path):
     assert df.loc[0, "gains"] == "F_t = [-81  -18]"
     assert f"wrote {out_toml}" in out
     # The table plugs into a scenario.
-    scenario = pytest.importorskip("mmctl.scenario")
+    from mmctl import scenario
     sc = scenario.load_scenario("fig-3.7-ellipse-pf2", [f"gains.{k}={v}" for k, v in table.items()])
     np.testing.assert_allclose(sc.gains.F_t, [-81, -18])
     np.testing.assert_allclose(zeta_gain_matrix(sc.gains.F_zeta), zeta_gain_matrix(table["F_zeta"]))
@@ -196,7 +196,6 @@ def test_spec_allow_unstable(capsys, tmp_path):
 
 
 def test_check_scenario(capsys):
-    pytest.importorskip("mmctl.scenario")
     code, out, err = run(capsys, "--check", "fig-3.7-ellipse-pf2")
     assert code == 0, err
     assert "gains of scenario fig-3.7-ellipse-pf2" in out

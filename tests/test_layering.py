@@ -26,7 +26,6 @@ LAYERS = {
     "mmctl.analysis": 8,
     "mmctl.synthesis": 8,
     "mmctl.report": 9,
-    "mmctl.reproduce": 9,
     "mmctl.cli": 10,
 }
 

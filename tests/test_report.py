@@ -13,7 +13,7 @@ import pandas as pd
 import pytest
 
 from mmctl.cli import main
-from mmctl.report import browser
+import browser  # tests/browser.py: the headless-Chromium client of these tests
 from mmctl.report.figures import inline_svg
 from mmctl.report.html import csv_text, html_table
 from mmctl.report.requirements import Measurements, evaluate_requirements, settling_time

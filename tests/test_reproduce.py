@@ -4,7 +4,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from mmctl.reproduce import CHAPTER3_FIGURES, THESIS_TABLE_3_1, fit_common_scale, reproduce, table_3_1, table_3_1_scenarios
+from mmctl.report.reproduce import CHAPTER3_FIGURES, THESIS_TABLE_3_1, fit_common_scale, reproduce, table_3_1, table_3_1_scenarios
 
 
 def test_common_scale_is_least_squares():

@@ -14,9 +14,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from mmctl.report import browser
+import browser  # tests/browser.py: the headless-Chromium client of these tests
 from mmctl.report.verify import check_report, parse_report
-from mmctl.reproduce import CHAPTER3_FIGURES, CHAPTER4_FIGURES, THESIS_TABLE_3_1
+from mmctl.report.reproduce import CHAPTER3_FIGURES, CHAPTER4_FIGURES, THESIS_TABLE_3_1
 
 FIGURES = list(CHAPTER3_FIGURES) + list(CHAPTER4_FIGURES)
 

@@ -433,7 +433,7 @@ def test_gains_to_toml_round_trip():
 
 
 def test_gains_toml_plugs_into_a_scenario():
-    scenario = pytest.importorskip("mmctl.scenario")
+    from mmctl import scenario
     designs = [place_poles("xi", [-9, -9]), place_poles("tangential-velocity", [-28]), lqr_design("zeta", [9, 1], [1])]
     table = tomllib.loads(gains_to_toml(designs))["gains"]
     overrides = [f"gains.{k}={v}" for k, v in table.items()]

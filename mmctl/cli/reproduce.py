@@ -17,7 +17,7 @@ def register(subparsers) -> None:
 
 def run(args) -> int:
     """Reproduce every figure and the table into ``--out`` and print the summary."""
-    from mmctl.reproduce import reproduce
+    from mmctl.report.reproduce import reproduce
 
     out = Path(args.out)
     summary = reproduce(out, jobs=args.jobs, echo=print)

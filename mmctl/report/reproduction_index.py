@@ -1,6 +1,6 @@
 """The thesis reproduction's index: a report per figure, Table 3.1 side by side, where we differ.
 
-:func:`figure_report` is the job :func:`mmctl.reproduce.reproduce` runs for every figure
+:func:`figure_report` is the job :func:`mmctl.report.reproduce.reproduce` runs for every figure
 scenario (a full design-review report in ``DIR/<name>/index.html``); :func:`write_index`
 writes ``DIR/index.html`` from what the jobs wrote to disk:
 
@@ -57,7 +57,7 @@ def figure_report(name: str, out_dir: str, *, orbit_timeout: float = 120.0) -> d
 def side_by_side(table: pd.DataFrame) -> pd.DataFrame:
     """Table 3.1 as the thesis prints it (one row per initial condition), ours beside it.
 
-    ``table`` is :func:`mmctl.reproduce.table_3_1` (columns ``ic, controller, e_pf,
+    ``table`` is :func:`mmctl.report.reproduce.table_3_1` (columns ``ic, controller, e_pf,
     e_pf_thesis, scale, ratio``).  Columns: ``ic``, and per controller ``<c>_thesis``,
     ``<c>_ours`` (the integral (3.42)), ``<c>_scaled`` (times the common scale), ``<c>_ratio``
     (thesis / scaled), with ``<c>`` one of ``pf1_literal`` (variant thesis-3.30), ``pf1_exact``,

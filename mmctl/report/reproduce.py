@@ -80,7 +80,7 @@ def table_3_1(e_pf: dict[tuple[int, str], float]) -> pd.DataFrame:
 def _run_one(name: str, out_dir: str, report: bool = False) -> dict:
     if report:
         # a figure: the full design-review report (mmctl report) in its folder
-        from mmctl.report.reproduction import figure_report
+        from mmctl.report.reproduction_index import figure_report
 
         return figure_report(name, out_dir)
     from mmctl.assemble import run_scenario
@@ -110,7 +110,7 @@ def reproduce(out_dir, *, jobs: int = 2, echo=None, names=None, reports: bool = 
     design-review report (``out_dir/<name>/index.html``, see :mod:`mmctl.report`); the Table 3.1
     runs get their timeseries, metrics and trajectory; ``out_dir/index.html`` links the
     reports, shows Table 3.1 beside the thesis's values and lists where we differ
-    (:mod:`mmctl.report.reproduction`).
+    (:mod:`mmctl.report.reproduction_index`).
 
     Parameters
     ----------
@@ -159,7 +159,7 @@ def reproduce(out_dir, *, jobs: int = 2, echo=None, names=None, reports: bool = 
     table.to_csv(out_dir / "table_3_1.csv", index=False, float_format="%.12g")
     lines = [f"wrote {out_dir}/ (one folder per scenario, runs.csv, table_3_1.csv)"]
     if reports:
-        from mmctl.report.reproduction import write_index
+        from mmctl.report.reproduction_index import write_index
 
         index = write_index(out_dir, runs=runs, table=table, figure_names=figure_names,
                             table_names=[n for _, _, n in table_runs if n in results])
