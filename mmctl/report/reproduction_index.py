@@ -98,21 +98,20 @@ def _designed_xi_integral(out_dir: Path, name: str) -> float | None:
     return float(np.trapezoid(np.abs(x[:, 0]), t))
 
 
-def differences(out_dir, table: pd.DataFrame) -> pd.DataFrame:
-    """Where our findings differ from the thesis's text and why (columns :data:`DIFFERENCE_COLUMNS`).
-
-    Every number is computed here from ``table`` (Table 3.1) and the CSVs the per-figure
-    reports wrote under ``out_dir``; a finding whose inputs are missing is left out (and
-    says so).
-    """
-    out_dir = Path(out_dir)
-    rows = []
+def _adder(rows: list):
+    """``add(topic, thesis, finding, why, source)`` appending one row of ``differences.csv`` to ``rows``."""
 
     def add(topic, thesis, finding, why, source):
         rows.append({"topic": topic, "thesis": thesis, "finding": finding, "why": why, "source": source})
 
+    return add
+
+
+def _table_3_1_differences(out_dir: Path, table: pd.DataFrame) -> list[dict]:
+    """Table 3.1: the common scale, the PF1 variants and PF2's rows 1-4."""
+    rows = []
+    add = _adder(rows)
     sbs = side_by_side(table) if len(table) else pd.DataFrame()
-    # Table 3.1: the common scale and the PF1 variants
     if "pf1_literal_ratio" in sbs:
         scale = float(table.loc[table["controller"] == "pf1-thesis-3.30", "scale"].iloc[0])
         dev = float(np.max(np.abs(sbs["pf1_literal_ratio"] - 1)))
@@ -153,7 +152,13 @@ def differences(out_dir, table: pd.DataFrame) -> pd.DataFrame:
             "frozen-κ differential is exact for ξ1, so ξ1 decays exactly as designed from the same ξ1(0) = 0.1 m in every "
             "row; the thesis's row-to-row differences are not explained by the controller as printed",
             "table_3_1.csv, table-3.1-ic*-pf2/timeseries.csv")
-    # Chapter 4: the unknown circle
+    return rows
+
+
+def _chapter4_differences(out_dir: Path) -> list[dict]:
+    """Chapter 4: the unknown circle's estimates, the algebraic radius, the ellipse's osculating estimates."""
+    rows = []
+    add = _adder(rows)
     est = _read(out_dir / "fig-4.2-unknown-circle" / "estimates.csv")
     pe = _read(out_dir / "fig-4.2-unknown-circle" / "pe_verdicts.csv")
     if est is not None and pe is not None and len(est):
@@ -187,7 +192,13 @@ def differences(out_dir, table: pd.DataFrame) -> pd.DataFrame:
             "the osculating circle moves along the ellipse; a law for constant parameters lags it (and r is not excited on "
             "the path, as for the circle)",
             "fig-4.6-unknown-ellipse/estimates.csv, metrics.csv")
-    # what the orbit analysis shows (the thesis proves no stability: "future work")
+    return rows
+
+
+def _orbit_differences(out_dir: Path) -> list[dict]:
+    """What the orbit analysis shows per report folder (the thesis proves no stability: "future work")."""
+    rows = []
+    add = _adder(rows)
     for folder in sorted(p for p in out_dir.iterdir() if p.is_dir()):
         internal = _read(folder / "internal_summary.csv")
         orbit = _read(folder / "orbit_summary.csv")
@@ -210,13 +221,32 @@ def differences(out_dir, table: pd.DataFrame) -> pd.DataFrame:
                 "on the path the arm is a rigid stick towed like a trailer; whether the base settles on a periodic motion "
                 "depends on the geometry (arm length against curvature radius), not on the gains",
                 f"{folder.name}/internal_summary.csv")
-    # ERRATA that change a result (not only a sign in the text)
+    return rows
+
+
+def _errata_differences() -> list[dict]:
+    """ERRATA that change a result (not only a sign in the text)."""
+    rows = []
+    add = _adder(rows)
     add("Gains F_ζ", "F_ζ = [9 6 0 0; 0 0 9 6] on ζ = (y3, y4, ẏ3, ẏ4)",
         "read literally the printed matrix is not stable (eigenvalues −3, −3, 0, 0); we apply [−9, −6] to each pair (y3, ẏ3), (y4, ẏ4)",
         "ERRATA: printed gains lost their signs and the pair ordering", "ERRATA.md")
     add("Decoupling singularity", "det(dh_q G) is a product ℓ1ℓ2 (Lemma 3.2.3)",
         "det dh_q G = −(ℓ1 cos y4 + ℓ2 cos(y3 + y4)), a sum; the reports measure the distance to its zero set",
         "ERRATA 4; Lemma 3.2.3's condition is sufficient, not necessary", "ERRATA.md, */domain_summary.csv")
+    return rows
+
+
+def differences(out_dir, table: pd.DataFrame) -> pd.DataFrame:
+    """Where our findings differ from the thesis's text and why (columns :data:`DIFFERENCE_COLUMNS`).
+
+    Every number is computed here from ``table`` (Table 3.1) and the CSVs the per-figure
+    reports wrote under ``out_dir``; a finding whose inputs are missing is left out (and
+    says so).
+    """
+    out_dir = Path(out_dir)
+    rows = (_table_3_1_differences(out_dir, table) + _chapter4_differences(out_dir) + _orbit_differences(out_dir)
+            + _errata_differences())
     return pd.DataFrame(rows, columns=list(DIFFERENCE_COLUMNS))
 
 

@@ -165,6 +165,47 @@ def _certified_rate(A, B, K, P) -> float:
     return float(-np.max(np.linalg.eigvalsh(0.5 * (M + M.T))) / 2)
 
 
+def _lmi_options(m: int, vmax, alpha_min, solver) -> tuple[np.ndarray, float | None, str]:
+    """Checked ``(vmax as m bounds, alpha_min, solver name)`` of :func:`lmi_design`."""
+    v = np.atleast_1d(_float_array(vmax, "vmax")).reshape(-1)
+    if v.size == 1:
+        v = np.full(m, v[0])
+    if v.size != m or not np.all(np.isfinite(v)) or np.any(v <= 0):
+        raise MmctlInputError("vmax", f"expected {m} positive finite bound(s), got {np.asarray(vmax).tolist()}")
+    if alpha_min is not None:
+        a_min = _float_array(alpha_min, "alpha_min")
+        if a_min.shape != () or not (np.isfinite(a_min) and a_min > 0):
+            raise MmctlInputError("alpha_min", f"must be a positive decay rate, got {alpha_min!r}")
+        alpha_min = float(a_min)
+    import cvxpy as cp
+
+    solver = "CLARABEL" if solver is None else str(solver).upper()
+    usable = [name_ for name_ in _SDP_SOLVERS if name_ in cp.installed_solvers()]
+    if solver not in usable:
+        raise MmctlInputError("solver", f"{solver!r} is not an installed cvxpy solver for semidefinite programs; use one of {', '.join(usable)}")
+    return v, alpha_min, solver
+
+
+def _lmi_infeasible(name, res, A, B, box, vmax, need, solver) -> MmctlInputError:
+    """The error of an infeasible LMI design, naming the constraint that cannot be met."""
+    blame = _lmi_diagnose(A, B, box, vmax, need, solver)
+    vb, bb = _fmt_list(vmax), _fmt_list(box)
+    field_, what = {
+        "input": ("vmax", f"the input bound |v| <= {vb} cannot be met with a decay rate alpha >= {need:g} 1/s "
+                          f"from every initial error in the box {bb}"),
+        "box": ("box", f"the box {bb} cannot be held in an ellipsoid that is invariant with a decay rate "
+                       f"alpha >= {need:g} 1/s and |v| <= {vb}"),
+        "decay": ("alpha_min", f"the decay rate alpha >= {need:g} 1/s cannot be met with |v| <= {vb} "
+                               f"from the box {bb}"),
+    }[blame]
+    best = (f"the largest guaranteed decay rate is {res['alpha']:.4g} 1/s" if res["feasible"]
+            else f"no decay rate >= {_LMI_ALPHA_FLOOR:g} 1/s could be certified (solver status: {res['last_status']})")
+    return MmctlInputError(
+        field_,
+        f"LMI design of {name} infeasible: {what} ({best}); relax vmax, shrink the box or lower alpha_min",
+    )
+
+
 def lmi_design(name: str, vmax, box, *, solver: str | None = None, alpha_min: float | None = None,
                alpha_max: float = 1e4, rtol: float = 1e-4) -> Design:
     """State feedback with the largest guaranteed decay rate under an input bound (LMI).
@@ -230,22 +271,7 @@ def lmi_design(name: str, vmax, box, *, solver: str | None = None, alpha_min: fl
     A, B = subsystem_matrices(_check_name(name))
     n, m = B.shape
     b = _validate_box(name, box)
-    v = np.atleast_1d(_float_array(vmax, "vmax")).reshape(-1)
-    if v.size == 1:
-        v = np.full(m, v[0])
-    if v.size != m or not np.all(np.isfinite(v)) or np.any(v <= 0):
-        raise MmctlInputError("vmax", f"expected {m} positive finite bound(s), got {np.asarray(vmax).tolist()}")
-    if alpha_min is not None:
-        a_min = _float_array(alpha_min, "alpha_min")
-        if a_min.shape != () or not (np.isfinite(a_min) and a_min > 0):
-            raise MmctlInputError("alpha_min", f"must be a positive decay rate, got {alpha_min!r}")
-        alpha_min = float(a_min)
-    import cvxpy as cp
-
-    solver = "CLARABEL" if solver is None else str(solver).upper()
-    usable = [name_ for name_ in _SDP_SOLVERS if name_ in cp.installed_solvers()]
-    if solver not in usable:
-        raise MmctlInputError("solver", f"{solver!r} is not an installed cvxpy solver for semidefinite programs; use one of {', '.join(usable)}")
+    v, alpha_min, solver = _lmi_options(m, vmax, alpha_min, solver)
     if name == "zeta":
         A2, B2 = subsystem_matrices("xi")
         jobs = [(A2, B2, b[list(idx)], v[[i]]) for i, idx in enumerate(_ZETA_PAIRS)]
@@ -258,22 +284,7 @@ def lmi_design(name: str, vmax, box, *, solver: str | None = None, alpha_min: fl
         res = _lmi_pair(Aj, Bj, bj, vj, solver=solver, alpha_max=alpha_max, rtol=rtol)
         need = alpha_min if alpha_min is not None else _LMI_ALPHA_FLOOR
         if not res["feasible"] or res["alpha"] < need:
-            blame = _lmi_diagnose(Aj, Bj, bj, vj, need, solver)
-            vb, bb = _fmt_list(vj), _fmt_list(bj)
-            field_, what = {
-                "input": ("vmax", f"the input bound |v| <= {vb} cannot be met with a decay rate alpha >= {need:g} 1/s "
-                                  f"from every initial error in the box {bb}"),
-                "box": ("box", f"the box {bb} cannot be held in an ellipsoid that is invariant with a decay rate "
-                               f"alpha >= {need:g} 1/s and |v| <= {vb}"),
-                "decay": ("alpha_min", f"the decay rate alpha >= {need:g} 1/s cannot be met with |v| <= {vb} "
-                                       f"from the box {bb}"),
-            }[blame]
-            best = (f"the largest guaranteed decay rate is {res['alpha']:.4g} 1/s" if res["feasible"]
-                    else f"no decay rate >= {_LMI_ALPHA_FLOOR:g} 1/s could be certified (solver status: {res['last_status']})")
-            raise MmctlInputError(
-                field_,
-                f"LMI design of {name} infeasible: {what} ({best}); relax vmax, shrink the box or lower alpha_min",
-            )
+            raise _lmi_infeasible(name, res, Aj, Bj, bj, vj, need, solver)
         results.append(res)
     if name == "zeta":
         pair = results if len(results) == 2 else results * 2
