@@ -1,4 +1,4 @@
-"""`mmctl gains` (mmctl.cli_gains): designs, outputs, error paths (exit 2, one line)."""
+"""`mmctl gains` (mmctl.cli.gains): designs, outputs, error paths (exit 2, one line)."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from mmctl import cli_gains
+from mmctl.cli import gains as cli_gains
 from mmctl.control.linear import Gains, subsystem_matrices, zeta_gain_matrix
 
 
@@ -163,7 +163,7 @@ def test_spec_out_and_csv(capsys, tmp_path):
     assert df.loc[0, "gains"] == "F_t = [-81  -18]"
     assert f"wrote {out_toml}" in out
     # The table plugs into a scenario.
-    scenario = pytest.importorskip("mmctl.scenario")
+    from mmctl import scenario
     sc = scenario.load_scenario("fig-3.7-ellipse-pf2", [f"gains.{k}={v}" for k, v in table.items()])
     np.testing.assert_allclose(sc.gains.F_t, [-81, -18])
     np.testing.assert_allclose(zeta_gain_matrix(sc.gains.F_zeta), zeta_gain_matrix(table["F_zeta"]))
@@ -196,7 +196,6 @@ def test_spec_allow_unstable(capsys, tmp_path):
 
 
 def test_check_scenario(capsys):
-    pytest.importorskip("mmctl.scenario")
     code, out, err = run(capsys, "--check", "fig-3.7-ellipse-pf2")
     assert code == 0, err
     assert "gains of scenario fig-3.7-ellipse-pf2" in out
@@ -217,7 +216,7 @@ def test_check_scenario(capsys):
 
 
 def test_main_cli_dispatches_to_gains(capsys):
-    cli = pytest.importorskip("mmctl.cli")
+    from mmctl import cli
     code = cli.main(["gains", "--subsystem", "xi", "--method", "poles", "--poles=-5,-5"])
     out, err = capsys.readouterr()
     assert code == 0, err
