@@ -33,6 +33,7 @@ LAYERS = {
     "mmctl.simulate": 6,
     "mmctl.assemble": 7,  # the builder: Scenario -> closed loop (and its run)
     "mmctl.run": 7,
+    "mmctl.families": 7,  # the builder of parameter families (continuation, margins)
     "mmctl.analysis": 8,
     "mmctl.synthesis": 8,
     "mmctl.report": 9,

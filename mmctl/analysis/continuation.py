@@ -76,6 +76,8 @@ __all__ = [
     "Boundary",
     "ContinuationResult",
     "continue_orbit",
+    "loop_problem",
+    "loop_family_orbits",
     "classify_crossing",
     "BOUNDARY_COLUMNS",
 ]
@@ -468,6 +470,12 @@ class _Family:
         A[:n, n] = fT
         A[:n, n + 1] = self.dflow_dp(p, x, T)
         A[n, :n] = gs
+        # the section may move with p (on the robot it is a normal line of the path through the
+        # end effector, whose position depends on the link lengths)
+        h = self.o.parameter_step * max(1.0, abs(p))
+        sp = float(np.asarray(self.problem(p + h).section(x[None]))[0])
+        sm = float(np.asarray(self.problem(p - h).section(x[None]))[0])
+        A[n, n + 1] = (sp - sm) / (2.0 * h)
         return A
 
     def residual(self, p, x, T, xT):
@@ -746,6 +754,11 @@ def _events(fam, a: ContinuationPoint, b: ContinuationPoint, options, bracket_op
     if fold:
         bd = _localise(fam, a, b, _g_fold, "fold", options, bracket_opts, beyond_evidence, sense)
         out.append(bd)
+        lo, hi = bd.before, bd.after
+        if stab and hi is not None and (lo.max_transverse_real < 0) != (hi.max_transverse_real < 0):
+            # the stability test changes sign inside the fold's final bracket: one event (the
+            # multiplier +1 of the fold), no second localisation
+            return out
     if stab:
         bd = _localise(fam, a, b, _g_stability, "stability", options, bracket_opts, beyond_evidence, sense)
         kind = classify_crossing(np.log(bd.multiplier)) if np.isfinite(bd.multiplier) and bd.multiplier != 0 else "+1"
@@ -888,3 +901,134 @@ def _beyond_verdict(fam, near: ContinuationPoint, p, options) -> str:
         return (f"a periodic orbit was found {dist:.3e} (max norm) from the fold's orbit (T = {sh.period:.9g}): "
                 "not a fold, or another branch")
     return f"no periodic orbit found near the fold's orbit: shooting from it {sh.message}"
+
+
+# ----------------------------------------------------------------------------- the closed loop as a family member
+
+
+def loop_problem(loop, template, *, section: float = 0.0, shift=None, det_min: float = 1e-3, margin_min: float = 1e-3,
+                 match_tol: float = 1e-3, domain_samples: int = 64) -> PeriodicProblem:
+    """One closed loop as a :class:`PeriodicProblem` (its orbit's phase space, section, attribution, domain).
+
+    Parameters
+    ----------
+    loop : ClosedLoop
+        A PF1/PF2 loop with velocity timing or a traverse exosystem (:class:`~mmctl.analysis.orbits.OrbitSpace`).
+    template : array_like, shape (n_full,)
+        Full state holding the parameters of the orbit space (the constant exosystem components).
+    section : float
+        :math:`\\lambda^*` of the Poincaré section.
+    shift : array_like, shape (n,), optional
+        Whole turns over one period (from an orbit found before; default 0).
+    det_min, margin_min : float
+        The domain's thresholds (:class:`mmctl.simulate.SimOptions`): the domain margin is
+        :math:`\\min_t \\min(|\\det dh_q G| - \\text{det\\_min}, \\text{margin} - \\text{margin\\_min})` over
+        ``domain_samples`` points of the orbit.
+    match_tol : float
+        Attribution tolerance of the designed poles (:func:`~mmctl.analysis.zerodynamics.attribute_eigenvalues`).
+
+    Returns
+    -------
+    PeriodicProblem
+        Attribution: the designed poles of the :math:`\\xi`, tangential and :math:`\\zeta` subsystems
+        (3.22)/(3.23) matched by exponent; the rest (one mode on the robot) is the internal
+        (zero-dynamics) mode (3.18a).
+    """
+    from mmctl.analysis.orbits import OrbitSpace
+    from mmctl.analysis.zerodynamics import attribute_eigenvalues, designed_poles
+
+    space = OrbitSpace.from_loop(loop, template)
+    designed = designed_poles(loop.controller.gains)
+    n_internal = space.n - 1 - len(designed)
+
+    def attribute(fl, period):
+        exclude = () if fl.trivial_index is None else (fl.trivial_index,)
+        labels, _, _ = attribute_eigenvalues(fl.exponents, designed, period=period, tol=match_tol, exclude=exclude)
+        rest = [i for i in range(fl.n) if i not in exclude and labels[i] is None]
+        rest.sort(key=lambda i: -fl.exponents[i].real)
+        out = []
+        for i in range(fl.n):
+            if i in exclude:
+                out.append("phase (trivial multiplier)")
+            elif labels[i] is not None:
+                out.append(labels[i])
+            else:
+                out.append("internal (zero dynamics)" if len(rest) <= max(n_internal, 0) else "unattributed")
+        return out
+
+    def domain(orbit, period):
+        t = np.linspace(0.0, period, domain_samples, endpoint=False)
+        sig = loop.controller_signals(space.full(np.asarray(orbit(t)).T))
+        det = float(np.min(np.abs(sig.det_task))) - det_min
+        mar = float(np.min(sig.margin)) - margin_min
+        return (min(det, mar), "det" if det < mar else "margin")
+
+    return PeriodicProblem(field=space.field, section=space.section_function(section),
+                           shift=None if shift is None else np.asarray(shift, dtype=float), attribute=attribute, domain=domain)
+
+
+def loop_family_orbits(loop_of: Callable, p_start: float, x0_full, *, sim_options=None, section: float = 0.0,
+                       orbit_options=None, parameter_name: str = "p"):
+    """Everything :func:`continue_orbit` needs for a family of closed loops ``loop_of(p)``.
+
+    Finds the orbit at ``p_start`` with :func:`~mmctl.analysis.orbits.analyze_orbit` (transient
+    from ``x0_full``, Poincaré returns, shooting), then builds the members as :func:`loop_problem`
+    with the same orbit space, section and whole-turn shift.
+
+    Parameters
+    ----------
+    loop_of : callable
+        ``loop_of(p) -> ClosedLoop``.
+    p_start : float
+    x0_full : array_like, shape (n_full,)
+        Initial state of the transient at ``p_start``.
+    sim_options : SimOptions, optional
+        The transient's integration and the domain thresholds.
+    section : float
+    orbit_options : OrbitOptions, optional
+
+    Returns
+    -------
+    problem_of : callable
+        ``problem_of(p) -> PeriodicProblem``.
+    start : OrbitAnalysis
+        The orbit at ``p_start`` (its ``x0`` and ``period`` start the continuation).
+    beyond_evidence : callable
+        ``beyond_evidence(p) -> str``: the zero dynamics' return map at ``p`` (with the nominal
+        model: no fixed point = no orbit), for the boundaries' evidence.
+
+    Raises
+    ------
+    MmctlInputError
+        When there is no periodic orbit at ``p_start`` (the verdict says why).
+    """
+    from mmctl.analysis.orbits import OrbitOptions, analyze_orbit
+    from mmctl.analysis.zerodynamics import internal_return_map
+    from mmctl.simulate import SimOptions
+
+    sim = sim_options or SimOptions()
+    options = orbit_options or OrbitOptions(section=section)
+    start = analyze_orbit(loop=loop_of(p_start), x0=np.asarray(x0_full, dtype=float), sim_options=sim, options=options)
+    if not start.has_orbit:
+        raise MmctlInputError("continuation.start", f"no periodic orbit at {parameter_name} = {p_start:g} to start from: {start.verdict}")
+    template = start.space.template.copy()
+    shift = start.space.lap_shift(np.asarray(start.shooting.orbit(start.period)) - start.x0)
+
+    def problem_of(p):
+        return loop_problem(loop_of(p), template, section=options.section, shift=shift, det_min=sim.det_min,
+                            margin_min=sim.margin_min)
+
+    def beyond_evidence(p) -> str:
+        loop = loop_of(p)
+        if not loop.matched:
+            return "zero-dynamics return map not used (the controller's model differs from the plant)"
+        try:
+            imap = internal_return_map(loop.controller, w=template[9:], section=options.section)
+        except (RuntimeError, MmctlInputError, np.linalg.LinAlgError) as exc:
+            return f"zero-dynamics return map not available: {exc}"
+        if imap.fixed_points:
+            return f"the zero dynamics' return map has {len(imap.fixed_points)} fixed point(s): " + imap.explanation
+        return ("no periodic orbit: the zero dynamics' return map has no fixed point (the base heading rotates relative to "
+                f"the path by {imap.relative_rotation:+.4f} turns per lap)")
+
+    return problem_of, start, beyond_evidence
