@@ -755,7 +755,8 @@ def _events(fam, a: ContinuationPoint, b: ContinuationPoint, options, bracket_op
         bd = _localise(fam, a, b, _g_fold, "fold", options, bracket_opts, beyond_evidence, sense)
         out.append(bd)
         lo, hi = bd.before, bd.after
-        if stab and hi is not None and (lo.max_transverse_real < 0) != (hi.max_transverse_real < 0):
+        at_zero = hi is not None and max(abs(lo.max_transverse_real), abs(hi.max_transverse_real)) <= options.floquet.stability_tol
+        if stab and hi is not None and ((lo.max_transverse_real < 0) != (hi.max_transverse_real < 0) or at_zero):
             # the stability test changes sign inside the fold's final bracket: one event (the
             # multiplier +1 of the fold), no second localisation
             return out

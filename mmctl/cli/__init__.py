@@ -9,6 +9,7 @@ subcommand's ``func``)::
     reproduce      the thesis's figures and Table 3.1    (mmctl.cli.reproduce)
     gains          design / check the linear gains       (mmctl.cli.gains)
     orbit          periodic orbit and Floquet exponents  (mmctl.cli.orbit)
+    continue       continuation of the orbit, boundaries (mmctl.cli.continue_)
     zero-dynamics  Z, Z*, the internal return map        (mmctl.cli.zero_dynamics)
     pe             persistence of excitation             (mmctl.cli.pe)
     report         design-review report (HTML + CSV)     (mmctl.cli.report)
@@ -27,7 +28,8 @@ from mmctl.errors import MmctlInputError
 __all__ = ["main", "build_parser"]
 
 #: The subcommand modules, in the order ``mmctl --help`` lists them.
-SUBCOMMAND_MODULES = ("scenarios", "scenario", "simulate", "reproduce", "gains", "orbit", "zero_dynamics", "pe", "report")
+SUBCOMMAND_MODULES = ("scenarios", "scenario", "simulate", "reproduce", "gains", "orbit", "continue_", "zero_dynamics", "pe",
+                      "report")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -290,3 +290,63 @@ def inline_svg(svg: str, prefix: str) -> str:
     text = re.sub(r'href="#([^"]+)"', lambda m: f'href="#{prefix}-{m.group(1)}"', text)
     text = text.replace("<svg ", '<svg role="img" ', 1)
     return text.strip()
+
+
+def stability_chart(points, boundaries=None, *, parameter_name: str = "p"):
+    """Floquet exponents along a continuation against the parameter, the boundaries marked.
+
+    Parameters
+    ----------
+    points : pandas.DataFrame
+        ``continuation.csv`` (:meth:`mmctl.analysis.continuation.ContinuationResult.frame`):
+        ``parameter, stability`` and ``exponent_real_i, attribution_i`` per mode (mode 0 the trivial one).
+    boundaries : pandas.DataFrame, optional
+        ``boundaries.csv``: ``type, parameter``.
+    parameter_name : str
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        Top: every transverse exponent's real part (symmetric-log scale, the designed ones
+        grey, the others coloured by attribution); bottom: the largest one (linear), marked
+        stable / unstable / undecided.  Vertical lines: the boundaries.
+    """
+    fig, axes = plt.subplots(2, 1, figsize=(_WIDTH, 5.6), sharex=True)
+    p = np.asarray(points["parameter"], dtype=float)
+    modes = sorted(int(c.rsplit("_", 1)[1]) for c in points.columns if c.startswith("exponent_real_"))
+    colours = {}
+    ax = axes[0]
+    for i in modes[1:]:
+        re_ = np.asarray(points[f"exponent_real_{i}"], dtype=float)
+        labels = points[f"attribution_{i}"].astype(str)
+        label = labels.mode().iloc[0] if len(labels) else f"mode {i}"
+        designed = not (label.startswith("internal") or label.startswith("unattributed") or label.startswith("mode"))
+        if label not in colours:
+            colours[label] = "0.6" if designed else f"C{len(colours) % 10}"
+        ax.plot(p, re_, ".-", color=colours[label], lw=0.8, ms=3, label=label if label not in ax.get_legend_handles_labels()[1] else None)
+    ax.set_yscale("symlog", linthresh=0.1)
+    ax.axhline(0.0, color="k", lw=0.6)
+    ax.set_ylabel("Re(exponent) [1/s]")
+    ax.legend(loc="best", fontsize=7)
+    ax = axes[1]
+    lead = np.asarray(points["max_transverse_real"], dtype=float)
+    ax.plot(p, lead, "k-", lw=0.8)
+    for verdict, style in (("stable", "C2o"), ("unstable", "C3s"), ("undecided", "C1^"), ("neutral", "C0d")):
+        sel = np.asarray(points["stability"] == verdict)
+        if sel.any():
+            ax.plot(p[sel], lead[sel], style, ms=4, mfc="none", label=verdict)
+    ax.axhline(0.0, color="0.5", lw=0.6)
+    ax.set_ylabel("largest transverse Re [1/s]")
+    ax.set_xlabel(parameter_name)
+    if boundaries is not None:
+        for _, b in boundaries.iterrows():
+            for a in axes:
+                a.axvline(float(b["parameter"]), color="C3", lw=1.0, ls="--")
+            axes[1].annotate(f"{b['type']} {float(b['parameter']):.6g}", (float(b["parameter"]), 0.0), xytext=(4, 6),
+                             textcoords="offset points", fontsize=7, color="C3")
+    for a in axes:
+        a.grid(True, alpha=0.3)
+        a.tick_params(labelsize=8)
+    axes[1].legend(loc="best", fontsize=7)
+    fig.tight_layout()
+    return fig

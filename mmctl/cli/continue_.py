@@ -1,0 +1,110 @@
+"""``mmctl continue``: continuation of the periodic orbit in one parameter, where it is lost.
+
+::
+
+    mmctl continue SCENARIO --param robot.l1,robot.l2 --from 0.5 --to 1.0 --out DIR [--set KEY=VALUE]
+
+The fields of ``--param`` are tied to one value (``robot.l1,robot.l2``: both arm lengths; the
+controller's model follows the robot unless the scenario has a ``[controller_robot]`` table).
+The orbit is found at ``--from`` (``mmctl orbit``'s analysis), followed by pseudo-arclength
+continuation towards ``--to`` with the Floquet exponents, their attribution and accuracy
+gates at every point, and each place where the orbit stops being orbitally asymptotically
+stable or stops existing (fold of cycles, period doubling, torus, leaving the domain) is
+localised by bracketing.  Writes ``continuation.csv`` (one row per point), ``boundaries.csv``
+(type, value, bracket, the exponents on both sides, the no-orbit verdict beyond),
+``stability.svg`` / ``stability.png`` (exponents against the parameter, the boundaries
+marked) and ``report.txt``.  Exit code 0 whatever was found; 2 on bad input (including no
+orbit at ``--from``).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from mmctl.cli._common import parse_float
+from mmctl.errors import MmctlInputError
+
+__all__ = ["register", "run"]
+
+
+def register(subparsers) -> None:
+    """Add the ``continue`` subcommand."""
+    p = subparsers.add_parser(
+        "continue",
+        help="continue the periodic orbit in a parameter; find where it is lost",
+        description=(
+            "Follow the closed loop's periodic orbit from --from to --to in the tied scenario fields of --param "
+            "(pseudo-arclength continuation of the shooting problem), with the Floquet exponents, attribution and "
+            "accuracy gates at every point; localise where the orbit stops being stable or stops existing."
+        ),
+    )
+    p.add_argument("scenario", help="bundled name or path to a TOML file")
+    p.add_argument("--param", required=True, help="comma-separated numeric fields tied to the parameter, e.g. robot.l1,robot.l2")
+    p.add_argument("--from", dest="p_from", required=True, help="start value (an orbit must exist there)")
+    p.add_argument("--to", dest="p_to", required=True, help="end value")
+    p.add_argument("--out", required=True, help="output directory")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a field first, e.g. path.radius=2.0")
+    p.add_argument("--section", default="0", help="lambda* of the Poincare section (default 0)")
+    p.add_argument("--step", default="0.05", help="first continuation step (default 0.05)")
+    p.add_argument("--step-max", default="0.2", help="largest step (default 0.2)")
+    p.add_argument("--method", default="arclength", choices=("arclength", "natural"), help="predictor-corrector (default arclength)")
+    p.add_argument("--max-points", default="200", help="most points on the branch (default 200)")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    """Run ``mmctl continue``."""
+    from mmctl.analysis.continuation import ContinuationOptions, continue_orbit, loop_family_orbits
+    from mmctl.analysis.orbits import OrbitOptions
+    from mmctl.families import ScenarioFamily, parse_fields
+    from mmctl.report.figures import stability_chart
+
+    fields = parse_fields(args.param)
+    p_from, p_to = parse_float(args.p_from, "--from"), parse_float(args.p_to, "--to")
+    if p_from == p_to:
+        raise MmctlInputError("--to", f"must differ from --from ({p_from:g})")
+    max_points = parse_float(args.max_points, "--max-points")
+    if max_points != int(max_points) or max_points < 2:
+        raise MmctlInputError("--max-points", f"must be an integer >= 2, got {args.max_points!r}")
+    step, step_max = parse_float(args.step, "--step"), parse_float(args.step_max, "--step-max")
+    if not (step > 0 and step_max >= step):
+        raise MmctlInputError("--step", f"need 0 < --step <= --step-max, got {step:g}, {step_max:g}")
+    options = ContinuationOptions(method=args.method, step=step, step_max=step_max, step_min=min(1e-5, step),
+                                  max_points=int(max_points))
+    family = ScenarioFamily(args.scenario, fields, tuple(args.set or ()))
+    family.scenario(p_to)  # the end value must be a valid scenario too (one line naming the field if not)
+    section = parse_float(args.section, "--section")
+    try:
+        problem_of, start, beyond = loop_family_orbits(
+            family.loop, p_from, family.initial_state(p_from), sim_options=family.sim_options(p_from),
+            orbit_options=OrbitOptions(section=section), parameter_name=family.name)
+    except MmctlInputError as exc:
+        if exc.field == "continuation.start":
+            raise MmctlInputError("--from", exc.message) from None
+        raise
+
+    def progress(pt):
+        print(f"point      {family.name} = {pt.parameter:.9g}: T = {pt.period:.9g} s, {pt.stability}, largest transverse "
+              f"exponent {pt.max_transverse_real:+.6e} 1/s, gates {'hold' if pt.gates.hold else 'FAILED'}", flush=True)
+
+    result = continue_orbit(problem_of, start.x0, start.period, p_from, p_to, parameter_name=family.name, options=options,
+                            beyond_evidence=beyond, progress=progress)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    fmt = "%.12g"
+    frame = result.frame()
+    bframe = result.boundaries_frame()
+    frame.to_csv(out / "continuation.csv", index=False, float_format=fmt)
+    bframe.to_csv(out / "boundaries.csv", index=False, float_format=fmt)
+    fig = stability_chart(frame, bframe, parameter_name=family.name)
+    fig.savefig(out / "stability.svg", format="svg", metadata={"Date": None})
+    fig.savefig(out / "stability.png", format="png", dpi=120)
+    import matplotlib.pyplot as plt
+
+    plt.close(fig)
+    lines = result.report_lines()
+    (out / "report.txt").write_text("\n".join(lines) + "\n", encoding="utf-8")
+    for line in lines:
+        print(line)
+    print(f"wrote      {out}/continuation.csv, boundaries.csv, stability.svg, stability.png, report.txt")
+    return 0
