@@ -73,6 +73,11 @@ def _cmd_simulate(args) -> int:
 def _cmd_reproduce(args) -> int:
     from mmctl.reproduce import reproduce
 
+    if args.findings is not None:  # the published findings only (mmctl.report.findings)
+        from mmctl.report.findings import write_findings
+
+        print("wrote " + ", ".join(str(p) for p in write_findings(args.findings)))
+        return 0
     out = Path(args.out)
     summary = reproduce(out, jobs=args.jobs, echo=print)
     print(summary)
@@ -104,6 +109,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("reproduce", help="reproduce the thesis's figures and Table 3.1")
     p.add_argument("--out", default="reports/thesis", help="output directory (default: reports/thesis)")
     p.add_argument("--jobs", type=int, default=2, help="parallel processes (default 2)")
+    p.add_argument("--findings", nargs="?", const="reports", default=None, metavar="DIR",
+                   help="instead: regenerate the published findings (small CSVs and README) in DIR (default: reports)")
     p.set_defaults(func=_cmd_reproduce)
 
     # Subcommands living in their own modules: each has register(subparsers) and run(args).

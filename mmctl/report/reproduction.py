@@ -213,10 +213,10 @@ def differences(out_dir, table: pd.DataFrame) -> pd.DataFrame:
     # ERRATA that change a result (not only a sign in the text)
     add("Gains F_ζ", "F_ζ = [9 6 0 0; 0 0 9 6] on ζ = (y3, y4, ẏ3, ẏ4)",
         "read literally the printed matrix is not stable (eigenvalues −3, −3, 0, 0); we apply [−9, −6] to each pair (y3, ẏ3), (y4, ẏ4)",
-        "ERRATA: printed gains lost their signs and the pair ordering", "ERRATA.md")
+        "ERRATA: printed gains lost their signs and the pair ordering", "docs/errata.md")
     add("Decoupling singularity", "det(dh_q G) is a product ℓ1ℓ2 (Lemma 3.2.3)",
         "det dh_q G = −(ℓ1 cos y4 + ℓ2 cos(y3 + y4)), a sum; the reports measure the distance to its zero set",
-        "ERRATA 4; Lemma 3.2.3's condition is sufficient, not necessary", "ERRATA.md, */domain_summary.csv")
+        "ERRATA 4; Lemma 3.2.3's condition is sufficient, not necessary", "docs/errata.md, */domain_summary.csv")
     return pd.DataFrame(rows, columns=list(DIFFERENCE_COLUMNS))
 
 
