@@ -542,6 +542,30 @@ def render_readme(frames: dict) -> str:
     add("stated at the end. This README is rendered from the CSVs beside it, so every number below is in")
     add("one of them. Corrections to the thesis cited as \"ERRATA N\" are in `docs/errata.md`.")
     add("")
+    lit0, ex0 = sc.loc["pf1-thesis-3.30"], sc.loc["pf1-exact"]
+    orbits0 = orb[orb["status"] == "orbit"]
+    none0 = orb[orb["status"] != "orbit"]
+    r_row = pe[(pe["scenario"] == "fig-4.2-unknown-circle") & (pe["parameter"] == "r")].iloc[0]
+    add("## Summary")
+    add("")
+    add(f"- **Table 3.1 is reproduced, through one scale.** With the literal Eq. (3.30) our PF1 times one common")
+    add(f"  scale {_f(lit0['scale'])} matches every row of the thesis's PF1 column within {_f(100 * lit0['max_deviation'], '.2g')} %; our default")
+    add(f"  (exact) PF1 differs by up to {_f(100 * ex0['max_deviation'], '.2g')} %. The printed values are not the integral (3.42) they define.")
+    lengths = lambda frame: ", ".join(_f(x, "g") for x in sorted(set(frame["arm_length"])))  # noqa: E731
+    stable0 = orbits0[orbits0["stable"].astype(str) == "True"]
+    add(f"- **No periodic orbit with the thesis's robot.** {len(none0)} of the {len(orb)} scenarios analysed (arm length "
+        f"L = {lengths(none0)} m)")
+    add("  have a quasi-periodic internal motion (the towed base's heading keeps rotating); "
+        f"{len(stable0)} of the {len(orbits0)} with L = {lengths(orbits0)} m")
+    add(f"  have orbitally asymptotically stable orbits, slowest transverse exponent between "
+        f"{_f(orbits0['slowest_transverse_exponent'].min(), '+.4f')} and {_f(orbits0['slowest_transverse_exponent'].max(), '+.4f')} 1/s.")
+    circle_pe = pe[pe["scenario"] == "fig-4.2-unknown-circle"]
+    excited0 = [p for p, e in zip(circle_pe["parameter"], circle_pe["excited"].astype(str)) if e == "True"]
+    add(f"- **r̂ of Fig. 4.4 is not excited.** Its relative excitation is {_f(r_row['min_relative'], '.1e')} (threshold "
+        f"{_f(r_row['threshold'], 'g')}); excited: {', '.join(excited0) or 'none'}.")
+    add("  The distance converges anyway, because v_t uses the measured distance (ERRATA 14).")
+    add(f"- **{len(diffs)} differences from the thesis's text** are listed with the reason (`differences.csv`).")
+    add("")
     add("## 1. Table 3.1 (Sec. 3.4.2): e_PF of Eq. (3.42), ours beside the thesis")
     add("")
     add("What was computed: the 15 runs (5 initial conditions × PF1 with the literal Eq. (3.30), PF1 with the")
@@ -557,8 +581,9 @@ def render_readme(frames: dict) -> str:
     add(f"What it means: the thesis's PF1 column was computed with the literal (3.30): after one scale")
     add(f"({_f(lit['scale'])}) every row agrees within {_f(100 * lit['max_deviation'], '.2g')} %, while our default (exact) PF1 is off by up")
     add(f"to {_f(100 * ex['max_deviation'], '.2g')} % (ERRATA 5). The scale itself (≈ {_f(lit['scale'], '.3g')}, the same for all rows) says the printed")
+    lo, hi = (_f(t.loc[t["ic"] <= 4, "pf2_ours"].agg(k), ".4f") for k in ("min", "max"))
     add("numbers are not the integral they define. Our PF2 gives "
-        f"{_f(t.loc[t['ic'] <= 4, 'pf2_ours'].min(), '.4f')} .. {_f(t.loc[t['ic'] <= 4, 'pf2_ours'].max(), '.4f')} on rows 1-4 and "
+        f"{lo if lo == hi else lo + ' .. ' + hi} on each of rows 1-4 and "
         f"{_f(t.loc[t['ic'] == 5, 'pf2_ours'].iloc[0], '.4f')} on row 5:")
     add("the distance channel of PF2 is exactly the designed linear loop, so rows with the same initial")
     add(f"distance give the same e_PF; the thesis's PF2 column does not (ratios {_f(pf2['ratio_min'], '.4f')} .. {_f(pf2['ratio_max'], '.4f')}).")
@@ -600,11 +625,21 @@ def render_readme(frames: dict) -> str:
     add("block of repeated exponents: the block mean is accurate, the individual eigenvalues of a repeated")
     add("designed pole split by ~1e-5).")
     add("")
+    add("Exponents per orbit (block means of `floquet_exponents.csv`, 1/s; the phase exponent 0 left out):")
+    add("")
+    for name, grp in fe.groupby("scenario", sort=False):
+        parts = [f"{r['attribution']} {_f(r['exponent_real'], '+.6f')}" + (f" (×{int(r['block_size'])})" if r["block_size"] > 1 else "")
+                 for r in grp.to_dict("records") if not str(r["attribution"]).startswith("phase")]
+        add(f"- `{name}`: " + ", ".join(parts))
+    add("")
     add("## 3. Persistence of excitation (Ch. 4)")
     add("")
-    add("What was computed: each adaptive run once; the sliding-window Gram matrix of the regressor (4.6)")
-    add("over one turn of the reference (40 s on the ellipse); per parameter, the excitation")
-    add("e_i = 1/(G⁻¹)_ii relative to λ_max, excited iff ≥ the threshold in every window.")
+    windows = pe.groupby("scenario", sort=False)["window"].first()
+    add("What was computed: each adaptive run once; the sliding-window Gram matrix of the regressor (4.6),")
+    add("window T0 = " + ", ".join(f"{_f(w, '.4g')} s (`{n}`)" for n, w in windows.items()) + " (one turn of the reference on")
+    add("the circle); per parameter the excitation e_i = 1/(G⁻¹)_ii relative to λ_max; excited iff it is at least")
+    add("the threshold in every window. The last column is the estimate at the end of the run minus the true")
+    add("value (on the ellipse: the osculating circle at the closest point, which the estimates cannot follow).")
     add("")
     add("| scenario | parameter | excited | min e_i/λ_max | threshold | final estimate − true |")
     add("|---|---|---|---|---|---|")
