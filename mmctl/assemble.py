@@ -1,7 +1,7 @@
 """From a validated scenario (data) to the objects that compute: path, controller, closed loop.
 
 This is the only place that knows how scenario sections map onto library objects;
-the CLI and the reproduction call :func:`build_closed_loop` and :func:`run_scenario`.
+:func:`mmctl.run.run_scenario` calls :func:`build_closed_loop` and simulates the loop once.
 """
 
 from __future__ import annotations
@@ -16,9 +16,9 @@ from mmctl.control.timing import PositionTiming, VelocityTiming
 from mmctl.errors import MmctlInputError
 from mmctl.model import RobotParams
 from mmctl.outputs import CircleOutput, CurveOutput, OsculatingOutput
-from mmctl.simulate import SimOptions, SimulationResult, simulate
+from mmctl.simulate import SimOptions
 
-__all__ = ["build_path", "build_controller", "build_estimator", "build_adaptive_controller", "build_sensor", "build_closed_loop", "sim_options", "initial_state", "run_scenario"]
+__all__ = ["build_path", "build_controller", "build_estimator", "build_adaptive_controller", "build_sensor", "build_closed_loop", "sim_options", "initial_state"]
 
 
 def _robot(section, prefix) -> RobotParams:
@@ -144,14 +144,3 @@ def sim_options(scenario) -> SimOptions:
 def initial_state(scenario, loop: ClosedLoop):
     """Closed-loop initial state :math:`(q_0, v_0, w_0)` of a scenario."""
     return loop.initial_state(scenario.initial.q, scenario.initial.v)
-
-
-def run_scenario(scenario) -> tuple[ClosedLoop, SimulationResult]:
-    """Build and simulate a scenario; returns the closed loop and the result."""
-    loop = build_closed_loop(scenario)
-    if loop.sensor is not None and loop.sensor.hold > 0:
-        # sampled-data loop: exact interval-by-interval simulation (mmctl.sensors)
-        from mmctl.simulate import simulate_sampled
-
-        return loop, simulate_sampled(loop, initial_state(scenario, loop), options=sim_options(scenario))
-    return loop, simulate(loop, initial_state(scenario, loop), options=sim_options(scenario))

@@ -3,8 +3,8 @@
 State :math:`x = (q, v, w)` with :math:`q \\in \\mathbb{R}^5` (2.29's configuration),
 :math:`v \\in \\mathbb{R}^4` (pseudo-velocities) and the controller's own state
 :math:`w` (for PF1/PF2 the timing law's exosystem state, (3.6a)).  A controller
-provides ``n_states``, ``state_names``, ``initial_state``, ``state_rate(q, v, w)``,
-``evaluate(q, v, w) -> ControlSignals``, ``tau(q, v, w)`` and its nominal ``params``.  The vector field is
+subclasses :class:`mmctl.control.protocol.Controller` (its numbered contract says what it
+provides).  The vector field is
 
 .. math::
     \\dot q = G(q) v, \\qquad
@@ -34,7 +34,9 @@ import numpy as np
 
 from mmctl import model
 from mmctl.control.pathfollowing import ControlSignals, PathFollowingController
+from mmctl.control.protocol import Controller, KnownPathController, SensedController
 from mmctl.errors import MmctlInputError
+from mmctl.outputs import CircleOutput, KnownPathOutput
 
 __all__ = ["ClosedLoop", "STATE_NAMES_QV"]
 
@@ -64,17 +66,106 @@ class ClosedLoop:
     sensor: Any = None
 
     def __post_init__(self):
+        if not isinstance(self.controller, Controller):
+            raise MmctlInputError("controller", f"expected a mmctl.control.protocol.Controller, got {type(self.controller).__name__}")
         object.__setattr__(self, "_matched", self.plant == self.controller.params)
-        sensed = bool(getattr(self.controller, "needs_sensor", False))
+        sensed = isinstance(self.controller, SensedController)
         if sensed and self.sensor is None:
-            raise MmctlInputError("sensor", f"controller {getattr(self.controller, 'name', '')!r} needs a path sensor (Assumption 4.1/4.2)")
+            raise MmctlInputError("sensor", f"controller {self.controller.name!r} needs a path sensor (Assumption 4.1/4.2)")
         object.__setattr__(self, "_sensed", sensed)
-        output_map = getattr(self.controller, "output_map", None)
         object.__setattr__(
             self,
             "_scalar_ok",
-            not sensed and hasattr(self.controller, "_tau_single") and hasattr(output_map, "_evaluate_single"),
+            isinstance(self.controller, KnownPathController) and isinstance(self.controller.output_map, KnownPathOutput),
         )
+
+    # -- what the loop is -----------------------------------------------------------
+    @property
+    def adaptive(self) -> bool:
+        """True when the controller estimates the path from a sensor (Ch. 4), False for PF1/PF2."""
+        return bool(self.controller.adaptive)
+
+    @property
+    def known_path(self) -> bool:
+        """True when the controller follows a known path with the scalar fast path (PF1/PF2)."""
+        return self._scalar_ok
+
+    @property
+    def output_map(self):
+        """The controller's output map (:class:`mmctl.outputs.OutputMap`; for the adaptive
+        controllers the map of the initial estimate)."""
+        return self.controller.output_map
+
+    @property
+    def curve(self):
+        """The TRUE path (:class:`mmctl.paths.ClosedCurve`).
+
+        The sensor's curve for the adaptive loops (their controller does not know the path),
+        else the controller's (a :class:`mmctl.paths.Circle` for the closed-form circle output).
+        """
+        if self.sensor is not None:
+            return self.sensor.curve
+        return self.controller.output_map.curve
+
+    @property
+    def curve_centroid(self) -> np.ndarray:
+        """A point inside the true path (for the winding number), shape (2,).
+
+        The exact centre for the closed-form circle output, else the area centroid of the
+        true curve sampled at 720 points.
+        """
+        if self.sensor is None and isinstance(self.controller.output_map, CircleOutput):
+            return np.asarray(self.controller.output_map.center, dtype=float)
+        lam = np.linspace(0.0, 2.0 * np.pi, 721)[:-1]
+        pts = self.curve.derivatives(lam)[0]
+        x, y = pts[:, 0], pts[:, 1]
+        xn, yn = np.roll(x, -1), np.roll(y, -1)
+        cross = x * yn - xn * y
+        area = cross.sum() / 2.0
+        return np.array([((x + xn) * cross).sum(), ((y + yn) * cross).sum()]) / (6.0 * area)
+
+    @property
+    def exosystem(self):
+        """The timing law (:class:`~mmctl.control.timing.PositionTiming` or
+        :class:`~mmctl.control.timing.VelocityTiming`): the exosystem (3.6a) and what it tracks."""
+        return self.controller.timing
+
+    @property
+    def velocity_tracking(self) -> bool:
+        """True when the timing law tracks a speed :math:`\\eta_2^{ref}` (3.21), False for position (3.6)."""
+        return bool(self.controller.timing.tracks_velocity)
+
+    @property
+    def exact_timing(self) -> bool:
+        """True when :math:`\\eta_2 = \\dot\\lambda^*` exactly (the closed-form circle, the exact projection):
+        on the path :math:`\\lambda^*` then advances at the commanded rate."""
+        return bool(self.controller.output_map.exact_timing) if self.known_path else False
+
+    @property
+    def nominal_rate(self) -> float | None:
+        """:math:`\\dot\\lambda^*` the timing law asks for when it is a constant and tracked exactly, else None.
+
+        :math:`Qw_0` for velocity tracking (3.21), :math:`QSw_0` for position tracking.
+        """
+        if not self.exact_timing:
+            return None
+        timing = self.controller.timing
+        if timing.tracks_velocity:
+            return float(timing.Q @ timing.w0)
+        return float(timing.Q @ timing.S @ timing.w0)
+
+    def with_robot(self, **params) -> "ClosedLoop":
+        """The same loop with other robot parameters (e.g. ``l1=..., l2=...``) in the plant AND the
+        controller's nominal model (the gains, timing law, path and sensor are kept)."""
+        from dataclasses import replace
+
+        plant = replace(self.plant, **params)
+        controller = replace(self.controller, params=replace(self.controller.params, **params))
+        return replace(self, plant=plant, controller=controller)
+
+    def _domain_single(self, x) -> tuple:
+        """``(det, margin, second_gap)`` at one state ``x`` (n,), plain floats (known-path loops only)."""
+        return self.controller._domain_single(x[:5].tolist())
 
     def _measure(self, t, q, v):
         """Sensor reading of the TRUE end effector (plant parameters) at time ``t`` (None: noise-free)."""
@@ -147,10 +238,7 @@ class ClosedLoop:
         q, v, w = x[..., :5], x[..., 5:9], x[..., 9:]
         if self._sensed:
             sensed = self._measure(t, q, v)
-            if hasattr(self.controller, "tau_and_state_rate"):
-                tau, wdot = self.controller.tau_and_state_rate(q, v, w, sensed)
-            else:
-                tau, wdot = self.controller.tau(q, v, w, sensed), self.controller.state_rate(q, v, w, sensed)
+            tau, wdot = self.controller.tau_and_state_rate(q, v, w, sensed)
         else:
             tau = self.controller.tau(q, v, w)
             wdot = self.controller.state_rate(q, v, w)

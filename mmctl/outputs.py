@@ -25,16 +25,18 @@ Three maps:
 
 from __future__ import annotations
 
+import abc
+import math
 from dataclasses import dataclass
 from typing import Any
-
-import math
 
 import numpy as np
 
 from mmctl.errors import MmctlInputError
 
 __all__ = [
+    "OutputMap",
+    "KnownPathOutput",
     "PlanarOutput",
     "CircleOutput",
     "CurveOutput",
@@ -44,6 +46,57 @@ __all__ = [
 
 #: Variants of the tangential coordinate of :class:`CurveOutput`.
 CURVE_VARIANTS = ("exact", "thesis-3.30")
+
+
+class OutputMap(abc.ABC):
+    """The output-map protocol: what (3.10) needs of a planar path-following output.
+
+    A subclass must provide:
+
+    1. ``evaluate(p, pdot) -> PlanarOutput``: batched over leading axes, ``p`` and ``pdot``
+       of shape (..., 2); every field of :class:`PlanarOutput` of the batch shape (``value``,
+       ``rate`` (..., 2), ``jacobian`` (..., 2, 2), ...).  Pure: no state, no side effects.
+    2. ``_evaluate_single(p0, p1, pd0, pd1) -> tuple`` of 11 plain floats
+       ``(xi1, eta1, xi2, eta2, J00, J01, J10, J11, c_xi, c_eta, reference_scale)``: the same
+       numbers as :meth:`evaluate` at ONE point (the integrators' fast path; the tests check
+       that both agree).
+    3. ``exact_timing`` (class attribute or property, bool): whether :math:`\eta_2` is the true
+       :math:`\dot\lambda^*`, so that on the path :math:`\lambda^*` advances at exactly the
+       commanded rate (False for the literal (3.30), ERRATA 5, and for PF2's frozen circle).
+    4. ``thesis_330`` (bool, default False): the literal (3.30)/(3.31) variant.
+    """
+
+    #: Point 3 of the contract.
+    exact_timing: bool = False
+    #: Point 4 of the contract.
+    thesis_330: bool = False
+
+    @abc.abstractmethod
+    def evaluate(self, p, pdot) -> "PlanarOutput":
+        """Point 1 of the contract."""
+
+    @abc.abstractmethod
+    def _evaluate_single(self, p0, p1, pd0, pd1) -> tuple:
+        """Point 2 of the contract."""
+
+
+class KnownPathOutput(OutputMap):
+    """An output map of a KNOWN path (PF1, PF2): :class:`OutputMap` plus
+
+    5. ``curve``: the :class:`mmctl.paths.ClosedCurve` it follows (a :class:`mmctl.paths.Circle`
+       for the closed-form circle output);
+    6. ``_domain_single(p0, p1) -> (margin, second_gap)``: the domain quantities of
+       :class:`PlanarOutput` (``margin``, ``second_gap``) at one point, plain floats (the fast
+       path of the simulator's domain events, :mod:`mmctl.simulate`).
+    """
+
+    #: Point 5 of the contract (a dataclass field or a property of the subclass).
+    curve: Any
+
+    @abc.abstractmethod
+    def _domain_single(self, p0, p1) -> tuple:
+        """Point 6 of the contract."""
+
 
 
 def _dot(a, b):
@@ -159,7 +212,7 @@ def _circle_output_single(p0, p1, pd0, pd1, radius, c0, c1):
 
 
 @dataclass(frozen=True)
-class CircleOutput:
+class CircleOutput(KnownPathOutput):
     """Path-following output of a circle in closed form, Eqs. (3.24)-(3.26).
 
     Parameters
@@ -170,6 +223,16 @@ class CircleOutput:
 
     radius: float
     center: tuple = (0.0, 0.0)
+
+    #: :math:`\eta_2 = \dot\lambda^*` in closed form (3.26).
+    exact_timing = True
+
+    @property
+    def curve(self):
+        """The circle as a :class:`mmctl.paths.Circle`."""
+        from mmctl.paths import Circle
+
+        return Circle(radius=self.radius, center=tuple(self.center))
 
     def _evaluate_single(self, p0, p1, pd0, pd1):
         """Fast path for one point: the tuple of :func:`_circle_output_single` and the reference scale 1."""
@@ -197,7 +260,7 @@ class CircleOutput:
         )
 
 
-class _ProjectedOutput:
+class _ProjectedOutput(KnownPathOutput):
     """Shared by the outputs built on the closest-point projection of ``self.curve``."""
 
     def _domain_single(self, p0, p1):
@@ -244,6 +307,16 @@ class CurveOutput(_ProjectedOutput):
     curve: Any
     variant: str = "exact"
     level: str = "implicit"
+
+    @property
+    def exact_timing(self) -> bool:
+        """True for ``variant = "exact"`` (see :class:`OutputMap`, point 3)."""
+        return self.variant == "exact"
+
+    @property
+    def thesis_330(self) -> bool:
+        """True for ``variant = "thesis-3.30"``."""
+        return self.variant == "thesis-3.30"
 
     def __post_init__(self):
         if self.variant not in CURVE_VARIANTS:

@@ -18,6 +18,7 @@ run is cut there.
 
 from __future__ import annotations
 
+import enum
 import math
 import time
 from dataclasses import dataclass, field
@@ -29,7 +30,7 @@ from scipy import integrate, optimize
 from mmctl.closedloop import ClosedLoop
 from mmctl.errors import MmctlInputError
 
-__all__ = ["SimOptions", "SimulationResult", "simulate", "simulate_sampled", "METHODS", "TIMESERIES_COLUMNS", "METRIC_COLUMNS"]
+__all__ = ["StopReason", "SimOptions", "SimulationResult", "simulate", "simulate_sampled", "METHODS", "TIMESERIES_COLUMNS", "METRIC_COLUMNS"]
 
 METHODS = {
     "RK45": integrate.RK45,
@@ -56,6 +57,42 @@ METRIC_COLUMNS = (
     "e_pf", "final_dist", "max_abs_u", "max_abs_u1", "max_abs_u2", "max_abs_u3", "max_abs_u4",
     "winding", "laps", "min_abs_det", "final_tracking_error", "t_end", "n_rhs", "status", "reason",
 )
+
+
+class StopReason(enum.Enum):
+    """Why a run ended: compare values (``result.stop_reason is StopReason.DET``), not substrings.
+
+    The value is the short code that also starts the ``reason`` text of the metrics
+    (``"det at t = ..."``); :attr:`message` is the human sentence (with ``{thr}``, the
+    threshold, where it has one).
+    """
+
+    COMPLETED = "completed"
+    DET = "det"
+    MARGIN = "margin"
+    GAP = "gap"
+    NON_FINITE = "non-finite"
+    INTEGRATOR_FAILED = "integrator-failed"
+
+    @property
+    def message(self) -> str:
+        """The human sentence of this stop reason."""
+        return _STOP_MESSAGES[self]
+
+    @property
+    def completed(self) -> bool:
+        """True for a run that reached ``t_final``."""
+        return self is StopReason.COMPLETED
+
+
+_STOP_MESSAGES = {
+    StopReason.COMPLETED: "the run reached t_final",
+    StopReason.DET: "decoupling matrix near-singular: |det dh_q G| fell below sim.det_min = {thr:g} (ERRATA 4)",
+    StopReason.MARGIN: "left the projection's domain: the end effector reached a centre of curvature (margin below sim.margin_min = {thr:g})",
+    StopReason.GAP: "left the projection's domain: the closest point on the path is no longer unique (medial axis)",
+    StopReason.NON_FINITE: "the state or the vector field is not finite, or a linear solve failed",
+    StopReason.INTEGRATOR_FAILED: "the integrator failed",
+}
 
 
 @dataclass(frozen=True)
@@ -136,6 +173,8 @@ class SimulationResult:
         The closed-loop states on the output grid.
     wall_time : float
         Seconds spent integrating.
+    stop_reason : StopReason
+        Why the run ended, as a value (``reason`` is its sentence with the numbers).
     """
 
     timeseries: pd.DataFrame
@@ -144,6 +183,7 @@ class SimulationResult:
     reason: str
     states: np.ndarray
     wall_time: float = field(default=0.0)
+    stop_reason: StopReason = StopReason.COMPLETED
 
     def metrics_frame(self) -> pd.DataFrame:
         """The metrics as a one-row DataFrame."""
@@ -155,8 +195,8 @@ class _Stop(Exception):
 
 
 def _event_values(loop: ClosedLoop, x, options: SimOptions):
-    if x.ndim == 1 and hasattr(getattr(loop.controller, "output_map", None), "_domain_single"):
-        det, margin, gap = loop.controller._domain_single(x[:5].tolist())
+    if x.ndim == 1 and loop.known_path:
+        det, margin, gap = loop._domain_single(x)
         return {
             "det": abs(det) - options.det_min,
             "margin": margin - options.margin_min,
@@ -171,37 +211,14 @@ def _event_values(loop: ClosedLoop, x, options: SimOptions):
     }
 
 
-_EVENT_REASONS = {
-    "det": "decoupling matrix near-singular: |det dh_q G| fell below sim.det_min = {thr:g} (ERRATA 4)",
-    "margin": "left the projection's domain: the end effector reached a centre of curvature (margin below sim.margin_min = {thr:g})",
-    "gap": "left the projection's domain: the closest point on the path is no longer unique (medial axis)",
-}
-
-
-def _curve_centroid(loop: ClosedLoop):
-    """Area centroid of the TRUE target curve (a point inside it, for the winding number).
-
-    The sensor's curve when there is one (adaptive controllers do not know the path),
-    else the controller's.
-    """
-    out = loop.controller.output_map
-    curve = getattr(loop.sensor, "curve", None) or getattr(out, "curve", None)
-    if curve is not None:
-        lam = np.linspace(0.0, 2.0 * np.pi, 721)[:-1]
-        pts = curve.derivatives(lam)[0]
-        x, y = pts[:, 0], pts[:, 1]
-        xn, yn = np.roll(x, -1), np.roll(y, -1)
-        cross = x * yn - xn * y
-        area = cross.sum() / 2.0
-        return np.array([((x + xn) * cross).sum(), ((y + yn) * cross).sum()]) / (6.0 * area)
-    return np.asarray(out.center, dtype=float)
+_EVENT_REASONS = {name: StopReason(name).message for name in ("det", "margin", "gap")}
 
 
 def _metrics(loop: ClosedLoop, ts: pd.DataFrame, status, reason, n_rhs):
     t = ts["t"].to_numpy()
     dist = np.abs(ts["dist"].to_numpy())
     u = ts[["u1", "u2", "u3", "u4"]].to_numpy()
-    centroid = _curve_centroid(loop)
+    centroid = loop.curve_centroid
     ang = np.unwrap(np.arctan2(ts["y2"].to_numpy() - centroid[1], ts["y1"].to_numpy() - centroid[0]))
     lam = np.unwrap(ts["lambda_star"].to_numpy())
     finite = len(t) > 1
@@ -250,9 +267,9 @@ def simulate(loop: ClosedLoop, x0, *, options: SimOptions | None = None) -> Simu
         try:
             dx = loop._rhs(t, x)
         except np.linalg.LinAlgError as exc:
-            raise _Stop(f"non-finite: linear solve failed at t = {t:.6g} ({exc})") from None
+            raise _Stop(StopReason.NON_FINITE, f"non-finite: linear solve failed at t = {t:.6g} ({exc})") from None
         if not np.all(np.isfinite(dx)):
-            raise _Stop(f"non-finite: the vector field is not finite at t = {t:.6g}")
+            raise _Stop(StopReason.NON_FINITE, f"non-finite: the vector field is not finite at t = {t:.6g}")
         return dx
 
     # the initial state must lie in the domain
@@ -268,7 +285,7 @@ def simulate(loop: ClosedLoop, x0, *, options: SimOptions | None = None) -> Simu
         grid = np.append(grid, options.t_final)
     solver_cls = METHODS[options.method]
     start = time.perf_counter()
-    status, reason = "completed", ""
+    status, reason, stop = "completed", "", StopReason.COMPLETED
     samples_t = [0.0]
     samples_x = [x0.copy()]
     gi = 1
@@ -278,7 +295,7 @@ def simulate(loop: ClosedLoop, x0, *, options: SimOptions | None = None) -> Simu
         while solver.status == "running":
             msg = solver.step()
             if solver.status == "failed":
-                status, reason = "stopped", f"integrator failed at t = {solver.t:.6g}: {msg}"
+                status, reason, stop = "stopped", f"integrator failed at t = {solver.t:.6g}: {msg}", StopReason.INTEGRATOR_FAILED
                 break
             t_old, t_new = solver.t_old, solver.t
             dense = solver.dense_output()
@@ -303,15 +320,15 @@ def simulate(loop: ClosedLoop, x0, *, options: SimOptions | None = None) -> Simu
                     samples_t.append(t_cut)
                     samples_x.append(dense(t_cut))
                 thr = {"det": options.det_min, "margin": options.margin_min, "gap": options.gap_min}[cut_name]
-                status = "stopped"
+                status, stop = "stopped", StopReason(cut_name)
                 reason = f"{cut_name} at t = {t_cut:.6g}: " + _EVENT_REASONS[cut_name].format(thr=thr)
                 break
             if not np.all(np.isfinite(solver.y)):
-                status, reason = "stopped", f"non-finite: the state is not finite at t = {t_new:.6g}"
+                status, reason, stop = "stopped", f"non-finite: the state is not finite at t = {t_new:.6g}", StopReason.NON_FINITE
                 break
             ev_prev = ev_new
     except _Stop as exc:
-        status, reason = "stopped", str(exc)
+        status, stop, reason = "stopped", exc.args[0], exc.args[1]
     wall = time.perf_counter() - start
     states = np.array(samples_x)
     signals = loop.signals(np.array(samples_t), states)
@@ -323,9 +340,10 @@ def simulate(loop: ClosedLoop, x0, *, options: SimOptions | None = None) -> Simu
         ts = ts.iloc[:first_bad].reset_index(drop=True)
         states = states[:first_bad]
         if status == "completed":
-            status, reason = "stopped", "non-finite signals"
+            status, reason, stop = "stopped", "non-finite signals", StopReason.NON_FINITE
     metrics = _metrics(loop, ts, status, reason, n_rhs[0])
-    return SimulationResult(timeseries=ts, metrics=metrics, status=status, reason=reason, states=states, wall_time=wall)
+    return SimulationResult(timeseries=ts, metrics=metrics, status=status, reason=reason, states=states, wall_time=wall,
+                            stop_reason=stop)
 
 
 def simulate_sampled(loop, x0, *, options=None):
@@ -365,7 +383,7 @@ def simulate_sampled(loop, x0, *, options=None):
     grid = grid[grid <= options.t_final + 1e-12]
     n_int = int(math.ceil(options.t_final / h - 1e-9))
     ts_t, ts_x = [], []
-    status, reason = "completed", ""
+    status, reason, stop = "completed", "", StopReason.COMPLETED
     n_rhs = 0
     start = time.perf_counter()
     plant = loop.plant
@@ -381,7 +399,7 @@ def simulate_sampled(loop, x0, *, options=None):
         )
         n_rhs += sol.nfev
         if not sol.success or not np.all(np.isfinite(sol.y)):
-            status, reason = "stopped", f"integrator failed in [{t0:.6g}, {t1:.6g}]: {sol.message}"
+            status, reason, stop = "stopped", f"integrator failed in [{t0:.6g}, {t1:.6g}]: {sol.message}", StopReason.INTEGRATOR_FAILED
             break
         for tg in grid[sel]:
             ts_t.append(float(tg))
@@ -390,7 +408,7 @@ def simulate_sampled(loop, x0, *, options=None):
         ev = _event_values(loop, x, options)
         bad = [name for name, value in ev.items() if not value > 0]
         if bad:
-            status, reason = "stopped", f"{bad[0]} at t = {t1:.6g} (sampled-data run; checked on the hold grid)"
+            status, reason, stop = "stopped", f"{bad[0]} at t = {t1:.6g} (sampled-data run; checked on the hold grid)", StopReason(bad[0])
             break
     wall = time.perf_counter() - start
     if not ts_t:
@@ -400,4 +418,5 @@ def simulate_sampled(loop, x0, *, options=None):
     extra = [k for k in signals if k not in TIMESERIES_COLUMNS]
     frame = pd.DataFrame({k: np.asarray(signals[k], dtype=float) for k in TIMESERIES_COLUMNS + tuple(extra)})
     metrics = _metrics(loop, frame, status, reason, n_rhs)
-    return SimulationResult(timeseries=frame, metrics=metrics, status=status, reason=reason, states=states, wall_time=wall)
+    return SimulationResult(timeseries=frame, metrics=metrics, status=status, reason=reason, states=states, wall_time=wall,
+                            stop_reason=stop)

@@ -23,6 +23,7 @@ LAYERS = {
     "mmctl.closedloop": 5,
     "mmctl.simulate": 6,
     "mmctl.assemble": 7,
+    "mmctl.run": 7,
     "mmctl.analysis": 8,
     "mmctl.synthesis": 8,
     "mmctl.report": 9,

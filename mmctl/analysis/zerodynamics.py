@@ -28,10 +28,9 @@ Three things, all numerical:
    on the path and :math:`L` only; the exponent is its logarithm over the lap time.
    (For ovals of area at least :math:`\\pi L^2` the map is hyperbolic: Menzin's
    conjecture, proved by Levi & Tabachnikov, Experiment. Math. 18 (2009).)
-3. :func:`domain_along_run` -- along a simulated run: the decoupling determinant
-   (ERRATA 4), the distance to its singular set
-   :math:`\\ell_1\\cos y_4 + \\ell_2\\cos(y_3 + y_4) = 0`, and membership of the domain
-   :math:`W` of Prop. 3.2.1 (an intersection, ERRATA 8).
+The domain along a run (:func:`~mmctl.analysis.domain.domain_along_run`) and the attribution
+of eigenvalues to the designed poles (:mod:`mmctl.analysis.attribution`) live in modules of
+their own; they are re-exported here.
 """
 
 from __future__ import annotations
@@ -43,12 +42,15 @@ import numpy as np
 import pandas as pd
 from scipy import integrate, interpolate
 
-from mmctl import model, paths
+from mmctl import model
+from mmctl.analysis.attribution import attribute_eigenvalues, designed_poles
+from mmctl.analysis.domain import DomainReport, domain_along_run, singular_set_distance
+from mmctl.analysis.floquet import central_difference_jacobian
+from mmctl.control.protocol import KnownPathController
 from mmctl.errors import MmctlInputError
-from mmctl.outputs import CircleOutput
+from mmctl.outputs import CircleOutput, KnownPathOutput
 
 __all__ = [
-    "path_curve",
     "on_path_state",
     "InternalFixedPoint",
     "InternalReturnMap",
@@ -71,11 +73,17 @@ TWO_PI = 2.0 * math.pi
 # ----------------------------------------------------------------------------- helpers
 
 
+def _known_path_controller(loop_or_controller):
+    """The PF1/PF2 controller of a ClosedLoop (or the controller itself), checked by
+    :func:`_require_known_path`."""
+    controller = getattr(loop_or_controller, "controller", loop_or_controller)
+    _require_known_path(controller)
+    return controller
+
+
 def _require_known_path(controller) -> None:
     """Z, Z* and the internal map are those of PF1/PF2 on a known path (Sec. 3.2-3.4)."""
-    timing = getattr(controller, "timing", None)
-    if timing is None or controller.n_states != timing.dim or not (
-            isinstance(controller.output_map, CircleOutput) or hasattr(controller.output_map, "curve")):
+    if not (isinstance(controller, KnownPathController) and isinstance(controller.output_map, KnownPathOutput)):
         raise MmctlInputError(
             "controller.kind",
             f"the zero-dynamics analysis is for PF1/PF2 on a known path; {type(controller).__name__} with "
@@ -83,20 +91,10 @@ def _require_known_path(controller) -> None:
         )
 
 
-def path_curve(output_map) -> paths.ClosedCurve:
-    """The target curve of a controller's output map (a :class:`~mmctl.paths.Circle` for PF1's closed form)."""
-    if isinstance(output_map, CircleOutput):
-        return paths.Circle(radius=output_map.radius, center=tuple(output_map.center))
-    curve = getattr(output_map, "curve", None)
-    if curve is None:
-        raise MmctlInputError("controller", f"cannot find the path of output map {type(output_map).__name__}")
-    return curve
-
-
 def _reference_rate(controller, sig, w):
     """:math:`\\eta_2` on the orbit: the speed reference (velocity) or :math:`QSw` (position)."""
     timing = controller.timing
-    if timing.kind == "velocity":
+    if timing.tracks_velocity:
         return np.asarray(sig.reference, dtype=float)
     return np.einsum("j,...j->...", timing.Q @ timing.S, w) * np.ones_like(sig.reference)
 
@@ -116,7 +114,7 @@ def on_path_state(controller, lam, theta_h, w, *, curve=None) -> np.ndarray:
     w : array_like, shape (r,)
         Exosystem state (a parameter here).
     curve : ClosedCurve, optional
-        The path (default :func:`path_curve` of the controller; pass it in loops).
+        The path (default ``controller.output_map.curve``; pass it in loops).
 
     Returns
     -------
@@ -125,7 +123,7 @@ def on_path_state(controller, lam, theta_h, w, *, curve=None) -> np.ndarray:
     lam, theta_h = np.broadcast_arrays(np.asarray(lam, dtype=float), np.asarray(theta_h, dtype=float))
     w = np.broadcast_to(np.asarray(w, dtype=float), lam.shape + (controller.n_states,))
     L = controller.params.l1 + controller.params.l2
-    curve = path_curve(controller.output_map) if curve is None else curve
+    curve = controller.output_map.curve if curve is None else curve
     sigma = curve.derivatives(lam)[0]
     # (3.15), (3.16) with zeta = 0: theta2 = 0, theta1 = theta_h, base = sigma - L e_h
     q = np.stack(
@@ -138,82 +136,6 @@ def on_path_state(controller, lam, theta_h, w, *, curve=None) -> np.ndarray:
     # (3.17): v = A_PF^{-1} (xi2, eta2, zeta3, zeta4)
     v = np.linalg.solve(sig.decoupling, rhs[..., None])[..., 0]
     return np.concatenate([q, v, w], axis=-1)
-
-
-def designed_poles(gains) -> list[tuple[complex, str]]:
-    """The designed closed-loop poles ``[(pole, subsystem), ...]`` of (3.22)/(3.23)."""
-    out = []
-    for name, poles in gains.closed_loop_poles().items():
-        for p in np.asarray(poles):
-            out.append((complex(p), name))
-    return out
-
-
-def attribute_eigenvalues(values, designed, *, period=None, tol=1e-3, exclude=()):
-    """Match computed exponents/eigenvalues to designed poles (multiplicities respected).
-
-    Parameters
-    ----------
-    values : array_like of complex, shape (n,)
-    designed : list of (pole, subsystem)
-    period : float, optional
-        For Floquet exponents: imaginary parts are compared modulo :math:`2\\pi/T`.
-    tol : float
-        A cluster of m designed poles equal to p is matched by the m computed values
-        nearest to p when their MEAN is within ``tol`` of p and each is within
-        ``sqrt(tol)`` (defective blocks split by the square root of the error).
-    exclude : iterable of int
-        Indices not to attribute (e.g. the trivial multiplier).
-
-    Returns
-    -------
-    labels : list of str or None, shape (n,)
-        Subsystem name (several joined by ``"+"`` for a pole shared by subsystems), or
-        None for values no designed pole claims.
-    matched : list of (pole, subsystems, indices, mean)
-    unmatched : list of (pole, subsystems)
-    """
-    values = np.asarray(values, dtype=complex)
-    n = values.size
-    labels: list[str | None] = [None] * n
-    free = [i for i in range(n) if i not in set(exclude)]
-    # cluster equal designed poles
-    clusters: list[list] = []
-    for p, name in designed:
-        for c in clusters:
-            if abs(c[0] - p) <= 1e-6 * max(1.0, abs(p)):
-                c[1].append(name)
-                break
-        else:
-            clusters.append([p, [name]])
-    clusters.sort(key=lambda c: -c[0].real)
-
-    def dist(v, p):
-        d = v - p
-        if period:
-            w = TWO_PI / period
-            d = complex(d.real, (d.imag + 0.5 * w) % w - 0.5 * w)
-        return abs(d)
-
-    matched, unmatched = [], []
-    for p, names in clusters:
-        m = len(names)
-        order = sorted(free, key=lambda i: dist(values[i], p))
-        pick = order[:m]
-        if len(pick) < m:
-            unmatched.append((p, tuple(names)))
-            continue
-        mean = complex(np.mean([values[i] for i in pick]))
-        ok = dist(mean, p) <= tol * max(1.0, abs(p)) and all(dist(values[i], p) <= math.sqrt(tol) * max(1.0, abs(p)) for i in pick)
-        if not ok:
-            unmatched.append((p, tuple(names)))
-            continue
-        label = "+".join(sorted(set(names), key=names.index))
-        for i in pick:
-            labels[i] = label
-            free.remove(i)
-        matched.append((p, tuple(names), tuple(pick), mean))
-    return labels, matched, unmatched
 
 
 # ----------------------------------------------------------------------------- internal map
@@ -312,7 +234,7 @@ class _InternalField:
     def __init__(self, controller, w):
         self.controller = controller
         self.w = np.asarray(w, dtype=float)
-        self.curve = path_curve(controller.output_map)
+        self.curve = controller.output_map.curve
 
     def rates(self, lam, theta_h):
         """``(dlam/dt, dtheta_h/dt)`` on the path at ``(lam, theta_h)`` (batched)."""
@@ -410,7 +332,7 @@ def _newton_fixed_points(f, section, direction, cand, turns, sign, rtol, atol):
     return fixed
 
 
-def internal_fixed_point(controller, theta_h: float, *, w=None, section: float = 0.0, turns: int | None = None,
+def internal_fixed_point(loop, theta_h: float, *, w=None, section: float = 0.0, turns: int | None = None,
                          rtol: float = 1e-11, atol: float = 1e-12) -> InternalFixedPoint | None:
     """The attracting fixed point of the internal return map near the base heading ``theta_h``.
 
@@ -418,7 +340,7 @@ def internal_fixed_point(controller, theta_h: float, *, w=None, section: float =
     (e.g. a Poincaré return of the closed loop): Newton on the lap map only.  ``turns``
     defaults to the path's winding (+1 counter-clockwise).  Returns None without convergence.
     """
-    _require_known_path(controller)
+    controller = _known_path_controller(loop)
     w = controller.initial_state if w is None else np.asarray(w, dtype=float)
     f = _InternalField(controller, w)
     direction = _lap_direction(f, section)
@@ -427,12 +349,13 @@ def internal_fixed_point(controller, theta_h: float, *, w=None, section: float =
     return fps[0] if fps else None
 
 
-def internal_return_map(controller, *, w=None, section: float = 0.0, n_grid: int = 128, rtol: float = 1e-11, atol: float = 1e-12) -> InternalReturnMap:
+def internal_return_map(loop, *, w=None, section: float = 0.0, n_grid: int = 128, rtol: float = 1e-11, atol: float = 1e-12) -> InternalReturnMap:
     """The internal (zero-dynamics) return map of one lap of the path, and its fixed points.
 
     Parameters
     ----------
-    controller : PathFollowingController
+    loop : ClosedLoop
+        A PF1/PF2 loop (its controller's nominal model and path; a PF1/PF2 controller is accepted too).
     w : array_like, shape (r,), optional
         Exosystem state (default the timing law's :math:`w_0`).  With position timing
         only the rate :math:`QSw` matters.
@@ -454,7 +377,7 @@ def internal_return_map(controller, *, w=None, section: float = 0.0, n_grid: int
     :math:`\\dot\\eta_1 = \\dot\\lambda^*`; integrated in :math:`\\lambda` over one lap.  The fixed
     points' multipliers come from :math:`\\log P' = \\int \\partial_\\theta (d\\theta/d\\lambda)\\,d\\lambda`.
     """
-    _require_known_path(controller)
+    controller = _known_path_controller(loop)
     w = controller.initial_state if w is None else np.asarray(w, dtype=float)
     f = _InternalField(controller, w)
     L = controller.params.l1 + controller.params.l2
@@ -576,26 +499,31 @@ def trailer_circle_exponents(radius: float, arm_length: float, rate: float) -> t
     return (-s, s)
 
 
-def internal_exponent_sweep(scenario, arm_lengths, *, section: float = 0.0, n_grid: int = 64) -> pd.DataFrame:
+def internal_exponent_sweep(loop, arm_lengths, *, section: float = 0.0, n_grid: int = 64) -> pd.DataFrame:
     """Internal exponent of the orbit vs total arm length :math:`L = \\ell_1 + \\ell_2`.
 
-    The scenario's ratio :math:`\\ell_1/\\ell_2` is kept (on the path only :math:`L` matters:
-    the arm is straight).  Columns: ``L, l1, l2, classification, stable_exponent,
-    unstable_exponent, rotation_number, relative_rotation, hitch_stable,
-    closed_form_stable`` (circles only).
-    """
-    from mmctl.assemble import build_controller
-    from dataclasses import replace
+    The loop is rebuilt at each length by :meth:`mmctl.closedloop.ClosedLoop.with_robot`
+    (plant and controller model); the ratio :math:`\\ell_1/\\ell_2` of the controller's model
+    is kept (on the path only :math:`L` matters: the arm is straight).  Columns: ``L, l1, l2,
+    classification, stable_exponent, unstable_exponent, rotation_number, relative_rotation,
+    hitch_stable, closed_form_stable`` (circles only).
 
+    Parameters
+    ----------
+    loop : ClosedLoop
+        A PF1/PF2 loop.
+    arm_lengths : array_like of float
+    """
+    _known_path_controller(loop)
     rows = []
-    ratio = scenario.controller_robot.l1 / (scenario.controller_robot.l1 + scenario.controller_robot.l2)
+    nominal = loop.controller.params
+    ratio = nominal.l1 / (nominal.l1 + nominal.l2)
     for L in arm_lengths:
         L = float(L)
         if not (L > 0 and math.isfinite(L)):
             raise MmctlInputError("arm_lengths", f"arm lengths must be positive, got {L!r}")
         l1, l2 = ratio * L, (1.0 - ratio) * L
-        sc = replace(scenario, robot=replace(scenario.robot, l1=l1, l2=l2), controller_robot=replace(scenario.controller_robot, l1=l1, l2=l2))
-        ctrl = build_controller(sc)
+        ctrl = loop.with_robot(l1=l1, l2=l2).controller
         imap = internal_return_map(ctrl, section=section, n_grid=n_grid)
         st = [fp for fp in imap.fixed_points if fp.stable]
         un = [fp for fp in imap.fixed_points if not fp.stable]
@@ -664,11 +592,9 @@ def _rank(A, tol=1e-8):
 
 
 def _fd(fun, x, h=1e-6):
-    """Central-difference Jacobian of a batched ``fun(X) -> (..., m)`` at ``x`` (n,), one call."""
-    n = x.size
-    X = np.concatenate([x + h * np.eye(n), x - h * np.eye(n)])
-    F = fun(X)
-    return ((F[:n] - F[n:]) / (2 * h)).T
+    """Central-difference Jacobian of a batched ``fun(X) -> (..., m)`` at ``x`` (n,), absolute step ``h``
+    (:func:`mmctl.analysis.floquet.central_difference_jacobian`, one batched call)."""
+    return central_difference_jacobian(lambda t, X: fun(X), 0.0, x, rel_step=h)
 
 
 def zero_dynamics(loop, *, lam0: float = 0.0, n_points: int = 16, tol: float = 1e-8) -> ZeroDynamicsResult:
@@ -706,7 +632,7 @@ def zero_dynamics(loop, *, lam0: float = 0.0, n_points: int = 16, tol: float = 1
     params = ctrl.params
     r = ctrl.n_states
     timing = ctrl.timing
-    if timing.kind == "velocity":
+    if timing.tracks_velocity:
         w_rest = np.zeros(r)
     else:
         w_rest = np.zeros(r)
@@ -793,7 +719,7 @@ def zero_dynamics(loop, *, lam0: float = 0.0, n_points: int = 16, tol: float = 1
             continue
         attrib.append("zero dynamics (along Z*)" if abs(ev[i]) < 1e-6 else "unattributed")
     zeros = [i for i in null_J if abs(ev[i]) < 1e-6]
-    if len(zeros) == 2 and timing.kind == "velocity":
+    if len(zeros) == 2 and timing.tracks_velocity:
         # one zero is Z*'s direction, the other the path position eta1 (velocity timing does not hold it)
         attrib[zeros[1]] = "phase along the path (eta1, not held by velocity tracking)"
     spectrum = pd.DataFrame({"real": ev.real, "imag": ev.imag, "attribution": attrib})
@@ -817,136 +743,3 @@ def zero_dynamics(loop, *, lam0: float = 0.0, n_points: int = 16, tol: float = 1
         lam0=float(lam0), points=pts, dim_Z=dim_Z, dim_Zstar=dim_Zs, equilibria=equilibria, closed_curve=closed,
         spectrum=spectrum, restricted_spectrum=restricted, findings=findings,
     )
-
-
-# ----------------------------------------------------------------------------- domain along a run
-
-
-def _singular_samples(l1, l2, n=4096):
-    """Points (y3, y4) of the singular set l1 cos y4 + l2 cos(y3 + y4) = 0 (both parametrizations)."""
-    s = np.arange(n) * (TWO_PI / n)
-    pts = []
-    # by a = y4: cos(b) = -l1 cos a / l2
-    c = -l1 * np.cos(s) / l2
-    ok = np.abs(c) <= 1
-    for sign in (1.0, -1.0):
-        b = sign * np.arccos(np.clip(c[ok], -1, 1))
-        pts.append(np.stack([b - s[ok], s[ok]], axis=-1))
-    # by b = y3 + y4: cos(a) = -l2 cos b / l1
-    c = -l2 * np.cos(s) / l1
-    ok = np.abs(c) <= 1
-    for sign in (1.0, -1.0):
-        a = sign * np.arccos(np.clip(c[ok], -1, 1))
-        pts.append(np.stack([s[ok] - a, a], axis=-1))
-    P = np.concatenate(pts)
-    return np.mod(P, TWO_PI)
-
-
-def singular_set_distance(y3, y4, l1, l2) -> np.ndarray:
-    """Distance [rad] in the :math:`(y_3, y_4)` torus to the singular set :math:`\\ell_1\\cos y_4 + \\ell_2\\cos(y_3+y_4) = 0`.
-
-    ERRATA 4: :math:`\\det dh_q G = -(\\ell_1\\cos y_4 + \\ell_2\\cos(y_3 + y_4))`.  The nearest of
-    a dense sampling of the set (periodic k-d tree), refined by projecting onto the
-    set's normal there (error below 1e-6 rad away from the set's crossing points).
-    """
-    from scipy.spatial import cKDTree
-
-    y = np.stack(np.broadcast_arrays(np.asarray(y3, dtype=float), np.asarray(y4, dtype=float)), axis=-1)
-    P = _singular_samples(l1, l2)
-    tree = cKDTree(np.minimum(P, np.nextafter(TWO_PI, 0.0)), boxsize=TWO_PI)
-    flat = np.mod(y.reshape(-1, 2), TWO_PI)
-    flat = np.minimum(flat, np.nextafter(TWO_PI, 0.0))
-    dist, idx = tree.query(flat)
-    S = P[idx]
-    d = (flat - S + math.pi) % TWO_PI - math.pi
-    # normal of F = l1 cos y4 + l2 cos(y3 + y4) at the sample
-    g3 = -l2 * np.sin(S[:, 0] + S[:, 1])
-    g4 = -l1 * np.sin(S[:, 1]) + g3
-    gn = np.hypot(g3, g4)
-    ok = gn > 1e-3 * (l1 + l2)
-    proj = np.abs(d[:, 0] * g3 + d[:, 1] * g4) / np.where(ok, gn, 1.0)
-    out = np.where(ok, np.minimum(proj, dist), dist)
-    return out.reshape(y.shape[:-1])
-
-
-@dataclass(frozen=True)
-class DomainReport:
-    """The run against the singular set of the decoupling matrix and the domain W of Prop. 3.2.1.
-
-    Attributes
-    ----------
-    timeseries : pandas.DataFrame
-        ``t, det_task`` (ERRATA 4), ``det_decoupling`` (:math:`\\det A_{PF}`),
-        ``dist_singular`` [rad], ``w_margin`` (:math:`\\pi/2 - \\max(|y_4|, |y_3 + y_4|)`),
-        ``margin, second_gap`` (the projection's, i.e. :math:`U`), ``in_W``.
-    summary : dict
-        ``min_abs_det_task, t_min_det_task, min_abs_det_decoupling, min_dist_singular,
-        t_min_dist_singular, stayed_in_W, fraction_in_W, first_exit_W, run_status, run_reason``.
-    """
-
-    timeseries: pd.DataFrame
-    summary: dict
-
-    def lines(self) -> list[str]:
-        """The summary as printable lines."""
-        s = self.summary
-        out = [
-            f"run        {s['run_status']}" + (f" ({s['run_reason']})" if s["run_reason"] else ""),
-            f"min |det dh_q G| = {s['min_abs_det_task']:.6g} at t = {s['t_min_det_task']:.4g} s (ERRATA 4: -(l1 cos y4 + l2 cos(y3+y4)))",
-            f"min |det A_PF|   = {s['min_abs_det_decoupling']:.6g}",
-            f"min distance to the singular set l1 cos y4 + l2 cos(y3+y4) = 0: {s['min_dist_singular']:.6g} rad at t = {s['t_min_dist_singular']:.4g} s",
-            f"stayed in W (Prop. 3.2.1, ERRATA 8: intersection): {s['stayed_in_W']}  "
-            f"(fraction of samples in W {s['fraction_in_W']:.4f}"
-            + (f", first exit at t = {s['first_exit_W']:.4g} s" if s["first_exit_W"] == s["first_exit_W"] else "")
-            + ")",
-        ]
-        if not s["stayed_in_W"] and s["min_dist_singular"] > 0.05:
-            out.append("note: W is a sufficient condition (Lemma 3.2.3); the decoupling matrix stayed non-singular")
-        return out
-
-
-def domain_along_run(loop, result) -> DomainReport:
-    """The decoupling determinant, its singular set and the domain W along a simulated run.
-
-    Parameters
-    ----------
-    loop : ClosedLoop
-    result : SimulationResult
-
-    Notes
-    -----
-    :math:`W = h^{-1}(U \\times S^1 \\times S^1) \\cap \\{|\\theta_1 - \\theta_h| < \\pi/2,
-    |\\theta_2 + \\theta_1 - \\theta_h| < \\pi/2\\}` (Prop. 3.2.1 with ERRATA 8); :math:`U` is
-    where the projection is unique and smooth (``margin > 0``, ``second_gap > 0``).
-    """
-    ts = result.timeseries
-    params = loop.controller.params
-    sig = loop.controller_signals(result.states)
-    det_dec = np.linalg.det(sig.decoupling)
-    y3, y4 = ts["y3"].to_numpy(), ts["y4"].to_numpy()
-    dist = singular_set_distance(y3, y4, params.l1, params.l2)
-    w_margin = math.pi / 2 - np.maximum(np.abs(model.wrap_angle(y4)), np.abs(model.wrap_angle(y3 + y4)))
-    in_U = (ts["margin"].to_numpy() > 0) & (ts["second_gap"].to_numpy() > 0)
-    in_W = in_U & (w_margin > 0)
-    t = ts["t"].to_numpy()
-    out = pd.DataFrame({
-        "t": t, "det_task": ts["det_task"].to_numpy(), "det_decoupling": det_dec, "dist_singular": dist,
-        "w_margin": w_margin, "margin": ts["margin"].to_numpy(), "second_gap": ts["second_gap"].to_numpy(),
-        "in_W": in_W,
-    })
-    i_det = int(np.argmin(np.abs(out["det_task"])))
-    i_dist = int(np.argmin(dist))
-    exits = np.flatnonzero(~in_W)
-    summary = {
-        "min_abs_det_task": float(np.abs(out["det_task"]).min()),
-        "t_min_det_task": float(t[i_det]),
-        "min_abs_det_decoupling": float(np.abs(det_dec).min()),
-        "min_dist_singular": float(dist.min()),
-        "t_min_dist_singular": float(t[i_dist]),
-        "stayed_in_W": bool(in_W.all()),
-        "fraction_in_W": float(in_W.mean()),
-        "first_exit_W": float(t[exits[0]]) if exits.size else float("nan"),
-        "run_status": result.status,
-        "run_reason": result.reason,
-    }
-    return DomainReport(timeseries=out, summary=summary)

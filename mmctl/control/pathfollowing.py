@@ -28,6 +28,7 @@ import numpy as np
 
 from mmctl import model
 from mmctl.control.linear import Gains
+from mmctl.control.protocol import KnownPathController
 from mmctl.errors import MmctlInputError
 from mmctl.outputs import OsculatingOutput
 
@@ -88,7 +89,7 @@ def decoupling_matrix(planar_jacobian, task_jac):
 
 
 @dataclass(frozen=True)
-class PathFollowingController:
+class PathFollowingController(KnownPathController):
     """PF1/PF2 path-following controller, Eqs. (3.10), (3.14), (3.22)/(3.23), (3.39).
 
     Parameters
@@ -113,7 +114,7 @@ class PathFollowingController:
                 "gains.F_k",
                 f"{self.timing.kind} tracking takes {self.timing.n_tangential_gains} tangential gain(s), got {len(self.gains.F_k)}",
             )
-        if isinstance(self.output_map, OsculatingOutput) and self.timing.kind != "velocity":
+        if isinstance(self.output_map, OsculatingOutput) and not self.timing.tracks_velocity:
             raise MmctlInputError("timing.kind", "pf2 tracks a speed reference eta2_ref * kappa(lambda*) (3.39); use timing.kind = \"velocity\"")
         object.__setattr__(self, "_F_t", np.asarray(self.gains.F_t))
         object.__setattr__(self, "_F_k", np.asarray(self.gains.F_k))
@@ -171,7 +172,7 @@ class PathFollowingController:
         v_aux = np.concatenate([v_t[..., None], v_k[..., None], v_zeta], axis=-1)
         # Eq. (3.10), with the drift entering with a minus (ERRATA)
         tau = np.linalg.solve(A_pf, (v_aux - b_pf)[..., None])[..., 0]
-        reference = self.timing.reference(w) * (scale if self.timing.kind == "velocity" else 1.0)
+        reference = self.timing.reference(w) * (scale if self.timing.tracks_velocity else 1.0)
         return ControlSignals(
             tau=tau,
             xi=xi,

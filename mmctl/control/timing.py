@@ -89,6 +89,8 @@ class PositionTiming(_Exosystem):
     """
 
     kind = "position"
+    #: Tracks a speed (:class:`VelocityTiming`) or a position along the path (this class).
+    tracks_velocity = False
     n_tangential_gains = 2
 
     def reference(self, w):
@@ -122,6 +124,8 @@ class VelocityTiming(_Exosystem):
     """
 
     kind = "velocity"
+    #: Tracks a speed :math:`\eta_2^{ref}` (this class) or a position (:class:`PositionTiming`).
+    tracks_velocity = True
     n_tangential_gains = 1
 
     def reference(self, w):

@@ -41,9 +41,10 @@ import numpy as np
 from mmctl import model
 from mmctl.control.adaptive.estimators import algebraic_radius, circle_regressor, normalization, normalized_error
 from mmctl.control.linear import Gains
+from mmctl.control.protocol import SensedController
 from mmctl.control.pathfollowing import ControlSignals, PathFollowingController
 from mmctl.errors import MmctlInputError
-from mmctl.outputs import PlanarOutput, _circle_output, _circle_output_single
+from mmctl.outputs import OutputMap, PlanarOutput, _circle_output, _circle_output_single
 
 __all__ = [
     "RADIUS_MODES",
@@ -57,7 +58,7 @@ RADIUS_MODES = ("estimated", "algebraic")
 
 
 @dataclass(frozen=True)
-class EstimatedCircleOutput:
+class EstimatedCircleOutput(OutputMap):
     """Circle output (3.25), (3.26) of the estimated circle, estimates frozen in the differential.
 
     The transversal value and rate are replaced by the measurement when given (ERRATA 14):
@@ -128,7 +129,7 @@ class EstimatedCircleOutput:
 
 
 @dataclass(frozen=True)
-class AdaptiveCircleController:
+class AdaptiveCircleController(SensedController):
     """Indirect adaptive path following of an unknown circle, Sec. 4.2 (Fig. 4.1).
 
     Parameters
@@ -168,7 +169,7 @@ class AdaptiveCircleController:
     def __post_init__(self):
         if self.radius not in RADIUS_MODES:
             raise MmctlInputError("estimator.radius", f"unknown value {self.radius!r}; expected one of {', '.join(RADIUS_MODES)}")
-        if getattr(self.timing, "kind", None) != "velocity":
+        if not getattr(self.timing, "tracks_velocity", False):
             raise MmctlInputError("timing.kind", f"{self.name} uses velocity tracking (4.16); use timing.kind = \"velocity\"")
         # validates the gains/timing combination once, as PF1 does
         PathFollowingController(output_map=self.output_map, gains=self.gains, timing=self.timing, params=self.params)

@@ -1,0 +1,81 @@
+"""One run of a scenario: the built closed loop, its initial state and its simulation, made ONCE.
+
+:func:`run_scenario` is the one place a :class:`~mmctl.scenario.Scenario` becomes a simulated
+run: the builder (:mod:`mmctl.assemble`) turns the scenario into a loop, the simulator
+(:mod:`mmctl.simulate`) integrates it, and the :class:`Run` is handed down to the analyses
+(which take ``run.loop`` and ``run.result``) and to the report.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from mmctl.assemble import build_closed_loop, initial_state, sim_options
+from mmctl.closedloop import ClosedLoop
+from mmctl.simulate import SimOptions, SimulationResult, simulate, simulate_sampled
+
+__all__ = ["Run", "run_scenario", "simulate_loop"]
+
+
+@dataclass(frozen=True)
+class Run:
+    """A scenario, its closed loop and the one simulation of it.
+
+    Attributes
+    ----------
+    scenario : Scenario
+        The validated scenario (data).
+    loop : ClosedLoop
+        Built by :func:`mmctl.assemble.build_closed_loop`.
+    x0 : ndarray, shape (n,)
+        Initial closed-loop state :math:`(q_0, v_0, w_0)`.
+    options : SimOptions
+        The integration settings of the scenario's ``[sim]``.
+    result : SimulationResult
+        The simulation from ``x0`` with ``options``.
+    """
+
+    scenario: Any
+    loop: ClosedLoop
+    x0: np.ndarray
+    options: SimOptions
+    result: SimulationResult
+
+    @property
+    def name(self) -> str:
+        """The scenario's name."""
+        return self.scenario.name
+
+
+def simulate_loop(loop: ClosedLoop, x0, options: SimOptions) -> SimulationResult:
+    """Simulate ``loop`` from ``x0``: the exact sampled-data simulation when its sensor holds
+    its samples (``sensor.hold > 0``, :func:`mmctl.simulate.simulate_sampled`), else
+    :func:`mmctl.simulate.simulate`."""
+    if loop.sensor is not None and loop.sensor.hold > 0:
+        return simulate_sampled(loop, x0, options=options)
+    return simulate(loop, x0, options=options)
+
+
+def run_scenario(scenario) -> Run:
+    """Build the closed loop of ``scenario`` and simulate it once.
+
+    Parameters
+    ----------
+    scenario : Scenario
+
+    Returns
+    -------
+    Run
+
+    Raises
+    ------
+    MmctlInputError
+        When the scenario cannot be built or its initial state is outside the domain.
+    """
+    loop = build_closed_loop(scenario)
+    x0 = initial_state(scenario, loop)
+    options = sim_options(scenario)
+    return Run(scenario=scenario, loop=loop, x0=x0, options=options, result=simulate_loop(loop, x0, options))
