@@ -83,22 +83,21 @@ def _run_one(name: str, out_dir: str, report: bool = False) -> dict:
         from mmctl.report.reproduction import figure_report
 
         return figure_report(name, out_dir)
-    from mmctl.assemble import run_scenario
     from mmctl.report.runfiles import write_run
+    from mmctl.run import run_scenario
     from mmctl.scenario import load_scenario
 
-    scenario = load_scenario(name)
-    loop, result = run_scenario(scenario)
-    write_run(Path(out_dir) / name, scenario, loop, result)
+    run = run_scenario(load_scenario(name))
+    result = run.result
+    write_run(Path(out_dir) / name, run)
     extra = {}
-    if scenario.estimator is not None:
+    if run.loop.adaptive:
         # Chapter 4: persistence of excitation of the estimator's regressor
-        from mmctl.analysis.excitation import persistence_of_excitation
-        from mmctl.analysis.excitation import default_window, true_parameters
+        from mmctl.analysis.excitation import excitation_tables
 
-        pe = persistence_of_excitation(result.timeseries, window=default_window(scenario), stride=0.5)
+        pe, estimates = excitation_tables(run.loop, result.timeseries)
         pe.frame.to_csv(Path(out_dir) / name / "pe.csv", index=False, float_format="%.12g")
-        true_parameters(scenario, result.timeseries).to_csv(Path(out_dir) / name / "estimates.csv", index=False, float_format="%.12g")
+        estimates.to_csv(Path(out_dir) / name / "estimates.csv", index=False, float_format="%.12g")
         extra = {f"pe_{p}": v.excited for p, v in pe.verdicts.items()}
     return {"name": name, **result.metrics, "wall_time": result.wall_time, **extra}
 

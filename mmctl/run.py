@@ -59,12 +59,14 @@ def simulate_loop(loop: ClosedLoop, x0, options: SimOptions) -> SimulationResult
     return simulate(loop, x0, options=options)
 
 
-def run_scenario(scenario) -> Run:
+def run_scenario(scenario, *, loop: ClosedLoop | None = None) -> Run:
     """Build the closed loop of ``scenario`` and simulate it once.
 
     Parameters
     ----------
     scenario : Scenario
+    loop : ClosedLoop, optional
+        The scenario's loop when the caller has built it already (:func:`mmctl.assemble.build_closed_loop`).
 
     Returns
     -------
@@ -75,7 +77,7 @@ def run_scenario(scenario) -> Run:
     MmctlInputError
         When the scenario cannot be built or its initial state is outside the domain.
     """
-    loop = build_closed_loop(scenario)
+    loop = build_closed_loop(scenario) if loop is None else loop
     x0 = initial_state(scenario, loop)
     options = sim_options(scenario)
     return Run(scenario=scenario, loop=loop, x0=x0, options=options, result=simulate_loop(loop, x0, options))

@@ -46,8 +46,10 @@ import pandas as pd
 from mmctl.errors import MmctlInputError
 
 __all__ = [
+    "DEFAULT_STRIDE",
     "default_window",
     "true_parameters",
+    "excitation_tables",
     "PARAMETERS",
     "DEFAULT_THRESHOLD",
     "regressor_from_timeseries",
@@ -62,6 +64,9 @@ __all__ = [
 PARAMETERS = ("r", "c1", "c2")
 #: Default relative threshold :math:`\\delta` of the verdict (see the module notes).
 DEFAULT_THRESHOLD = 1e-4
+
+#: Default spacing of the windows' ends [s] (``mmctl pe``, the report and the reproduction all use it).
+DEFAULT_STRIDE = 0.5
 
 
 def regressor_from_timeseries(ts: pd.DataFrame, params=None) -> tuple[np.ndarray, np.ndarray]:
@@ -232,7 +237,7 @@ class ExcitationAnalysis:
 
 
 def persistence_of_excitation(timeseries: pd.DataFrame, *, window: float, threshold: float = DEFAULT_THRESHOLD,
-                              stride: float | None = None, params=None) -> ExcitationAnalysis:
+                              stride: float | None = DEFAULT_STRIDE, params=None) -> ExcitationAnalysis:
     """Sliding-window Gram matrix of the regressor (4.6)/(4.22) and per-parameter PE verdicts.
 
     Parameters
@@ -243,8 +248,8 @@ def persistence_of_excitation(timeseries: pd.DataFrame, *, window: float, thresh
         :math:`T_0` [s].
     threshold : float
         :math:`\\delta` of the verdict (module notes).
-    stride : float, optional
-        Spacing of the window ends [s] (default: every sample).
+    stride : float or None
+        Spacing of the window ends [s] (default :data:`DEFAULT_STRIDE`; None: every sample).
     params : RobotParams, optional
         Only when the regressor must be recomputed from the state columns.
 
@@ -288,26 +293,63 @@ def persistence_of_excitation(timeseries: pd.DataFrame, *, window: float, thresh
     return ExcitationAnalysis(frame=frame, verdicts=verdicts, window=float(window), threshold=float(threshold))
 
 
-def default_window(scenario) -> float:
-    """One turn of the reference, :math:`2\\pi/\\eta_2^{ref}`, for the circle; 40 s for a curve."""
-    if scenario.controller.kind == "adaptive-circle":
-        rate = abs(float(np.dot(scenario.timing.Q, scenario.timing.w0)))
+def default_window(loop) -> float:
+    """The default PE window :math:`T_0` of an adaptive loop [s].
+
+    One turn of the reference, :math:`2\\pi/\\eta_2^{ref}`, for the circle controller (Sec. 4.2,
+    whose reference is an angular rate); 40 s for the convex-curve controller (Sec. 4.3) or a
+    reference at rest.
+    """
+    from mmctl.control.adaptive import AdaptiveConvexController
+
+    ctrl = loop.controller
+    if loop.adaptive and not isinstance(ctrl, AdaptiveConvexController):
+        rate = abs(float(np.dot(ctrl.timing.Q, ctrl.timing.w0)))
         if rate > 0:
             return 2.0 * np.pi / rate
     return 40.0
 
 
-def true_parameters(scenario, timeseries: pd.DataFrame) -> pd.DataFrame:
-    """Estimates and the TRUE :math:`\\Omega^*` along a run (the simulator knows the path).
+def excitation_tables(loop, timeseries: pd.DataFrame, *, window: float | None = None,
+                      threshold: float = DEFAULT_THRESHOLD, stride: float | None = DEFAULT_STRIDE):
+    """The PE analysis and the estimates table of an adaptive run: ``pe.csv`` and ``estimates.csv``.
+
+    The one builder of both tables (``mmctl pe``, the report and the reproduction call it).
+
+    Parameters
+    ----------
+    loop : ClosedLoop
+        An adaptive loop (its true path gives the true parameters).
+    timeseries : pandas.DataFrame
+        Its run.
+    window : float, optional
+        :math:`T_0` [s] (default :func:`default_window`).
+    threshold, stride : float
+        See :func:`persistence_of_excitation`.
+
+    Returns
+    -------
+    analysis : ExcitationAnalysis
+        ``analysis.frame`` is ``pe.csv``.
+    estimates : pandas.DataFrame
+        ``estimates.csv`` (:func:`true_parameters`).
+    """
+    window = default_window(loop) if window is None else window
+    analysis = persistence_of_excitation(timeseries, window=window, threshold=threshold, stride=stride)
+    return analysis, true_parameters(loop, timeseries)
+
+
+def true_parameters(loop, timeseries: pd.DataFrame) -> pd.DataFrame:
+    """Estimates and the TRUE :math:`\\Omega^*` along a run (the simulator knows the path: ``loop.curve``).
 
     For a circle :math:`\\Omega^* = (r, c)`; for a curve the osculating circle at the closest
     point, :math:`(1/|\\kappa(\\lambda^*)|, \\epsilon(\\lambda^*))` (Sec. 4.3, (3.35)).
     """
-    from mmctl.assemble import build_path
+    from mmctl.paths import Circle
 
-    curve = build_path(scenario.path)
+    curve = loop.curve
     lam = timeseries["lambda_star"].to_numpy(dtype=float)
-    if scenario.path.kind == "circle":
+    if isinstance(curve, Circle):
         r = np.full_like(lam, curve.radius)
         c = np.broadcast_to(np.asarray(curve.center, dtype=float), lam.shape + (2,))
     else:

@@ -42,20 +42,17 @@ import numpy as np
 import pandas as pd
 from scipy import integrate
 
-from mmctl import model
+from mmctl import model, paths
+from mmctl.analysis.attribution import attribute_eigenvalues, designed_poles
 from mmctl.analysis.floquet import FloquetOptions, FloquetResult, central_difference_jacobian, floquet_analysis, integrate_orbit, monodromy_factors
 from mmctl.analysis.zerodynamics import (
     InternalFixedPoint,
     InternalReturnMap,
-    attribute_eigenvalues,
-    designed_poles,
     internal_fixed_point,
     internal_return_map,
-    path_curve,
     trailer_circle_exponents,
 )
 from mmctl.errors import MmctlInputError
-from mmctl.outputs import CircleOutput
 from mmctl.simulate import TIMESERIES_COLUMNS, SimOptions, simulate
 
 __all__ = [
@@ -176,8 +173,8 @@ class OrbitSpace:
     @classmethod
     def from_loop(cls, loop, x_full) -> "OrbitSpace":
         """Phase space of ``loop`` with the parameters taken from the full state ``x_full``."""
-        timing = getattr(loop.controller, "timing", None)
-        if timing is None or loop.controller.n_states != timing.dim:
+        timing = loop.exosystem
+        if not loop.known_path or loop.controller.n_states != timing.dim:
             raise MmctlInputError(
                 "controller.kind",
                 "orbit analysis supports PF1/PF2, whose only controller state is the exosystem's; "
@@ -190,13 +187,13 @@ class OrbitSpace:
         moving = [i for i in range(r) if i not in zero_rows]
         periods = {i: TWO_PI for i in _ANGLES_Q}
         if moving:
-            ok = timing.kind == "position" and len(moving) == 1 and not np.any(S[np.ix_(moving, moving)]) and Q[moving[0]] != 0
+            ok = not loop.velocity_tracking and len(moving) == 1 and not np.any(S[np.ix_(moving, moving)]) and Q[moving[0]] != 0
             if not ok:
                 raise MmctlInputError(
                     "timing.S",
                     "orbit analysis supports velocity timing with a constant reference (S = 0) and position timing with "
                     "a traverse exosystem S = [[0, a], [0, 0]], Q = [q1, 0] (lambda_ref = arg exp(j q1 w1)); "
-                    f"got {timing.kind} timing with S = {S.tolist()}",
+                    f"got {'velocity' if loop.velocity_tracking else 'position'} timing with S = {S.tolist()}",
                 )
             periods[9 + moving[0]] = TWO_PI / abs(Q[moving[0]])
         dynamic = np.array(list(range(9)) + [9 + i for i in moving], dtype=int)
@@ -254,7 +251,7 @@ class OrbitSpace:
         costs no projection.  It also vanishes where the normal line meets the curve again
         far away: :func:`_returns` checks :math:`\\lambda^*` at each crossing.
         """
-        curve = path_curve(self.loop.controller.output_map)
+        curve = self.loop.curve
         s0, d1 = (np.asarray(a, dtype=float) for a in curve.derivatives(np.array(section))[:2])
         tangent = d1 / np.linalg.norm(d1)
         params = self.loop.controller.params
@@ -503,6 +500,18 @@ class OrbitAnalysis:
         extra = [k for k in sig if k not in TIMESERIES_COLUMNS]
         return pd.DataFrame({k: np.asarray(sig[k], dtype=float) for k in TIMESERIES_COLUMNS + tuple(extra)})
 
+    def internal_modes_frame(self) -> pd.DataFrame:
+        """``internal_modes.csv``: one row per internal mode: ``mode, exponent_real, exponent_imag,
+        multiplier_abs, words``, the eigenvector ``d_<state>`` and its reading ``reading_<quantity>``."""
+        rows = []
+        for im in self.internal_modes:
+            row = {"mode": im.index, "exponent_real": im.exponent.real, "exponent_imag": im.exponent.imag,
+                   "multiplier_abs": im.multiplier_abs, "words": im.words}
+            row.update({f"d_{k}": v for k, v in im.eigenvector.items()})
+            row.update({f"reading_{k}": v for k, v in im.reading.items()})
+            rows.append(row)
+        return pd.DataFrame(rows)
+
     def report_lines(self) -> list[str]:
         """The printable report: verdict, checks, modes, internal modes, evidence."""
         out = [f"scenario   {self.scenario}", f"verdict    {self.verdict}"]
@@ -526,7 +535,7 @@ class OrbitAnalysis:
                            f"(Floquet {c['internal_floquet_exponent']:+.9f}, difference {c['internal_map_difference']:.1e}); "
                            f"log multiplier per lap {c['internal_map_log_multiplier']:+.9f} (Floquet "
                            f"{c['internal_floquet_log_multiplier']:+.9f})")
-                if getattr(self.space.loop.controller.output_map, "variant", None) == "thesis-3.30":
+                if self.space.loop.output_map.thesis_330:
                     out.append("           (the literal (3.30) variant does not track eta2_ref exactly (ERRATA 5): the map's lap "
                                "time, hence its exponent, is approximate; the multiplier per lap is geometric and agrees)")
             if "closed_form_exponent" in c:
@@ -587,7 +596,7 @@ def _reading(space: OrbitSpace, x, section):
     """Named physical quantities at phase-space states ``x`` (batched), continuous near the section."""
     X = space.full(x)
     sig = space.loop.controller_signals(X)
-    curve = path_curve(space.loop.controller.output_map)
+    curve = space.loop.curve
     lam = sig.lam_star
     d1 = curve.derivatives(lam)[1]
     psi = np.arctan2(d1[..., 1], d1[..., 0])
@@ -645,107 +654,37 @@ def _words(reading, L):
     return "; ".join(parts)
 
 
-def _rate_reference(loop):
-    """:math:`\\dot\\lambda^*` the timing law asks for, when it is a constant (else None)."""
-    ctrl = loop.controller
-    out = ctrl.output_map
-    if isinstance(out, CircleOutput) or getattr(out, "variant", None) == "exact":
-        timing = ctrl.timing
-        if timing.kind == "velocity":
-            return float(timing.Q @ timing.w0)
-        return float(timing.Q @ timing.S @ timing.w0)
-    return None
+# ----------------------------------------------------------------------------- the analysis, step by step
 
 
-# ----------------------------------------------------------------------------- the analysis
+def _transient(loop, x0, transient, sim_options, options):
+    """Step 1: the transient run, given (the report's run) or simulated here from ``x0``.
 
-
-def analyze_orbit(scenario=None, *, loop=None, x0=None, sim_options: SimOptions | None = None,
-                  options: OrbitOptions | None = None) -> OrbitAnalysis:
-    """Find the closed loop's periodic orbit, linearize about it and attribute the modes.
-
-    Parameters
-    ----------
-    scenario : Scenario, optional
-        Gives the loop, the initial state and the transient's integrator settings.
-    loop : ClosedLoop, optional
-        Instead of ``scenario`` (with ``x0``).
-    x0 : array_like, shape (n_full,), optional
-        Initial state of the transient (default: the scenario's).
-    sim_options : SimOptions, optional
-        Transient integration (default: the scenario's ``[sim]``).
-    options : OrbitOptions, optional
-
-    Returns
-    -------
-    OrbitAnalysis
-        Never raises for a missing orbit: ``status`` and ``verdict`` say what was found.
-
-    Raises
-    ------
-    MmctlInputError
-        For a timing law the orbit analysis does not support, or a bad initial state.
+    A given transient is used as it is unless ``options.t_transient`` asks for another
+    length than ``sim_options.t_final``; then the loop is simulated from ``x0`` (default the
+    transient's first state) for ``t_transient``.  Returns ``(transient, x0, t_transient)``.
     """
-    from mmctl.assemble import build_closed_loop, initial_state, sim_options as scenario_sim_options
-
-    options = options or OrbitOptions()
-    timings = {}
-    t_start = time.perf_counter()
-    name = getattr(scenario, "name", "<loop>")
-    if loop is None:
-        if scenario is None:
-            raise MmctlInputError("scenario", "give a scenario or a loop")
-        loop = build_closed_loop(scenario)
-    if x0 is None:
-        if scenario is None:
-            raise MmctlInputError("x0", "give the initial state with a loop")
-        x0 = initial_state(scenario, loop)
-    x0 = np.asarray(x0, dtype=float)
-    space = OrbitSpace.from_loop(loop, x0)  # refuses unsupported timing laws
-    if sim_options is None:
-        sim_options = scenario_sim_options(scenario) if scenario is not None else SimOptions()
+    x0 = np.asarray(transient.states[0] if x0 is None else x0, dtype=float)
+    if transient is not None:
+        t_made = sim_options.t_final if sim_options is not None else float(transient.timeseries["t"].iloc[-1])
+        if options.t_transient is None or options.t_transient == t_made:
+            return transient, x0, float(t_made)
+    sim_options = sim_options or SimOptions()
     t_tr = options.t_transient or sim_options.t_final
-    sim_options = replace(sim_options, t_final=float(t_tr))
-    ctrl = loop.controller
-    L = ctrl.params.l1 + ctrl.params.l2
+    return simulate(loop, x0, options=replace(sim_options, t_final=float(t_tr))), x0, float(t_tr)
 
-    # 1. the transient
-    transient = simulate(loop, x0, options=sim_options)
-    timings["transient"] = time.perf_counter() - t_start
-    common = dict(scenario=name, space=space, transient=transient, timings=timings)
-    if transient.status != "completed":
-        return OrbitAnalysis(
-            status="left-domain",
-            verdict=f"no periodic orbit: the run left the controller's domain during the transient ({transient.reason})",
-            explanation=(f"transient stopped at t = {transient.metrics['t_end']:.6g} s: {transient.reason}",
-                         f"min |det dh_q G| over the run {transient.metrics['min_abs_det']:.4g}"),
-            **common,
-        )
+
+def _travel_rate(transient) -> float:
+    """Mean rate of :math:`\\lambda^*` over the last 30 % of the transient [rad/s]."""
     ts = transient.timeseries
     lam = np.unwrap(ts["lambda_star"].to_numpy())
     t = ts["t"].to_numpy()
     tail = t >= t[-1] - 0.3 * (t[-1] - t[0])
-    rate = float(np.polyfit(t[tail], lam[tail], 1)[0]) if tail.sum() > 2 else 0.0
-    if not abs(rate) > 1e-6:
-        return OrbitAnalysis(
-            status="no-orbit",
-            verdict="no periodic orbit: the end effector does not travel along the path (the reference is at rest)",
-            explanation=(f"mean rate of lambda* over the end of the transient {rate:.3e} rad/s",), **common)
-    direction = 1.0 if rate > 0 else -1.0
-    T_est = TWO_PI / abs(rate)
-    final_dist = float(abs(ts["dist"].iloc[-1]))
+    return float(np.polyfit(t[tail], lam[tail], 1)[0]) if tail.sum() > 2 else 0.0
 
-    # 2. Poincaré returns after the transient
-    t1 = time.perf_counter()
-    xs = space.reduce(transient.states[-1])
-    te, ye, _ = _returns(space, xs, T_est, direction, options.section, options.laps, options.returns_rtol, options.atol)
-    timings["returns"] = time.perf_counter() - t1
-    if len(te) < 2:
-        return OrbitAnalysis(
-            status="no-orbit",
-            verdict="no periodic orbit: fewer than two returns to the section after the transient",
-            explanation=(f"{len(te)} crossing(s) of lambda* = {options.section:g} in {(options.laps + 1.5) * T_est:.4g} s",), **common)
-    shift = space.lap_shift(ye[1] - ye[0])
+
+def _returns_frame(space, te, ye) -> pd.DataFrame:
+    """Step 2's table: ``lap, t, period, return_distance, thetah_advance_turns``."""
     rows = []
     for k in range(len(te) - 1):
         d = ye[k + 1] - ye[k]
@@ -754,107 +693,15 @@ def analyze_orbit(scenario=None, *, loop=None, x0=None, sim_options: SimOptions 
             "return_distance": float(np.max(np.abs(d - space.lap_shift(d)))),
             "thetah_advance_turns": float(d[4] / TWO_PI),
         })
-    returns = pd.DataFrame(rows)
-    common["returns"] = returns
-    evidence = [
-        f"transient {t_tr:g} s completed; final distance to the path {final_dist:.2e} m",
-        "Poincaré returns to lambda* = {:g}: distance between consecutive returns (modulo whole turns) {}; "
-        "base heading advance per lap {} turns".format(
-            options.section,
-            ", ".join(f"{v:.2e}" for v in returns["return_distance"]),
-            ", ".join(f"{v:.6f}" for v in returns["thetah_advance_turns"]),
-        ),
-    ]
+    return pd.DataFrame(rows)
 
-    # 3. the zero dynamics' return map (exact on the path with the nominal model)
-    imap, ifix = None, None
-    dists = returns["return_distance"].to_numpy()
-    converging = dists[-1] < 1e-8 or (dists[-1] < 1e-2 and dists.size >= 2 and dists[-1] < 0.9 * dists[-2])
-    mode = options.internal_map
-    use_map = loop.matched and mode != "off"
 
-    def whole_map():
-        t1 = time.perf_counter()
-        try:
-            return internal_return_map(ctrl, w=x0[9:], section=options.section)
-        except (RuntimeError, MmctlInputError, np.linalg.LinAlgError) as exc:
-            evidence.append(f"internal return map not available: {exc}")
-            return None
-        finally:
-            timings["internal_map"] = timings.get("internal_map", 0.0) + time.perf_counter() - t1
-
-    if use_map and (mode == "full" or not converging):
-        imap = whole_map()
-        ifix = imap.stable_fixed_point if imap is not None else None
-    common["internal_map"] = imap
-    common["internal_fixed"] = ifix
-    if converging and dists.size >= 2 and dists[-2] > 1e-9:
-        evidence.append(f"ratio of the last two return distances {dists[-1] / dists[-2]:.4g} "
-                        "(the slowest transverse multiplier when the transient has decayed)")
-    if imap is not None:
-        evidence.append("zero dynamics on the path (Remark 3.2.2; arm straight, base towed by the end effector): " + imap.explanation)
-        if not imap.fixed_points and options.use_internal_map:
-            return OrbitAnalysis(
-                status="no-orbit",
-                verdict=(f"no periodic orbit: the internal motion is quasi-periodic: the base heading rotates relative to the path "
-                         f"by {imap.relative_rotation:+.4f} turns per lap (L = {L:g} m)"),
-                explanation=tuple(evidence + [
-                    "every periodic orbit of the closed loop lies on the path with the designed coordinates at zero "
-                    "(they obey stable LTI dynamics, Eq. (3.18)) and is therefore a fixed point of this map: there is none",
-                ]), **common)
-
-    # 4. shooting
-    t1 = time.perf_counter()
-    shoot = shoot_periodic_orbit(space.field, ye[-1], te[-1] - te[-2], space.section_function(options.section), shift=shift,
-                                 tol=options.tol, max_iter=options.max_newton, rtol=options.rtol, atol=options.atol,
-                                 magnus_steps=options.newton_magnus_steps)
-    timings["shooting"] = time.perf_counter() - t1
-    common["shooting"] = shoot
-    evidence.append(f"shooting: {shoot.message}; residuals " + ", ".join(f"{v:.2e}" for v in shoot.history))
-    if not shoot.converged:
-        return OrbitAnalysis(
-            status="no-orbit",
-            verdict="no periodic orbit found: the periodic boundary-value problem has no solution near the returns",
-            explanation=tuple(evidence), **common)
-
-    # the zero dynamics' fixed point from the orbit's base heading (cross-check of the internal exponent)
-    if use_map and imap is None:
-        t1 = time.perf_counter()
-        try:
-            ifix = internal_fixed_point(ctrl, float(shoot.x0[4]), w=x0[9:], section=options.section,
-                                        turns=int(round(shift[4] / TWO_PI)))
-        except (RuntimeError, MmctlInputError, np.linalg.LinAlgError) as exc:
-            evidence.append(f"internal fixed point not available: {exc}")
-        timings["internal_map"] = time.perf_counter() - t1
-        common["internal_fixed"] = ifix
-        if ifix is not None:
-            evidence.append(f"zero dynamics on the path (Remark 3.2.2): fixed point of the lap map at theta_h = {ifix.theta_h:.6f} rad "
-                            f"(hitch angle {ifix.hitch:+.4f} rad to the path tangent), internal exponent {ifix.exponent:+.9f} 1/s")
-
-    # angles of the orbit point to (-pi, pi] (the field does not see whole turns)
-    offset = space.lap_shift(shoot.x0)
-    if np.any(offset):
-        shoot = replace(shoot, x0=shoot.x0 - offset, orbit=_ShiftedOrbit(shoot.orbit, offset))
-        common["shooting"] = shoot
-
-    # 5. Floquet
-    t1 = time.perf_counter()
-    fl = floquet_analysis(space.field, shoot.period, shoot.x0, orbit=shoot.orbit, options=options.floquet)
-    timings["floquet"] = time.perf_counter() - t1
-    T = shoot.period
-    designed = designed_poles(ctrl.gains)
-    labels, matched, unmatched = attribute_eigenvalues(fl.exponents, designed, period=T, tol=options.match_tol,
-                                                       exclude=() if fl.trivial_index is None else (fl.trivial_index,))
-    pole_of = {}
-    for p, names, idx, mean in matched:
-        for i in idx:
-            pole_of[i] = p
-
-    # eigenvectors on the section (phase component removed) and what they move
-    s_fun = space.section_function(options.section)
-    f0 = space.field(0.0, shoot.x0)
-    gs = central_difference_jacobian(lambda t, X: np.asarray(s_fun(X))[..., None], 0.0, shoot.x0)[0]
-    R = _reading_jacobian(space, shoot.x0, options.section)
+def _mode_readings(space, fl, x0, section):
+    """Eigenvectors on the section (phase component removed), their readings and designed share."""
+    s_fun = space.section_function(section)
+    f0 = space.field(0.0, x0)
+    gs = central_difference_jacobian(lambda t, X: np.asarray(s_fun(X))[..., None], 0.0, x0)[0]
+    R = _reading_jacobian(space, x0, section)
     readings, vectors, share = {}, {}, np.full(fl.n, np.nan)
     for i in range(fl.n):
         v = fl.eigenvectors[:, i]
@@ -869,10 +716,12 @@ def analyze_orbit(scenario=None, *, loop=None, x0=None, sim_options: SimOptions 
         vectors[i] = {name_: float(np.real(c / norm)) for name_, c in zip(space.names, v)}
         d = math.sqrt(sum(abs(reading[k]) ** 2 for k in _DESIGNED_READING))
         share[i] = d / (d + abs(reading["hitch"])) if d + abs(reading["hitch"]) > 0 else np.nan
+    return readings, vectors, share
 
-    # labels: designed poles matched by exponent; of the rest, the modes that move no designed
-    # coordinate (their eigenvector has no xi, zeta, tracking-error part) are the internal ones
-    n_internal_expected = fl.n - 1 - len(designed)
+
+def _attribute(fl, labels, share, n_internal_expected):
+    """Labels of every mode: designed poles matched by exponent; of the rest, the modes that move
+    no designed coordinate (no xi, zeta, tracking-error part) are the internal ones."""
     attrib = []
     for i in range(fl.n):
         if i == fl.trivial_index:
@@ -886,9 +735,13 @@ def analyze_orbit(scenario=None, *, loop=None, x0=None, sim_options: SimOptions 
     for rank, i in enumerate(rest):
         internal = rank < max(n_internal_expected, 0) and np.nan_to_num(share[i], nan=1.0) < 0.5
         attrib[i] = "internal (zero dynamics)" if internal else "unattributed"
-    internal_idx = [i for i in range(fl.n) if attrib[i].startswith("internal")]
+    return attrib
+
+
+def _mode_table(fl, attrib, pole_of, share) -> pd.DataFrame:
+    """The mode table (:data:`FLOQUET_COLUMNS`)."""
     sizes = np.array([b - a for a, b in fl.blocks])
-    modes = pd.DataFrame({
+    return pd.DataFrame({
         "mode": np.arange(fl.n),
         "exponent_real": fl.exponents.real,
         "exponent_imag": fl.exponents.imag,
@@ -902,13 +755,11 @@ def analyze_orbit(scenario=None, *, loop=None, x0=None, sim_options: SimOptions 
         "designed_pole_imag": [pole_of[i].imag if i in pole_of else np.nan for i in range(fl.n)],
         "designed_share": share,
     })[list(FLOQUET_COLUMNS)]
-    internal_modes = tuple(
-        InternalMode(index=i, exponent=complex(fl.exponents[i]), multiplier_abs=float(fl.multipliers_abs[i]),
-                     eigenvector=vectors[i], reading=readings[i], words=_words(readings[i], L))
-        for i in internal_idx if i in readings
-    )
 
-    # checks
+
+def _checks(loop, fl, shoot, options, matched, internal_idx, n_internal_expected, imap, ifix, L) -> dict:
+    """The self-checks: closing, trivial multiplier, Liouville, designed poles, the internal map, the circle's closed form."""
+    T = shoot.period
     ti = fl.trivial_index
     checks = {
         "tol": options.tol,
@@ -928,7 +779,7 @@ def analyze_orbit(scenario=None, *, loop=None, x0=None, sim_options: SimOptions 
         "n_internal": len(internal_idx),
         "n_internal_expected": n_internal_expected,
     }
-    rate_ref = _rate_reference(loop)
+    rate_ref = loop.nominal_rate
     if rate_ref:
         checks["period_reference"] = TWO_PI / abs(rate_ref)
         checks["period_error"] = abs(T - TWO_PI / abs(rate_ref))
@@ -944,29 +795,219 @@ def analyze_orbit(scenario=None, *, loop=None, x0=None, sim_options: SimOptions 
         # the exponent also needs the lap time, which the map takes from exact tracking of eta2_ref
         checks["internal_map_log_multiplier"] = math.log(fp.multiplier)
         checks["internal_floquet_log_multiplier"] = float(fl.log_multipliers[internal_idx[0]].real)
-    if isinstance(ctrl.output_map, CircleOutput) and rate_ref:
-        ce = trailer_circle_exponents(ctrl.output_map.radius, L, rate_ref)
+    curve = loop.curve
+    if loop.exact_timing and isinstance(curve, paths.Circle) and rate_ref:
+        ce = trailer_circle_exponents(curve.radius, L, rate_ref)
         if ce:
             checks["closed_form_exponent"] = ce[0]
+    return checks
+
+
+def _verdict(fl, attrib, T) -> str:
+    """One line: orbitally asymptotically stable / unstable / not asymptotically stable at first order."""
+    lead = max(fl.transverse, key=lambda i: fl.exponents[i].real) if fl.transverse.size else None
+    lead_txt = f"{attrib[lead]} mode, exponent {fl.exponents[lead].real:+.6f} 1/s" if lead is not None else ""
+    if fl.orbitally_stable:
+        return f"orbitally asymptotically stable periodic orbit (T = {T:.9g} s); slowest transverse mode: {lead_txt}"
+    if fl.max_transverse_real > fl.options.stability_tol:
+        return f"UNSTABLE periodic orbit (T = {T:.9g} s); growing mode: {lead_txt}"
+    return f"periodic orbit (T = {T:.9g} s), not asymptotically stable at first order: {lead_txt}"
+
+
+class _Timer:
+    """Wall-clock seconds per step, into a dict (``timings``)."""
+
+    def __init__(self, timings, key):
+        self.timings, self.key = timings, key
+
+    def __enter__(self):
+        self.start = time.perf_counter()
+        return self
+
+    def __exit__(self, *exc):
+        self.timings[self.key] = self.timings.get(self.key, 0.0) + time.perf_counter() - self.start
+        return False
+
+
+# ----------------------------------------------------------------------------- the analysis
+
+
+def analyze_orbit(loop, x0=None, *, transient=None, sim_options: SimOptions | None = None,
+                  options: OrbitOptions | None = None, name: str = "<loop>") -> OrbitAnalysis:
+    """Find the closed loop's periodic orbit, linearize about it and attribute the modes.
+
+    Parameters
+    ----------
+    loop : ClosedLoop
+        A PF1/PF2 loop (adaptive loops are refused: their estimates need not settle).
+    x0 : array_like, shape (n_full,), optional
+        Initial state of the transient (default: the first state of ``transient``).
+    transient : SimulationResult, optional
+        The transient run from ``x0`` with ``sim_options`` (e.g. ``run.result`` of
+        :func:`mmctl.run.run_scenario`): not simulated again when given (unless
+        ``options.t_transient`` asks for another length).
+    sim_options : SimOptions, optional
+        Transient integration (default :class:`SimOptions`); with ``transient``, the
+        options it was made with (``run.options``).
+    options : OrbitOptions, optional
+    name : str
+        What the report calls the loop (the scenario's name).
+
+    Returns
+    -------
+    OrbitAnalysis
+        Never raises for a missing orbit: ``status`` and ``verdict`` say what was found.
+
+    Raises
+    ------
+    MmctlInputError
+        For a timing law the orbit analysis does not support, or a bad initial state.
+    """
+    options = options or OrbitOptions()
+    timings = {}
+    t_start = time.perf_counter()
+    if x0 is None and transient is None:
+        raise MmctlInputError("x0", "give the initial state x0 or the transient run")
+    x_first = np.asarray(transient.states[0] if x0 is None else x0, dtype=float)
+    space = OrbitSpace.from_loop(loop, x_first)  # refuses unsupported timing laws
+    ctrl = loop.controller
+    L = ctrl.params.l1 + ctrl.params.l2
+
+    # 1. the transient
+    transient, x0, t_tr = _transient(loop, x0, transient, sim_options, options)
+    timings["transient"] = time.perf_counter() - t_start
+    common = dict(scenario=name, space=space, transient=transient, timings=timings)
+    if transient.status != "completed":
+        return OrbitAnalysis(
+            status="left-domain",
+            verdict=f"no periodic orbit: the run left the controller's domain during the transient ({transient.reason})",
+            explanation=(f"transient stopped at t = {transient.metrics['t_end']:.6g} s: {transient.reason}",
+                         f"min |det dh_q G| over the run {transient.metrics['min_abs_det']:.4g}"),
+            **common,
+        )
+    rate = _travel_rate(transient)
+    if not abs(rate) > 1e-6:
+        return OrbitAnalysis(
+            status="no-orbit",
+            verdict="no periodic orbit: the end effector does not travel along the path (the reference is at rest)",
+            explanation=(f"mean rate of lambda* over the end of the transient {rate:.3e} rad/s",), **common)
+    direction = 1.0 if rate > 0 else -1.0
+    T_est = TWO_PI / abs(rate)
+    final_dist = float(abs(transient.timeseries["dist"].iloc[-1]))
+
+    # 2. Poincaré returns after the transient
+    with _Timer(timings, "returns"):
+        te, ye, _ = _returns(space, space.reduce(transient.states[-1]), T_est, direction, options.section, options.laps,
+                             options.returns_rtol, options.atol)
+    if len(te) < 2:
+        return OrbitAnalysis(
+            status="no-orbit",
+            verdict="no periodic orbit: fewer than two returns to the section after the transient",
+            explanation=(f"{len(te)} crossing(s) of lambda* = {options.section:g} in {(options.laps + 1.5) * T_est:.4g} s",), **common)
+    shift = space.lap_shift(ye[1] - ye[0])
+    returns = _returns_frame(space, te, ye)
+    common["returns"] = returns
+    evidence = [
+        f"transient {t_tr:g} s completed; final distance to the path {final_dist:.2e} m",
+        "Poincaré returns to lambda* = {:g}: distance between consecutive returns (modulo whole turns) {}; "
+        "base heading advance per lap {} turns".format(
+            options.section,
+            ", ".join(f"{v:.2e}" for v in returns["return_distance"]),
+            ", ".join(f"{v:.6f}" for v in returns["thetah_advance_turns"]),
+        ),
+    ]
+
+    # 3. the zero dynamics' return map (exact on the path with the nominal model)
+    imap, ifix = None, None
+    dists = returns["return_distance"].to_numpy()
+    converging = dists[-1] < 1e-8 or (dists[-1] < 1e-2 and dists.size >= 2 and dists[-1] < 0.9 * dists[-2])
+    use_map = loop.matched and options.internal_map != "off"
+    if use_map and (options.internal_map == "full" or not converging):
+        with _Timer(timings, "internal_map"):
+            try:
+                imap = internal_return_map(ctrl, w=x0[9:], section=options.section)
+            except (RuntimeError, MmctlInputError, np.linalg.LinAlgError) as exc:
+                evidence.append(f"internal return map not available: {exc}")
+        ifix = imap.stable_fixed_point if imap is not None else None
+    common["internal_map"] = imap
+    common["internal_fixed"] = ifix
+    if converging and dists.size >= 2 and dists[-2] > 1e-9:
+        evidence.append(f"ratio of the last two return distances {dists[-1] / dists[-2]:.4g} "
+                        "(the slowest transverse multiplier when the transient has decayed)")
+    if imap is not None:
+        evidence.append("zero dynamics on the path (Remark 3.2.2; arm straight, base towed by the end effector): " + imap.explanation)
+        if not imap.fixed_points and options.use_internal_map:
+            return OrbitAnalysis(
+                status="no-orbit",
+                verdict=(f"no periodic orbit: the internal motion is quasi-periodic: the base heading rotates relative to the path "
+                         f"by {imap.relative_rotation:+.4f} turns per lap (L = {L:g} m)"),
+                explanation=tuple(evidence + [
+                    "every periodic orbit of the closed loop lies on the path with the designed coordinates at zero "
+                    "(they obey stable LTI dynamics, Eq. (3.18)) and is therefore a fixed point of this map: there is none",
+                ]), **common)
+
+    # 4. shooting
+    with _Timer(timings, "shooting"):
+        shoot = shoot_periodic_orbit(space.field, ye[-1], te[-1] - te[-2], space.section_function(options.section), shift=shift,
+                                     tol=options.tol, max_iter=options.max_newton, rtol=options.rtol, atol=options.atol,
+                                     magnus_steps=options.newton_magnus_steps)
+    common["shooting"] = shoot
+    evidence.append(f"shooting: {shoot.message}; residuals " + ", ".join(f"{v:.2e}" for v in shoot.history))
+    if not shoot.converged:
+        return OrbitAnalysis(
+            status="no-orbit",
+            verdict="no periodic orbit found: the periodic boundary-value problem has no solution near the returns",
+            explanation=tuple(evidence), **common)
+
+    # the zero dynamics' fixed point from the orbit's base heading (cross-check of the internal exponent)
+    if use_map and imap is None:
+        timings.pop("internal_map", None)
+        with _Timer(timings, "internal_map"):
+            try:
+                ifix = internal_fixed_point(ctrl, float(shoot.x0[4]), w=x0[9:], section=options.section,
+                                            turns=int(round(shift[4] / TWO_PI)))
+            except (RuntimeError, MmctlInputError, np.linalg.LinAlgError) as exc:
+                evidence.append(f"internal fixed point not available: {exc}")
+        common["internal_fixed"] = ifix
+        if ifix is not None:
+            evidence.append(f"zero dynamics on the path (Remark 3.2.2): fixed point of the lap map at theta_h = {ifix.theta_h:.6f} rad "
+                            f"(hitch angle {ifix.hitch:+.4f} rad to the path tangent), internal exponent {ifix.exponent:+.9f} 1/s")
+
+    # angles of the orbit point to (-pi, pi] (the field does not see whole turns)
+    offset = space.lap_shift(shoot.x0)
+    if np.any(offset):
+        shoot = replace(shoot, x0=shoot.x0 - offset, orbit=_ShiftedOrbit(shoot.orbit, offset))
+        common["shooting"] = shoot
+
+    # 5. Floquet, and what each mode is
+    with _Timer(timings, "floquet"):
+        fl = floquet_analysis(space.field, shoot.period, shoot.x0, orbit=shoot.orbit, options=options.floquet)
+    T = shoot.period
+    designed = designed_poles(ctrl.gains)
+    labels, matched, unmatched = attribute_eigenvalues(fl.exponents, designed, period=T, tol=options.match_tol,
+                                                       exclude=() if fl.trivial_index is None else (fl.trivial_index,))
+    pole_of = {i: p for p, _, idx, _ in matched for i in idx}
+    readings, vectors, share = _mode_readings(space, fl, shoot.x0, options.section)
+    n_internal_expected = fl.n - 1 - len(designed)
+    attrib = _attribute(fl, labels, share, n_internal_expected)
+    internal_idx = [i for i in range(fl.n) if attrib[i].startswith("internal")]
+    modes = _mode_table(fl, attrib, pole_of, share)
+    internal_modes = tuple(
+        InternalMode(index=i, exponent=complex(fl.exponents[i]), multiplier_abs=float(fl.multipliers_abs[i]),
+                     eigenvector=vectors[i], reading=readings[i], words=_words(readings[i], L))
+        for i in internal_idx if i in readings
+    )
+    checks = _checks(loop, fl, shoot, options, matched, internal_idx, n_internal_expected, imap, ifix, L)
 
     # verdict
-    maxre = fl.max_transverse_real
     if unmatched:
         evidence.append("designed poles without a matching exponent: " + ", ".join(f"{p:.6g} ({'+'.join(nm)})" for p, nm in unmatched)
                         + ("" if loop.matched else " (the controller's model differs from the plant: the loop is not exactly "
                            "linearized and the designed poles move)"))
     if len(internal_idx) != n_internal_expected:
         evidence.append(f"{len(internal_idx)} mode(s) left to the internal dynamics, {n_internal_expected} expected")
-    lead = max(fl.transverse, key=lambda i: fl.exponents[i].real) if fl.transverse.size else None
-    lead_txt = f"{attrib[lead]} mode, exponent {fl.exponents[lead].real:+.6f} 1/s" if lead is not None else ""
-    if fl.orbitally_stable:
-        verdict = f"orbitally asymptotically stable periodic orbit (T = {T:.9g} s); slowest transverse mode: {lead_txt}"
-    elif maxre > fl.options.stability_tol:
-        verdict = f"UNSTABLE periodic orbit (T = {T:.9g} s); growing mode: {lead_txt}"
-    else:
-        verdict = f"periodic orbit (T = {T:.9g} s), not asymptotically stable at first order: {lead_txt}"
     timings["total"] = time.perf_counter() - t_start
     return OrbitAnalysis(
-        status="orbit", verdict=verdict, explanation=tuple(evidence), period=T, x0=shoot.x0, floquet=fl, modes=modes,
-        internal_modes=internal_modes, checks=checks, **common,
+        status="orbit", verdict=_verdict(fl, attrib, T), explanation=tuple(evidence), period=T, x0=shoot.x0, floquet=fl,
+        modes=modes, internal_modes=internal_modes, checks=checks, **common,
     )

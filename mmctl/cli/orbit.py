@@ -54,6 +54,7 @@ def register(subparsers) -> None:
 def run(args) -> int:
     """Run ``mmctl orbit``: find the orbit, write its CSVs and print the report."""
     from mmctl.analysis.orbits import FLOQUET_COLUMNS, OrbitOptions, analyze_orbit
+    from mmctl.assemble import build_closed_loop, initial_state, sim_options
     from mmctl.scenario import load_scenario
     from mmctl.simulate import TIMESERIES_COLUMNS
 
@@ -68,21 +69,16 @@ def run(args) -> int:
         tol=parse_float(args.tol, "--tol"),
         use_internal_map=not args.always_shoot,
     )
-    result = analyze_orbit(scenario, options=options)
+    loop = build_closed_loop(scenario)
+    result = analyze_orbit(loop, initial_state(scenario, loop), sim_options=sim_options(scenario), options=options,
+                           name=scenario.name)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     fmt = "%.12g"
     if result.has_orbit:
         result.modes.to_csv(out / "floquet.csv", index=False, float_format=fmt)
         result.orbit_frame(scenario.sim.dt_output).to_csv(out / "orbit.csv", index=False, float_format=fmt)
-        rows = []
-        for im in result.internal_modes:
-            row = {"mode": im.index, "exponent_real": im.exponent.real, "exponent_imag": im.exponent.imag,
-                   "multiplier_abs": im.multiplier_abs, "words": im.words}
-            row.update({f"d_{k}": v for k, v in im.eigenvector.items()})
-            row.update({f"reading_{k}": v for k, v in im.reading.items()})
-            rows.append(row)
-        pd.DataFrame(rows).to_csv(out / "internal_modes.csv", index=False, float_format=fmt)
+        result.internal_modes_frame().to_csv(out / "internal_modes.csv", index=False, float_format=fmt)
         B = result.floquet.transverse_monodromy()
         pd.DataFrame(B, columns=[f"c{i}" for i in range(B.shape[1])]).to_csv(out / "transverse_monodromy.csv", index=False, float_format="%.17g")
     else:

@@ -14,7 +14,6 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from mmctl.analysis.excitation import default_window, true_parameters
 from mmctl.errors import MmctlInputError
 
 __all__ = ["register", "run"]
@@ -28,7 +27,7 @@ def register(subparsers) -> None:
                    help="window length [s] (default: one turn, 2 pi / eta2_ref, for the circle; 40 s for a curve)")
     p.add_argument("--threshold", type=float, default=None, metavar="DELTA",
                    help="relative threshold of the verdict (default 1e-4, see docs/adaptive.md)")
-    p.add_argument("--stride", type=float, default=None, help="spacing of the window ends [s] (default: every sample)")
+    p.add_argument("--stride", type=float, default=None, help="spacing of the window ends [s] (default 0.5 s, mmctl.analysis.excitation.DEFAULT_STRIDE; 0: every sample)")
     p.add_argument("--timeseries", default=None, metavar="CSV", help="analyse this timeseries.csv instead of simulating")
     p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a scenario field")
     p.add_argument("--out", required=True, help="output directory")
@@ -37,11 +36,13 @@ def register(subparsers) -> None:
 
 def run(args) -> int:
     """Run ``mmctl pe``."""
-    from mmctl.analysis.excitation import DEFAULT_THRESHOLD, persistence_of_excitation
+    from mmctl.analysis.excitation import DEFAULT_STRIDE, DEFAULT_THRESHOLD, excitation_tables
+    from mmctl.assemble import build_closed_loop
     from mmctl.scenario import ADAPTIVE_CONTROLLER_KINDS, load_scenario
 
     scenario = load_scenario(args.scenario, args.set or ())
-    if scenario.controller.kind not in ADAPTIVE_CONTROLLER_KINDS:
+    loop = build_closed_loop(scenario)
+    if not loop.adaptive:
         raise MmctlInputError("controller.kind", f"mmctl pe analyses an adaptive controller ({', '.join(ADAPTIVE_CONTROLLER_KINDS)}); "
                               f"{scenario.name} has {scenario.controller.kind!r}")
     out = Path(args.out)
@@ -53,19 +54,19 @@ def run(args) -> int:
         ts = pd.read_csv(path)
         print(f"timeseries {path} ({len(ts)} rows)")
     else:
-        from mmctl.assemble import run_scenario
         from mmctl.report.runfiles import write_run
+        from mmctl.run import run_scenario
 
-        loop, result = run_scenario(scenario)
-        write_run(out, scenario, loop, result)
+        run = run_scenario(scenario, loop=loop)
+        result = run.result
+        write_run(out, run)
         ts = result.timeseries
         print(f"simulated  {scenario.name}: {result.status}{' (' + result.reason + ')' if result.reason else ''}, "
               f"t_end = {result.metrics['t_end']:g} s, final dist = {result.metrics['final_dist']:.3e} m")
-    window = args.window if args.window is not None else default_window(scenario)
     threshold = args.threshold if args.threshold is not None else DEFAULT_THRESHOLD
-    analysis = persistence_of_excitation(ts, window=window, threshold=threshold, stride=args.stride)
+    stride = args.stride if args.stride is not None else DEFAULT_STRIDE
+    analysis, est = excitation_tables(loop, ts, window=args.window, threshold=threshold, stride=stride)
     analysis.frame.to_csv(out / "pe.csv", index=False, float_format="%.12g")
-    est = true_parameters(scenario, ts)
     est.to_csv(out / "estimates.csv", index=False, float_format="%.12g")
     print(analysis.summary())
     if "r_err" in est:

@@ -36,13 +36,13 @@ def summary(scenario, result) -> str:
 
 def run(args) -> int:
     """Simulate the scenario and write the run's files."""
-    from mmctl.assemble import run_scenario
+    from mmctl.run import run_scenario
     from mmctl.scenario import load_scenario
 
     scenario = load_scenario(args.scenario, args.set or ())
-    loop, result = run_scenario(scenario)
+    run = run_scenario(scenario)
     out = Path(args.out)
-    write_run(out, scenario, loop, result)
-    print(summary(scenario, result))
+    write_run(out, run)
+    print(summary(scenario, run.result))
     print(f"wrote      {out}/timeseries.csv, metrics.csv, trajectory.svg")
     return 0

@@ -49,7 +49,7 @@ def run(args) -> int:
 
     from mmctl.analysis.orbits import OrbitSpace
     from mmctl.analysis.zerodynamics import domain_along_run, internal_exponent_sweep, internal_return_map, zero_dynamics
-    from mmctl.assemble import run_scenario
+    from mmctl.run import run_scenario
     from mmctl.scenario import load_scenario
 
     scenario = load_scenario(args.scenario, args.set or ())
@@ -58,7 +58,8 @@ def run(args) -> int:
     arms = None if args.arm_lengths is None else parse_floats(args.arm_lengths, "--arm-lengths")
     if arms is not None and any(a <= 0 for a in arms):
         raise MmctlInputError("--arm-lengths", f"arm lengths must be positive, got {args.arm_lengths!r}")
-    loop, result = run_scenario(scenario)
+    run = run_scenario(scenario)
+    loop, result = run.loop, run.result
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     fmt = "%.12g"
@@ -79,8 +80,8 @@ def run(args) -> int:
     try:
         if not known:
             raise MmctlInputError("controller.kind", "the internal return map is for PF1/PF2 on a known path")
-        OrbitSpace.from_loop(loop, loop.initial_state(scenario.initial.q, scenario.initial.v))  # supported timing laws
-        imap = internal_return_map(loop.controller, section=section)
+        OrbitSpace.from_loop(loop, run.x0)  # supported timing laws
+        imap = internal_return_map(loop, section=section)
     except (MmctlInputError, RuntimeError, np.linalg.LinAlgError) as exc:
         lines.append(f"internal return map: not available ({exc})")
         if arms is not None:
@@ -91,7 +92,7 @@ def run(args) -> int:
         lines += ["zero dynamics moving along the path (Remarks 3.2.1, 3.2.2):",
                   f"  L = l1 + l2 = {imap.arm_length:g} m: {imap.classification}; {imap.explanation}"]
     if arms is not None:
-        sweep = internal_exponent_sweep(scenario, arms, section=section)
+        sweep = internal_exponent_sweep(loop, arms, section=section)
         sweep.to_csv(out / "internal_sweep.csv", index=False, float_format=fmt)
         lines.append("internal exponent vs total arm length (ratio l1/l2 kept; only L matters on the path):")
         lines.append("  L [m]    classification   stable exp [1/s]   unstable exp   rel. rotation [turns/lap]   closed form")

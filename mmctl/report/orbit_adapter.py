@@ -1,6 +1,7 @@
 """The periodic-orbit / Floquet analysis (:mod:`mmctl.analysis.orbits`) as report tables.
 
-:func:`analyse` runs :func:`mmctl.analysis.orbits.analyze_orbit` on a scenario and keeps
+:func:`analyse` runs :func:`mmctl.analysis.orbits.analyze_orbit` on a :class:`~mmctl.run.Run`
+(its loop, and its simulation as the transient: the run is not simulated again) and keeps
 what a report shows, as picklable data (it runs in a child process with a time limit, see
 :func:`mmctl.report.review.run_bounded`): the verdict and its evidence, and the frames
 ``floquet.csv`` (the mode table, :data:`mmctl.analysis.orbits.FLOQUET_COLUMNS`), ``orbit.csv``
@@ -41,25 +42,19 @@ class OrbitOutcome:
     frames: dict = field(default_factory=dict)
 
 
-def analyse(scenario, options=None) -> OrbitOutcome:
-    """Run the orbit analysis of ``scenario`` (options: :class:`mmctl.analysis.orbits.OrbitOptions`)."""
+def analyse(run, options=None) -> OrbitOutcome:
+    """Run the orbit analysis of ``run`` (a :class:`mmctl.run.Run`; options: :class:`mmctl.analysis.orbits.OrbitOptions`)."""
     from mmctl.analysis.orbits import OrbitOptions, analyze_orbit
 
-    res = analyze_orbit(scenario, options=options or OrbitOptions())
+    res = analyze_orbit(run.loop, run.x0, transient=run.result, sim_options=run.options,
+                        options=options or OrbitOptions(), name=run.name)
     frames = {}
     stable = False
     if res.has_orbit:
         stable = bool(res.floquet.orbitally_stable)
         frames["floquet.csv"] = res.modes.reset_index(drop=True)
-        frames["orbit.csv"] = res.orbit_frame(scenario.sim.dt_output)
-        rows = []
-        for im in res.internal_modes:
-            row = {"mode": im.index, "exponent_real": im.exponent.real, "exponent_imag": im.exponent.imag,
-                   "multiplier_abs": im.multiplier_abs, "words": im.words}
-            row.update({f"d_{k}": v for k, v in im.eigenvector.items()})
-            rows.append(row)
-        frames["internal_modes.csv"] = pd.DataFrame(rows, columns=["mode", "exponent_real", "exponent_imag", "multiplier_abs", "words"]
-                                                    + sorted({k for r in rows for k in r if k.startswith("d_")}))
+        frames["orbit.csv"] = res.orbit_frame(run.options.dt_output)
+        frames["internal_modes.csv"] = res.internal_modes_frame()
         frames["floquet_checks.csv"] = pd.DataFrame(
             [{"check": k, "value": v} for k, v in res.checks.items() if isinstance(v, (int, float, str, bool))])
     if res.returns is not None:

@@ -1,6 +1,6 @@
 """A design review of one scenario: run what applies and collect the tables a report shows.
 
-:func:`review` simulates the scenario and runs, where they apply,
+:func:`review` takes a :class:`~mmctl.run.Run` (the scenario's loop, simulated ONCE) and runs, where they apply,
 
 * the gains check (:func:`mmctl.synthesis.check_gains`): poles, damping, natural
   frequencies, settling times and loop margins of the linear subsystems (3.22)/(3.23);
@@ -40,9 +40,11 @@ from typing import Any, Callable
 import numpy as np
 import pandas as pd
 
+from mmctl.analysis.excitation import DEFAULT_STRIDE
 from mmctl.errors import MmctlInputError
 from mmctl.report.requirements import Measurements, evaluate_requirements, failed_requirements
-from mmctl.scenario import ADAPTIVE_CONTROLLER_KINDS, Scenario, scenario_hash
+from mmctl.run import Run, run_scenario
+from mmctl.scenario import Scenario, scenario_hash
 
 __all__ = ["ReviewOptions", "Section", "Review", "review", "run_bounded", "scenario_frame", "robot_frame", "ORBIT_MODES"]
 
@@ -65,7 +67,7 @@ class ReviewOptions:
     pe_window : float or None
         Window :math:`T_0` of the PE analysis [s] (default :func:`mmctl.analysis.excitation.default_window`).
     pe_stride : float or None
-        Spacing of the PE windows' ends [s] (default 0.5 s).
+        Spacing of the PE windows' ends [s] (default :data:`mmctl.analysis.excitation.DEFAULT_STRIDE`).
     zero_dynamics : bool
         Run the zero-dynamics checks (Z, Z*, the internal return map).
     """
@@ -73,7 +75,7 @@ class ReviewOptions:
     orbit: str = "auto"
     orbit_timeout: float = 120.0
     pe_window: float | None = None
-    pe_stride: float | None = 0.5
+    pe_stride: float | None = DEFAULT_STRIDE
     zero_dynamics: bool = True
 
     def __post_init__(self):
@@ -120,10 +122,9 @@ class Review:
 
     Attributes
     ----------
-    scenario : Scenario
-    loop : ClosedLoop
-    result : SimulationResult
-    curve : ClosedCurve
+    run : Run
+        The scenario, its loop and its one simulation (also as ``scenario``, ``loop``,
+        ``result``; ``curve`` is ``loop.curve``, the true path).
     sections : dict of str -> Section
         ``simulation, gains, domain, zero_dynamics, internal_map, orbit, excitation``.
     frames : dict of str -> DataFrame
@@ -133,10 +134,7 @@ class Review:
     provenance : dict
     """
 
-    scenario: Scenario
-    loop: Any
-    result: Any
-    curve: Any
+    run: Run
     sections: dict
     frames: dict
     requirements: pd.DataFrame
@@ -153,8 +151,29 @@ class Review:
         return not self.failed
 
     @property
+    def scenario(self) -> Scenario:
+        """The reviewed scenario (``run.scenario``)."""
+        return self.run.scenario
+
+    @property
+    def loop(self):
+        """The closed loop (``run.loop``)."""
+        return self.run.loop
+
+    @property
+    def result(self):
+        """The one simulation (``run.result``)."""
+        return self.run.result
+
+    @property
+    def curve(self):
+        """The true path (``run.loop.curve``)."""
+        return self.run.loop.curve
+
+    @property
     def adaptive(self) -> bool:
-        return self.scenario.controller.kind in ADAPTIVE_CONTROLLER_KINDS
+        """Whether the loop is adaptive (``run.loop.adaptive``)."""
+        return self.run.loop.adaptive
 
 
 # ----------------------------------------------------------------------------- helpers
@@ -292,10 +311,10 @@ def robot_frame(scenario: Scenario) -> pd.DataFrame:
 # ----------------------------------------------------------------------------- analyses
 
 
-def _gains(loop, scenario):
+def _gains(loop):
     from mmctl.synthesis import check_gains, designs_to_dataframe
 
-    designs = check_gains(loop.controller.gains, timing_kind=scenario.timing.kind)
+    designs = check_gains(loop.controller.gains, timing_kind="velocity" if loop.velocity_tracking else "position")
     return designs, designs_to_dataframe(designs)
 
 
@@ -305,8 +324,8 @@ def _domain(loop, result):
     return domain_along_run(loop, result)
 
 
-def _zero_dynamics(loop, scenario):
-    if scenario.controller.kind in ADAPTIVE_CONTROLLER_KINDS:
+def _zero_dynamics(loop):
+    if loop.adaptive:
         return Section("zero_dynamics", "not applicable",
                        "the adaptive controllers follow the ESTIMATED circle; Z and Z* (Lemma 3.2.1) are those of PF1/PF2 on a known path")
     from mmctl.analysis.zerodynamics import zero_dynamics
@@ -314,36 +333,40 @@ def _zero_dynamics(loop, scenario):
     return zero_dynamics(loop)
 
 
-def _internal_map(loop, scenario):
-    if scenario.controller.kind in ADAPTIVE_CONTROLLER_KINDS:
+def _internal_map(loop):
+    if loop.adaptive:
         return Section("internal_map", "not applicable", "the internal return map is defined for PF1/PF2 on a known path")
-    if scenario.timing.kind != "velocity":
+    if not loop.velocity_tracking:
         return Section("internal_map", "not applicable",
                        "position tracking: the reference fixes the path position; the internal map of one lap is for velocity tracking")
     from mmctl.analysis.zerodynamics import internal_return_map
 
-    return internal_return_map(loop.controller)
+    return internal_return_map(loop)
 
 
-def _orbit_applies(scenario, mode: str) -> tuple[bool, str]:
-    wanted = scenario.requirements is not None and scenario.requirements.orbit_stable
+def _orbit_applies(run: Run, mode: str) -> tuple[bool, str]:
+    requirements = run.scenario.requirements
+    wanted = requirements is not None and requirements.orbit_stable
     if mode == "off":
         return False, "switched off (--orbit off)"
     if mode == "on" or wanted:
         return True, ""
-    if scenario.controller.kind in ADAPTIVE_CONTROLLER_KINDS:
+    if run.loop.adaptive:
         return False, ("not run by default for adaptive loops (the estimates are part of the state and need not settle "
                        "on an orbit); --orbit on or [requirements] orbit_stable = true runs it")
-    if scenario.timing.kind != "velocity":
+    if not run.loop.velocity_tracking:
         return False, ("not run by default with position tracking (the orbit analysis is for velocity-tracking loops); "
                        "--orbit on or [requirements] orbit_stable = true runs it")
     return True, ""
 
 
-def _orbit(scenario, options: ReviewOptions):
-    """The periodic orbit and its Floquet exponents, through :mod:`mmctl.analysis.orbits` (issue 5)."""
-    run, why = _orbit_applies(scenario, options.orbit)
-    if not run:
+def _orbit(run: Run, options: ReviewOptions):
+    """The periodic orbit and its Floquet exponents, through :mod:`mmctl.analysis.orbits` (issue 5).
+
+    The orbit analysis takes the run's loop and its simulation as the transient (no second simulation).
+    """
+    applies, why = _orbit_applies(run, options.orbit)
+    if not applies:
         return Section("orbit", "not applicable", why)
     try:
         importlib.import_module("mmctl.analysis.orbits")
@@ -354,33 +377,33 @@ def _orbit(scenario, options: ReviewOptions):
                        "the periodic-orbit / Floquet analysis (mmctl.analysis.orbits) is not part of this mmctl version")
     from mmctl.report import orbit_adapter
 
-    outcome = run_bounded(lambda: orbit_adapter.analyse(scenario), options.orbit_timeout)
+    outcome = run_bounded(lambda: orbit_adapter.analyse(run), options.orbit_timeout)
     return Section("orbit", "ok", outcome.verdict, outcome)
 
 
-def _excitation(scenario, result, options: ReviewOptions):
-    if scenario.controller.kind not in ADAPTIVE_CONTROLLER_KINDS:
+def _excitation(loop, result, options: ReviewOptions):
+    if not loop.adaptive:
         return Section("excitation", "not applicable", "no estimator: persistence of excitation concerns the adaptive controllers (Ch. 4)")
-    from mmctl.analysis.excitation import persistence_of_excitation
-    from mmctl.analysis.excitation import default_window, true_parameters
+    from mmctl.analysis.excitation import default_window, excitation_tables
 
-    window = options.pe_window if options.pe_window is not None else default_window(scenario)
+    window = options.pe_window if options.pe_window is not None else default_window(loop)
     if window >= result.metrics["t_end"]:
         raise MmctlInputError("pe_window", f"the window T0 = {window:g} s is not shorter than the run ({result.metrics['t_end']:g} s)")
-    pe = persistence_of_excitation(result.timeseries, window=window, stride=options.pe_stride)
-    return pe, true_parameters(scenario, result.timeseries)
+    return excitation_tables(loop, result.timeseries, window=window, stride=options.pe_stride)
 
 
 # ----------------------------------------------------------------------------- review
 
 
-def review(scenario: Scenario, *, options: ReviewOptions | None = None, echo: Callable[[str], None] | None = None,
+def review(run: Run | Scenario, *, options: ReviewOptions | None = None, echo: Callable[[str], None] | None = None,
            command: str = "") -> Review:
-    """Simulate ``scenario``, run the analyses that apply and check its requirements.
+    """Run the analyses that apply to a simulated scenario and check its requirements.
 
     Parameters
     ----------
-    scenario : Scenario
+    run : Run
+        The scenario's loop and its one simulation (:func:`mmctl.run.run_scenario`); a
+        :class:`~mmctl.scenario.Scenario` is run first.
     options : ReviewOptions, optional
     echo : callable, optional
         Called with one progress line per analysis.
@@ -397,18 +420,20 @@ def review(scenario: Scenario, *, options: ReviewOptions | None = None, echo: Ca
         When the scenario cannot be built or simulated (bad input); analyses that fail do
         not raise, their section says why.
     """
-    from mmctl.assemble import build_path, run_scenario
     from mmctl.report.figures import path_points
 
     options = options or ReviewOptions()
     say = echo or (lambda line: None)
     date = _dt.datetime.now(_dt.timezone.utc).replace(microsecond=0).isoformat()
     start = time.perf_counter()
-    loop, result = run_scenario(scenario)
-    sim_wall = time.perf_counter() - start
+    ran_here = not isinstance(run, Run)
+    if ran_here:
+        run = run_scenario(run)
+    scenario, loop, result = run.scenario, run.loop, run.result
+    sim_wall = time.perf_counter() - start if ran_here else result.wall_time
     m = result.metrics
     say(f"  simulation       {m['status']} to t = {m['t_end']:g} s ({sim_wall:.1f} s)")
-    curve = build_path(scenario.path)
+    curve = loop.curve
     sections = {"simulation": Section("simulation", "ok", m["reason"], result, sim_wall)}
     frames: dict[str, pd.DataFrame] = {}
     frames["timeseries.csv"] = result.timeseries
@@ -424,7 +449,7 @@ def review(scenario: Scenario, *, options: ReviewOptions | None = None, echo: Ca
         say(f"  {name:16s} {sec.status}" + (f": {sec.message}" if sec.message and not sec.ok else "") + f" ({sec.wall_time:.1f} s)")
         return sec
 
-    sec = add("gains", lambda: _gains(loop, scenario))
+    sec = add("gains", lambda: _gains(loop))
     if sec.ok:
         frames["gains.csv"] = sec.data[1]
     sec = add("domain", lambda: _domain(loop, result))
@@ -432,13 +457,13 @@ def review(scenario: Scenario, *, options: ReviewOptions | None = None, echo: Ca
         frames["domain.csv"] = sec.data.timeseries
         frames["domain_summary.csv"] = pd.DataFrame([sec.data.summary])
     if options.zero_dynamics:
-        sec = add("zero_dynamics", lambda: _zero_dynamics(loop, scenario))
+        sec = add("zero_dynamics", lambda: _zero_dynamics(loop))
         if sec.ok:
             z = sec.data
             frames["zero_dynamics.csv"] = pd.DataFrame({"finding": list(z.findings)})
             frames["zero_dynamics_spectrum.csv"] = z.spectrum
             frames["zero_dynamics_points.csv"] = z.points
-        sec = add("internal_map", lambda: _internal_map(loop, scenario))
+        sec = add("internal_map", lambda: _internal_map(loop))
         if sec.ok:
             imap = sec.data
             frames["internal_map.csv"] = imap.frame()
@@ -454,11 +479,11 @@ def review(scenario: Scenario, *, options: ReviewOptions | None = None, echo: Ca
     else:
         for name in ("zero_dynamics", "internal_map"):
             sections[name] = Section(name, "not applicable", "switched off")
-    sec = add("orbit", lambda: _orbit(scenario, options))
+    sec = add("orbit", lambda: _orbit(run, options))
     if sec.ok:
         for key, frame in sec.data.frames.items():
             frames[key] = frame
-    sec = add("excitation", lambda: _excitation(scenario, result, options))
+    sec = add("excitation", lambda: _excitation(loop, result, options))
     if sec.ok:
         pe, est = sec.data
         frames["pe.csv"] = pe.frame
@@ -500,7 +525,7 @@ def review(scenario: Scenario, *, options: ReviewOptions | None = None, echo: Ca
         max_abs_u=tuple(float(m[f"max_abs_u{i}"]) for i in range(1, 5)),
         min_singular_distance=dsing, disk_margins=disk, orbit_stable=orbit_stable,
         orbit_verdict=orbit_sec.message if orbit_sec.ok else "", pe=pe, pe_threshold=pe_threshold,
-        adaptive=scenario.controller.kind in ADAPTIVE_CONTROLLER_KINDS, why=why,
+        adaptive=loop.adaptive, why=why,
     )
     requirements = evaluate_requirements(scenario.requirements, meas)
     frames["requirements.csv"] = requirements
@@ -528,5 +553,5 @@ def review(scenario: Scenario, *, options: ReviewOptions | None = None, echo: Ca
         **{f"version_{k}": v for k, v in _versions().items() if k != "mmctl"},
     }
     frames["provenance.csv"] = _key_value_frame(provenance)
-    return Review(scenario=scenario, loop=loop, result=result, curve=curve, sections=sections, frames=frames,
+    return Review(run=run, sections=sections, frames=frames,
                   requirements=requirements, provenance=provenance)
