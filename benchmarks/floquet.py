@@ -17,6 +17,8 @@ import numpy as np
 
 from mmctl.analysis.orbits import analyze_orbit
 from mmctl.analysis.zerodynamics import internal_exponent_sweep
+from mmctl.assemble import build_closed_loop
+from mmctl.run import run_scenario
 from mmctl.scenario import bundled_scenarios, load_scenario
 
 
@@ -25,7 +27,8 @@ def orbits():
           f"{'(closed form)':>14s} {'designed err':>12s} {'trivial Re':>11s} {'|Mf-f|/|f|':>11s} {'Liouville':>10s} {'time':>6s}")
     for name in [n for n in bundled_scenarios() if n.startswith("orbit-")]:
         start = time.perf_counter()
-        res = analyze_orbit(load_scenario(name))
+        run = run_scenario(load_scenario(name))
+        res = analyze_orbit(run.loop, run.x0, transient=run.result, sim_options=run.options, name=name)
         wall = time.perf_counter() - start
         if not res.has_orbit:
             rel = res.internal_map.relative_rotation if res.internal_map is not None else float("nan")
@@ -43,7 +46,7 @@ def sweep():
     lengths = [0.6, 0.8, 1.0, 1.2, 1.4, 1.6, 1.8, 1.9, 2.0, 2.2]
     for name in ("orbit-circle-l0.5", "orbit-ellipse-l0.5"):
         start = time.perf_counter()
-        df = internal_exponent_sweep(load_scenario(name), lengths)
+        df = internal_exponent_sweep(build_closed_loop(load_scenario(name)), lengths)
         print(f"\n{name.split('-')[1]}: internal exponent vs L = l1 + l2 ({time.perf_counter() - start:.1f} s)")
         print(df[["L", "classification", "stable_exponent", "unstable_exponent", "relative_rotation", "hitch_stable",
                   "closed_form_stable"]].to_string(index=False, float_format=lambda v: f"{v:+.6f}"))

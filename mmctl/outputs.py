@@ -60,8 +60,8 @@ class OutputMap(abc.ABC):
        ``(xi1, eta1, xi2, eta2, J00, J01, J10, J11, c_xi, c_eta, reference_scale)``: the same
        numbers as :meth:`evaluate` at ONE point (the integrators' fast path; the tests check
        that both agree).
-    3. ``exact_timing`` (class attribute or property, bool): whether :math:`\eta_2` is the true
-       :math:`\dot\lambda^*`, so that on the path :math:`\lambda^*` advances at exactly the
+    3. ``exact_timing`` (class attribute or property, bool): whether :math:`\\eta_2` is the true
+       :math:`\\dot\\lambda^*`, so that on the path :math:`\\lambda^*` advances at exactly the
        commanded rate (False for the literal (3.30), ERRATA 5, and for PF2's frozen circle).
     4. ``thesis_330`` (bool, default False): the literal (3.30)/(3.31) variant.
     """

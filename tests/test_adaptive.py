@@ -16,7 +16,8 @@ import pandas as pd
 import pytest
 
 from mmctl import model, paths
-from mmctl.assemble import build_closed_loop, run_scenario
+from mmctl.assemble import build_closed_loop
+from mmctl.run import run_scenario
 from mmctl.cli import main
 from mmctl.closedloop import ClosedLoop
 from mmctl.control.adaptive import AdaptiveCircleController, AdaptiveConvexController, GradientLaw, LeastSquaresLaw, ProjectionLaw
@@ -32,14 +33,16 @@ C_TRUE, R_TRUE = np.array([1.0, 1.0]), 1.9
 @pytest.fixture(scope="module")
 def circle_run():
     scenario = load_scenario("fig-4.2-unknown-circle")
-    loop, result = run_scenario(scenario)
+    run = run_scenario(scenario)
+    loop, result = run.loop, run.result
     return scenario, loop, result
 
 
 @pytest.fixture(scope="module")
 def ellipse_run():
     scenario = load_scenario("fig-4.6-unknown-ellipse")
-    loop, result = run_scenario(scenario)
+    run = run_scenario(scenario)
+    loop, result = run.loop, run.result
     return scenario, loop, result
 
 
@@ -110,7 +113,8 @@ def test_least_squares_with_algebraic_radius_recovers_r():
         ["estimator={kind='least-squares', beta=0.8, omega0=[1.0, 0.2, 0.0], p0=100.0, forgetting=0.2, radius='algebraic'}",
          "sim.t_final=15"],
     )
-    loop, result = run_scenario(scenario)
+    run = run_scenario(scenario)
+    loop, result = run.loop, run.result
     ts = result.timeseries
     assert result.status == "completed"
     t = ts["t"].to_numpy()
@@ -201,11 +205,11 @@ def test_noisy_sensor_is_deterministic_and_sampled_hold_runs():
     base = ["sim.t_final=2", "sim.dt_output=0.1"]
     noisy = base + ["sensor.noise_std=0.001", "sensor.rate_noise_std=0.001", "sensor.seed=5", "sensor.noise_dt=0.05",
                     "sim.max_step=0.05", "sim.rtol=1e-6", "sim.atol=1e-8"]
-    a = run_scenario(load_scenario("fig-4.2-unknown-circle", noisy))[1].timeseries
-    b = run_scenario(load_scenario("fig-4.2-unknown-circle", noisy))[1].timeseries
+    a = run_scenario(load_scenario("fig-4.2-unknown-circle", noisy)).result.timeseries
+    b = run_scenario(load_scenario("fig-4.2-unknown-circle", noisy)).result.timeseries
     assert a.equals(b)
     assert np.max(np.abs(a["s_meas"] - a["dist"])) > 1e-4  # the controller saw the noise
-    held = run_scenario(load_scenario("fig-4.2-unknown-circle", base + ["sensor.hold=0.02"]))[1]
+    held = run_scenario(load_scenario("fig-4.2-unknown-circle", base + ["sensor.hold=0.02"])).result
     ts = held.timeseries
     assert held.status == "completed" and ts["t"].iloc[-1] == pytest.approx(2.0)
     # the measurement is constant on each hold interval and equals the true value at its start

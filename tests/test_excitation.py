@@ -12,7 +12,7 @@ from mmctl.analysis.excitation import (
     regressor_from_timeseries,
     sliding_gram,
 )
-from mmctl.assemble import run_scenario
+from mmctl.run import run_scenario
 from mmctl.errors import MmctlInputError
 from mmctl.scenario import load_scenario
 
@@ -80,7 +80,7 @@ def test_errors():
 
 
 def test_regressor_recomputed_from_state_columns():
-    ts = run_scenario(load_scenario("fig-4.2-unknown-circle", ["sim.t_final=1", "sim.dt_output=0.1"]))[1].timeseries
+    ts = run_scenario(load_scenario("fig-4.2-unknown-circle", ["sim.t_final=1", "sim.dt_output=0.1"])).result.timeseries
     _, phi = regressor_from_timeseries(ts)
     _, again = regressor_from_timeseries(ts.drop(columns=["phi1", "phi2", "phi3"]))
     assert np.allclose(phi, again, atol=1e-12)

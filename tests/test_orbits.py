@@ -24,14 +24,22 @@ from mmctl.simulate import TIMESERIES_COLUMNS
 TWO_PI = 2.0 * math.pi
 
 
+def orbit_of(scenario, options=None):
+    """The orbit analysis of a scenario's run (its simulation is the transient)."""
+    from mmctl.run import run_scenario
+
+    run = run_scenario(scenario)
+    return analyze_orbit(run.loop, run.x0, transient=run.result, sim_options=run.options, options=options, name=run.name)
+
+
 @pytest.fixture(scope="module")
 def circle():
-    return analyze_orbit(load_scenario("orbit-circle-l0.5"))
+    return orbit_of(load_scenario("orbit-circle-l0.5"))
 
 
 @pytest.fixture(scope="module")
 def ellipse():
-    return analyze_orbit(load_scenario("orbit-ellipse-l0.5"))
+    return orbit_of(load_scenario("orbit-ellipse-l0.5"))
 
 
 def designed_checks(res, gains):
@@ -123,7 +131,7 @@ def test_ellipse_orbit(ellipse):
 
 
 def test_position_tracking_includes_the_exosystem():
-    res = analyze_orbit(load_scenario("orbit-circle-position-l0.5"))
+    res = orbit_of(load_scenario("orbit-circle-position-l0.5"))
     assert res.status == "orbit"
     assert res.space.names[-1] == "w1" and res.space.parameters == {"w2": 1.0}
     assert len(res.modes) == 10
@@ -137,7 +145,7 @@ def test_position_tracking_includes_the_exosystem():
 
 
 def test_no_orbit_when_the_arm_is_longer_than_the_radius():
-    res = analyze_orbit(load_scenario("orbit-circle-l1.0"))  # L = 2 > R = 1.9
+    res = orbit_of(load_scenario("orbit-circle-l1.0"))  # L = 2 > R = 1.9
     assert res.status == "no-orbit" and not res.has_orbit
     assert "no periodic orbit" in res.verdict and "quasi-periodic" in res.verdict
     text = " ".join(res.explanation)
@@ -152,7 +160,7 @@ def test_no_orbit_when_the_arm_is_longer_than_the_radius():
 
 @pytest.mark.slow
 def test_no_orbit_shooting_fails_gracefully():
-    res = analyze_orbit(load_scenario("orbit-circle-l1.0"), options=OrbitOptions(use_internal_map=False, max_newton=1))
+    res = orbit_of(load_scenario("orbit-circle-l1.0"), options=OrbitOptions(use_internal_map=False, max_newton=1))
     assert res.status == "no-orbit"
     assert "no solution" in res.verdict
     assert not res.shooting.converged and len(res.shooting.history) == 2
@@ -160,7 +168,7 @@ def test_no_orbit_shooting_fails_gracefully():
 
 
 def test_left_domain_is_a_verdict():
-    res = analyze_orbit(load_scenario("orbit-circle-l0.5", ["sim.margin_min=1.5"]))
+    res = orbit_of(load_scenario("orbit-circle-l0.5", ["sim.margin_min=1.5"]))
     assert res.status == "left-domain"
     assert "left the controller's domain" in res.verdict and "margin" in res.verdict
 

@@ -24,7 +24,8 @@ from mmctl.analysis.zerodynamics import (
     trailer_circle_exponents,
     zero_dynamics,
 )
-from mmctl.assemble import build_closed_loop, run_scenario
+from mmctl.assemble import build_closed_loop
+from mmctl.run import run_scenario
 from mmctl.cli import main
 from mmctl.scenario import load_scenario
 
@@ -95,7 +96,7 @@ def test_internal_exponent_scales_with_the_rate():
 
 
 def test_sweep_over_arm_lengths():
-    df = internal_exponent_sweep(load_scenario("orbit-circle-l0.5"), [0.8, 2.0])
+    df = internal_exponent_sweep(build_closed_loop(load_scenario("orbit-circle-l0.5")), [0.8, 2.0])
     assert list(df["classification"]) == ["hyperbolic", "elliptic"]
     assert df["stable_exponent"].iloc[0] == pytest.approx(df["closed_form_stable"].iloc[0], abs=1e-7)
     assert math.isnan(df["stable_exponent"].iloc[1])
@@ -125,7 +126,8 @@ def test_singular_set_distance():
 
 
 def test_domain_along_a_run():
-    loop, res = run_scenario(load_scenario("orbit-circle-l0.5", ["sim.t_final=4.0"]))
+    run = run_scenario(load_scenario("orbit-circle-l0.5", ["sim.t_final=4.0"]))
+    loop, res = run.loop, run.result
     dom = domain_along_run(loop, res)
     s = dom.summary
     assert s["stayed_in_W"] and s["fraction_in_W"] == 1.0 and math.isnan(s["first_exit_W"])
@@ -140,7 +142,8 @@ def test_domain_along_a_run():
 
 def test_a_run_outside_W_with_a_regular_decoupling_matrix():
     # |theta2 + theta1 - theta_h| = 1.9 > pi/2: outside W (a sufficient condition, Lemma 3.2.3), yet det != 0
-    loop, res = run_scenario(load_scenario("orbit-circle-l0.5", ["initial.q=[0.3, 1.6, 1.0, 3.0, 0.0]", "sim.t_final=3.0"]))
+    run = run_scenario(load_scenario("orbit-circle-l0.5", ["initial.q=[0.3, 1.6, 1.0, 3.0, 0.0]", "sim.t_final=3.0"]))
+    loop, res = run.loop, run.result
     assert res.status == "completed"
     dom = domain_along_run(loop, res)
     s = dom.summary
@@ -153,7 +156,8 @@ def test_a_run_outside_W_with_a_regular_decoupling_matrix():
 def test_a_run_into_the_singular_set():
     # y4 = theta1 - theta_h = 2 with y3 = 0: the zeta channel drives y4 to 0 THROUGH y4 = pi/2,
     # where det dh_q G = -(l1 + l2) cos y4 vanishes: the run stops there
-    loop, res = run_scenario(load_scenario("orbit-circle-l0.5", ["initial.q=[2.0, 0.0, 1.0, 3.0, 0.0]", "sim.t_final=3.0"]))
+    run = run_scenario(load_scenario("orbit-circle-l0.5", ["initial.q=[2.0, 0.0, 1.0, 3.0, 0.0]", "sim.t_final=3.0"]))
+    loop, res = run.loop, run.result
     dom = domain_along_run(loop, res)
     s = dom.summary
     assert s["run_status"] == "stopped" and "det" in s["run_reason"]

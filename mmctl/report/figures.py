@@ -131,7 +131,7 @@ def _finish(fig, axes):
     return fig
 
 
-def outputs_figure(timeseries, *, timing_kind: str = "velocity"):
+def outputs_figure(timeseries, *, velocity_tracking: bool = True):
     """:math:`\\xi_1`, :math:`\\eta_1` and :math:`\\eta_2` against time, as Fig. 3.3.
 
     With position timing :math:`\\eta_1` is drawn with :math:`\\lambda^{ref}`; with velocity
@@ -145,14 +145,14 @@ def outputs_figure(timeseries, *, timing_kind: str = "velocity"):
     axes[0].set_ylabel("ξ1", fontsize=9)
     eta1 = np.unwrap(np.asarray(timeseries["eta1"], dtype=float))
     axes[1].plot(t, eta1, "k", lw=1.2, label="η1")
-    if timing_kind == "position":
+    if not velocity_tracking:
         # both unwrapped; the reference shifted by the whole turns that bring it closest to eta1
         ref = np.unwrap(np.asarray(timeseries["reference"], dtype=float))
         ref = ref + 2 * np.pi * np.round(np.mean(eta1 - ref) / (2 * np.pi))
         axes[1].plot(t, ref, "C3--", lw=1.0, label="λ_ref")
     axes[1].set_ylabel("η1 [rad]", fontsize=9)
     axes[2].plot(t, timeseries["eta2"], "k", lw=1.2, label="η2")
-    if timing_kind == "velocity":
+    if velocity_tracking:
         axes[2].plot(t, timeseries["reference"], "C3--", lw=1.0, label="η2_ref")
     axes[2].set_ylabel("η2", fontsize=9)
     return _finish(fig, axes)
