@@ -118,7 +118,8 @@ class FloquetOptions:
 # ----------------------------------------------------------------------------- Jacobians
 
 
-def central_difference_jacobian(f, t, x, *, rel_step: float | None = None, order: int = 2, scale=None) -> np.ndarray:
+def central_difference_jacobian(f, t, x, *, rel_step: float | None = None, order: int = 2, scale=None,
+                                difference=None) -> np.ndarray:
     """:math:`Df(x)` by central differences, as ONE batched call of ``f``.
 
     Parameters
@@ -137,6 +138,12 @@ def central_difference_jacobian(f, t, x, *, rel_step: float | None = None, order
     scale : array_like, shape (n,), optional
         Typical magnitude of each coordinate (default 1).  NOT ``|x|``: an angle that has
         accumulated several turns is no larger a quantity than one near 0.
+    difference : callable, optional
+        Applied to :math:`f(x + h e_k) - f(x - h e_k)` before the division (order 2 only), e.g.
+        to wrap the difference of angle-valued outputs to :math:`(-\\pi, \\pi]`.
+
+    This is the one finite-difference Jacobian of the package (the zero dynamics, the
+    orbit's section gradient and eigenvector readings, the Floquet field all use it).
 
     Returns
     -------
@@ -145,6 +152,8 @@ def central_difference_jacobian(f, t, x, *, rel_step: float | None = None, order
     """
     if order not in (2, 4):
         raise MmctlInputError("order", f"expected 2 or 4, got {order!r}")
+    if difference is not None and order != 2:
+        raise MmctlInputError("difference", "a difference map is supported with order 2 only")
     x = np.asarray(x, dtype=float)
     n = x.shape[-1]
     eps = np.finfo(float).eps
@@ -158,7 +167,8 @@ def central_difference_jacobian(f, t, x, *, rel_step: float | None = None, order
     F = np.asarray(f(tt, X), dtype=float)
     Fk = [F[..., m * n:(m + 1) * n, :] for m in range(len(offsets))]
     if order == 2:
-        D = (Fk[0] - Fk[1]) / (2.0 * h[..., :, None])
+        dF = Fk[0] - Fk[1]
+        D = (dF if difference is None else difference(dF)) / (2.0 * h[..., :, None])
     else:
         D = (8.0 * (Fk[0] - Fk[1]) - (Fk[2] - Fk[3])) / (12.0 * h[..., :, None])
     return np.swapaxes(D, -1, -2)

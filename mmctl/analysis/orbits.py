@@ -613,17 +613,21 @@ def _reading(space: OrbitSpace, x, section):
 
 
 def _reading_jacobian(space, x0, section):
-    n = x0.size
-    h = np.full(n, 1e-6)
-    X = np.concatenate([x0 + np.diag(h), x0 - np.diag(h)])
-    r = _reading(space, X, section)
-    out = {}
-    for k, val in r.items():
-        d = val[:n] - val[n:]
-        if k in ("hitch", "lambda_star", "e1"):
-            d = model.wrap_angle(d)
-        out[k] = d / (2 * h)
-    return out
+    """Gradients of the readings at ``x0`` (dict name -> (n,)), central differences with step 1e-6,
+    the angle readings' differences wrapped."""
+    keys = []
+
+    def readings(t, X):
+        r = _reading(space, X, section)
+        keys[:] = list(r)
+        return np.stack([np.asarray(r[k], dtype=float) for k in keys], axis=-1)
+
+    def wrap(dF):
+        angles = np.array([k in ("hitch", "lambda_star", "e1") for k in keys])
+        return np.where(angles, model.wrap_angle(dF), dF)
+
+    J = central_difference_jacobian(readings, 0.0, x0, rel_step=1e-6, difference=wrap)
+    return {k: np.ascontiguousarray(J[i]) for i, k in enumerate(keys)}
 
 
 def _words(reading, L):
