@@ -52,11 +52,13 @@ class ClosedLoop:
     ----------
     plant : RobotParams
         The robot being controlled.
-    controller : PathFollowingController
-        Carries its own nominal RobotParams (``controller.params``).
+    controller : mmctl.control.protocol.Controller
+        PF1/PF2 (:class:`~mmctl.control.protocol.KnownPathController`) or an adaptive controller
+        (:class:`~mmctl.control.protocol.SensedController`); carries its own nominal RobotParams
+        (``controller.params``).
     sensor : mmctl.sensors.PathSensor, optional
-        Path sensors of Assumptions 4.1/4.2, required by (and only used for) controllers
-        that declare ``needs_sensor = True`` (the adaptive controllers of Ch. 4): the field
+        Path sensors of Assumptions 4.1/4.2, required by (and only used for) the sensed
+        controllers (the adaptive controllers of Ch. 4): the field
         then measures the TRUE end effector (plant parameters) against the true path and
         passes the reading as a fourth argument to ``controller.tau``/``state_rate``/``evaluate``.
     """

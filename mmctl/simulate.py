@@ -13,7 +13,9 @@ controller's domain stops with a stated reason and KEEPS what it computed:
 * ``non-finite``: the state or the vector field is not finite, or a linear solve fails.
 
 Event crossings are located on the step's dense output (Brent's method) and the
-run is cut there.
+run is cut there.  Why a run ended is a :class:`StopReason` value
+(``result.stop_reason``); ``result.reason`` (and the ``reason`` column of ``metrics.csv``)
+is its sentence with the numbers.
 """
 
 from __future__ import annotations

@@ -46,6 +46,7 @@ from mmctl import model
 from mmctl.analysis.attribution import attribute_eigenvalues, designed_poles
 from mmctl.analysis.domain import DomainReport, domain_along_run, singular_set_distance
 from mmctl.analysis.floquet import central_difference_jacobian
+from mmctl.closedloop import ClosedLoop
 from mmctl.control.protocol import KnownPathController
 from mmctl.errors import MmctlInputError
 from mmctl.outputs import CircleOutput, KnownPathOutput
@@ -76,7 +77,7 @@ TWO_PI = 2.0 * math.pi
 def _known_path_controller(loop_or_controller):
     """The PF1/PF2 controller of a ClosedLoop (or the controller itself), checked by
     :func:`_require_known_path`."""
-    controller = getattr(loop_or_controller, "controller", loop_or_controller)
+    controller = loop_or_controller.controller if isinstance(loop_or_controller, ClosedLoop) else loop_or_controller
     _require_known_path(controller)
     return controller
 
