@@ -818,6 +818,26 @@ def _verdict(fl, attrib, T) -> str:
     return f"periodic orbit (T = {T:.9g} s), not asymptotically stable at first order: {lead_txt}"
 
 
+def _internal_map_evidence(loop, x0, returns, options, use_map, evidence, timings):
+    """Step 3: the zero dynamics' return map when the returns do not converge (or ``internal_map = "full"``),
+    and the evidence lines (the returns' ratio, the map's explanation).  Returns the map or None."""
+    imap = None
+    dists = returns["return_distance"].to_numpy()
+    converging = dists[-1] < 1e-8 or (dists[-1] < 1e-2 and dists.size >= 2 and dists[-1] < 0.9 * dists[-2])
+    if use_map and (options.internal_map == "full" or not converging):
+        with _Timer(timings, "internal_map"):
+            try:
+                imap = internal_return_map(loop.controller, w=x0[9:], section=options.section)
+            except (RuntimeError, MmctlInputError, np.linalg.LinAlgError) as exc:
+                evidence.append(f"internal return map not available: {exc}")
+    if converging and dists.size >= 2 and dists[-2] > 1e-9:
+        evidence.append(f"ratio of the last two return distances {dists[-1] / dists[-2]:.4g} "
+                        "(the slowest transverse multiplier when the transient has decayed)")
+    if imap is not None:
+        evidence.append("zero dynamics on the path (Remark 3.2.2; arm straight, base towed by the end effector): " + imap.explanation)
+    return imap
+
+
 class _Timer:
     """Wall-clock seconds per step, into a dict (``timings``)."""
 
@@ -922,24 +942,12 @@ def analyze_orbit(loop, x0=None, *, transient=None, sim_options: SimOptions | No
     ]
 
     # 3. the zero dynamics' return map (exact on the path with the nominal model)
-    imap, ifix = None, None
-    dists = returns["return_distance"].to_numpy()
-    converging = dists[-1] < 1e-8 or (dists[-1] < 1e-2 and dists.size >= 2 and dists[-1] < 0.9 * dists[-2])
     use_map = loop.matched and options.internal_map != "off"
-    if use_map and (options.internal_map == "full" or not converging):
-        with _Timer(timings, "internal_map"):
-            try:
-                imap = internal_return_map(ctrl, w=x0[9:], section=options.section)
-            except (RuntimeError, MmctlInputError, np.linalg.LinAlgError) as exc:
-                evidence.append(f"internal return map not available: {exc}")
-        ifix = imap.stable_fixed_point if imap is not None else None
+    imap = _internal_map_evidence(loop, x0, returns, options, use_map, evidence, timings)
+    ifix = imap.stable_fixed_point if imap is not None else None
     common["internal_map"] = imap
     common["internal_fixed"] = ifix
-    if converging and dists.size >= 2 and dists[-2] > 1e-9:
-        evidence.append(f"ratio of the last two return distances {dists[-1] / dists[-2]:.4g} "
-                        "(the slowest transverse multiplier when the transient has decayed)")
     if imap is not None:
-        evidence.append("zero dynamics on the path (Remark 3.2.2; arm straight, base towed by the end effector): " + imap.explanation)
         if not imap.fixed_points and options.use_internal_map:
             return OrbitAnalysis(
                 status="no-orbit",
