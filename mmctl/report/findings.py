@@ -157,29 +157,29 @@ TOLERANCES = {
 
 def _simulate(name: str):
     """``(scenario, loop, result)`` of bundled scenario ``name``, simulated once."""
-    from mmctl.assemble import run_scenario
+    from mmctl.run import run_scenario
     from mmctl.scenario import load_scenario
 
-    scenario = load_scenario(name)
-    loop, result = run_scenario(scenario)
-    return scenario, loop, result
+    run = run_scenario(load_scenario(name))
+    return run.scenario, run.loop, run.result
 
 
 def _orbit(name: str):
-    """``(scenario, OrbitAnalysis)``; the analysis' transient is the scenario's run."""
-    from mmctl.analysis.orbits import analyze_orbit
+    """``(scenario, OrbitAnalysis)``; the analysis' transient is the scenario's run (simulated once)."""
+    from mmctl.analysis.orbits import OrbitOptions, analyze_orbit
+    from mmctl.run import run_scenario
     from mmctl.scenario import load_scenario
 
-    scenario = load_scenario(name)
-    return scenario, analyze_orbit(scenario)
+    run = run_scenario(load_scenario(name))
+    return run.scenario, analyze_orbit(run.loop, run.x0, transient=run.result, sim_options=run.options,
+                                       options=OrbitOptions(), name=run.name)
 
 
-def _excitation(scenario, result):
+def _excitation(loop, result):
     """``(ExcitationAnalysis, estimates frame)`` of an adaptive run, with the analysis' defaults."""
-    from mmctl.analysis.excitation import default_window, persistence_of_excitation, true_parameters
+    from mmctl.analysis.excitation import excitation_tables
 
-    pe = persistence_of_excitation(result.timeseries, window=default_window(scenario))
-    return pe, true_parameters(scenario, result.timeseries)
+    return excitation_tables(loop, result.timeseries)
 
 
 # ----------------------------------------------------------------------------- findings
@@ -197,14 +197,15 @@ def table_3_1_findings() -> tuple[dict, pd.DataFrame, dict]:
     pf2_runs : dict
         ``{name: timeseries}`` of the PF2 runs (``t, xi1, xi2``), which ``differences`` reads.
     """
+    from mmctl.outputs import OsculatingOutput
     from mmctl.report.reproduction_index import side_by_side
     from mmctl.report.reproduce import table_3_1, table_3_1_scenarios
 
     e_pf, pf2_runs = {}, {}
     for ic, ctrl, name in table_3_1_scenarios():
-        _, _, result = _simulate(name)
+        _, loop, result = _simulate(name)
         e_pf[(ic, ctrl)] = float(result.metrics["e_pf"])
-        if ctrl == "pf2":
+        if isinstance(loop.output_map, OsculatingOutput):  # PF2's runs: differences() reads their exact xi1 decay
             pf2_runs[name] = result.timeseries[["t", "xi1", "xi2"]]
     table = table_3_1(e_pf)
     column = {"pf1-thesis-3.30": "PF1", "pf1-exact": "PF1", "pf2": "PF2"}
@@ -283,8 +284,8 @@ def excitation_findings(names=PE_SCENARIOS) -> tuple[dict, dict]:
     """``pe.csv`` and ``estimates.csv`` of the Ch. 4 scenarios, and the per-scenario files ``differences`` reads."""
     pe_rows, est_rows, files = [], [], {}
     for name in names:
-        scenario, _, result = _simulate(name)
-        pe, est = _excitation(scenario, result)
+        scenario, loop, result = _simulate(name)
+        pe, est = _excitation(loop, result)
         verdicts = pd.DataFrame([
             {"parameter": v.parameter, "excited": v.excited, "min_relative": v.min_relative, "final_relative": v.final_relative,
              "final_level": v.final_level, "threshold": pe.threshold, "window": pe.window} for v in pe.verdicts.values()])
