@@ -12,9 +12,15 @@ import pytest
 
 from mmctl.analysis.floquet import FloquetOptions, floquet_analysis
 from mmctl.analysis.orbits import analyze_orbit
+from mmctl.run import run_scenario
 from mmctl.scenario import load_scenario
 
 TWO_PI = 2.0 * math.pi
+
+
+def orbit_of(name):
+    run = run_scenario(load_scenario(name))
+    return analyze_orbit(run.loop, run.x0, transient=run.result, sim_options=run.options, name=run.name)
 
 
 def weak_hopf(eps):
@@ -60,7 +66,7 @@ def test_far_from_one_a_failed_gate_does_not_hide_the_verdict():
 
 
 def test_orbit_analysis_prints_and_records_the_gates():
-    res = analyze_orbit(load_scenario("orbit-circle-l0.5"))
+    res = orbit_of("orbit-circle-l0.5")
     assert res.checks["gates_hold"] is True
     assert res.checks["stability"] == "stable"
     assert res.checks["gate_doubling_spread"] < 1e-8
@@ -71,7 +77,7 @@ def test_orbit_analysis_prints_and_records_the_gates():
 @pytest.mark.parametrize("name", ["orbit-circle-l0.5", "orbit-circle-l0.7", "orbit-circle-position-l0.5",
                                   "orbit-ellipse-l0.5", "orbit-ellipse-l0.7"])
 def test_doubling_changes_no_reported_exponent(name):
-    res = analyze_orbit(load_scenario(name))
+    res = orbit_of(name)
     assert res.has_orbit, res.verdict
     fl = res.floquet
     assert fl.gates.magnus_steps[1] == 2 * fl.gates.magnus_steps[0]

@@ -47,7 +47,7 @@ PACKAGE_ORDER = {
     "mmctl.paths": {"_support": 0, "projection": 1, "base": 2, "*": 3, "__init__": 4},
     "mmctl.synthesis": {"subsystems": 0, "margins": 1, "responses": 1, "design": 2, "gains_files": 3,
                         "poles": 4, "lqr": 4, "lmi": 4, "spec": 5, "__init__": 6},
-    "mmctl.scenario": {"schema": 0, "validation": 1, "overrides": 2, "io": 3, "__init__": 4},
+    "mmctl.scenario": {"schema": 0, "validation": 1, "overrides": 2, "io": 3, "describe": 3, "__init__": 4},
     "mmctl.cli": {"_common": 0, "*": 1, "__init__": 2, "__main__": 3},
 }
 
