@@ -38,10 +38,70 @@ from mmctl.control.protocol import Controller, KnownPathController, SensedContro
 from mmctl.errors import MmctlInputError
 from mmctl.outputs import CircleOutput, KnownPathOutput
 
-__all__ = ["ClosedLoop", "STATE_NAMES_QV"]
+__all__ = ["ClosedLoop", "Actuator", "STATE_NAMES_QV"]
 
 #: Names of the robot part of the state, in order (timeseries column names).
 STATE_NAMES_QV = ("theta1", "theta2", "xb", "yb", "thetah", "dtheta1", "dtheta2", "v", "dthetah")
+
+
+@dataclass(frozen=True)
+class Actuator:
+    """What stands between the preliminary feedback's force :math:`u` (2.27) and the plant.
+
+    The applied force is :math:`u_a = \operatorname{sat}_{u_{max}}(k \odot u)` (per channel);
+    the identity default changes nothing.  A pure input delay and a rate limit are not part of
+    the vector field (they need a history or a state: see :mod:`mmctl.analysis.margins`); the
+    fields are here so that one object describes the actuator.
+
+    Parameters
+    ----------
+    gain : tuple of 4 float
+        Per-channel input gain :math:`k` (1: nominal).
+    delay : float
+        Pure input delay [s] (0: none).
+    u_max : tuple of 4 float
+        Per-channel saturation (inf: none).
+    rate_max : tuple of 4 float
+        Per-channel rate limit [force/s] (inf: none).
+    """
+
+    gain: tuple = (1.0, 1.0, 1.0, 1.0)
+    delay: float = 0.0
+    u_max: tuple = (math.inf, math.inf, math.inf, math.inf)
+    rate_max: tuple = (math.inf, math.inf, math.inf, math.inf)
+
+    def __post_init__(self):
+        for name in ("gain", "u_max", "rate_max"):
+            value = getattr(self, name)
+            vals = (float(value),) * 4 if isinstance(value, (int, float)) else tuple(float(v) for v in value)
+            if len(vals) != 4 or any(math.isnan(v) for v in vals):
+                raise MmctlInputError(f"actuator.{name}", f"expected 4 numbers (one per input), got {value!r}")
+            if name != "gain" and any(v <= 0 for v in vals):
+                raise MmctlInputError(f"actuator.{name}", f"must be positive (inf: no limit), got {value!r}")
+            if name == "gain" and any(not math.isfinite(v) for v in vals):
+                raise MmctlInputError("actuator.gain", f"must be finite, got {value!r}")
+            object.__setattr__(self, name, vals)
+        if not (self.delay >= 0 and math.isfinite(self.delay)):
+            raise MmctlInputError("actuator.delay", f"must be >= 0 and finite, got {self.delay!r}")
+
+    @property
+    def identity(self) -> bool:
+        """True when the actuator changes nothing."""
+        return (self.gain == (1.0,) * 4 and self.delay == 0.0 and all(math.isinf(v) for v in self.u_max)
+                and all(math.isinf(v) for v in self.rate_max))
+
+    @property
+    def static_identity(self) -> bool:
+        """True when the static part (gain, saturation) changes nothing."""
+        return self.gain == (1.0,) * 4 and all(math.isinf(v) for v in self.u_max)
+
+    def apply(self, u) -> np.ndarray:
+        """:math:`\operatorname{sat}_{u_{max}}(k \odot u)`, ``u`` shape (..., 4)."""
+        ua = np.asarray(u, dtype=float) * np.asarray(self.gain)
+        if not all(math.isinf(v) for v in self.u_max):
+            lim = np.asarray(self.u_max)
+            ua = np.clip(ua, -lim, lim)
+        return ua
 
 
 @dataclass(frozen=True)
@@ -66,11 +126,15 @@ class ClosedLoop:
     plant: model.RobotParams
     controller: PathFollowingController
     sensor: Any = None
+    actuator: Actuator = Actuator()
 
     def __post_init__(self):
         if not isinstance(self.controller, Controller):
             raise MmctlInputError("controller", f"expected a mmctl.control.protocol.Controller, got {type(self.controller).__name__}")
-        object.__setattr__(self, "_matched", self.plant == self.controller.params)
+        if not isinstance(self.actuator, Actuator):
+            raise MmctlInputError("actuator", f"expected a mmctl.closedloop.Actuator, got {type(self.actuator).__name__}")
+        # exactly linearized: the model is the plant and the actuator applies what (2.27) asks
+        object.__setattr__(self, "_matched", self.plant == self.controller.params and self.actuator.static_identity)
         sensed = isinstance(self.controller, SensedController)
         if sensed and self.sensor is None:
             raise MmctlInputError("sensor", f"controller {self.controller.name!r} needs a path sensor (Assumption 4.1/4.2)")
@@ -193,7 +257,8 @@ class ClosedLoop:
 
     @property
     def matched(self) -> bool:
-        """True when the controller's nominal model equals the plant."""
+        """True when the controller's nominal model equals the plant and the actuator's static part
+        (gain, saturation) is the identity: the loop is exactly linearized (2.28)."""
         return self._matched
 
     def initial_state(self, q0, v0=None) -> np.ndarray:
@@ -213,6 +278,8 @@ class ClosedLoop:
             # (2.27) with exact knowledge turns the plant into vdot = tau (2.28)
             return tau
         u = model.preliminary_feedback(q, v, tau, self.controller.params)
+        if not self.actuator.static_identity:
+            u = self.actuator.apply(u)
         if u_d is not None:
             u = u + u_d
         return model.forward_dynamics(q, v, u, self.plant)
@@ -295,6 +362,8 @@ class ClosedLoop:
         q, v, _ = self.split(x)
         sig = self.controller_signals(x, t)
         u = model.preliminary_feedback(q, v, sig.tau, self.controller.params)
+        if not self.actuator.static_identity:
+            u = self.actuator.apply(u)  # the force the plant receives
         out = {"t": np.broadcast_to(np.asarray(t, dtype=float), x.shape[:-1])}
         for i, name in enumerate(self.state_names):
             out[name] = x[..., i]

@@ -969,7 +969,7 @@ def loop_problem(loop, template, *, section: float = 0.0, shift=None, det_min: f
 
 
 def loop_family_orbits(loop_of: Callable, p_start: float, x0_full, *, sim_options=None, section: float = 0.0,
-                       orbit_options=None, parameter_name: str = "p"):
+                       orbit_options=None, parameter_name: str = "p", start=None):
     """Everything :func:`continue_orbit` needs for a family of closed loops ``loop_of(p)``.
 
     Finds the orbit at ``p_start`` with :func:`~mmctl.analysis.orbits.analyze_orbit` (transient
@@ -987,6 +987,8 @@ def loop_family_orbits(loop_of: Callable, p_start: float, x0_full, *, sim_option
         The transient's integration and the domain thresholds.
     section : float
     orbit_options : OrbitOptions, optional
+    start : OrbitAnalysis, optional
+        The orbit at ``p_start`` when already found (not searched again).
 
     Returns
     -------
@@ -1009,7 +1011,8 @@ def loop_family_orbits(loop_of: Callable, p_start: float, x0_full, *, sim_option
 
     sim = sim_options or SimOptions()
     options = orbit_options or OrbitOptions(section=section)
-    start = analyze_orbit(loop=loop_of(p_start), x0=np.asarray(x0_full, dtype=float), sim_options=sim, options=options)
+    if start is None:
+        start = analyze_orbit(loop_of(p_start), np.asarray(x0_full, dtype=float), sim_options=sim, options=options)
     if not start.has_orbit:
         raise MmctlInputError("continuation.start", f"no periodic orbit at {parameter_name} = {p_start:g} to start from: {start.verdict}")
     template = start.space.template.copy()

@@ -10,6 +10,7 @@ subcommand's ``func``)::
     gains          design / check the linear gains       (mmctl.cli.gains)
     orbit          periodic orbit and Floquet exponents  (mmctl.cli.orbit)
     continue       continuation of the orbit, boundaries (mmctl.cli.continue_)
+    margins        nonlinear margins of the orbit        (mmctl.cli.margins)
     zero-dynamics  Z, Z*, the internal return map        (mmctl.cli.zero_dynamics)
     pe             persistence of excitation             (mmctl.cli.pe)
     report         design-review report (HTML + CSV)     (mmctl.cli.report)
@@ -28,7 +29,7 @@ from mmctl.errors import MmctlInputError
 __all__ = ["main", "build_parser"]
 
 #: The subcommand modules, in the order ``mmctl --help`` lists them.
-SUBCOMMAND_MODULES = ("scenarios", "scenario", "simulate", "reproduce", "gains", "orbit", "continue_", "zero_dynamics", "pe",
+SUBCOMMAND_MODULES = ("scenarios", "scenario", "simulate", "reproduce", "gains", "orbit", "continue_", "margins", "zero_dynamics", "pe",
                       "report")
 
 

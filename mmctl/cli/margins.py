@@ -1,0 +1,98 @@
+"""``mmctl margins``: nonlinear margins of the closed loop about its periodic orbit.
+
+::
+
+    mmctl margins SCENARIO --out DIR [--set KEY=VALUE] [--channels all,1,2,3,4] [--gain-range 0.05,5]
+
+For each input-gain margin (the plant input scaled by k: all channels together, and each
+channel alone) the orbit is continued from k = 1 down and up to the first place where it stops
+being orbitally asymptotically stable or stops existing, and the margin is verified by
+simulation at 0.95x and 1.05x (the Poincaré returns contract inside, not outside).  Writes
+``margins.csv`` (one row per margin: the interval, the boundary types, verified), ``verification.csv``
+(every verification run with its evidence), ``nominal_floquet.csv`` (the exponents at k = 1:
+those of ``mmctl orbit``), ``continuation_<channel>_<lower|upper>.csv`` and ``report.txt``.
+Exit code 0 whatever was found; 2 on bad input (including no orbit at the nominal loop).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from mmctl.cli._common import parse_floats
+from mmctl.errors import MmctlInputError
+
+__all__ = ["register", "run"]
+
+
+def register(subparsers) -> None:
+    """Add the ``margins`` subcommand."""
+    p = subparsers.add_parser(
+        "margins",
+        help="nonlinear margins of the periodic orbit (input gain), verified by simulation",
+        description=("Continue the closed loop's periodic orbit in the input gain (all channels, each channel) to where it is "
+                     "lost, and verify each margin by simulation at 0.95x and 1.05x."),
+    )
+    p.add_argument("scenario", help="bundled name or path to a TOML file")
+    p.add_argument("--out", required=True, help="output directory")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a field, e.g. robot.l1=0.7")
+    p.add_argument("--channels", default="all,1,2,3,4", help="'all' and/or input channels 1..4 (default all,1,2,3,4)")
+    p.add_argument("--gain-range", default="0.05,5", help="gains searched below and above 1 (default 0.05,5)")
+    p.set_defaults(func=run)
+
+
+def _channels(text):
+    out = []
+    for item in str(text).split(","):
+        item = item.strip()
+        if item == "all":
+            out.append("all")
+        elif item in ("1", "2", "3", "4"):
+            out.append(int(item) - 1)
+        else:
+            raise MmctlInputError("--channels", f"expected 'all' or 1..4, got {item!r}")
+    if not out:
+        raise MmctlInputError("--channels", "no channel given")
+    return tuple(out)
+
+
+def run(args) -> int:
+    """Run ``mmctl margins``."""
+    from mmctl.analysis.margins import MarginOptions, gain_margins, margins_frame, verification_frame
+    from mmctl.analysis.orbits import analyze_orbit
+    from mmctl.run import run_scenario
+    from mmctl.scenario import load_scenario
+
+    channels = _channels(args.channels)
+    rng = parse_floats(args.gain_range, "--gain-range")
+    if len(rng) != 2:
+        raise MmctlInputError("--gain-range", f"expected two numbers LOW,HIGH, got {args.gain_range!r}")
+    options = MarginOptions(gain_range=(rng[0], rng[1]), channels=channels)
+    scenario = load_scenario(args.scenario, args.set or ())
+    run_ = run_scenario(scenario)
+    start = analyze_orbit(run_.loop, run_.x0, transient=run_.result, sim_options=run_.options, name=run_.name)
+    if not start.has_orbit:
+        raise MmctlInputError("scenario", f"no periodic orbit of the nominal loop to take margins about: {start.verdict}")
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    fmt = "%.12g"
+    start.modes.to_csv(out / "nominal_floquet.csv", index=False, float_format=fmt)
+    margins = gain_margins(run_.loop, run_.x0, sim_options=run_.options, options=options, start=start,
+                           progress=lambda text: print(f"progress   {text}", flush=True))
+    margins_frame(margins).to_csv(out / "margins.csv", index=False, float_format=fmt)
+    verification_frame(margins).to_csv(out / "verification.csv", index=False, float_format=fmt)
+    lines = [f"scenario   {scenario.name}", f"orbit      {start.verdict}"]
+    for m in margins:
+        for res, bound in zip(m.continuation, ("lower", "upper")):
+            res.frame().to_csv(out / f"continuation_{m.channel}_{bound}.csv", index=False, float_format=fmt)
+        lo = f"{m.lower:.6g} ({m.lower_type})" if m.lower_bounded else f"< {m.lower:g} (none in range)"
+        up = f"{m.upper:.6g} ({m.upper_type})" if m.upper_bounded else f"> {m.upper:g} (none in range)"
+        lines.append(f"margin     {m.margin} [{m.channel}]: stable orbit for k in ({lo}, {up}); "
+                     + ("verified by simulation" if m.verified else ("NOT verified" if m.verification else "no bound to verify")))
+        for v in m.verification:
+            lines.append(f"  verify   k = {v.value:.6g} ({v.factor:g} x the {v.bound} margin, {v.side}): "
+                         f"{'converges' if v.converged else 'does not converge'} ({'agrees' if v.agrees else 'DISAGREES'}): {v.evidence}")
+    (out / "report.txt").write_text("\n".join(lines) + "\n", encoding="utf-8")
+    for line in lines:
+        print(line)
+    print(f"wrote      {out}/margins.csv, verification.csv, nominal_floquet.csv, continuation_*.csv, report.txt")
+    return 0

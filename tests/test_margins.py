@@ -1,0 +1,101 @@
+"""Nonlinear margins about the orbit (mmctl.analysis.margins, issue 12) and the actuator model."""
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from mmctl.analysis.margins import MarginOptions, gain_margins, margins_frame, verification_frame
+from mmctl.analysis.orbits import analyze_orbit
+from mmctl.assemble import build_closed_loop, initial_state
+from mmctl.cli import main
+from mmctl.closedloop import Actuator
+from mmctl.errors import MmctlInputError
+from mmctl import model
+from mmctl.run import run_scenario
+from mmctl.scenario import load_scenario
+
+
+@pytest.fixture(scope="module")
+def circle_loop():
+    sc = load_scenario("orbit-circle-l0.5")
+    loop = build_closed_loop(sc)
+    return loop, initial_state(sc, loop)
+
+
+def test_identity_actuator_changes_nothing(circle_loop):
+    loop, x = circle_loop
+    same = replace(loop, actuator=Actuator())
+    assert same.matched and same.actuator.identity
+    np.testing.assert_array_equal(same._rhs(0.0, x), loop._rhs(0.0, x))
+
+
+def test_gain_scales_the_plant_input(circle_loop):
+    loop, x = circle_loop
+    k = (2.0, 1.0, 0.5, 1.0)
+    scaled = replace(loop, actuator=Actuator(gain=k))
+    assert not scaled.matched
+    q, v = x[:5], x[5:9]
+    tau = loop.controller.tau(q, v, x[9:])
+    u = model.preliminary_feedback(q, v, tau, loop.controller.params)
+    expected = model.forward_dynamics(q, v, np.asarray(k) * u, loop.plant)  # vdot = M^{-1}(k u - m)
+    np.testing.assert_allclose(scaled._rhs(0.0, x)[5:9], expected, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(scaled.vector_field(0.0, x[None])[0], scaled._rhs(0.0, x), rtol=1e-12, atol=1e-12)
+    # the timeseries' u is the applied force
+    assert scaled.signals(0.0, x)["u1"] == pytest.approx(2.0 * u[0])
+
+
+def test_saturation_clips(circle_loop):
+    loop, x = circle_loop
+    sat = replace(loop, actuator=Actuator(u_max=(1.0, 1.0, 1.0, 1.0)))
+    u = sat.signals(0.0, x)
+    assert all(abs(u[f"u{i}"]) <= 1.0 + 1e-15 for i in range(1, 5))
+
+
+@pytest.mark.parametrize("kwargs, field", [
+    (dict(gain=(1.0, 2.0)), "actuator.gain"),
+    (dict(gain=(1.0, 1.0, math.inf, 1.0)), "actuator.gain"),
+    (dict(u_max=(1.0, -1.0, 1.0, 1.0)), "actuator.u_max"),
+    (dict(delay=-0.1), "actuator.delay"),
+])
+def test_actuator_bad_input(kwargs, field):
+    with pytest.raises(MmctlInputError, match=field):
+        Actuator(**kwargs)
+
+
+def test_margin_options_bad_input():
+    with pytest.raises(MmctlInputError, match="margins.gain_range"):
+        MarginOptions(gain_range=(1.2, 5.0))
+    with pytest.raises(MmctlInputError, match="margins.channels"):
+        MarginOptions(channels=(4,))
+
+
+@pytest.mark.parametrize("argv, field", [(["--channels", "5"], "--channels"), (["--gain-range", "0.5"], "--gain-range"),
+                                         (["--gain-range", "2,5"], "margins.gain_range")])
+def test_cli_margins_bad_input(tmp_path, capsys, argv, field):
+    assert main(["margins", "orbit-circle-l0.5", "--out", str(tmp_path)] + argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and field in err[0]
+
+
+@pytest.mark.slow
+def test_input_gain_margin_all_channels_verified_by_simulation():
+    run = run_scenario(load_scenario("orbit-circle-l0.5"))
+    nominal = analyze_orbit(run.loop, run.x0, transient=run.result, sim_options=run.options)
+    (m,) = gain_margins(run.loop, run.x0, sim_options=run.options, options=MarginOptions(channels=("all",)), start=nominal)
+    # k = 1 reproduces the orbit analysis (mmctl orbit): the first continuation point's exponents
+    first = m.continuation[0].points[0]
+    assert first.parameter == 1.0
+    np.testing.assert_allclose(np.sort(first.exponents.real), np.sort(nominal.floquet.exponents.real), atol=1e-8)
+    # a loss below 1, none up to 5
+    assert m.lower_bounded and 0.05 < m.lower < 1.0
+    assert not m.upper_bounded and m.upper == 5.0 and m.upper_type == "none in range"
+    # verification on both sides of the lower margin, every run agrees with the margin
+    sides = {(v.bound, v.side) for v in m.verification}
+    assert sides == {("lower", "inside"), ("lower", "outside")}
+    assert m.verified, [v.evidence for v in m.verification]
+    inside = [v for v in m.verification if v.side == "inside"][0]
+    assert inside.converged and inside.value == pytest.approx(1.05 * m.lower)
+    assert margins_frame([m])["verified"].iloc[0]
+    assert len(verification_frame([m])) == 2
