@@ -48,7 +48,7 @@ STATE_NAMES_QV = ("theta1", "theta2", "xb", "yb", "thetah", "dtheta1", "dtheta2"
 class Actuator:
     """What stands between the preliminary feedback's force :math:`u` (2.27) and the plant.
 
-    The applied force is :math:`u_a = \operatorname{sat}_{u_{max}}(k \odot u)` (per channel);
+    The applied force is :math:`u_a = \\operatorname{sat}_{u_{max}}(k \\odot u)` (per channel);
     the identity default changes nothing.  A pure input delay and a rate limit are not part of
     the vector field (they need a history or a state: see :mod:`mmctl.analysis.margins`); the
     fields are here so that one object describes the actuator.
@@ -96,7 +96,7 @@ class Actuator:
         return self.gain == (1.0,) * 4 and all(math.isinf(v) for v in self.u_max)
 
     def apply(self, u) -> np.ndarray:
-        """:math:`\operatorname{sat}_{u_{max}}(k \odot u)`, ``u`` shape (..., 4)."""
+        """:math:`\\operatorname{sat}_{u_{max}}(k \\odot u)`, ``u`` shape (..., 4)."""
         ua = np.asarray(u, dtype=float) * np.asarray(self.gain)
         if not all(math.isinf(v) for v in self.u_max):
             lim = np.asarray(self.u_max)
