@@ -2,7 +2,7 @@
 
 ::
 
-    mmctl margins SCENARIO --out DIR [--set KEY=VALUE] [--channels all,1,2,3,4] [--gain-range 0.05,5]
+    mmctl margins SCENARIO --out DIR [--set KEY=VALUE] [--channels all] [--gain-range 0.05,5]
 
 For each input-gain margin (the plant input scaled by k: all channels together, and each
 channel alone) the orbit is continued from k = 1 down and up to the first place where it stops
@@ -35,7 +35,7 @@ def register(subparsers) -> None:
     p.add_argument("scenario", help="bundled name or path to a TOML file")
     p.add_argument("--out", required=True, help="output directory")
     p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a field, e.g. robot.l1=0.7")
-    p.add_argument("--channels", default="all,1,2,3,4", help="'all' and/or input channels 1..4 (default all,1,2,3,4)")
+    p.add_argument("--channels", default="all", help="'all' and/or input channels 1..4, e.g. all,1,2 (default all; each channel is one more pair of continuations, minutes each)")
     p.add_argument("--gain-range", default="0.05,5", help="gains searched below and above 1 (default 0.05,5)")
     p.set_defaults(func=run)
 
