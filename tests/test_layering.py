@@ -22,6 +22,7 @@ LAYERS = {
     "mmctl.sensors": 4,
     "mmctl.closedloop": 5,
     "mmctl.simulate": 6,
+    "mmctl.engine": 6,  # compiled kernels of the closed loop; simulate calls them
     "mmctl.assemble": 7,
     "mmctl.analysis": 8,
     "mmctl.synthesis": 8,

@@ -1,0 +1,244 @@
+"""From a :class:`~mmctl.closedloop.ClosedLoop` to the flat arrays the compiled kernels take.
+
+:func:`compile_loop` returns a :class:`CompiledLoop`: integer ``flags`` (the structure: path,
+output, variant, level, timing law, matched, offsets) and float ``params`` (robot parameters of
+plant and controller model, gains, exosystem, curve coefficients, projection grid).  Two loops
+with equal ``flags`` can be integrated in one ensemble call with their ``params`` stacked.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from mmctl import paths
+from mmctl.control.pathfollowing import PathFollowingController
+from mmctl.engine import kernels as K
+from mmctl.errors import MmctlInputError
+from mmctl.outputs import CircleOutput, CurveOutput, OsculatingOutput
+
+__all__ = ["CompiledLoop", "compile_loop", "curve_reach", "supports"]
+
+#: Safety factor applied to a sampled (Federer) reach estimate.
+_REACH_SAFETY = 0.8
+
+
+@dataclass(frozen=True, eq=False)
+class CompiledLoop:
+    """A closed loop as the compiled kernels see it.
+
+    Attributes
+    ----------
+    flags : ndarray of int64, shape (16,)
+        Structure (``mmctl.engine.kernels.F_*``).
+    params : ndarray of float64, shape (P,)
+        Parameters (``mmctl.engine.kernels.P_*`` and the offsets in ``flags``).
+    n_states : int
+        9 + r.
+    """
+
+    flags: np.ndarray
+    params: np.ndarray
+    n_states: int
+
+    @property
+    def structure(self) -> tuple:
+        """Hashable structure key: loops with equal keys share one compiled ensemble call."""
+        return tuple(int(v) for v in self.flags) + (self.params.size,)
+
+
+def _why_not(loop) -> str | None:
+    ctrl = loop.controller
+    if not isinstance(ctrl, PathFollowingController):
+        name = getattr(ctrl, "name", type(ctrl).__name__)
+        return (
+            f"controller kind {name!r} (an adaptive controller with estimator and sensor) has no compiled "
+            "kernel yet; it runs on the numpy route (mmctl.simulate.simulate)"
+        )
+    if getattr(loop, "sensor", None) is not None:
+        return "a loop with a path sensor has no compiled kernel yet"
+    out = ctrl.output_map
+    if not isinstance(out, (CircleOutput, CurveOutput, OsculatingOutput)):
+        return f"output map {type(out).__name__} has no compiled kernel"
+    curve = getattr(out, "curve", None)
+    if curve is not None and not isinstance(curve, (paths.Circle, paths.Ellipse, paths.FourierCurve, paths.SplineCurve)):
+        return f"path {type(curve).__name__} has no compiled kernel (circle, ellipse, fourier, spline have)"
+    return None
+
+
+def supports(loop) -> bool:
+    """True when :func:`compile_loop` can compile ``loop``."""
+    return _why_not(loop) is None
+
+
+def _federer_reach(curve, m: int) -> float:
+    """Reach of a closed curve by Federer's formula on ``m`` samples, times a safety factor.
+
+    .. math:: \\operatorname{reach} = \\inf_{x \\ne y} \\frac{\\|y - x\\|^2}{2\\,|\\langle \\nu(x), y - x\\rangle|}
+
+    (Federer 1959, Thm. 4.18), together with the smallest radius of curvature on a 4x finer grid.
+    """
+    lam = np.arange(m) * (2.0 * np.pi / m)
+    s0, s1 = curve.derivatives(lam)[:2]
+    speed = np.hypot(s1[:, 0], s1[:, 1])
+    nu = np.stack([s1[:, 1], -s1[:, 0]], axis=-1) / speed[:, None]
+    best = math.inf
+    block = 256
+    for i0 in range(0, m, block):
+        d = s0[None, :, :] - s0[i0 : i0 + block, None, :]  # (b, m, 2)
+        num = np.einsum("bmi,bmi->bm", d, d)
+        den = 2.0 * np.abs(np.einsum("bi,bmi->bm", nu[i0 : i0 + block], d))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ratio = np.where((num > 0.0) & (den > 0.0), num / den, np.inf)
+        best = min(best, float(ratio.min()))
+    fine = np.arange(4 * m) * (2.0 * np.pi / (4 * m))
+    kappa = np.abs(curve.curvature(fine))
+    best = min(best, 1.0 / float(kappa.max()))
+    return _REACH_SAFETY * best
+
+
+_REACH_CACHE: dict = {}
+
+
+def curve_reach(curve) -> float:
+    """A lower bound of the reach of ``curve`` (distance from the curve to its medial axis closure).
+
+    Circle: r.  Ellipse: :math:`\\min(a,b)^2/\\max(a,b)` (the smallest radius of curvature;
+    half the smallest double-normal, b, is larger).  Fourier and spline curves: Federer's
+    formula on samples, times 0.8 (cached per curve object).
+    """
+    if isinstance(curve, paths.Circle):
+        return float(curve.radius)
+    if isinstance(curve, paths.Ellipse):
+        a, b = curve.a, curve.b
+        return min(a, b) ** 2 / max(a, b)
+    key = id(curve)
+    hit = _REACH_CACHE.get(key)
+    if hit is not None and hit[0] is curve:
+        return hit[1]
+    m = max(1024, 4 * curve._grid.lam.size)
+    value = _federer_reach(curve, min(m, 4096))
+    _REACH_CACHE[key] = (curve, value)
+    return value
+
+
+def _curve_block(curve):
+    """``(kind, n, coefficients)`` of a curve for :func:`mmctl.engine.kernels.curve_d0123`."""
+    if isinstance(curve, paths.Circle):
+        return K.CURVE_CIRCLE, 0, [curve.radius, curve.center[0], curve.center[1]]
+    if isinstance(curve, paths.Ellipse):
+        co, si = math.cos(curve.angle), math.sin(curve.angle)
+        return K.CURVE_ELLIPSE, 0, list(curve._Af) + [curve.center[0], curve.center[1], curve.a, curve.b, co, si]
+    if isinstance(curve, paths.FourierCurve):
+        n = len(curve.x_cos)
+        return K.CURVE_FOURIER, n, list(curve.x_cos) + list(curve.x_sin) + list(curve.y_cos) + list(curve.y_sin)
+    if isinstance(curve, paths.SplineCurve):
+        n = len(curve.waypoints)
+        seg = np.asarray(curve._coef).transpose(1, 0, 2).reshape(n, 8)
+        return K.CURVE_SPLINE, n, list(np.asarray(curve._knots, dtype=float)) + list(seg.ravel())
+    raise MmctlInputError("path.kind", f"no compiled kernel for {type(curve).__name__}")
+
+
+def _grid_block(curve):
+    G = curve._grid
+    wrap = np.append(np.arange(G.lam.size), 0)
+    s, ds = G.sigma[wrap], G.dsigma[wrap]
+    return G.lam.size, np.concatenate([s[:, 0], s[:, 1], ds[:, 0], ds[:, 1], G.sq[wrap], G.sd[wrap]])
+
+
+def _centroid(loop) -> np.ndarray:
+    """Area centroid of the controller's target curve (as ``mmctl.simulate._curve_centroid``)."""
+    out = loop.controller.output_map
+    curve = getattr(out, "curve", None)
+    if curve is None:
+        return np.asarray(out.center, dtype=float)
+    lam = np.linspace(0.0, 2.0 * np.pi, 721)[:-1]
+    pts = curve.derivatives(lam)[0]
+    x, y = pts[:, 0], pts[:, 1]
+    xn, yn = np.roll(x, -1), np.roll(y, -1)
+    cross = x * yn - xn * y
+    area = cross.sum() / 2.0
+    return np.array([((x + xn) * cross).sum(), ((y + yn) * cross).sum()]) / (6.0 * area)
+
+
+def _robot(p):
+    return [p.l1, p.l2, p.mb, p.m1, p.m2, p.Iz]
+
+
+def compile_loop(loop) -> CompiledLoop:
+    """Pack ``loop`` into the flags and parameter array of the compiled kernels.
+
+    Parameters
+    ----------
+    loop : ClosedLoop
+        PF1 (circle closed form or any curve, both variants, both levels) or PF2, position
+        or velocity timing, plant equal to or different from the controller's model.
+
+    Returns
+    -------
+    CompiledLoop
+
+    Raises
+    ------
+    MmctlInputError
+        ``controller.kind`` for controllers without a compiled kernel (the adaptive ones).
+    """
+    why = _why_not(loop)
+    if why is not None:
+        raise MmctlInputError("controller.kind", why)
+    ctrl = loop.controller
+    out = ctrl.output_map
+    timing = ctrl.timing
+    flags = np.zeros(K.F_LEN, dtype=np.int64)
+    head = np.zeros(K.P_HEAD)
+    head[K.P_PLANT : K.P_PLANT + 6] = _robot(loop.plant)
+    head[K.P_CTRL : K.P_CTRL + 6] = _robot(ctrl.params)
+    head[K.P_FT : K.P_FT + 2] = ctrl.gains.F_t
+    fk = list(ctrl.gains.F_k)
+    head[K.P_FK : K.P_FK + len(fk)] = fk
+    head[K.P_FZ : K.P_FZ + 8] = np.asarray(ctrl.gains.F_zeta, dtype=float).ravel()
+    head[K.P_CENTROID : K.P_CENTROID + 2] = _centroid(loop)
+    flags[K.F_TIMING] = K.TIMING_POSITION if timing.kind == "position" else K.TIMING_VELOCITY
+    flags[K.F_MATCHED] = 1 if loop.matched else 0
+    r = timing.dim
+    flags[K.F_R] = r
+    flags[K.F_NSTATE] = 9 + r
+    exo = np.concatenate([timing.S.ravel(), timing.Q, timing.Q @ timing.S, timing.Q @ timing.S @ timing.S])
+    blocks = [head]
+    offset = K.P_HEAD
+    flags[K.F_OFF_EXO] = offset
+    blocks.append(exo)
+    offset += exo.size
+    if isinstance(out, CircleOutput):
+        flags[K.F_OUT] = K.OUT_CIRCLE
+        flags[K.F_CURVE] = K.CURVE_NONE
+        head[K.P_CIRC_R] = out.radius
+        head[K.P_CIRC_R + 1 : K.P_CIRC_R + 3] = out.center
+        head[K.P_ORIENT] = 1.0
+    else:
+        curve = out.curve
+        flags[K.F_OUT] = K.OUT_OSCULATING if isinstance(out, OsculatingOutput) else K.OUT_CURVE
+        if isinstance(out, CurveOutput):
+            flags[K.F_VARIANT] = 0 if out.variant == "exact" else 1
+            flags[K.F_LEVEL] = 0 if out.level == "implicit" else 1
+        kind, n, coef = _curve_block(curve)
+        flags[K.F_CURVE] = kind
+        flags[K.F_NC] = n
+        flags[K.F_OFF_CURVE] = offset
+        blocks.append(np.asarray(coef, dtype=float))
+        offset += len(coef)
+        ngrid, grid = _grid_block(curve)
+        flags[K.F_NGRID] = ngrid
+        flags[K.F_OFF_GRID] = offset
+        blocks.append(grid)
+        offset += grid.size
+        flags[K.F_CONVEX] = 1 if curve.is_strictly_convex() else 0
+        geom = curve._geom
+        head[K.P_ORIENT] = float(geom.orientation)
+        head[K.P_REACH] = curve_reach(curve)
+        head[K.P_GAPTOL] = 1e-9 * geom.scale
+        head[K.P_SEP] = 1e-6 * geom.scale
+    params = np.ascontiguousarray(np.concatenate(blocks), dtype=np.float64)
+    return CompiledLoop(flags=flags, params=params, n_states=9 + r)

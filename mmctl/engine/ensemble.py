@@ -1,0 +1,330 @@
+"""Compiled single runs and ensembles of closed-loop runs (issue 10).
+
+* :func:`integrate_compiled`: one run of a :class:`~mmctl.closedloop.ClosedLoop` by the
+  compiled DOP853 with domain events; returns the samples on the output grid (what
+  :func:`mmctl.simulate.simulate` turns into its timeseries and metrics).
+* :func:`simulate_ensemble`: N runs (members) with the same structure and their own
+  parameters and initial states, integrated in one compiled call per structure; each member
+  has its own adaptive step, its own stop event and reason and its own output grid.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+
+from mmctl.engine import kernels as K
+from mmctl.engine.compile import CompiledLoop, compile_loop
+from mmctl.errors import MmctlInputError
+from mmctl.simulate import METRIC_COLUMNS, SimOptions
+
+__all__ = ["CompiledRun", "EnsembleResult", "integrate_compiled", "simulate_ensemble", "output_grid", "STOP_NAMES"]
+
+#: Short name of each stop code of the kernels (``mmctl.engine.kernels.STOP_*``).
+STOP_NAMES = {
+    K.STOP_COMPLETED: "completed",
+    K.STOP_DET: "det",
+    K.STOP_MARGIN: "margin",
+    K.STOP_GAP: "gap",
+    K.STOP_NONFINITE_RHS: "non-finite",
+    K.STOP_NONFINITE_STATE: "non-finite",
+    K.STOP_FAILED: "failed",
+    7: "initial",
+}
+STOP_INITIAL = 7
+
+_EVENT_REASONS = {
+    "det": "decoupling matrix near-singular: |det dh_q G| fell below sim.det_min = {thr:g} (ERRATA 4)",
+    "margin": "left the projection's domain: the end effector reached a centre of curvature (margin below sim.margin_min = {thr:g})",
+    "gap": "left the projection's domain: the closest point on the path is no longer unique (medial axis)",
+}
+
+_N_ACC = 17
+
+
+def output_grid(options: SimOptions) -> np.ndarray:
+    """The output times of a run, as :func:`mmctl.simulate.simulate` builds them."""
+    grid = np.arange(0.0, options.t_final + 0.5 * options.dt_output, options.dt_output)
+    grid = grid[grid <= options.t_final + 1e-12]
+    if grid[-1] < options.t_final - 1e-12:
+        grid = np.append(grid, options.t_final)
+    return grid
+
+
+def _thresholds(options: SimOptions) -> np.ndarray:
+    return np.array([options.det_min, options.margin_min, options.gap_min], dtype=float)
+
+
+def reason_text(code: int, t_stop: float, t_fail: float, options: SimOptions) -> str:
+    """The stop reason of :func:`mmctl.simulate.simulate` for a kernel stop code ("" when completed)."""
+    thr = {"det": options.det_min, "margin": options.margin_min, "gap": options.gap_min}
+    if code == K.STOP_COMPLETED:
+        return ""
+    if code in (K.STOP_DET, K.STOP_MARGIN, K.STOP_GAP):
+        name = STOP_NAMES[code]
+        return f"{name} at t = {t_stop:.6g}: " + _EVENT_REASONS[name].format(thr=thr[name])
+    if code == K.STOP_NONFINITE_RHS:
+        return f"non-finite: the vector field is not finite at t = {t_fail:.6g}"
+    if code == K.STOP_NONFINITE_STATE:
+        return f"non-finite: the state is not finite at t = {t_stop:.6g}"
+    if code == K.STOP_FAILED:
+        return f"integrator failed at t = {t_stop:.6g}: Required step size is less than spacing between numbers."
+    return "the initial state is outside the controller's domain"
+
+
+def _initial_violation(compiled: CompiledLoop, x0: np.ndarray, options: SimOptions) -> str | None:
+    det, margin, gap = K.domain_batch(x0[None, :], compiled.flags, compiled.params)[0]
+    values = {"det": abs(det) - options.det_min, "margin": margin - options.margin_min, "gap": min(gap, 1e6) - options.gap_min}
+    thr = {"det": options.det_min, "margin": options.margin_min, "gap": options.gap_min}
+    for name, value in values.items():
+        if not value > 0:
+            return "the initial state is outside the controller's domain: " + _EVENT_REASONS[name].format(thr=thr[name])
+    return None
+
+
+def _check_options(options: SimOptions):
+    if options.method != "DOP853":
+        raise MmctlInputError("sim.method", f"the compiled engine integrates with DOP853 only, got {options.method!r}")
+
+
+@dataclass(frozen=True)
+class CompiledRun:
+    """Samples of one compiled run on its output grid.
+
+    Attributes
+    ----------
+    t : ndarray, shape (T,)
+    states : ndarray, shape (T, n)
+    code : int
+        ``mmctl.engine.kernels.STOP_*``.
+    status : str
+        ``"completed"`` or ``"stopped"``.
+    reason : str
+        The stop reason (as :func:`mmctl.simulate.simulate` words it; "" when completed).
+    n_rhs : int
+    wall_time : float
+    """
+
+    t: np.ndarray
+    states: np.ndarray
+    code: int
+    status: str
+    reason: str
+    n_rhs: int
+    wall_time: float
+
+
+def integrate_compiled(loop, x0, *, options: SimOptions | None = None, compiled: CompiledLoop | None = None) -> CompiledRun:
+    """Integrate ``loop`` from ``x0`` with the compiled DOP853 and domain events.
+
+    Parameters
+    ----------
+    loop : ClosedLoop
+    x0 : array_like, shape (n,)
+    options : SimOptions, optional
+        ``method`` must be ``"DOP853"``.
+    compiled : CompiledLoop, optional
+        ``compile_loop(loop)`` when already at hand.
+
+    Returns
+    -------
+    CompiledRun
+
+    Raises
+    ------
+    MmctlInputError
+        ``initial`` when ``x0`` has the wrong shape, is not finite or lies outside the domain;
+        ``controller.kind`` for loops without a compiled kernel.
+    """
+    options = options or SimOptions()
+    _check_options(options)
+    compiled = compiled or compile_loop(loop)
+    x0 = np.ascontiguousarray(x0, dtype=float)
+    if x0.shape != (compiled.n_states,):
+        raise MmctlInputError("initial", f"expected a state of {compiled.n_states} entries, got shape {x0.shape}")
+    if not np.all(np.isfinite(x0)):
+        raise MmctlInputError("initial", "initial state must be finite")
+    bad = _initial_violation(compiled, x0, options)
+    if bad:
+        raise MmctlInputError("initial", bad)
+    grid = output_grid(options)
+    out_t = np.empty(grid.size + 1)
+    out_x = np.empty((grid.size + 1, x0.size))
+    acc = np.zeros(_N_ACC)
+    start = time.perf_counter()
+    code, n_out, t_stop, n_rhs, t_fail = K.integrate(
+        x0, compiled.flags, compiled.params, float(options.t_final), float(options.rtol), float(options.atol),
+        float(options.max_step), grid, _thresholds(options), out_t, out_x, True, acc,
+    )
+    wall = time.perf_counter() - start
+    status = "completed" if code == K.STOP_COMPLETED else "stopped"
+    return CompiledRun(
+        t=out_t[:n_out].copy(), states=out_x[:n_out].copy(), code=int(code), status=status,
+        reason=reason_text(code, t_stop, t_fail, options), n_rhs=int(n_rhs), wall_time=wall,
+    )
+
+
+@dataclass(frozen=True)
+class EnsembleResult:
+    """Outcome of :func:`simulate_ensemble` for N members.
+
+    Attributes
+    ----------
+    final_states : ndarray, shape (N, n)
+        State at each member's last output sample (its ``t_end``).
+    codes : ndarray of int, shape (N,)
+        ``mmctl.engine.kernels.STOP_*`` (7: initial state outside the domain, not integrated).
+    stop : tuple of str, shape (N,)
+        Short names: ``completed``, ``det``, ``margin``, ``gap``, ``non-finite``, ``failed``, ``initial``.
+    metrics : pandas.DataFrame
+        One row per member, columns :data:`mmctl.simulate.METRIC_COLUMNS` (``e_pf`` by the
+        trapezoid rule on the member's output grid, as :func:`mmctl.simulate.simulate`).
+    t : ndarray, shape (N, T + 1) or None
+        Output times (NaN past each member's ``n_out``), with ``keep_states=True``.
+    states : ndarray, shape (N, T + 1, n) or None
+        Output samples (NaN past ``n_out``), with ``keep_states=True``.
+    n_out : ndarray of int, shape (N,)
+        Number of output samples of each member.
+    wall_time : float
+        Seconds in the compiled calls.
+    """
+
+    final_states: np.ndarray
+    codes: np.ndarray
+    stop: tuple
+    metrics: pd.DataFrame
+    t: np.ndarray | None
+    states: np.ndarray | None
+    n_out: np.ndarray
+    wall_time: float
+
+    @property
+    def completed(self) -> np.ndarray:
+        """Boolean mask (N,) of the members that reached ``t_final``."""
+        return self.codes == K.STOP_COMPLETED
+
+
+def simulate_ensemble(loops, x0s, *, options: SimOptions | None = None, keep_states: bool = False) -> EnsembleResult:
+    """Integrate N closed-loop runs in compiled calls, each with its own step, events and grid.
+
+    Parameters
+    ----------
+    loops : ClosedLoop or sequence of N ClosedLoop
+        One loop shared by all members, or one per member (e.g. built with
+        ``dataclasses.replace`` of a base loop: other plant masses, gains, path size, timing
+        law).  Members are grouped by structure (path kind, output, variant, level, timing
+        kind, matched, sizes); each group is one compiled call.
+    x0s : array_like, shape (N, n)
+        Initial states (:meth:`ClosedLoop.initial_state`).
+    options : SimOptions, optional
+        Shared by all members; ``method`` must be ``"DOP853"``.
+    keep_states : bool
+        Also return every member's samples on the output grid (memory N x T x n).
+
+    Returns
+    -------
+    EnsembleResult
+
+    Raises
+    ------
+    MmctlInputError
+        ``x0s`` of the wrong shape or not finite; ``controller.kind`` when a loop has no
+        compiled kernel (adaptive controllers: use :func:`mmctl.simulate.simulate`).
+
+    Notes
+    -----
+    A member whose initial state is outside the controller's domain is not integrated
+    (``stop == "initial"``, NaN metrics); a member that leaves the domain stops with its
+    reason and keeps its samples and metrics up to the cut; the others go on.
+    """
+    options = options or SimOptions()
+    _check_options(options)
+    X0 = np.ascontiguousarray(x0s, dtype=float)
+    if X0.ndim != 2:
+        raise MmctlInputError("x0s", f"expected shape (N, n), got {X0.shape}")
+    N = X0.shape[0]
+    if isinstance(loops, (list, tuple)):
+        if len(loops) != N:
+            raise MmctlInputError("loops", f"expected {N} loops (one per row of x0s), got {len(loops)}")
+        compiled = []
+        cache = {}
+        for lp in loops:
+            key = id(lp)
+            if key not in cache:
+                cache[key] = compile_loop(lp)
+            compiled.append(cache[key])
+    else:
+        c = compile_loop(loops)
+        compiled = [c] * N
+    n = compiled[0].n_states if N else 0
+    if X0.shape[1:] != (n,) or any(c.n_states != n for c in compiled):
+        raise MmctlInputError("x0s", f"expected shape (N, {n}) matching the loops' states, got {X0.shape}")
+    if not np.all(np.isfinite(X0)):
+        raise MmctlInputError("x0s", "initial states must be finite")
+    grid = output_grid(options)
+    T = grid.size + 1
+    thr = _thresholds(options)
+    codes = np.full(N, STOP_INITIAL, dtype=np.int64)
+    acc = np.full((N, _N_ACC), np.nan)
+    res = np.zeros((N, 5))
+    final = np.full((N, n), np.nan)
+    out_t_all = np.full((N, T), np.nan) if keep_states else None
+    out_x_all = np.full((N, T, n), np.nan) if keep_states else None
+    groups: dict = {}
+    for i, c in enumerate(compiled):
+        groups.setdefault(c.structure, []).append(i)
+    wall = 0.0
+    for idx in groups.values():
+        flags = compiled[idx[0]].flags
+        # the initial state must lie in the domain
+        P = np.stack([compiled[i].params for i in idx])
+        dom = np.array([K.domain_batch(X0[i][None, :], flags, compiled[i].params)[0] for i in idx])
+        inside = (np.abs(dom[:, 0]) - thr[0] > 0) & (dom[:, 1] - thr[1] > 0) & (np.minimum(dom[:, 2], 1e6) - thr[2] > 0)
+        sel = np.asarray(idx)[inside]
+        if sel.size == 0:
+            continue
+        Pg = np.ascontiguousarray(P[inside])
+        Xg = np.ascontiguousarray(X0[sel])
+        if keep_states:
+            ot = np.empty((sel.size, T))
+            ox = np.empty((sel.size, T, n))
+        else:
+            ot = np.empty((sel.size, 1))
+            ox = np.empty((sel.size, 1, n))
+        ag = np.zeros((sel.size, _N_ACC))
+        rg = np.zeros((sel.size, 5))
+        start = time.perf_counter()
+        K.integrate_ensemble(Xg, flags, Pg, float(options.t_final), float(options.rtol), float(options.atol),
+                             float(options.max_step), grid, thr, keep_states, ot, ox, ag, rg)
+        wall += time.perf_counter() - start
+        codes[sel] = rg[:, 0].astype(np.int64)
+        acc[sel] = ag
+        res[sel] = rg
+        if keep_states:
+            for k, i in enumerate(sel):
+                m = int(rg[k, 1])
+                out_t_all[i, :m] = ot[k, :m]
+                out_x_all[i, :m] = ox[k, :m]
+                final[i] = ox[k, m - 1]
+        else:
+            final[sel] = ox[:, 0, :]  # the kernel keeps the last sample there
+    rows = []
+    for i in range(N):
+        code = int(codes[i])
+        a = acc[i]
+        status = "completed" if code == K.STOP_COMPLETED else "stopped"
+        reason = reason_text(code, res[i, 2], res[i, 4], options)
+        rows.append({
+            "e_pf": a[0], "final_dist": a[1], "max_abs_u": a[2],
+            "max_abs_u1": a[3], "max_abs_u2": a[4], "max_abs_u3": a[5], "max_abs_u4": a[6],
+            "winding": a[7], "laps": a[8], "min_abs_det": a[9], "final_tracking_error": a[10],
+            "t_end": a[11], "n_rhs": int(res[i, 3]), "status": status, "reason": reason,
+        })
+    metrics = pd.DataFrame(rows, columns=list(METRIC_COLUMNS))
+    return EnsembleResult(
+        final_states=final, codes=codes, stop=tuple(STOP_NAMES[int(c)] for c in codes), metrics=metrics,
+        t=out_t_all, states=out_x_all, n_out=res[:, 1].astype(np.int64), wall_time=wall,
+    )

@@ -1,0 +1,273 @@
+"""Compiled kernels (mmctl.engine) against the checked numpy definitions.
+
+* the compiled vector field equals ``ClosedLoop.vector_field`` (batched numpy route) on random
+  states of every output/path/variant/level/timing kind, matched and mismatched;
+* the warm-started projection with its certificate equals the global projection
+  (``ClosedCurve.project``), including near the medial axis and with bad warm starts;
+* the compiled run equals ``mmctl.simulate.simulate`` on bundled scenarios;
+* an ensemble member equals the single run of that member; a member that meets the
+  decoupling singularity stops with that reason while the others complete.
+"""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from mmctl import model, paths
+from mmctl.assemble import build_closed_loop, initial_state, sim_options
+from mmctl.closedloop import ClosedLoop
+from mmctl.control.linear import Gains
+from mmctl.control.pathfollowing import PathFollowingController
+from mmctl.control.timing import PositionTiming, constant_speed_timing, north_south_timing, traverse_timing
+from mmctl.engine import kernels as K
+from mmctl.engine.compile import compile_loop, curve_reach
+from mmctl.engine.ensemble import integrate_compiled, simulate_ensemble
+from mmctl.errors import MmctlInputError
+from mmctl.outputs import CircleOutput, CurveOutput, OsculatingOutput
+from mmctl.scenario import load_scenario
+from mmctl.simulate import SimOptions, simulate
+
+PARAMS = model.RobotParams()
+MISMATCHED = model.RobotParams(l1=1.05, l2=0.93, mb=6.5, m1=1.3, m2=0.7, Iz=1.4)
+POSITION_GAINS = Gains(F_t=[-25, -10], F_k=[-12, -7], F_zeta=[-9, -6])
+VELOCITY_GAINS = Gains(F_t=[-25, -10], F_k=[-28], F_zeta=[-9, -6])
+ELLIPSE = paths.Ellipse(a=2.0, b=1.0, center=(1.0, 1.0))
+TILTED = paths.Ellipse(a=1.5, b=0.8, center=(0.5, -0.3), angle=0.4)
+CIRCLE = paths.Circle(radius=1.9, center=(0.2, -0.1))
+FOURIER = paths.FourierCurve(x_cos=[1.0, 2.0, 0.15], x_sin=[0.0, 0.0, 0.1], y_cos=[1.0, 0.0, 0.05], y_sin=[0.0, 1.2, -0.1])
+_th = np.linspace(0.0, 2 * np.pi, 13)[:-1]
+SPLINE = paths.SplineCurve(waypoints=np.stack([1.0 + 2.0 * np.cos(_th), 1.0 + 1.1 * np.sin(_th) + 0.2 * np.cos(2 * _th)], axis=-1))
+WAVY = paths.FourierCurve(x_cos=[0.0, 2.0, 0.0, 0.3], x_sin=[0.0, 0.0, 0.0, 0.0], y_cos=[0.0, 0.0, 0.0, 0.0], y_sin=[0.0, 1.0, 0.0, 0.3])
+ELLIPSE_POSITION = PositionTiming(S=[[0.0, 1.0], [0.0, 0.0]], Q=[1.0, 0.0], w0=[0.0, 0.8])
+
+
+def _loop(output_map, timing=None, plant=PARAMS):
+    timing = timing or constant_speed_timing(1.0)
+    gains = POSITION_GAINS if timing.kind == "position" else VELOCITY_GAINS
+    return ClosedLoop(plant=plant, controller=PathFollowingController(output_map, gains, timing, PARAMS))
+
+
+KINDS = {
+    "circle-closed-form-traverse": (CircleOutput(1.9, (0.3, -0.2)), traverse_timing()),
+    "circle-closed-form-north-south": (CircleOutput(1.2), north_south_timing()),
+    "circle-curve-3.30": (CurveOutput(CIRCLE, variant="thesis-3.30"), None),
+    "ellipse-exact-implicit": (CurveOutput(ELLIPSE), None),
+    "ellipse-exact-distance": (CurveOutput(ELLIPSE, level="distance"), None),
+    "ellipse-3.30-implicit": (CurveOutput(ELLIPSE, variant="thesis-3.30"), None),
+    "ellipse-3.30-distance": (CurveOutput(ELLIPSE, variant="thesis-3.30", level="distance"), None),
+    "tilted-ellipse-position": (CurveOutput(TILTED), ELLIPSE_POSITION),
+    "pf2-ellipse": (OsculatingOutput(ELLIPSE), None),
+    "pf2-tilted": (OsculatingOutput(TILTED), None),
+    "fourier-exact-distance": (CurveOutput(FOURIER, level="distance"), None),
+    "fourier-3.30-position": (CurveOutput(FOURIER, variant="thesis-3.30", level="distance"), ELLIPSE_POSITION),
+    "wavy-fourier-distance": (CurveOutput(WAVY, level="distance"), None),
+    "spline-exact-distance": (CurveOutput(SPLINE, level="distance"), None),
+    "pf2-spline": (OsculatingOutput(SPLINE), None),
+}
+
+
+def _random_states(loop, rng, m):
+    """States near the path: the base (0.2, 0.4, 2.2, 2.1) region plus noise, random rates."""
+    q = np.array([0.2, 0.4, 2.2, 2.1, 0.1]) + rng.normal(scale=0.35, size=(m, 5))
+    x = loop.initial_state(q, rng.normal(scale=0.6, size=(m, 4)))
+    x[:, 9:] += rng.normal(scale=0.3, size=(m, loop.n_controller_states))
+    return x
+
+
+@pytest.mark.parametrize("plant", [PARAMS, MISMATCHED], ids=["matched", "mismatched"])
+@pytest.mark.parametrize("kind", list(KINDS))
+def test_compiled_vector_field_equals_checked(kind, plant):
+    """compiled rhs == ClosedLoop.vector_field (batched numpy) to 1e-12 relative, cold and warm."""
+    output_map, timing = KINDS[kind]
+    loop = _loop(output_map, timing, plant)
+    c = compile_loop(loop)
+    rng = np.random.default_rng(abs(hash(kind)) % 2**32)
+    X = _random_states(loop, rng, 60)
+    ref = loop.vector_field(0.0, X)
+    rows = np.all(np.isfinite(ref), axis=1)
+    assert rows.sum() >= 50
+    cold = K.rhs_batch(X, c.flags, c.params, np.full(len(X), np.nan))
+    # warm starts: the true lambda* perturbed (what the integrator carries between calls)
+    if c.flags[K.F_OUT] != K.OUT_CIRCLE:
+        p = model.end_effector(X[:, :5], PARAMS)
+        lam = output_map.curve.project(p).lam + rng.normal(scale=0.05, size=len(X))
+    else:
+        lam = np.full(len(X), np.nan)
+    warm = K.rhs_batch(X, c.flags, c.params, lam)
+    scale = np.max(np.abs(ref[rows]), axis=1, keepdims=True)
+    for got in (cold, warm):
+        err = np.max(np.abs(got[rows] - ref[rows]) / scale)
+        assert err <= 1e-12, f"{kind}: relative deviation {err:.2e}"
+
+
+@pytest.mark.parametrize("curve", [ELLIPSE, TILTED, FOURIER, WAVY, SPLINE], ids=["ellipse", "tilted", "fourier", "wavy", "spline"])
+def test_warm_projection_equals_global(curve):
+    """Warm-started Newton + certificate returns the global closest point (ClosedCurve.project)."""
+    c = compile_loop(_loop(CurveOutput(curve, level="distance")))
+    rng = np.random.default_rng(7)
+    lam = rng.uniform(0, 2 * np.pi, 400)
+    sig, d1 = curve.derivatives(lam)[:2]
+    nu = np.stack([d1[:, 1], -d1[:, 0]], -1) / np.hypot(d1[:, 0], d1[:, 1])[:, None] * curve.orientation
+    # points along the normals, inside and outside, up to beyond the medial axis
+    P = sig + rng.uniform(-1.2, 1.5, 400)[:, None] * nu
+    # and points on/near the medial axis: midpoints between two distinct global candidates
+    ref = curve.project(P)
+    near = P[rng.choice(400, 60)] + rng.normal(scale=1e-7, size=(60, 2))
+    P = np.concatenate([P, near])
+    ref = curve.project(P)
+    exact = np.mod(ref.lam, 2 * np.pi)
+    for warm in (np.full(len(P), np.nan), exact + rng.normal(scale=0.02, size=len(P)), rng.uniform(0, 2 * np.pi, len(P))):
+        got = K.project_batch(P, warm, c.flags, c.params)
+        dlam = np.angle(np.exp(1j * (got[:, 0] - exact)))
+        assert np.max(np.abs(dlam)) < 1e-9
+        np.testing.assert_allclose(got[:, 2], ref.distance, atol=1e-12, rtol=0)
+        np.testing.assert_allclose(got[:, 3], ref.margin, atol=1e-9, rtol=0)
+        # gap: a lower bound where certified, the search's value elsewhere; below gap_min exactly where the search says
+        assert np.all(got[:, 1] <= ref.second_gap + 1e-9)
+        small = ref.second_gap < 1e-3
+        np.testing.assert_allclose(got[small, 1], ref.second_gap[small], atol=1e-12)
+        assert np.all((got[:, 1] > 1e-6) == (ref.second_gap > 1e-6))
+
+
+def test_medial_axis_points_fall_back_to_the_global_search():
+    """Points on the ellipse's medial axis (the major-axis segment): the result is the global one."""
+    c = compile_loop(_loop(CurveOutput(ELLIPSE, level="distance")))
+    s = np.linspace(-1.4, 1.4, 57)
+    P = np.stack([1.0 + s, 1.0 + 1e-9 * np.ones_like(s)], -1)
+    ref = ELLIPSE.project(P)
+    for w in (0.5 * np.pi, 1.5 * np.pi):  # warm start on the wrong side half of the time
+        got = K.project_batch(P, np.full(len(P), w), c.flags, c.params)
+        np.testing.assert_allclose(np.cos(got[:, 0]), np.cos(ref.lam), atol=1e-9)
+        np.testing.assert_allclose(np.sin(got[:, 0]), np.sin(ref.lam), atol=1e-9)
+        np.testing.assert_allclose(got[:, 1], ref.second_gap, atol=1e-12)
+        assert np.all(got[:, 1] < 1e-6)
+
+
+def test_reach_of_ellipse_and_sampled_reach():
+    """Ellipse reach b^2/a; the sampled (Federer) reach of a Fourier ellipse is below it and close."""
+    assert curve_reach(ELLIPSE) == pytest.approx(0.5)
+    as_fourier = paths.FourierCurve(x_cos=[1.0, 2.0], x_sin=[0.0, 0.0], y_cos=[1.0, 0.0], y_sin=[0.0, 1.0])
+    r = curve_reach(as_fourier)
+    assert 0.75 * 0.5 < r <= 0.5
+
+
+COMPARED = ["fig-3.4-known-ellipse-pf1", "fig-3.2-known-circle", "example-3.1.1-north-south", "table-3.1-ic2-pf2",
+            "table-3.1-ic4-pf1-thesis-3.30", "orbit-circle-position-l0.5"]
+
+
+def _e_pf(loop, t, states):
+    dist = np.abs(loop.signals(t, states)["dist"])
+    return float(np.trapezoid(dist, t))
+
+
+@pytest.mark.parametrize("name", COMPARED)
+def test_compiled_run_equals_simulate(name):
+    """e_PF to 1e-7 relative and the final state to 1e-7 against today's numpy route."""
+    sc = load_scenario(name)
+    loop = build_closed_loop(sc)
+    x0 = initial_state(sc, loop)
+    opt = sim_options(sc)
+    ref = simulate(loop, x0, options=opt, engine="numpy") if "engine" in simulate.__code__.co_varnames else simulate(loop, x0, options=opt)
+    run = integrate_compiled(loop, x0, options=opt)
+    assert run.status == ref.status
+    assert run.states.shape == ref.states.shape
+    np.testing.assert_allclose(run.states[-1], ref.states[-1], rtol=1e-7, atol=1e-7)
+    assert _e_pf(loop, run.t, run.states) == pytest.approx(ref.metrics["e_pf"], rel=1e-7)
+
+
+def test_compiled_run_stops_at_the_decoupling_singularity_like_simulate():
+    """Unstable zeta gains steer into det dh_q G = 0: same stop reason and time as simulate."""
+    gains = Gains(F_t=[-25, -10], F_k=[-28], F_zeta=[1.0, 0.5], allow_unstable=True)
+    loop = ClosedLoop(plant=PARAMS, controller=PathFollowingController(CurveOutput(ELLIPSE), gains, constant_speed_timing(1.0), PARAMS))
+    x0 = loop.initial_state([0.1, 0.2, 2.0, 2.0, 0.0])
+    opt = SimOptions(t_final=10.0)
+    ref = simulate(loop, x0, options=opt, engine="numpy") if "engine" in simulate.__code__.co_varnames else simulate(loop, x0, options=opt)
+    run = integrate_compiled(loop, x0, options=opt)
+    assert run.status == ref.status == "stopped"
+    assert run.reason.split(":")[0].split(" at ")[0] == ref.reason.split(":")[0].split(" at ")[0]
+    assert run.t[-1] == pytest.approx(ref.metrics["t_end"], rel=1e-7)
+    np.testing.assert_allclose(run.states[-1], ref.states[-1], rtol=1e-6, atol=1e-7)
+
+
+def _fig34_members(n, seed=3):
+    sc = load_scenario("fig-3.4-known-ellipse-pf1")
+    base = build_closed_loop(sc)
+    rng = np.random.default_rng(seed)
+    loops, x0s = [], []
+    for _ in range(n):
+        plant = dataclasses.replace(base.plant, mb=float(rng.uniform(4.0, 6.0)), m1=float(rng.uniform(0.8, 1.2)), m2=float(rng.uniform(0.8, 1.2)))
+        loops.append(dataclasses.replace(base, plant=plant))
+        q0 = np.asarray(sc.initial.q) + np.concatenate([[0.0, 0.0], rng.uniform(-0.3, 0.3, 2), [0.0]])
+        x0s.append(base.initial_state(q0))
+    return base, loops, np.array(x0s)
+
+
+def test_ensemble_member_equals_single_run():
+    """Member k of an ensemble == the single compiled run of member k (final state to 1e-9)."""
+    _, loops, x0s = _fig34_members(4)
+    opt = SimOptions(t_final=6.0)
+    ens = simulate_ensemble(loops, x0s, options=opt, keep_states=True)
+    assert ens.stop == ("completed",) * 4
+    for k in range(4):
+        single = integrate_compiled(loops[k], x0s[k], options=opt)
+        np.testing.assert_allclose(ens.final_states[k], single.states[-1], rtol=1e-9, atol=1e-9)
+        m = ens.n_out[k]
+        np.testing.assert_allclose(ens.states[k, :m], single.states, rtol=1e-9, atol=1e-9)
+        assert ens.metrics["e_pf"][k] == pytest.approx(_e_pf(loops[k], single.t, single.states), rel=1e-9)
+        assert ens.metrics["n_rhs"][k] == single.n_rhs
+
+
+def test_ensemble_metrics_equal_simulate_metrics():
+    """The kernel's metrics on the output grid equal mmctl.simulate's (mismatched plant)."""
+    _, loops, x0s = _fig34_members(2, seed=11)
+    opt = SimOptions(t_final=4.0)
+    ens = simulate_ensemble(loops, x0s, options=opt)
+    for k in range(2):
+        ref = simulate(loops[k], x0s[k], options=opt)
+        for key in ("e_pf", "final_dist", "max_abs_u", "max_abs_u1", "max_abs_u3", "winding", "laps", "min_abs_det", "final_tracking_error", "t_end"):
+            assert ens.metrics[key][k] == pytest.approx(ref.metrics[key], rel=1e-7, abs=1e-9), key
+
+
+def test_member_at_the_singularity_stops_while_the_others_complete():
+    """y4 = pi/2, y3 = 0.1 at t = 0: det dh_q G goes from +0.1 to -2 and must cross 0."""
+    base, loops, x0s = _fig34_members(3)
+    x_bad = base.initial_state([np.pi / 2, 0.1, 2.0, 2.0, 0.0])
+    x0s = np.vstack([x0s[:1], x_bad[None, :], x0s[1:]])
+    loops = [loops[0], base, loops[1], loops[2]]
+    opt = SimOptions(t_final=5.0)
+    ens = simulate_ensemble(loops, x0s, options=opt)
+    assert ens.stop == ("completed", "det", "completed", "completed")
+    assert ens.metrics["reason"][1].startswith("det at t = ")
+    assert 0.0 < ens.metrics["t_end"][1] < 5.0
+    single = integrate_compiled(base, x_bad, options=opt)
+    assert single.reason == ens.metrics["reason"][1]
+    np.testing.assert_allclose(ens.final_states[1], single.states[-1], rtol=1e-9, atol=1e-9)
+    ref = simulate(base, x_bad, options=opt)
+    assert ref.reason.startswith("det at t = ")
+    assert ref.metrics["t_end"] == pytest.approx(ens.metrics["t_end"][1], rel=1e-7)
+
+
+def test_ensemble_marks_an_initial_state_outside_the_domain():
+    base, loops, x0s = _fig34_members(2)
+    x_out = base.initial_state([np.pi / 2, 0.0, 2.0, 2.0, 0.0])  # det = -(cos(pi/2) + cos(pi/2)) = 0
+    ens = simulate_ensemble(base, np.vstack([x0s[0], x_out]), options=SimOptions(t_final=1.0))
+    assert ens.stop == ("completed", "initial")
+    assert np.isnan(ens.metrics["e_pf"][1])
+
+
+def test_adaptive_loop_is_refused_with_its_kind():
+    sc = load_scenario("fig-4.2-unknown-circle")
+    loop = build_closed_loop(sc)
+    with pytest.raises(MmctlInputError, match="controller.kind.*adaptive"):
+        compile_loop(loop)
+    with pytest.raises(MmctlInputError, match="adaptive"):
+        simulate_ensemble(loop, loop.initial_state(np.zeros(5))[None, :])
+
+
+def test_bad_ensemble_input():
+    base, _, x0s = _fig34_members(1)
+    with pytest.raises(MmctlInputError, match="x0s"):
+        simulate_ensemble(base, x0s[:, :5])
+    with pytest.raises(MmctlInputError, match="sim.method"):
+        simulate_ensemble(base, x0s, options=SimOptions(method="RK45"))
