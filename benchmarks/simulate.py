@@ -1,28 +1,44 @@
-"""Benchmark of the closed-loop vector field: mmctl's fast path vs python-control.
+"""Benchmark of the closed-loop vector field and the single run: compiled engine vs the numpy routes.
 
-Prints, from one run: wall time and vector-field evaluations of a 20 s PF1 ellipse
-simulation (Sec. 3.3.2 scenario) by
+Prints, from one run, wall time, right-hand-side evaluations and time per evaluation of the
+20 s PF1 ellipse simulation (fig-3.4-known-ellipse-pf1, Sec. 3.3.2), DOP853 rtol 1e-9 atol 1e-10:
 
-1. ``mmctl.simulate`` (the fast private path ``ClosedLoop._rhs``),
-2. ``ct.input_output_response`` on the export ``ClosedLoop.to_nlsys()``,
-3. a naive python-control build: plant and controller as separate ``nlsys`` blocks
-   joined by ``ct.interconnect``,
+1. the compiled engine (``mmctl.engine.integrate_compiled``: numba kernels + compiled DOP853
+   with domain events inside the step), and ``mmctl.simulate`` on it (+ the numpy timeseries);
+2. the numpy fast path of ``mmctl.simulate`` before the engine (``engine="numpy"``: scalar
+   Python-float kernels, SciPy's DOP853 driven step by step, event checks per step) - the baseline;
+3. a naive numpy RHS under ``scipy.integrate.solve_ivp`` (the checked batched
+   ``ClosedLoop.vector_field`` on one state, no events);
+4. ``ct.input_output_response`` on the export ``ClosedLoop.to_nlsys()``;
+5. a naive python-control build: plant and controller as ``nlsys`` blocks joined by ``ct.interconnect``;
 
-and the ratios between them.  All three use DOP853 with rtol 1e-9, atol 1e-10.
-Run: ``python benchmarks/simulate.py``.
+then the per-evaluation cost of the RHS alone (compiled: called from Python and inside a compiled
+loop; numpy fast path; numpy checked), the ratios, and the JIT one-off cost (compilation into an
+empty cache, in a subprocess) against loading the cache.
+
+Run: ``python benchmarks/simulate.py``.  The machine may be shared: ratios within one run are what count.
 """
 
+import inspect
+import os
+import subprocess
+import sys
+import tempfile
 import time
 
-import control as ct
 import numpy as np
+from scipy import integrate
 
 from mmctl import model
 from mmctl.assemble import build_closed_loop, initial_state
+from mmctl.engine import kernels as K
+from mmctl.engine.compile import compile_loop
+from mmctl.engine.ensemble import integrate_compiled
 from mmctl.scenario import load_scenario
 from mmctl.simulate import SimOptions, simulate
 
 RTOL, ATOL, T_FINAL = 1e-9, 1e-10, 20.0
+SCENARIO = "fig-3.4-known-ellipse-pf1"
 
 
 def counted(fn):
@@ -34,19 +50,72 @@ def counted(fn):
     return wrapper
 
 
+def numpy_simulate(loop, x0, options):
+    """Today's fast path: ``simulate`` on the numpy route."""
+    if "engine" in inspect.signature(simulate).parameters:
+        return simulate(loop, x0, options=options, engine="numpy")
+    return simulate(loop, x0, options=options)
+
+
+def best_of(fn, repeat):
+    best, out = np.inf, None
+    for _ in range(repeat):
+        start = time.perf_counter()
+        out = fn()
+        best = min(best, time.perf_counter() - start)
+    return best, out
+
+
+JIT_SNIPPET = """
+import time, numpy as np
+t0 = time.perf_counter()
+from mmctl.assemble import build_closed_loop, initial_state
+from mmctl.scenario import load_scenario
+from mmctl.engine.ensemble import integrate_compiled
+from mmctl.simulate import SimOptions
+sc = load_scenario("%s"); loop = build_closed_loop(sc); x0 = initial_state(sc, loop)
+t1 = time.perf_counter()
+integrate_compiled(loop, x0, options=SimOptions(t_final=0.1))
+t2 = time.perf_counter()
+print(t1 - t0, t2 - t1)
+""" % SCENARIO
+
+
+def jit_cost(cache_dir):
+    env = dict(os.environ, NUMBA_CACHE_DIR=cache_dir)
+    out = subprocess.run([sys.executable, "-c", JIT_SNIPPET], env=env, capture_output=True, text=True, check=True)
+    return [float(v) for v in out.stdout.split()]
+
+
 def main():
-    scenario = load_scenario("fig-3.4-known-ellipse-pf1")
+    scenario = load_scenario(SCENARIO)
     loop = build_closed_loop(scenario)
     x0 = initial_state(scenario, loop)
+    options = SimOptions(t_final=T_FINAL, rtol=RTOL, atol=ATOL)
     t = np.arange(0.0, T_FINAL + 1e-9, 0.01)
+    compiled = compile_loop(loop)
+    integrate_compiled(loop, x0, options=SimOptions(t_final=0.1))  # JIT / cache load outside the timings
 
-    # 1. mmctl
+    rows = []
+    # 1. compiled engine
+    t_comp, run = best_of(lambda: integrate_compiled(loop, x0, options=options, compiled=compiled), 5)
+    rows.append(("compiled engine (integrate_compiled)", t_comp, run.n_rhs))
+    if "engine" in inspect.signature(simulate).parameters:
+        t_sim, res_sim = best_of(lambda: simulate(loop, x0, options=options), 3)
+        rows.append(("mmctl simulate (compiled + timeseries)", t_sim, res_sim.metrics["n_rhs"]))
+    # 2. numpy fast path (baseline)
+    t_fast, res = best_of(lambda: numpy_simulate(loop, x0, options), 2)
+    n_fast = res.metrics["n_rhs"]
+    rows.append(("numpy fast path (baseline)", t_fast, n_fast))
+    # 3. naive numpy RHS under solve_ivp
+    naive_rhs = counted(lambda tt, x: loop.vector_field(tt, x[None, :])[0])
     start = time.perf_counter()
-    res = simulate(loop, x0, options=SimOptions(t_final=T_FINAL, rtol=RTOL, atol=ATOL))
-    t_mmctl = time.perf_counter() - start
-    n_mmctl = res.metrics["n_rhs"]
+    sol = integrate.solve_ivp(naive_rhs, (0.0, T_FINAL), x0, method="DOP853", rtol=RTOL, atol=ATOL, t_eval=t)
+    t_naive = time.perf_counter() - start
+    rows.append(("naive numpy RHS + solve_ivp", t_naive, naive_rhs.calls))
+    # 4. the export
+    import control as ct
 
-    # 2. the export
     sys_export = loop.to_nlsys()
     upd = counted(sys_export.updfcn)
     sys_export.updfcn = upd
@@ -54,9 +123,8 @@ def main():
     resp = ct.input_output_response(sys_export, t, np.zeros((4, len(t))), x0, solve_ivp_method="DOP853",
                                     solve_ivp_kwargs={"rtol": RTOL, "atol": ATOL})
     t_export = time.perf_counter() - start
-    n_export = upd.calls
-
-    # 3. naive interconnect: plant block + controller block
+    rows.append(("ct.input_output_response(export)", t_export, upd.calls))
+    # 5. naive interconnect: plant block + controller block
     ctrl = loop.controller
     plant_params = loop.plant
 
@@ -84,22 +152,49 @@ def main():
                             connections=[[f"plant.u{i}", f"controller.u{i}"] for i in range(4)]
                             + [[f"controller.s{i}", f"plant.s{i}"] for i in range(9)])
     start = time.perf_counter()
-    resp_naive = ct.input_output_response(naive, t, np.zeros((0, len(t))), np.concatenate([x0[:9], x0[9:]]), solve_ivp_method="DOP853",
+    resp_naive = ct.input_output_response(naive, t, np.zeros((0, len(t))), x0, solve_ivp_method="DOP853",
                                           solve_ivp_kwargs={"rtol": RTOL, "atol": ATOL})
-    t_naive = time.perf_counter() - start
-    n_naive = plant_upd.calls
+    t_inter = time.perf_counter() - start
+    rows.append(("ct.interconnect(plant, ctrl)", t_inter, plant_upd.calls))
 
-    dev_export = np.max(np.abs(resp.states[:, -1] - res.states[-1]))
-    dev_naive = np.max(np.abs(resp_naive.states[:9, -1] - res.states[-1, :9]))
-    print(f"20 s PF1 ellipse (fig-3.4-known-ellipse-pf1), DOP853 rtol={RTOL:g} atol={ATOL:g}")
-    print(f"{'route':34s} {'wall [s]':>9s} {'RHS evals':>10s} {'us/eval':>9s}")
-    for label, tt, n in (("mmctl simulate (fast path)", t_mmctl, n_mmctl),
-                         ("ct.input_output_response(export)", t_export, n_export),
-                         ("ct.interconnect(plant, ctrl)", t_naive, n_naive)):
-        print(f"{label:34s} {tt:9.3f} {n:10d} {1e6 * tt / max(n, 1):9.1f}")
-    print(f"ratio export / mmctl      : {t_export / t_mmctl:6.2f}x wall, {(t_export / n_export) / (t_mmctl / n_mmctl):6.2f}x per eval")
-    print(f"ratio interconnect / mmctl: {t_naive / t_mmctl:6.2f}x wall, {(t_naive / n_naive) / (t_mmctl / n_mmctl):6.2f}x per eval")
-    print(f"final-state deviation from mmctl: export {dev_export:.2e}, interconnect {dev_naive:.2e}")
+    print(f"{SCENARIO}: 20 s PF1 ellipse, DOP853 rtol={RTOL:g} atol={ATOL:g}  (machine possibly shared; {os.cpu_count()} cores)")
+    print(f"{'route':40s} {'wall [s]':>9s} {'RHS evals':>10s} {'us/eval':>9s} {'x compiled':>11s}")
+    for label, tt, n in rows:
+        print(f"{label:40s} {tt:9.4f} {n:10d} {1e6 * tt / max(n, 1):9.2f} {tt / t_comp:11.1f}")
+    print(f"final-state deviation from the numpy fast path: compiled {np.max(np.abs(run.states[-1] - res.states[-1])):.2e}, "
+          f"naive {np.max(np.abs(sol.y[:, -1] - res.states[-1])):.2e}, export {np.max(np.abs(resp.states[:, -1] - res.states[-1])):.2e}, "
+          f"interconnect {np.max(np.abs(resp_naive.states[:9, -1] - res.states[-1, :9])):.2e}")
+
+    # RHS alone, per evaluation, on the states of the run
+    X = res.states
+    m = len(X)
+    warm = np.full(m, np.nan)
+    K.rhs_batch(X[:2], compiled.flags, compiled.params, warm[:2])
+    t_in, _ = best_of(lambda: K.rhs_batch(X, compiled.flags, compiled.params, warm), 5)
+    lam = loop.signals(0.0, X)["lambda_star"]
+    t_inw, _ = best_of(lambda: K.rhs_batch(X, compiled.flags, compiled.params, lam), 5)
+    one = np.full(1, np.nan)
+    t_call, _ = best_of(lambda: [K.rhs_batch(X[i : i + 1], compiled.flags, compiled.params, one) for i in range(m)], 3)
+    t_np_fast, _ = best_of(lambda: [loop._rhs(0.0, X[i]) for i in range(m)], 2)
+    t_np_checked, _ = best_of(lambda: [loop.vector_field(0.0, X[i][None, :]) for i in range(m)], 1)
+    print()
+    print(f"{'RHS alone, per evaluation':52s} {'us':>8s} {'x compiled (in loop, warm)':>27s}")
+    for label, tt in (("compiled, in a compiled loop, warm lambda*", t_inw), ("compiled, in a compiled loop, cold (global search)", t_in),
+                      ("compiled, called from Python", t_call), ("numpy fast path (ClosedLoop._rhs)", t_np_fast),
+                      ("numpy checked (vector_field, one state)", t_np_checked)):
+        print(f"{label:52s} {1e6 * tt / m:8.2f} {tt / t_inw:27.1f}")
+    print()
+    print(f"compiled run vs naive numpy RHS: {t_naive / t_comp:6.1f}x per run, "
+          f"{(t_naive / naive_rhs.calls) / (t_comp / run.n_rhs):6.1f}x per evaluation (target >= 20x)")
+    print(f"compiled run vs numpy fast path: {t_fast / t_comp:6.1f}x per run, "
+          f"{(t_fast / n_fast) / (t_comp / run.n_rhs):6.1f}x per evaluation (target >= 8x)")
+
+    with tempfile.TemporaryDirectory() as cache:
+        imp_cold, jit_cold = jit_cost(cache)
+        imp_warm, jit_warm = jit_cost(cache)
+    print()
+    print(f"JIT one-off cost (fresh cache, subprocess): first compiled run {jit_cold:6.2f} s (imports {imp_cold:.2f} s); "
+          f"with the cache: {jit_warm:6.2f} s (imports {imp_warm:.2f} s)")
 
 
 if __name__ == "__main__":

@@ -32,9 +32,8 @@ STOP_NAMES = {
     K.STOP_NONFINITE_RHS: "non-finite",
     K.STOP_NONFINITE_STATE: "non-finite",
     K.STOP_FAILED: "failed",
-    7: "initial",
+    K.STOP_INITIAL: "initial",
 }
-STOP_INITIAL = 7
 
 _EVENT_REASONS = {
     "det": "decoupling matrix near-singular: |det dh_q G| fell below sim.det_min = {thr:g} (ERRATA 4)",
@@ -72,17 +71,13 @@ def reason_text(code: int, t_stop: float, t_fail: float, options: SimOptions) ->
         return f"non-finite: the state is not finite at t = {t_stop:.6g}"
     if code == K.STOP_FAILED:
         return f"integrator failed at t = {t_stop:.6g}: Required step size is less than spacing between numbers."
-    return "the initial state is outside the controller's domain"
+    return _initial_reason(int(t_fail), options)
 
 
-def _initial_violation(compiled: CompiledLoop, x0: np.ndarray, options: SimOptions) -> str | None:
-    det, margin, gap = K.domain_batch(x0[None, :], compiled.flags, compiled.params)[0]
-    values = {"det": abs(det) - options.det_min, "margin": margin - options.margin_min, "gap": min(gap, 1e6) - options.gap_min}
-    thr = {"det": options.det_min, "margin": options.margin_min, "gap": options.gap_min}
-    for name, value in values.items():
-        if not value > 0:
-            return "the initial state is outside the controller's domain: " + _EVENT_REASONS[name].format(thr=thr[name])
-    return None
+def _initial_reason(event_index: int, options: SimOptions) -> str:
+    name = ("det", "margin", "gap")[int(event_index)]
+    thr = {"det": options.det_min, "margin": options.margin_min, "gap": options.gap_min}[name]
+    return "the initial state is outside the controller's domain: " + _EVENT_REASONS[name].format(thr=thr)
 
 
 def _check_options(options: SimOptions):
@@ -147,19 +142,22 @@ def integrate_compiled(loop, x0, *, options: SimOptions | None = None, compiled:
         raise MmctlInputError("initial", f"expected a state of {compiled.n_states} entries, got shape {x0.shape}")
     if not np.all(np.isfinite(x0)):
         raise MmctlInputError("initial", "initial state must be finite")
-    bad = _initial_violation(compiled, x0, options)
-    if bad:
-        raise MmctlInputError("initial", bad)
     grid = output_grid(options)
-    out_t = np.empty(grid.size + 1)
-    out_x = np.empty((grid.size + 1, x0.size))
-    acc = np.zeros(_N_ACC)
+    out_t = np.empty((1, grid.size + 1))
+    out_x = np.empty((1, grid.size + 1, x0.size))
+    acc = np.zeros((1, _N_ACC))
+    res = np.zeros((1, 5))
     start = time.perf_counter()
-    code, n_out, t_stop, n_rhs, t_fail = K.integrate(
-        x0, compiled.flags, compiled.params, float(options.t_final), float(options.rtol), float(options.atol),
-        float(options.max_step), grid, _thresholds(options), out_t, out_x, True, acc,
+    # the ensemble kernel with one member: one compiled entry point for single runs and ensembles
+    K.integrate_ensemble(
+        x0[None, :], compiled.flags, compiled.params[None, :], float(options.t_final), float(options.rtol),
+        float(options.atol), float(options.max_step), grid, _thresholds(options), True, out_t, out_x, acc, res,
     )
     wall = time.perf_counter() - start
+    code, n_out, t_stop, n_rhs, t_fail = int(res[0, 0]), int(res[0, 1]), res[0, 2], int(res[0, 3]), res[0, 4]
+    if code == K.STOP_INITIAL:
+        raise MmctlInputError("initial", _initial_reason(int(t_fail), options))
+    out_t, out_x = out_t[0], out_x[0]
     status = "completed" if code == K.STOP_COMPLETED else "stopped"
     return CompiledRun(
         t=out_t[:n_out].copy(), states=out_x[:n_out].copy(), code=int(code), status=status,
@@ -267,7 +265,7 @@ def simulate_ensemble(loops, x0s, *, options: SimOptions | None = None, keep_sta
     grid = output_grid(options)
     T = grid.size + 1
     thr = _thresholds(options)
-    codes = np.full(N, STOP_INITIAL, dtype=np.int64)
+    codes = np.full(N, K.STOP_INITIAL, dtype=np.int64)
     acc = np.full((N, _N_ACC), np.nan)
     res = np.zeros((N, 5))
     final = np.full((N, n), np.nan)
@@ -278,15 +276,9 @@ def simulate_ensemble(loops, x0s, *, options: SimOptions | None = None, keep_sta
         groups.setdefault(c.structure, []).append(i)
     wall = 0.0
     for idx in groups.values():
+        sel = np.asarray(idx)
         flags = compiled[idx[0]].flags
-        # the initial state must lie in the domain
-        P = np.stack([compiled[i].params for i in idx])
-        dom = np.array([K.domain_batch(X0[i][None, :], flags, compiled[i].params)[0] for i in idx])
-        inside = (np.abs(dom[:, 0]) - thr[0] > 0) & (dom[:, 1] - thr[1] > 0) & (np.minimum(dom[:, 2], 1e6) - thr[2] > 0)
-        sel = np.asarray(idx)[inside]
-        if sel.size == 0:
-            continue
-        Pg = np.ascontiguousarray(P[inside])
+        Pg = np.ascontiguousarray(np.stack([compiled[i].params for i in idx]))
         Xg = np.ascontiguousarray(X0[sel])
         if keep_states:
             ot = np.empty((sel.size, T))
@@ -303,14 +295,16 @@ def simulate_ensemble(loops, x0s, *, options: SimOptions | None = None, keep_sta
         codes[sel] = rg[:, 0].astype(np.int64)
         acc[sel] = ag
         res[sel] = rg
+        started = rg[:, 0] != K.STOP_INITIAL
         if keep_states:
             for k, i in enumerate(sel):
                 m = int(rg[k, 1])
-                out_t_all[i, :m] = ot[k, :m]
-                out_x_all[i, :m] = ox[k, :m]
-                final[i] = ox[k, m - 1]
+                if m:
+                    out_t_all[i, :m] = ot[k, :m]
+                    out_x_all[i, :m] = ox[k, :m]
+                    final[i] = ox[k, m - 1]
         else:
-            final[sel] = ox[:, 0, :]  # the kernel keeps the last sample there
+            final[sel[started]] = ox[started, 0, :]  # the kernel keeps the last sample there
     rows = []
     for i in range(N):
         code = int(codes[i])

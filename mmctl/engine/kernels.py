@@ -78,6 +78,7 @@ STOP_GAP = 3
 STOP_NONFINITE_RHS = 4
 STOP_NONFINITE_STATE = 5
 STOP_FAILED = 6
+STOP_INITIAL = 7  # the initial state is outside the domain (not integrated); t_fail = event index
 
 # -- DOP853 constants (SciPy's rk.py) -----------------------------------------------
 _N_STAGES = _dc.N_STAGES
@@ -892,6 +893,14 @@ def integrate(x0, flags, prm, t_final, rtol, atol, max_step, grid, thr, out_t, o
     # first sample
     out_t[0] = 0.0
     out_x[0, :] = x0
+    ev_prev = np.empty(3)
+    ev_new = np.empty(3)
+    for k in range(3):
+        ev_prev[k] = _event_value(y, k, ws, flags, prm, thr)
+        if not ev_prev[k] > 0.0:
+            for i in range(acc.size):
+                acc[i] = np.nan
+            return STOP_INITIAL, 0, 0.0, 0, float(k)
     _sample_metrics(x0, 0.0, ws, flags, prm, acc, True)
     n_out = 1
     gi = 1
@@ -899,10 +908,6 @@ def integrate(x0, flags, prm, t_final, rtol, atol, max_step, grid, thr, out_t, o
     n_rhs += 1
     if not ok or not _finite(f):
         return STOP_NONFINITE_RHS, n_out, 0.0, n_rhs, 0.0
-    ev_prev = np.empty(3)
-    ev_new = np.empty(3)
-    for k in range(3):
-        ev_prev[k] = _event_value(y, k, ws, flags, prm, thr)
     # select_initial_step (SciPy common.py), order 7
     for i in range(n):
         scale[i] = atol + abs(y[i]) * rtol
