@@ -11,7 +11,6 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import numpy as np
 import pandas as pd
 
 from mmctl.analysis.excitation import default_window, true_parameters
@@ -32,6 +31,7 @@ def register(subparsers) -> None:
     p.add_argument("--timeseries", default=None, metavar="CSV", help="analyse this timeseries.csv instead of simulating")
     p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a scenario field")
     p.add_argument("--out", required=True, help="output directory")
+    p.set_defaults(func=run)
 
 
 def run(args) -> int:
