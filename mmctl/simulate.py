@@ -223,7 +223,7 @@ def _metrics(loop: ClosedLoop, ts: pd.DataFrame, status, reason, n_rhs):
     return metrics
 
 
-def simulate(loop: ClosedLoop, x0, *, options: SimOptions | None = None) -> SimulationResult:
+def simulate(loop: ClosedLoop, x0, *, options: SimOptions | None = None, engine: str = "auto") -> SimulationResult:
     """Integrate the closed loop from ``x0`` and collect its signals.
 
     Parameters
@@ -232,6 +232,14 @@ def simulate(loop: ClosedLoop, x0, *, options: SimOptions | None = None) -> Simu
     x0 : array_like, shape (n,)
         Initial state (see :meth:`ClosedLoop.initial_state`).
     options : SimOptions, optional
+    engine : {"auto", "compiled", "numpy"}
+        ``"compiled"``: the compiled DOP853 with the domain events inside the step
+        (:func:`mmctl.engine.ensemble.integrate_compiled`; PF1/PF2 loops, method DOP853);
+        ``"numpy"``: SciPy's solver driven step by step on ``ClosedLoop._rhs`` with the event
+        checks below; ``"auto"`` (default, or the environment's ``MMCTL_ENGINE``): compiled when
+        the loop has kernels, the method is DOP853 and numba's cache holds the kernels
+        (:func:`mmctl.engine.field.engine_enabled`), else numpy.  Both give the same run within
+        the integration tolerance (tests/test_engine.py).
 
     Returns
     -------
@@ -243,6 +251,17 @@ def simulate(loop: ClosedLoop, x0, *, options: SimOptions | None = None) -> Simu
         raise MmctlInputError("initial", f"expected a state of {loop.n_states} entries, got shape {x0.shape}")
     if not np.all(np.isfinite(x0)):
         raise MmctlInputError("initial", "initial state must be finite")
+    from mmctl.engine.compile import supports
+    from mmctl.engine.field import engine_enabled
+
+    if options.method == "DOP853" and engine != "numpy" and supports(loop) and engine_enabled(engine):
+        from mmctl.engine.ensemble import integrate_compiled
+
+        run = integrate_compiled(loop, x0, options=options)
+        return _result(loop, run.t, run.states, run.status, run.reason, run.n_rhs, run.wall_time)
+    if engine == "compiled":
+        why = "the compiled engine integrates with DOP853 only" if options.method != "DOP853" else "this loop has no compiled kernel"
+        raise MmctlInputError("engine", f"engine 'compiled' unavailable: {why}")
     n_rhs = [0]
 
     def rhs(t, x):
@@ -313,8 +332,12 @@ def simulate(loop: ClosedLoop, x0, *, options: SimOptions | None = None) -> Simu
     except _Stop as exc:
         status, reason = "stopped", str(exc)
     wall = time.perf_counter() - start
-    states = np.array(samples_x)
-    signals = loop.signals(np.array(samples_t), states)
+    return _result(loop, np.array(samples_t), np.array(samples_x), status, reason, n_rhs[0], wall)
+
+
+def _result(loop, samples_t, states, status, reason, n_rhs, wall) -> SimulationResult:
+    """Timeseries and metrics of the samples of a run on its output grid."""
+    signals = loop.signals(samples_t, states)
     extra = [k for k in signals if k not in TIMESERIES_COLUMNS]  # controller states and extra signals
     ts = pd.DataFrame({k: np.asarray(signals[k], dtype=float) for k in TIMESERIES_COLUMNS + tuple(extra)})
     finite_rows = np.all(np.isfinite(ts.drop(columns=["second_gap"]).to_numpy()), axis=1)
@@ -324,7 +347,7 @@ def simulate(loop: ClosedLoop, x0, *, options: SimOptions | None = None) -> Simu
         states = states[:first_bad]
         if status == "completed":
             status, reason = "stopped", "non-finite signals"
-    metrics = _metrics(loop, ts, status, reason, n_rhs[0])
+    metrics = _metrics(loop, ts, status, reason, n_rhs)
     return SimulationResult(timeseries=ts, metrics=metrics, status=status, reason=reason, states=states, wall_time=wall)
 
 

@@ -271,3 +271,51 @@ def test_bad_ensemble_input():
         simulate_ensemble(base, x0s[:, :5])
     with pytest.raises(MmctlInputError, match="sim.method"):
         simulate_ensemble(base, x0s, options=SimOptions(method="RK45"))
+
+
+@pytest.mark.parametrize("name", ["fig-3.4-known-ellipse-pf1", "table-3.1-ic5-pf2", "example-3.1.1-north-south"])
+def test_simulate_engines_agree(name):
+    """simulate(engine="compiled") == simulate(engine="numpy"): timeseries and metrics within tolerance."""
+    sc = load_scenario(name)
+    loop = build_closed_loop(sc)
+    x0 = initial_state(sc, loop)
+    opt = dataclasses.replace(sim_options(sc), t_final=8.0)
+    a = simulate(loop, x0, options=opt, engine="compiled")
+    b = simulate(loop, x0, options=opt, engine="numpy")
+    assert list(a.timeseries.columns) == list(b.timeseries.columns)
+    assert a.timeseries.shape == b.timeseries.shape
+    cols = [c for c in a.timeseries.columns if c != "second_gap"]
+    np.testing.assert_allclose(a.timeseries[cols].to_numpy(), b.timeseries[cols].to_numpy(), rtol=1e-7, atol=1e-7)
+    for key in ("e_pf", "final_dist", "max_abs_u", "winding", "laps", "min_abs_det"):
+        assert a.metrics[key] == pytest.approx(b.metrics[key], rel=1e-7, abs=1e-10), key
+    assert (a.status, a.reason) == (b.status, b.reason)
+
+
+def test_simulate_compiled_refuses_what_it_cannot_run():
+    sc = load_scenario("fig-3.4-known-ellipse-pf1")
+    loop = build_closed_loop(sc)
+    x0 = initial_state(sc, loop)
+    with pytest.raises(MmctlInputError, match="engine"):
+        simulate(loop, x0, options=SimOptions(t_final=0.1, method="RK45"), engine="compiled")
+    with pytest.raises(MmctlInputError, match="engine"):
+        simulate(loop, x0, options=SimOptions(t_final=0.1), engine="fast")
+    # the same initial-domain error as the numpy route
+    bad = loop.initial_state([np.pi / 2, 0.0, 2.0, 2.0, 0.0])
+    msgs = []
+    for engine in ("compiled", "numpy"):
+        with pytest.raises(MmctlInputError) as err:
+            simulate(loop, bad, options=SimOptions(t_final=0.1), engine=engine)
+        msgs.append(str(err.value))
+    assert msgs[0] == msgs[1]
+
+
+def test_compiled_field_equals_fast_path_and_carries_the_warm_start():
+    from mmctl.engine.field import CompiledField
+
+    loop = _loop(CurveOutput(ELLIPSE), None, MISMATCHED)
+    f = CompiledField(loop)
+    rng = np.random.default_rng(2)
+    X = _random_states(loop, rng, 20)
+    for x in X:  # consecutive calls: warm start from the previous state's lambda*
+        np.testing.assert_allclose(f(0.0, x), loop._rhs(0.0, x), rtol=1e-11, atol=1e-11)
+    np.testing.assert_allclose(f(0.0, X.reshape(4, 5, -1)), loop.vector_field(0.0, X).reshape(4, 5, -1), rtol=1e-11, atol=1e-11)

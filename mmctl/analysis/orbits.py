@@ -234,11 +234,23 @@ class OrbitSpace:
         return np.asarray(x_full, dtype=float)[..., self.dynamic]
 
     def field(self, t, x) -> np.ndarray:
-        """The closed-loop field on the phase space: one state (fast path) or a batch."""
+        """The closed-loop field on the phase space: one state (fast path) or a batch.
+
+        Through the compiled kernels when the loop has them (:func:`mmctl.engine.field.fast_field`),
+        else ``ClosedLoop._rhs`` / ``ClosedLoop.vector_field``.
+        """
         x = np.asarray(x, dtype=float)
+        fast = self.__dict__.get("_fast")
+        if fast is None:
+            from mmctl.engine.field import fast_field
+
+            fast = fast_field(self.loop)
+            object.__setattr__(self, "_fast", fast)
         if x.ndim == 1:
-            return self.loop._rhs(t, self.full(x))[self.dynamic]
-        return self.loop.vector_field(t, self.full(x))[..., self.dynamic]
+            return fast(t, self.full(x))[self.dynamic]
+        if getattr(fast, "compiled", None) is None:  # the numpy fast path takes one state only
+            return self.loop.vector_field(t, self.full(x))[..., self.dynamic]
+        return fast(t, self.full(x))[..., self.dynamic]
 
     def lam_star(self, x) -> np.ndarray:
         """Closest-point parameter :math:`\\lambda^*` at state(s) ``x`` (batched)."""

@@ -21,8 +21,18 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 
-from mmctl.errors import MmctlInputError
+# Small-matrix linear algebra (4x4 solves, the batched 9x9 expm of the Floquet factors) is fastest
+# on ONE BLAS thread: multithreaded OpenBLAS on the shared 2-core machine made that expm 60-90x
+# slower and `mmctl orbit` erratic (issue 10).  Set before numpy loads (the console script imports
+# this module first); threadpoolctl in main() covers a numpy loaded earlier.  MMCTL_BLAS_THREADS
+# overrides the limit; an explicit OPENBLAS/OMP/MKL_NUM_THREADS is kept.
+BLAS_THREADS = max(1, int(os.environ.get("MMCTL_BLAS_THREADS", "1") or 1))
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, str(BLAS_THREADS))
+
+from mmctl.errors import MmctlInputError  # noqa: E402
 
 __all__ = ["main", "build_parser"]
 
@@ -47,9 +57,12 @@ def main(argv=None) -> int:
     """Entry point of the ``mmctl`` console script."""
     from mmctl.cli._common import report_error
 
+    from threadpoolctl import threadpool_limits
+
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
-        return int(args.func(args) or 0)
+        with threadpool_limits(limits=BLAS_THREADS):
+            return int(args.func(args) or 0)
     except (MmctlInputError, OSError) as exc:
         return report_error(args.command, exc)

@@ -1087,3 +1087,26 @@ def integrate_ensemble(X0, flags, P, t_final, rtol, atol, max_step, grid, thr, k
         res[i, 2] = t_stop
         res[i, 3] = n_rhs
         res[i, 4] = t_fail
+
+
+@njit(cache=True)
+def rhs_one(x, flags, prm, ws):
+    """Vector field at one state ``x`` (n,), warm start carried in ``ws`` (2,); returns ``(ok, xdot)``."""
+    out = np.empty(x.size)
+    scratch = np.zeros(32)
+    ok = rhs(x, ws, flags, prm, out, scratch)
+    return ok, out
+
+
+@njit(cache=True)
+def rhs_many(X, flags, prm):
+    """Vector field at each row of ``X`` (M, n), cold projections; returns ``(ok (M,), Xdot (M, n))``."""
+    M, n = X.shape
+    out = np.empty((M, n))
+    ok = np.empty(M, dtype=np.bool_)
+    ws = np.zeros(2)
+    scratch = np.zeros(32)
+    for i in range(M):
+        ws[1] = 0.0
+        ok[i] = rhs(X[i], ws, flags, prm, out[i], scratch)
+    return ok, out

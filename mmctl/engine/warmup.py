@@ -1,7 +1,8 @@
 """Compile the engine's kernels (numba, ``cache=True``) once per machine, and know whether that happened.
 
-:func:`warm_up` runs one tiny compiled run of a PF1 ellipse loop, which compiles (or loads
-from the cache) the single entry point :func:`mmctl.engine.kernels.integrate_ensemble`.
+:func:`warm_up` runs one tiny compiled run of a PF1 ellipse loop and one field evaluation, which
+compiles (or loads from the cache) the entry points :func:`mmctl.engine.kernels.integrate_ensemble`,
+:func:`~mmctl.engine.kernels.rhs_one` and :func:`~mmctl.engine.kernels.rhs_many`.
 :func:`cache_is_warm` tells, without compiling, whether numba's cache holds it;
 :func:`warm_up_in_background` starts the compilation in a detached process, so that the
 first run on a fresh install can take the numpy route at today's speed.
@@ -24,6 +25,7 @@ def warm_up() -> None:
     from mmctl.control.pathfollowing import PathFollowingController
     from mmctl.control.timing import constant_speed_timing
     from mmctl.engine.ensemble import integrate_compiled
+    from mmctl.engine.field import CompiledField
     from mmctl.outputs import CurveOutput
     from mmctl.simulate import SimOptions
 
@@ -33,7 +35,11 @@ def warm_up() -> None:
         Gains(F_t=[-25, -10], F_k=[-28], F_zeta=[-9, -6]), constant_speed_timing(1.0), params,
     )
     loop = ClosedLoop(plant=params, controller=ctrl)
-    integrate_compiled(loop, loop.initial_state([0.0, 0.785, 2.0, 2.0, 0.0]), options=SimOptions(t_final=0.01))
+    x0 = loop.initial_state([0.0, 0.785, 2.0, 2.0, 0.0])
+    integrate_compiled(loop, x0, options=SimOptions(t_final=0.01))
+    field = CompiledField(loop)
+    field(0.0, x0)
+    field(0.0, x0[None, :])
 
 
 def cache_is_warm() -> bool:
@@ -41,12 +47,13 @@ def cache_is_warm() -> bool:
     try:
         from mmctl.engine import kernels
 
-        disp = kernels.integrate_ensemble
-        if disp.signatures:  # compiled in this process already
-            return True
-        cache = disp._cache  # numba FunctionCache (private: guarded)
-        index = cache._cache_file._index_path
-        return os.path.exists(index)
+        for disp in (kernels.integrate_ensemble, kernels.rhs_one, kernels.rhs_many):
+            if disp.signatures:  # compiled in this process already
+                continue
+            index = disp._cache._cache_file._index_path  # numba FunctionCache (private: guarded)
+            if not os.path.exists(index):
+                return False
+        return True
     except Exception:  # an unknown numba layout: say cold, the caller takes the numpy route
         return False
 

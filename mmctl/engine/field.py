@@ -1,0 +1,83 @@
+"""The compiled closed-loop vector field as a Python callable ``f(t, x)`` for SciPy-driven callers.
+
+:func:`fast_field` is what the orbit transient, the shooting and the variational equations
+call instead of ``ClosedLoop._rhs``: the compiled kernel (:func:`mmctl.engine.kernels.rhs_one`,
+batches by :func:`~mmctl.engine.kernels.rhs_many`) when the loop has one and the engine is
+enabled (:func:`engine_enabled`), else the loop's own numpy fast path.
+"""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+
+from mmctl.engine import kernels as K
+from mmctl.engine.compile import compile_loop, supports
+from mmctl.errors import MmctlInputError
+
+__all__ = ["CompiledField", "fast_field", "engine_enabled", "ENGINES"]
+
+#: Values of ``engine`` (and of the environment variable ``MMCTL_ENGINE``).
+ENGINES = ("auto", "compiled", "numpy")
+
+
+def engine_enabled(engine: str = "auto") -> bool:
+    """Whether to take the compiled route.
+
+    ``"compiled"``: yes (compiling in this process if numba's cache is cold);
+    ``"numpy"``: no; ``"auto"`` (default, overridden by ``MMCTL_ENGINE``): yes when numba's
+    on-disk cache holds the kernels, else no, and the compilation starts in a detached
+    background process (``python -m mmctl.engine``), so that a first run on a fresh install
+    costs no JIT time.
+    """
+    if engine not in ENGINES:
+        raise MmctlInputError("engine", f"unknown engine {engine!r}; expected one of {', '.join(ENGINES)}")
+    if engine == "auto":
+        engine = os.environ.get("MMCTL_ENGINE", "auto") or "auto"
+        if engine not in ENGINES:
+            raise MmctlInputError("MMCTL_ENGINE", f"unknown engine {engine!r}; expected one of {', '.join(ENGINES)}")
+    if engine != "auto":
+        return engine == "compiled"
+    from mmctl.engine.warmup import cache_is_warm, warm_up_in_background
+
+    if cache_is_warm():
+        return True
+    warm_up_in_background()
+    return False
+
+
+class CompiledField:
+    """``f(t, x)`` of a closed loop by the compiled kernels.
+
+    One state ``x`` (n,) goes through :func:`~mmctl.engine.kernels.rhs_one` with the previous
+    :math:`\\lambda^*` as the projection's warm start; a batch (..., n) through
+    :func:`~mmctl.engine.kernels.rhs_many`.  A singular plant solve (model mismatch) raises
+    ``numpy.linalg.LinAlgError``, as the numpy field does.
+    """
+
+    def __init__(self, loop):
+        self.loop = loop
+        self.compiled = compile_loop(loop)
+        self._ws = np.zeros(2)
+
+    def __call__(self, t, x):
+        x = np.asarray(x, dtype=float)
+        c = self.compiled
+        if x.ndim == 1:
+            ok, out = K.rhs_one(np.ascontiguousarray(x), c.flags, c.params, self._ws)
+            if not ok:
+                raise np.linalg.LinAlgError("Singular matrix")
+            return out
+        flat = np.ascontiguousarray(x.reshape(-1, x.shape[-1]))
+        ok, out = K.rhs_many(flat, c.flags, c.params)
+        if not ok.all():
+            raise np.linalg.LinAlgError("Singular matrix")
+        return out.reshape(x.shape)
+
+
+def fast_field(loop, engine: str = "auto"):
+    """The fastest available ``f(t, x)`` of ``loop``: :class:`CompiledField` or ``loop._rhs``."""
+    if supports(loop) and engine_enabled(engine):
+        return CompiledField(loop)
+    return loop._rhs
