@@ -659,6 +659,15 @@ def _event_value(x, k, ws, flags, prm, thr):
     return min(gap, 1e6) - thr[2]
 
 
+@njit(cache=True)
+def _event_values(x, ws, flags, prm, thr, ev):
+    """The three event functions (det, margin, gap) at ``x`` into ``ev`` (one projection)."""
+    det, margin, gap = domain(x, ws, flags, prm)
+    ev[0] = abs(det) - thr[0]
+    ev[1] = margin - thr[1]
+    ev[2] = min(gap, 1e6) - thr[2]
+
+
 # ================================================================== python-callable wrappers (tests)
 @njit(cache=True)
 def rhs_batch(X, flags, prm, warm):
@@ -895,8 +904,8 @@ def integrate(x0, flags, prm, t_final, rtol, atol, max_step, grid, thr, out_t, o
     out_x[0, :] = x0
     ev_prev = np.empty(3)
     ev_new = np.empty(3)
+    _event_values(y, ws, flags, prm, thr, ev_prev)
     for k in range(3):
-        ev_prev[k] = _event_value(y, k, ws, flags, prm, thr)
         if not ev_prev[k] > 0.0:
             for i in range(acc.size):
                 acc[i] = np.nan
@@ -1006,8 +1015,8 @@ def integrate(x0, flags, prm, t_final, rtol, atol, max_step, grid, thr, out_t, o
         # domain events at the step's end
         need_dense = gi < T and grid[gi] <= t_new + 1e-12
         crossing = False
+        _event_values(y_new, ws, flags, prm, thr, ev_new)
         for k in range(3):
-            ev_new[k] = _event_value(y_new, k, ws, flags, prm, thr)
             if not ev_new[k] > 0.0 and ev_prev[k] > 0.0:
                 crossing = True
         t_cut = math.inf
