@@ -16,6 +16,7 @@ then the per-evaluation cost of the RHS alone (compiled: called from Python and 
 loop; numpy fast path; numpy checked), the ratios, and the JIT one-off cost (compilation into an
 empty cache, in a subprocess) against loading the cache.
 
+All routes run with BLAS limited to one thread (as the CLI does).
 Run: ``python benchmarks/simulate.py``.  The machine may be shared: ratios within one run are what count.
 """
 
@@ -28,6 +29,7 @@ import time
 
 import numpy as np
 from scipy import integrate
+from threadpoolctl import threadpool_limits
 
 from mmctl import model
 from mmctl.assemble import build_closed_loop, initial_state
@@ -198,4 +200,5 @@ def main():
 
 
 if __name__ == "__main__":
-    main()
+    with threadpool_limits(1):  # as the CLI runs: small matrices are fastest on one BLAS thread
+        main()
