@@ -51,19 +51,18 @@ class CompiledLoop:
 
 def _why_not(loop) -> str | None:
     ctrl = loop.controller
-    if not isinstance(ctrl, PathFollowingController):
-        name = getattr(ctrl, "name", type(ctrl).__name__)
+    if loop.adaptive or not isinstance(ctrl, PathFollowingController):
         return (
-            f"controller kind {name!r} (an adaptive controller with estimator and sensor) has no compiled "
+            f"controller kind {ctrl.name!r} (an adaptive controller with estimator and sensor) has no compiled "
             "kernel yet; it runs on the numpy route (mmctl.simulate.simulate)"
         )
-    if getattr(loop, "sensor", None) is not None:
+    if loop.sensor is not None:
         return "a loop with a path sensor has no compiled kernel yet"
     out = ctrl.output_map
     if not isinstance(out, (CircleOutput, CurveOutput, OsculatingOutput)):
         return f"output map {type(out).__name__} has no compiled kernel"
     curve = getattr(out, "curve", None)
-    if curve is not None and not isinstance(curve, (paths.Circle, paths.Ellipse, paths.FourierCurve, paths.SplineCurve)):
+    if not isinstance(out, CircleOutput) and not isinstance(curve, (paths.Circle, paths.Ellipse, paths.FourierCurve, paths.SplineCurve)):
         return f"path {type(curve).__name__} has no compiled kernel (circle, ellipse, fourier, spline have)"
     return None
 
@@ -148,21 +147,6 @@ def _grid_block(curve):
     return G.lam.size, np.concatenate([s[:, 0], s[:, 1], ds[:, 0], ds[:, 1], G.sq[wrap], G.sd[wrap]])
 
 
-def _centroid(loop) -> np.ndarray:
-    """Area centroid of the controller's target curve (as ``mmctl.simulate._curve_centroid``)."""
-    out = loop.controller.output_map
-    curve = getattr(out, "curve", None)
-    if curve is None:
-        return np.asarray(out.center, dtype=float)
-    lam = np.linspace(0.0, 2.0 * np.pi, 721)[:-1]
-    pts = curve.derivatives(lam)[0]
-    x, y = pts[:, 0], pts[:, 1]
-    xn, yn = np.roll(x, -1), np.roll(y, -1)
-    cross = x * yn - xn * y
-    area = cross.sum() / 2.0
-    return np.array([((x + xn) * cross).sum(), ((y + yn) * cross).sum()]) / (6.0 * area)
-
-
 def _robot(p):
     return [p.l1, p.l2, p.mb, p.m1, p.m2, p.Iz]
 
@@ -199,8 +183,8 @@ def compile_loop(loop) -> CompiledLoop:
     fk = list(ctrl.gains.F_k)
     head[K.P_FK : K.P_FK + len(fk)] = fk
     head[K.P_FZ : K.P_FZ + 8] = np.asarray(ctrl.gains.F_zeta, dtype=float).ravel()
-    head[K.P_CENTROID : K.P_CENTROID + 2] = _centroid(loop)
-    flags[K.F_TIMING] = K.TIMING_POSITION if timing.kind == "position" else K.TIMING_VELOCITY
+    head[K.P_CENTROID : K.P_CENTROID + 2] = loop.curve_centroid
+    flags[K.F_TIMING] = K.TIMING_VELOCITY if loop.velocity_tracking else K.TIMING_POSITION
     flags[K.F_MATCHED] = 1 if loop.matched else 0
     r = timing.dim
     flags[K.F_R] = r
@@ -221,7 +205,7 @@ def compile_loop(loop) -> CompiledLoop:
         curve = out.curve
         flags[K.F_OUT] = K.OUT_OSCULATING if isinstance(out, OsculatingOutput) else K.OUT_CURVE
         if isinstance(out, CurveOutput):
-            flags[K.F_VARIANT] = 0 if out.variant == "exact" else 1
+            flags[K.F_VARIANT] = 1 if out.thesis_330 else 0
             flags[K.F_LEVEL] = 0 if out.level == "implicit" else 1
         kind, n, coef = _curve_block(curve)
         flags[K.F_CURVE] = kind

@@ -19,27 +19,27 @@ import pandas as pd
 from mmctl.engine import kernels as K
 from mmctl.engine.compile import CompiledLoop, compile_loop
 from mmctl.errors import MmctlInputError
-from mmctl.simulate import METRIC_COLUMNS, SimOptions
+from mmctl.simulate import METRIC_COLUMNS, SimOptions, StopReason
 
-__all__ = ["CompiledRun", "EnsembleResult", "integrate_compiled", "simulate_ensemble", "output_grid", "STOP_NAMES"]
+__all__ = ["CompiledRun", "EnsembleResult", "integrate_compiled", "simulate_ensemble", "output_grid", "STOP_NAMES", "STOP_REASONS"]
 
-#: Short name of each stop code of the kernels (``mmctl.engine.kernels.STOP_*``).
-STOP_NAMES = {
-    K.STOP_COMPLETED: "completed",
-    K.STOP_DET: "det",
-    K.STOP_MARGIN: "margin",
-    K.STOP_GAP: "gap",
-    K.STOP_NONFINITE_RHS: "non-finite",
-    K.STOP_NONFINITE_STATE: "non-finite",
-    K.STOP_FAILED: "failed",
-    K.STOP_INITIAL: "initial",
+#: The :class:`~mmctl.simulate.StopReason` of each stop code of the kernels (``kernels.STOP_*``);
+#: ``STOP_INITIAL`` (the initial state outside the domain, not integrated) has none.
+STOP_REASONS = {
+    K.STOP_COMPLETED: StopReason.COMPLETED,
+    K.STOP_DET: StopReason.DET,
+    K.STOP_MARGIN: StopReason.MARGIN,
+    K.STOP_GAP: StopReason.GAP,
+    K.STOP_NONFINITE_RHS: StopReason.NON_FINITE,
+    K.STOP_NONFINITE_STATE: StopReason.NON_FINITE,
+    K.STOP_FAILED: StopReason.INTEGRATOR_FAILED,
+    K.STOP_INITIAL: None,
 }
 
-_EVENT_REASONS = {
-    "det": "decoupling matrix near-singular: |det dh_q G| fell below sim.det_min = {thr:g} (ERRATA 4)",
-    "margin": "left the projection's domain: the end effector reached a centre of curvature (margin below sim.margin_min = {thr:g})",
-    "gap": "left the projection's domain: the closest point on the path is no longer unique (medial axis)",
-}
+#: Short name of each stop code: the StopReason's value, or ``"initial"``.
+STOP_NAMES = {code: (reason.value if reason is not None else "initial") for code, reason in STOP_REASONS.items()}
+
+_EVENT_REASONS = {name: StopReason(name).message for name in ("det", "margin", "gap")}
 
 _N_ACC = 17
 
@@ -95,6 +95,7 @@ class CompiledRun:
     states : ndarray, shape (T, n)
     code : int
         ``mmctl.engine.kernels.STOP_*``.
+    stop_reason : StopReason
     status : str
         ``"completed"`` or ``"stopped"``.
     reason : str
@@ -106,6 +107,7 @@ class CompiledRun:
     t: np.ndarray
     states: np.ndarray
     code: int
+    stop_reason: StopReason
     status: str
     reason: str
     n_rhs: int
@@ -160,7 +162,7 @@ def integrate_compiled(loop, x0, *, options: SimOptions | None = None, compiled:
     out_t, out_x = out_t[0], out_x[0]
     status = "completed" if code == K.STOP_COMPLETED else "stopped"
     return CompiledRun(
-        t=out_t[:n_out].copy(), states=out_x[:n_out].copy(), code=int(code), status=status,
+        t=out_t[:n_out].copy(), states=out_x[:n_out].copy(), code=int(code), stop_reason=STOP_REASONS[code], status=status,
         reason=reason_text(code, t_stop, t_fail, options), n_rhs=int(n_rhs), wall_time=wall,
     )
 
@@ -176,7 +178,10 @@ class EnsembleResult:
     codes : ndarray of int, shape (N,)
         ``mmctl.engine.kernels.STOP_*`` (7: initial state outside the domain, not integrated).
     stop : tuple of str, shape (N,)
-        Short names: ``completed``, ``det``, ``margin``, ``gap``, ``non-finite``, ``failed``, ``initial``.
+        Short names: the :class:`~mmctl.simulate.StopReason` values (``completed``, ``det``,
+        ``margin``, ``gap``, ``non-finite``, ``integrator-failed``) or ``initial``.
+    stop_reasons : tuple of (StopReason or None), shape (N,)
+        The same as values (None: the initial state was outside the domain).
     metrics : pandas.DataFrame
         One row per member, columns :data:`mmctl.simulate.METRIC_COLUMNS` (``e_pf`` by the
         trapezoid rule on the member's output grid, as :func:`mmctl.simulate.simulate`).
@@ -193,6 +198,7 @@ class EnsembleResult:
     final_states: np.ndarray
     codes: np.ndarray
     stop: tuple
+    stop_reasons: tuple
     metrics: pd.DataFrame
     t: np.ndarray | None
     states: np.ndarray | None
@@ -319,6 +325,7 @@ def simulate_ensemble(loops, x0s, *, options: SimOptions | None = None, keep_sta
         })
     metrics = pd.DataFrame(rows, columns=list(METRIC_COLUMNS))
     return EnsembleResult(
-        final_states=final, codes=codes, stop=tuple(STOP_NAMES[int(c)] for c in codes), metrics=metrics,
+        final_states=final, codes=codes, stop=tuple(STOP_NAMES[int(c)] for c in codes),
+        stop_reasons=tuple(STOP_REASONS[int(c)] for c in codes), metrics=metrics,
         t=out_t_all, states=out_x_all, n_out=res[:, 1].astype(np.int64), wall_time=wall,
     )

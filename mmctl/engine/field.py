@@ -39,7 +39,7 @@ def engine_enabled(engine: str = "auto") -> bool:
             raise MmctlInputError("MMCTL_ENGINE", f"unknown engine {engine!r}; expected one of {', '.join(ENGINES)}")
     if engine != "auto":
         return engine == "compiled"
-    from mmctl.engine.warmup import cache_is_warm, warm_up_in_background
+    from mmctl.engine.cache import cache_is_warm, warm_up_in_background
 
     if cache_is_warm():
         return True

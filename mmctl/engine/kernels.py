@@ -117,19 +117,19 @@ def curve_d0123(lam, flags, prm):
     Circle (3.24), ellipse (3.27), Fourier series, periodic cubic spline
     (:mod:`mmctl.paths`).
     """
-    kind = flags[F_CURVE]
+    curve_id = flags[F_CURVE]
     o = flags[F_OFF_CURVE]
-    if kind == CURVE_CIRCLE:
+    if curve_id == CURVE_CIRCLE:
         r = prm[o]
         c, s = math.cos(lam), math.sin(lam)
         return (r * c + prm[o + 1], r * s + prm[o + 2], -r * s, r * c, -r * c, -r * s, r * s, -r * c)
-    if kind == CURVE_ELLIPSE:
+    if curve_id == CURVE_ELLIPSE:
         a00, a01, a10, a11 = prm[o], prm[o + 1], prm[o + 2], prm[o + 3]
         c, s = math.cos(lam), math.sin(lam)
         ux, uy = c * a00 + s * a10, c * a01 + s * a11
         x1, y1 = c * a10 - s * a00, c * a11 - s * a01
         return (ux + prm[o + 4], uy + prm[o + 5], x1, y1, -ux, -uy, -x1, -y1)
-    if kind == CURVE_FOURIER:
+    if curve_id == CURVE_FOURIER:
         n = flags[F_NC]
         x = y = x1 = y1 = x2 = y2 = x3 = y3 = 0.0
         for k in range(n):

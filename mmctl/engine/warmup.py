@@ -3,18 +3,12 @@
 :func:`warm_up` runs one tiny compiled run of a PF1 ellipse loop and one field evaluation, which
 compiles (or loads from the cache) the entry points :func:`mmctl.engine.kernels.integrate_ensemble`,
 :func:`~mmctl.engine.kernels.rhs_one` and :func:`~mmctl.engine.kernels.rhs_many`.
-:func:`cache_is_warm` tells, without compiling, whether numba's cache holds it;
-:func:`warm_up_in_background` starts the compilation in a detached process, so that the
-first run on a fresh install can take the numpy route at today's speed.
+(:mod:`mmctl.engine.cache` tells whether that happened and starts it in the background.)
 """
 
 from __future__ import annotations
 
-import os
-import subprocess
-import sys
-
-__all__ = ["warm_up", "cache_is_warm", "warm_up_in_background"]
+__all__ = ["warm_up"]
 
 
 def warm_up() -> None:
@@ -40,36 +34,3 @@ def warm_up() -> None:
     field = CompiledField(loop)
     field(0.0, x0)
     field(0.0, x0[None, :])
-
-
-def cache_is_warm() -> bool:
-    """True when numba's on-disk cache has an entry for the engine's entry point (no compilation)."""
-    try:
-        from mmctl.engine import kernels
-
-        for disp in (kernels.integrate_ensemble, kernels.rhs_one, kernels.rhs_many):
-            if disp.signatures:  # compiled in this process already
-                continue
-            index = disp._cache._cache_file._index_path  # numba FunctionCache (private: guarded)
-            if not os.path.exists(index):
-                return False
-        return True
-    except Exception:  # an unknown numba layout: say cold, the caller takes the numpy route
-        return False
-
-
-_STARTED = [False]
-
-
-def warm_up_in_background() -> None:
-    """Start ``python -m mmctl.engine`` in a detached process (once per process)."""
-    if _STARTED[0]:
-        return
-    _STARTED[0] = True
-    try:
-        subprocess.Popen(
-            [sys.executable, "-m", "mmctl.engine"], stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
-            stderr=subprocess.DEVNULL, start_new_session=True, close_fds=True,
-        )
-    except OSError:
-        pass
