@@ -26,7 +26,7 @@ from mmctl.engine.ensemble import integrate_compiled, simulate_ensemble
 from mmctl.errors import MmctlInputError
 from mmctl.outputs import CircleOutput, CurveOutput, OsculatingOutput
 from mmctl.scenario import load_scenario
-from mmctl.simulate import SimOptions, simulate
+from mmctl.simulate import SimOptions, StopReason, simulate
 
 PARAMS = model.RobotParams()
 MISMATCHED = model.RobotParams(l1=1.05, l2=0.93, mb=6.5, m1=1.3, m2=0.7, Iz=1.4)
@@ -168,7 +168,7 @@ def test_compiled_run_equals_simulate(name):
     loop = build_closed_loop(sc)
     x0 = initial_state(sc, loop)
     opt = sim_options(sc)
-    ref = simulate(loop, x0, options=opt, engine="numpy") if "engine" in simulate.__code__.co_varnames else simulate(loop, x0, options=opt)
+    ref = simulate(loop, x0, options=opt, engine="numpy")
     run = integrate_compiled(loop, x0, options=opt)
     assert run.status == ref.status
     assert run.states.shape == ref.states.shape
@@ -182,7 +182,7 @@ def test_compiled_run_stops_at_the_decoupling_singularity_like_simulate():
     loop = ClosedLoop(plant=PARAMS, controller=PathFollowingController(CurveOutput(ELLIPSE), gains, constant_speed_timing(1.0), PARAMS))
     x0 = loop.initial_state([0.1, 0.2, 2.0, 2.0, 0.0])
     opt = SimOptions(t_final=10.0)
-    ref = simulate(loop, x0, options=opt, engine="numpy") if "engine" in simulate.__code__.co_varnames else simulate(loop, x0, options=opt)
+    ref = simulate(loop, x0, options=opt, engine="numpy")
     run = integrate_compiled(loop, x0, options=opt)
     assert run.status == ref.status == "stopped"
     assert run.reason.split(":")[0].split(" at ")[0] == ref.reason.split(":")[0].split(" at ")[0]
@@ -238,13 +238,16 @@ def test_member_at_the_singularity_stops_while_the_others_complete():
     opt = SimOptions(t_final=5.0)
     ens = simulate_ensemble(loops, x0s, options=opt)
     assert ens.stop == ("completed", "det", "completed", "completed")
+    assert ens.stop_reasons == (StopReason.COMPLETED, StopReason.DET, StopReason.COMPLETED, StopReason.COMPLETED)
     assert ens.metrics["reason"][1].startswith("det at t = ")
     assert 0.0 < ens.metrics["t_end"][1] < 5.0
     single = integrate_compiled(base, x_bad, options=opt)
     assert single.reason == ens.metrics["reason"][1]
     np.testing.assert_allclose(ens.final_states[1], single.states[-1], rtol=1e-9, atol=1e-9)
-    ref = simulate(base, x_bad, options=opt)
+    ref = simulate(base, x_bad, options=opt, engine="numpy")
     assert ref.reason.startswith("det at t = ")
+    assert ref.stop_reason is StopReason.DET
+    assert simulate(base, x_bad, options=opt, engine="compiled").stop_reason is StopReason.DET
     assert ref.metrics["t_end"] == pytest.approx(ens.metrics["t_end"][1], rel=1e-7)
 
 
@@ -253,6 +256,7 @@ def test_ensemble_marks_an_initial_state_outside_the_domain():
     x_out = base.initial_state([np.pi / 2, 0.0, 2.0, 2.0, 0.0])  # det = -(cos(pi/2) + cos(pi/2)) = 0
     ens = simulate_ensemble(base, np.vstack([x0s[0], x_out]), options=SimOptions(t_final=1.0))
     assert ens.stop == ("completed", "initial")
+    assert ens.stop_reasons == (StopReason.COMPLETED, None)
     assert np.isnan(ens.metrics["e_pf"][1])
 
 
@@ -288,7 +292,7 @@ def test_simulate_engines_agree(name):
     np.testing.assert_allclose(a.timeseries[cols].to_numpy(), b.timeseries[cols].to_numpy(), rtol=1e-7, atol=1e-7)
     for key in ("e_pf", "final_dist", "max_abs_u", "winding", "laps", "min_abs_det"):
         assert a.metrics[key] == pytest.approx(b.metrics[key], rel=1e-7, abs=1e-10), key
-    assert (a.status, a.reason) == (b.status, b.reason)
+    assert (a.status, a.reason, a.stop_reason) == (b.status, b.reason, b.stop_reason)
 
 
 def test_simulate_compiled_refuses_what_it_cannot_run():
