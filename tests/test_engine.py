@@ -260,13 +260,87 @@ def test_ensemble_marks_an_initial_state_outside_the_domain():
     assert np.isnan(ens.metrics["e_pf"][1])
 
 
-def test_adaptive_loop_is_refused_with_its_kind():
+def test_sampled_data_loop_is_refused_with_its_field():
     sc = load_scenario("fig-4.2-unknown-circle")
     loop = build_closed_loop(sc)
-    with pytest.raises(MmctlInputError, match="controller.kind.*adaptive"):
-        compile_loop(loop)
-    with pytest.raises(MmctlInputError, match="adaptive"):
-        simulate_ensemble(loop, loop.initial_state(np.zeros(5))[None, :])
+    held = dataclasses.replace(loop, sensor=dataclasses.replace(loop.sensor, hold=0.05))
+    with pytest.raises(MmctlInputError, match="sensor.hold"):
+        compile_loop(held)
+    with pytest.raises(MmctlInputError, match="sensor.hold"):
+        simulate_ensemble(held, initial_state(sc, loop)[None, :])
+    noisy = dataclasses.replace(loop, sensor=dataclasses.replace(loop.sensor, noise_std=0.01))
+    with pytest.raises(MmctlInputError, match="sim.t_final"):
+        compile_loop(noisy)  # the noise is pre-drawn over the run's horizon
+
+
+def _adaptive_variants():
+    from mmctl.control.adaptive import LeastSquaresLaw, ProjectionLaw
+
+    out = {}
+    for name in ("fig-4.2-unknown-circle", "fig-4.2-unknown-circle-algebraic", "fig-4.6-unknown-ellipse"):
+        sc = load_scenario(name)
+        out[name] = (build_closed_loop(sc), initial_state(sc, build_closed_loop(sc)))
+    base, x0 = out["fig-4.6-unknown-ellipse"]
+    est = base.controller.estimator
+    ctrl = base.controller
+    out["convex-projection"] = (dataclasses.replace(base, controller=dataclasses.replace(
+        ctrl, estimator=ProjectionLaw(gamma=est.gamma, beta=est.beta, omega0=est.omega0, r_min=0.5))), x0)
+    ls = dataclasses.replace(ctrl, estimator=LeastSquaresLaw(beta=est.beta, omega0=est.omega0, p0=2.0, forgetting=0.5, p_max=50.0))
+    loop_ls = dataclasses.replace(base, controller=ls)
+    out["convex-least-squares"] = (loop_ls, loop_ls.initial_state(x0[:5], x0[5:9]))
+    out["convex-noisy"] = (dataclasses.replace(base, sensor=dataclasses.replace(base.sensor, noise_std=0.01, rate_noise_std=0.02, seed=4)), x0)
+    out["convex-mismatched"] = (dataclasses.replace(base, plant=MISMATCHED), x0)
+    return out
+
+
+ADAPTIVE = _adaptive_variants()
+
+
+@pytest.mark.parametrize("name", list(ADAPTIVE))
+def test_compiled_adaptive_field_equals_checked(name):
+    """Adaptive controllers, estimators and sensors (Ch. 4): compiled == vector_field at several times."""
+    loop, x0 = ADAPTIVE[name]
+    c = compile_loop(loop, horizon=5.0)
+    rng = np.random.default_rng(9)
+    X = x0 + 0.1 * rng.standard_normal((40, x0.size))
+    if name == "convex-projection":
+        X[:20, 9 + loop.controller.timing.dim] = 0.45  # r_hat below r_min: the projection acts
+    for t in (0.0, 0.3712, 2.05):
+        ref = loop.vector_field(t, X)
+        got = K.rhs_batch(X, c.flags, c.params, np.full(len(X), np.nan), t)
+        scale = np.max(np.abs(ref), axis=1, keepdims=True)
+        assert np.max(np.abs(got - ref) / scale) <= 1e-12
+
+
+@pytest.mark.parametrize("name", ["fig-4.2-unknown-circle-algebraic", "convex-least-squares", "convex-noisy"])
+def test_compiled_adaptive_run_equals_simulate(name):
+    """Runs of the adaptive loops: final state and e_PF against the numpy route.
+
+    With sensor noise the field has kinks on the noise grid, where the two integrators' step
+    sequences part by round-off: there the agreement is that of the integration (1e-5)."""
+    loop, x0 = ADAPTIVE[name]
+    opt = SimOptions(t_final=4.0)
+    a = simulate(loop, x0, options=opt, engine="numpy")
+    b = simulate(loop, x0, options=opt, engine="compiled")
+    tol = 1e-5 if loop.sensor.noisy else 1e-7
+    assert (a.status, a.stop_reason) == (b.status, b.stop_reason)
+    np.testing.assert_allclose(b.states[-1], a.states[-1], rtol=tol, atol=tol)
+    assert b.metrics["e_pf"] == pytest.approx(a.metrics["e_pf"], rel=tol)
+    ens = simulate_ensemble([loop], x0[None, :], options=opt)
+    for key in ("e_pf", "final_dist", "max_abs_u", "laps", "min_abs_det", "final_tracking_error"):
+        assert ens.metrics[key][0] == pytest.approx(b.metrics[key], rel=1e-9, abs=1e-12), key
+
+
+def test_ensemble_of_noisy_sensors_each_member_its_seed():
+    loop, x0 = ADAPTIVE["convex-noisy"]
+    loops = [dataclasses.replace(loop, sensor=dataclasses.replace(loop.sensor, seed=k)) for k in range(3)]
+    opt = SimOptions(t_final=2.0)
+    ens = simulate_ensemble(loops, np.repeat(x0[None, :], 3, axis=0), options=opt)
+    assert ens.stop == ("completed",) * 3
+    assert len({round(v, 12) for v in ens.metrics["e_pf"]}) == 3  # different noise, different runs
+    for k in range(3):
+        single = integrate_compiled(loops[k], x0, options=opt)
+        np.testing.assert_allclose(ens.final_states[k], single.states[-1], rtol=1e-9, atol=1e-9)
 
 
 def test_bad_ensemble_input():

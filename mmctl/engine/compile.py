@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from mmctl import paths
+from mmctl.control.adaptive import AdaptiveCircleController, AdaptiveConvexController, LeastSquaresLaw, ProjectionLaw
 from mmctl.control.pathfollowing import PathFollowingController
 from mmctl.engine import kernels as K
 from mmctl.errors import MmctlInputError
@@ -49,21 +50,28 @@ class CompiledLoop:
         return tuple(int(v) for v in self.flags) + (self.params.size,)
 
 
-def _why_not(loop) -> str | None:
+_CURVES = (paths.Circle, paths.Ellipse, paths.FourierCurve, paths.SplineCurve)
+
+
+def _why_not(loop) -> tuple[str, str] | None:
+    """``(field, reason)`` when ``loop`` has no compiled kernel, else None."""
     ctrl = loop.controller
-    if loop.adaptive or not isinstance(ctrl, PathFollowingController):
-        return (
-            f"controller kind {ctrl.name!r} (an adaptive controller with estimator and sensor) has no compiled "
-            "kernel yet; it runs on the numpy route (mmctl.simulate.simulate)"
-        )
-    if loop.sensor is not None:
-        return "a loop with a path sensor has no compiled kernel yet"
+    if loop.adaptive:
+        if not isinstance(ctrl, AdaptiveCircleController):
+            return "controller.kind", f"controller {ctrl.name!r} has no compiled kernel"
+        sensor = loop.sensor
+        if sensor.hold > 0:
+            return "sensor.hold", "a sensor with sample-and-hold (hold > 0) is a sampled-data run (mmctl.simulate.simulate_sampled)"
+        if not isinstance(sensor.curve, _CURVES):
+            return "path.kind", f"path {type(sensor.curve).__name__} has no compiled kernel (circle, ellipse, fourier, spline have)"
+        return None
+    if not isinstance(ctrl, PathFollowingController):
+        return "controller.kind", f"controller {ctrl.name!r} has no compiled kernel"
     out = ctrl.output_map
     if not isinstance(out, (CircleOutput, CurveOutput, OsculatingOutput)):
-        return f"output map {type(out).__name__} has no compiled kernel"
-    curve = getattr(out, "curve", None)
-    if not isinstance(out, CircleOutput) and not isinstance(curve, (paths.Circle, paths.Ellipse, paths.FourierCurve, paths.SplineCurve)):
-        return f"path {type(curve).__name__} has no compiled kernel (circle, ellipse, fourier, spline have)"
+        return "controller.kind", f"output map {type(out).__name__} has no compiled kernel"
+    if not isinstance(out, CircleOutput) and not isinstance(out.curve, _CURVES):
+        return "path.kind", f"path {type(out.curve).__name__} has no compiled kernel (circle, ellipse, fourier, spline have)"
     return None
 
 
@@ -151,14 +159,42 @@ def _robot(p):
     return [p.l1, p.l2, p.mb, p.m1, p.m2, p.Iz]
 
 
-def compile_loop(loop) -> CompiledLoop:
+def _estimator_block(est) -> np.ndarray:
+    """``gamma (9), beta, r_min, forgetting, p_max`` of an adaptive law (Sec. 4.1 and variants)."""
+    block = np.zeros(13)
+    if isinstance(est, LeastSquaresLaw):
+        block[9], block[11], block[12] = est.beta, est.forgetting, est.p_max
+    else:
+        block[:9] = np.asarray(est.gamma, dtype=float).ravel()
+        block[9] = est.beta
+        if isinstance(est, ProjectionLaw):
+            block[10] = est.r_min
+    return block
+
+
+def _noise_block(sensor, horizon) -> tuple[int, np.ndarray]:
+    """``(K, [period, n_0, ..., n_{K-1}])`` of the sensor's seeded noise up to ``horizon``."""
+    if not sensor.noisy:
+        return 0, np.zeros(1)
+    if horizon is None:
+        raise MmctlInputError("sim.t_final", "a noisy sensor needs the horizon of the run to pre-draw its noise")
+    K = int(math.ceil(float(horizon) / sensor.period)) + 3
+    samples = sensor.noise_samples(np.arange(K))
+    return K, np.concatenate([[sensor.period], samples.ravel()])
+
+
+def compile_loop(loop, horizon: float | None = None) -> CompiledLoop:
     """Pack ``loop`` into the flags and parameter array of the compiled kernels.
 
     Parameters
     ----------
     loop : ClosedLoop
         PF1 (circle closed form or any curve, both variants, both levels) or PF2, position
-        or velocity timing, plant equal to or different from the controller's model.
+        or velocity timing, plant equal to or different from the controller's model; or an
+        adaptive controller of Ch. 4 (circle / convex, gradient / projection / least-squares
+        law, estimated or algebraic radius) with a continuous sensor (noise-free or noisy).
+    horizon : float, optional
+        End of the run [s]: a noisy sensor's samples are pre-drawn up to it (required then).
 
     Returns
     -------
@@ -167,13 +203,14 @@ def compile_loop(loop) -> CompiledLoop:
     Raises
     ------
     MmctlInputError
-        ``controller.kind`` for controllers without a compiled kernel (the adaptive ones).
+        Naming the field that has no compiled kernel (``sensor.hold`` for a sampled-data
+        sensor, ``controller.kind``, ``path.kind``), or ``sim.t_final`` for a noisy sensor
+        without ``horizon``.
     """
     why = _why_not(loop)
     if why is not None:
-        raise MmctlInputError("controller.kind", why)
+        raise MmctlInputError(*why)
     ctrl = loop.controller
-    out = ctrl.output_map
     timing = ctrl.timing
     flags = np.zeros(K.F_LEN, dtype=np.int64)
     head = np.zeros(K.P_HEAD)
@@ -195,14 +232,32 @@ def compile_loop(loop) -> CompiledLoop:
     flags[K.F_OFF_EXO] = offset
     blocks.append(exo)
     offset += exo.size
-    if isinstance(out, CircleOutput):
+    if loop.adaptive:
+        flags[K.F_CTRL] = K.CTRL_ADAPTIVE_CONVEX if isinstance(ctrl, AdaptiveConvexController) else K.CTRL_ADAPTIVE_CIRCLE
+        est = ctrl.estimator
+        flags[K.F_EST] = (K.EST_LEAST_SQUARES if isinstance(est, LeastSquaresLaw)
+                          else K.EST_PROJECTION if isinstance(est, ProjectionLaw) else K.EST_GRADIENT)
+        flags[K.F_RADIUS] = 1 if ctrl.radius == "algebraic" else 0
+        flags[K.F_OFF_EST] = offset
+        blocks.append(_estimator_block(est))
+        offset += 13
+        n_noise, noise = _noise_block(loop.sensor, horizon)
+        flags[K.F_NNOISE] = n_noise
+        flags[K.F_OFF_NOISE] = offset
+        blocks.append(noise)
+        offset += noise.size
+        out = None
+        curve = loop.sensor.curve  # the TRUE path: the sensors project on it
+    else:
+        out = ctrl.output_map
+        curve = None if isinstance(out, CircleOutput) else out.curve
+    if curve is None:
         flags[K.F_OUT] = K.OUT_CIRCLE
         flags[K.F_CURVE] = K.CURVE_NONE
         head[K.P_CIRC_R] = out.radius
         head[K.P_CIRC_R + 1 : K.P_CIRC_R + 3] = out.center
         head[K.P_ORIENT] = 1.0
     else:
-        curve = out.curve
         flags[K.F_OUT] = K.OUT_OSCULATING if isinstance(out, OsculatingOutput) else K.OUT_CURVE
         if isinstance(out, CurveOutput):
             flags[K.F_VARIANT] = 1 if out.thesis_330 else 0
@@ -225,4 +280,6 @@ def compile_loop(loop) -> CompiledLoop:
         head[K.P_GAPTOL] = 1e-9 * geom.scale
         head[K.P_SEP] = 1e-6 * geom.scale
     params = np.ascontiguousarray(np.concatenate(blocks), dtype=np.float64)
-    return CompiledLoop(flags=flags, params=params, n_states=9 + r)
+    n = 9 + r + (ctrl.estimator.n_states if loop.adaptive else 0)
+    flags[K.F_NSTATE] = n
+    return CompiledLoop(flags=flags, params=params, n_states=n)

@@ -138,7 +138,7 @@ def integrate_compiled(loop, x0, *, options: SimOptions | None = None, compiled:
     """
     options = options or SimOptions()
     _check_options(options)
-    compiled = compiled or compile_loop(loop)
+    compiled = compiled or compile_loop(loop, horizon=options.t_final)
     x0 = np.ascontiguousarray(x0, dtype=float)
     if x0.shape != (compiled.n_states,):
         raise MmctlInputError("initial", f"expected a state of {compiled.n_states} entries, got shape {x0.shape}")
@@ -235,8 +235,9 @@ def simulate_ensemble(loops, x0s, *, options: SimOptions | None = None, keep_sta
     Raises
     ------
     MmctlInputError
-        ``x0s`` of the wrong shape or not finite; ``controller.kind`` when a loop has no
-        compiled kernel (adaptive controllers: use :func:`mmctl.simulate.simulate`).
+        ``x0s`` of the wrong shape or not finite; the field without a compiled kernel when a
+        loop has none (``sensor.hold``: sampled-data runs go through
+        :func:`mmctl.simulate.simulate_sampled`).
 
     Notes
     -----
@@ -258,10 +259,10 @@ def simulate_ensemble(loops, x0s, *, options: SimOptions | None = None, keep_sta
         for lp in loops:
             key = id(lp)
             if key not in cache:
-                cache[key] = compile_loop(lp)
+                cache[key] = compile_loop(lp, horizon=options.t_final)
             compiled.append(cache[key])
     else:
-        c = compile_loop(loops)
+        c = compile_loop(loops, horizon=options.t_final)
         compiled = [c] * N
     n = compiled[0].n_states if N else 0
     if X0.shape[1:] != (n,) or any(c.n_states != n for c in compiled):

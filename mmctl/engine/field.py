@@ -65,12 +65,12 @@ class CompiledField:
         x = np.asarray(x, dtype=float)
         c = self.compiled
         if x.ndim == 1:
-            ok, out = K.rhs_one(np.ascontiguousarray(x), c.flags, c.params, self._ws)
+            ok, out = K.rhs_one(float(t), np.ascontiguousarray(x), c.flags, c.params, self._ws)
             if not ok:
                 raise np.linalg.LinAlgError("Singular matrix")
             return out
         flat = np.ascontiguousarray(x.reshape(-1, x.shape[-1]))
-        ok, out = K.rhs_many(flat, c.flags, c.params)
+        ok, out = K.rhs_many(float(t), flat, c.flags, c.params)
         if not ok.all():
             raise np.linalg.LinAlgError("Singular matrix")
         return out.reshape(x.shape)
@@ -79,5 +79,8 @@ class CompiledField:
 def fast_field(loop, engine: str = "auto"):
     """The fastest available ``f(t, x)`` of ``loop``: :class:`CompiledField` or ``loop._rhs``."""
     if supports(loop) and engine_enabled(engine):
-        return CompiledField(loop)
+        try:
+            return CompiledField(loop)
+        except MmctlInputError:  # e.g. a noisy sensor: its noise is pre-drawn over a run's horizon
+            pass
     return loop._rhs

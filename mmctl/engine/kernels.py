@@ -17,7 +17,9 @@ The closed loop is described by two flat arrays (built by
 
 Each kernel is a plain-float twin of a checked numpy definition and cites it:
 model Eqs. (2.25)-(2.27), outputs (3.25)-(3.31), (3.38), controller (3.10), (3.22)/(3.23),
-(3.39), exosystem (3.6a).  The numpy :meth:`mmctl.closedloop.ClosedLoop.vector_field` stays
+(3.39), exosystem (3.6a); the adaptive controllers of Ch. 4 (estimated circle, Sec. 4.2.1 /
+4.3.1, Eq. (4.26)), their laws (4.6)-(4.13) and variants, and the path sensors of
+Assumptions 4.1/4.2 (with the seeded noise pre-drawn on its grid).  The numpy :meth:`mmctl.closedloop.ClosedLoop.vector_field` stays
 the public definition; ``tests/test_engine.py`` holds the two equal.
 """
 
@@ -50,7 +52,16 @@ F_OFF_CURVE = 10
 F_OFF_GRID = 11
 F_CONVEX = 12  # 1: the curve is convex (certificate outside the curve)
 F_NSTATE = 13
-F_LEN = 16
+F_CTRL = 16  # CTRL_KNOWN (PF1/PF2), CTRL_ADAPTIVE_CIRCLE, CTRL_ADAPTIVE_CONVEX (Ch. 4)
+F_EST = 17  # EST_GRADIENT, EST_PROJECTION, EST_LEAST_SQUARES
+F_RADIUS = 18  # 0: r_hat of the law; 1: algebraic, |p - c_hat| - s (variant (c))
+F_NNOISE = 19  # number of sensor-noise samples (0: noise-free)
+F_OFF_EST = 20
+F_OFF_NOISE = 21
+F_LEN = 24
+
+CTRL_KNOWN, CTRL_ADAPTIVE_CIRCLE, CTRL_ADAPTIVE_CONVEX = 0, 1, 2
+EST_GRADIENT, EST_PROJECTION, EST_LEAST_SQUARES = 0, 1, 2
 
 OUT_CIRCLE, OUT_CURVE, OUT_OSCULATING = 0, 1, 2
 CURVE_NONE, CURVE_CIRCLE, CURVE_ELLIPSE, CURVE_FOURIER, CURVE_SPLINE = -1, 0, 1, 2, 3
@@ -456,7 +467,56 @@ def _exo_dot(prm, base, w, r):
 
 
 @njit(cache=True)
-def controller_tau(x, ws, flags, prm):
+def sensor_reading(t, x, ws, flags, prm, noisy):
+    """Path sensors of Assumptions 4.1/4.2 on the TRUE path (``PathSensor.measure``).
+
+    The TRUE end effector (plant parameters) projected on the sensor's curve: signed distance
+    :math:`s`, rate :math:`\\dot s = \\langle \\nu(\\lambda^*), \\dot p\\rangle`, plus, when ``noisy``,
+    the seeded noise at ``t`` (linear interpolation of the pre-drawn samples on the grid
+    :math:`k\\Delta`).  Returns ``(s_meas, sdot_meas, s_true, lam, margin, gap)``.
+    """
+    th1, th2, xb, yb, thh = x[0], x[1], x[2], x[3], x[4]
+    w1, w2, vb = x[5], x[6], x[7]
+    l1, l2 = prm[P_PLANT], prm[P_PLANT + 1]
+    s1, c1 = math.sin(th1), math.cos(th1)
+    s12, c12 = math.sin(th1 + th2), math.cos(th1 + th2)
+    p0, p1 = xb + l1 * c1 + l2 * c12, yb + l1 * s1 + l2 * s12
+    pd0 = (-l1 * s1 - l2 * s12) * w1 - l2 * s12 * w2 + math.cos(thh) * vb
+    pd1 = (l1 * c1 + l2 * c12) * w1 + l2 * c12 * w2 + math.sin(thh) * vb
+    lam, gap = project(p0, p1, ws, flags, prm)
+    dist, margin = projection_fields(p0, p1, lam, flags, prm)
+    _s0, _s1, dx, dy, _b0, _b1, _c0, _c1 = curve_d0123(lam, flags, prm)
+    speed = math.hypot(dx, dy)
+    o = prm[P_ORIENT]
+    rate = (o * dy / speed) * pd0 + (-o * dx / speed) * pd1
+    s_meas, r_meas = dist, rate
+    nn = flags[F_NNOISE]
+    if noisy and nn > 0:
+        on = flags[F_OFF_NOISE]
+        period = prm[on]
+        xx = t / period
+        k = int(math.floor(xx + 1e-9))
+        frac = min(max(xx - k, 0.0), 1.0)
+        k0 = min(max(k, 0), nn - 1)
+        k1 = min(max(k + 1, 0), nn - 1)
+        s_meas += (1.0 - frac) * prm[on + 1 + 2 * k0] + frac * prm[on + 1 + 2 * k1]
+        r_meas += (1.0 - frac) * prm[on + 2 + 2 * k0] + frac * prm[on + 2 + 2 * k1]
+    return s_meas, r_meas, dist, lam, margin, gap
+
+
+@njit(cache=True)
+def _estimated_circle(x, p0, p1, s, flags, prm):
+    """``(r_hat, c1_hat, c2_hat)`` of the adaptive controllers (the law's r, or the algebraic radius)."""
+    oz = 9 + flags[F_R]
+    ch0, ch1 = x[oz + 1], x[oz + 2]
+    if flags[F_RADIUS] == 1:
+        # variant (c): Eq. (4.1) solved for r
+        return math.hypot(p0 - ch0, p1 - ch1) - s, ch0, ch1
+    return x[oz], ch0, ch1
+
+
+@njit(cache=True)
+def controller_tau(t, x, ws, flags, prm):
     """:math:`\\tau` of PF1/PF2 at one state, Eq. (3.10) (``PathFollowingController._tau_single``).
 
     Block structure of the decoupling matrix: rows 3-4 give :math:`\\tau_2 = v_{\\zeta,1}`,
@@ -478,7 +538,16 @@ def controller_tau(x, ws, flags, prm):
     w12 = w1 + w2
     dr0 = -l1 * c1 * w1 * w1 - l2 * c12 * w12 * w12 - sh * vb * wh
     dr1 = -l1 * s1 * w1 * w1 - l2 * s12 * w12 * w12 + ch * vb * wh
-    pl = planar_output(p0, p1, pd0, pd1, ws, flags, prm)
+    if flags[F_CTRL] == CTRL_KNOWN:
+        pl = planar_output(p0, p1, pd0, pd1, ws, flags, prm)
+    else:
+        # Ch. 4: PF1 on the estimated circle, estimates frozen in dh_PF; v_t on the MEASURED s, sdot (ERRATA 14)
+        sm, rm, s_true, lam_true, margin_true, gap_true = sensor_reading(t, x, ws, flags, prm, True)
+        r_hat, ch0, ch1 = _estimated_circle(x, p0, p1, sm, flags, prm)
+        _xi1, eta1_, _xi2, eta2_, J00_, J01_, J10_, J11_, cx_, ce_ = _circle_output(p0, p1, pd0, pd1, r_hat, ch0, ch1)
+        # Eq. (4.26): eta2_ref = c_k kappa_hat = c_k / r_hat (ERRATA 13) for the convex curve
+        scale_ = 1.0 / r_hat if flags[F_CTRL] == CTRL_ADAPTIVE_CONVEX else 1.0
+        pl = (sm, eta1_, rm, eta2_, J00_, J01_, J10_, J11_, cx_, ce_, scale_, lam_true, s_true, margin_true, gap_true)
     xi1, eta1, xi2, eta2, J00, J01, J10, J11, cx, ce, scale = pl[0], pl[1], pl[2], pl[3], pl[4], pl[5], pl[6], pl[7], pl[8], pl[9], pl[10]
     y4 = _wrap(th1 - thh)
     z0, z1, z2, z3 = th2, y4, w2, w1 - wh
@@ -591,7 +660,52 @@ def preliminary_feedback(x, tau, prm, u, M, mb):
 
 
 @njit(cache=True)
-def rhs(x, ws, flags, prm, out, scratch):
+def _estimator_rate(x, p0, p1, pd0, pd1, s, sdot, flags, prm, out):
+    """Adaptive laws of Ch. 4 into ``out[9 + r:]``: gradient (4.13), projection, least squares."""
+    oz = 9 + flags[F_R]
+    oe = flags[F_OFF_EST]
+    beta = prm[oe + 9]
+    # Eq. (4.6)
+    mu = p0 * pd0 + p1 * pd1 - s * sdot
+    f0, f1, f2 = sdot, pd0, pd1
+    m2 = 1.0 + beta * (f0 * f0 + f1 * f1 + f2 * f2)
+    # Eqs. (4.8), (4.9)
+    eps = (mu - (x[oz] * f0 + x[oz + 1] * f1 + x[oz + 2] * f2)) / m2
+    est = flags[F_EST]
+    if est == EST_LEAST_SQUARES:
+        lf, pmax = prm[oe + 11], prm[oe + 12]
+        P00, P01, P02, P11, P12, P22 = x[oz + 3], x[oz + 4], x[oz + 5], x[oz + 6], x[oz + 7], x[oz + 8]
+        q0 = P00 * f0 + P01 * f1 + P02 * f2
+        q1 = P01 * f0 + P11 * f1 + P12 * f2
+        q2 = P02 * f0 + P12 * f1 + P22 * f2
+        out[oz], out[oz + 1], out[oz + 2] = eps * q0, eps * q1, eps * q2
+        # PP = P P (symmetric)
+        pp00 = P00 * P00 + P01 * P01 + P02 * P02
+        pp01 = P00 * P01 + P01 * P11 + P02 * P12
+        pp02 = P00 * P02 + P01 * P12 + P02 * P22
+        pp11 = P01 * P01 + P11 * P11 + P12 * P12
+        pp12 = P01 * P02 + P11 * P12 + P12 * P22
+        pp22 = P02 * P02 + P12 * P12 + P22 * P22
+        out[oz + 3] = lf * (P00 - pp00 / pmax) - q0 * q0 / m2
+        out[oz + 4] = lf * (P01 - pp01 / pmax) - q0 * q1 / m2
+        out[oz + 5] = lf * (P02 - pp02 / pmax) - q0 * q2 / m2
+        out[oz + 6] = lf * (P11 - pp11 / pmax) - q1 * q1 / m2
+        out[oz + 7] = lf * (P12 - pp12 / pmax) - q1 * q2 / m2
+        out[oz + 8] = lf * (P22 - pp22 / pmax) - q2 * q2 / m2
+        return
+    e0, e1, e2 = eps * f0, eps * f1, eps * f2
+    y0 = prm[oe] * e0 + prm[oe + 1] * e1 + prm[oe + 2] * e2
+    y1 = prm[oe + 3] * e0 + prm[oe + 4] * e1 + prm[oe + 5] * e2
+    y2 = prm[oe + 6] * e0 + prm[oe + 7] * e1 + prm[oe + 8] * e2
+    if est == EST_PROJECTION and x[oz] <= prm[oe + 10] and y0 < 0.0:
+        # projection keeping r_hat >= r_min
+        k = y0 / prm[oe]
+        y0, y1, y2 = y0 - prm[oe] * k, y1 - prm[oe + 3] * k, y2 - prm[oe + 6] * k
+    out[oz], out[oz + 1], out[oz + 2] = y0, y1, y2
+
+
+@njit(cache=True)
+def rhs(t, x, ws, flags, prm, out, scratch):
     """Closed-loop vector field at one state into ``out`` (``ClosedLoop._rhs``).
 
     :math:`\\dot q = G(q) v`; :math:`\\dot v = \\tau` (matched, (2.28)) or
@@ -599,7 +713,7 @@ def rhs(x, ws, flags, prm, out, scratch):
     :math:`\\dot w = S w` (3.6a).  ``scratch``: float64 (32,).  Returns False when the
     plant's linear solve is singular.
     """
-    tau1, tau2, tau3, tau4, _pl, _e1 = controller_tau(x, ws, flags, prm)
+    tau1, tau2, tau3, tau4, pl, _e1 = controller_tau(t, x, ws, flags, prm)
     thh, vb = x[4], x[7]
     out[0] = x[5]
     out[1] = x[6]
@@ -629,6 +743,16 @@ def rhs(x, ws, flags, prm, out, scratch):
         for j in range(r):
             s += prm[oe + i * r + j] * x[9 + j]
         out[9 + i] = s
+    if flags[F_CTRL] != CTRL_KNOWN:
+        l1, l2 = prm[P_CTRL], prm[P_CTRL + 1]
+        th1, th2 = x[0], x[1]
+        w1, w2 = x[5], x[6]
+        s1, c1 = math.sin(th1), math.cos(th1)
+        s12, c12 = math.sin(th1 + th2), math.cos(th1 + th2)
+        p0, p1 = x[2] + l1 * c1 + l2 * c12, x[3] + l1 * s1 + l2 * s12
+        pd0 = (-l1 * s1 - l2 * s12) * w1 - l2 * s12 * w2 + math.cos(thh) * vb
+        pd1 = (l1 * c1 + l2 * c12) * w1 + l2 * c12 * w2 + math.sin(thh) * vb
+        _estimator_rate(x, p0, p1, pd0, pd1, pl[0], pl[2], flags, prm, out)
     return ok
 
 
@@ -640,6 +764,12 @@ def domain(x, ws, flags, prm):
     p0 = xb + l1 * math.cos(th1) + l2 * math.cos(th1 + th2)
     p1 = yb + l1 * math.sin(th1) + l2 * math.sin(th1 + th2)
     det = -(l1 * math.cos(th1 - thh) + l2 * math.cos(th1 + th2 - thh))
+    if flags[F_CTRL] != CTRL_KNOWN:
+        # the estimated circle's margin and the true projection's (noise-free reading)
+        sm, _rm, _st, _lam, margin_true, gap_true = sensor_reading(0.0, x, ws, flags, prm, False)
+        r_hat, ch0, ch1 = _estimated_circle(x, p0, p1, sm, flags, prm)
+        rho = math.hypot(p0 - ch0, p1 - ch1)
+        return det, min(rho / max(abs(r_hat), 1e-300), margin_true), gap_true
     if flags[F_OUT] == OUT_CIRCLE:
         c0, c1 = prm[P_CIRC_R + 1], prm[P_CIRC_R + 2]
         rho = math.hypot(p0 - c0, p1 - c1)
@@ -670,8 +800,8 @@ def _event_values(x, ws, flags, prm, thr, ev):
 
 # ================================================================== python-callable wrappers (tests)
 @njit(cache=True)
-def rhs_batch(X, flags, prm, warm):
-    """Vector field at each row of ``X`` (M, n); ``warm`` (M,) previous lambda* (NaN: cold)."""
+def rhs_batch(X, flags, prm, warm, t=0.0):
+    """Vector field at time ``t`` at each row of ``X`` (M, n); ``warm`` (M,) previous lambda* (NaN: cold)."""
     M, n = X.shape
     out = np.empty((M, n))
     ws = np.zeros(2)
@@ -679,7 +809,7 @@ def rhs_batch(X, flags, prm, warm):
     for i in range(M):
         ws[0] = warm[i]
         ws[1] = 0.0 if math.isnan(warm[i]) else 1.0
-        ok = rhs(X[i], ws, flags, prm, out[i], scratch)
+        ok = rhs(t, X[i], ws, flags, prm, out[i], scratch)
         if not ok:
             out[i, :] = np.nan
     return out
@@ -816,7 +946,7 @@ def _sample_metrics(x, t, ws, flags, prm, acc, first):
     ``acc``: [e_pf, final_dist, max|u|, max|u1..u4|, winding, laps, min|det|, final |e1|,
     t_end, (n_rhs), t_prev, |dist|_prev, angle_prev, lam_prev] (17).
     """
-    tau1, tau2, tau3, tau4, pl, e1 = controller_tau(x, ws, flags, prm)
+    tau1, tau2, tau3, tau4, pl, e1 = controller_tau(t, x, ws, flags, prm)
     l1, l2 = prm[P_CTRL], prm[P_CTRL + 1]
     th1, th2, thh = x[0], x[1], x[4]
     y1 = x[2] + l1 * math.cos(th1) + l2 * math.cos(th1 + th2)
@@ -913,7 +1043,7 @@ def integrate(x0, flags, prm, t_final, rtol, atol, max_step, grid, thr, out_t, o
     _sample_metrics(x0, 0.0, ws, flags, prm, acc, True)
     n_out = 1
     gi = 1
-    ok = rhs(y, ws, flags, prm, f, scratch)
+    ok = rhs(0.0, y, ws, flags, prm, f, scratch)
     n_rhs += 1
     if not ok or not _finite(f):
         return STOP_NONFINITE_RHS, n_out, 0.0, n_rhs, 0.0
@@ -929,7 +1059,7 @@ def integrate(x0, flags, prm, t_final, rtol, atol, max_step, grid, thr, out_t, o
     h0 = min(h0, t_final)
     for i in range(n):
         tmp[i] = y[i] + h0 * f[i]
-    ok = rhs(tmp, ws, flags, prm, err3, scratch)
+    ok = rhs(h0, tmp, ws, flags, prm, err3, scratch)
     n_rhs += 1
     if not ok or not _finite(err3):
         return STOP_NONFINITE_RHS, n_out, 0.0, n_rhs, h0
@@ -968,7 +1098,7 @@ def integrate(x0, flags, prm, t_final, rtol, atol, max_step, grid, thr, out_t, o
                     for m in range(s):
                         acc_j += Kst[m, j] * _A[s, m]
                     tmp[j] = y[j] + acc_j * h
-                ok = rhs(tmp, ws, flags, prm, Kst[s], scratch)
+                ok = rhs(t + _C[s] * h, tmp, ws, flags, prm, Kst[s], scratch)
                 n_rhs += 1
                 if not ok or not _finite(Kst[s]):
                     return STOP_NONFINITE_RHS, n_out, t, n_rhs, t + _C[s] * h
@@ -977,7 +1107,7 @@ def integrate(x0, flags, prm, t_final, rtol, atol, max_step, grid, thr, out_t, o
                 for m in range(_N_STAGES):
                     acc_j += Kst[m, j] * _B[m]
                 y_new[j] = y[j] + h * acc_j
-            ok = rhs(y_new, ws, flags, prm, Kst[_N_STAGES], scratch)
+            ok = rhs(t + h, y_new, ws, flags, prm, Kst[_N_STAGES], scratch)
             n_rhs += 1
             if not ok or not _finite(Kst[_N_STAGES]):
                 return STOP_NONFINITE_RHS, n_out, t, n_rhs, t + h
@@ -1029,7 +1159,7 @@ def integrate(x0, flags, prm, t_final, rtol, atol, max_step, grid, thr, out_t, o
                     for m in range(s):
                         acc_j += Kst[m, j] * _A[s, m]
                     tmp[j] = y[j] + acc_j * h
-                ok = rhs(tmp, ws, flags, prm, Kst[s], scratch)
+                ok = rhs(t_old + _C[s] * h, tmp, ws, flags, prm, Kst[s], scratch)
                 n_rhs += 1
                 if not ok or not _finite(Kst[s]):
                     return STOP_NONFINITE_RHS, n_out, t, n_rhs, t_old + _C[s] * h
@@ -1099,17 +1229,17 @@ def integrate_ensemble(X0, flags, P, t_final, rtol, atol, max_step, grid, thr, k
 
 
 @njit(cache=True)
-def rhs_one(x, flags, prm, ws):
-    """Vector field at one state ``x`` (n,), warm start carried in ``ws`` (2,); returns ``(ok, xdot)``."""
+def rhs_one(t, x, flags, prm, ws):
+    """Vector field at time ``t``, one state ``x`` (n,), warm start carried in ``ws`` (2,); returns ``(ok, xdot)``."""
     out = np.empty(x.size)
     scratch = np.zeros(32)
-    ok = rhs(x, ws, flags, prm, out, scratch)
+    ok = rhs(t, x, ws, flags, prm, out, scratch)
     return ok, out
 
 
 @njit(cache=True)
-def rhs_many(X, flags, prm):
-    """Vector field at each row of ``X`` (M, n), cold projections; returns ``(ok (M,), Xdot (M, n))``."""
+def rhs_many(t, X, flags, prm):
+    """Vector field at time ``t`` at each row of ``X`` (M, n), cold projections; returns ``(ok (M,), Xdot (M, n))``."""
     M, n = X.shape
     out = np.empty((M, n))
     ok = np.empty(M, dtype=np.bool_)
@@ -1117,5 +1247,5 @@ def rhs_many(X, flags, prm):
     scratch = np.zeros(32)
     for i in range(M):
         ws[1] = 0.0
-        ok[i] = rhs(X[i], ws, flags, prm, out[i], scratch)
+        ok[i] = rhs(t, X[i], ws, flags, prm, out[i], scratch)
     return ok, out
