@@ -70,9 +70,16 @@ class CompiledField:
                 raise np.linalg.LinAlgError("Singular matrix")
             return out
         flat = np.ascontiguousarray(x.reshape(-1, x.shape[-1]))
-        ok, out = K.rhs_many(float(t), flat, c.flags, c.params)
-        if not ok.all():
-            raise np.linalg.LinAlgError("Singular matrix")
+        times = np.broadcast_to(np.asarray(t, dtype=float), x.shape[:-1]).reshape(-1)
+        out = np.empty_like(flat)
+        # one kernel call per distinct time (a batch of states at one time is the common case;
+        # the Floquet Jacobian evaluates at several times at once)
+        for tk in np.unique(times):
+            rows = np.flatnonzero(times == tk)
+            ok, out_k = K.rhs_many(float(tk), np.ascontiguousarray(flat[rows]), c.flags, c.params)
+            if not ok.all():
+                raise np.linalg.LinAlgError("Singular matrix")
+            out[rows] = out_k
         return out.reshape(x.shape)
 
 
