@@ -1,0 +1,212 @@
+"""Evaluating a chunk of members: ONE function, run in a worker (process, Dask worker or here).
+
+:func:`evaluate_chunk` builds each member's scenario, groups the members by structure (the
+members a compiled ensemble integrator could take in one call: same controller, path kind,
+timing law, sensor and integrator settings) and, per group, asks :func:`ensemble_route` for
+a batched simulator.  Until one exists for a group, the group falls back to single runs
+(:func:`mmctl.assemble.run_scenario` per member) and :func:`route_note` says so.  Orbit
+analysis, when asked, goes through the one adapter :func:`orbit_columns`.
+
+A member never crashes the sweep: invalid values (the scenario's validation, an initial
+state outside the controller's domain) give a row with ``status = "invalid"``, an
+unexpected exception ``status = "error"``, each with its reason; a run that leaves the
+controller's domain is ``status = "stopped"`` with the simulator's reason and what it computed.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from mmctl.errors import MmctlInputError
+from mmctl.sweep.members import Member
+
+__all__ = ["ChunkJob", "evaluate_chunk", "ensemble_route", "route_note", "orbit_columns", "stop_code",
+           "ORBIT_COLUMNS", "ADAPTIVE_COLUMNS", "STATUS_COLUMNS"]
+
+#: Columns added by the orbit analysis (``analyses = ["orbit"]``).
+ORBIT_COLUMNS = ("orbit_status", "orbit_stable", "orbit_period", "orbit_max_transverse_real",
+                 "orbit_internal_exponent", "orbit_verdict")
+#: Columns added for the adaptive circle (Sec. 4.2): final estimate errors and the decay rate of |c_hat - c|.
+ADAPTIVE_COLUMNS = ("r_hat_error", "c_hat_error", "c_hat_rate")
+#: Status columns (besides metrics.csv's ``status`` and ``reason``).
+STATUS_COLUMNS = ("stop_code",)
+
+
+@dataclass(frozen=True)
+class ChunkJob:
+    """What a worker needs to evaluate one chunk (small and picklable).
+
+    Parameters
+    ----------
+    chunk : int
+        Chunk id.
+    base : str
+        Base scenario (bundled name or absolute file).
+    members : tuple of Member
+    analyses : tuple of str
+    metrics : tuple of str
+        metrics.csv columns kept (``status`` and ``reason`` included).
+    """
+
+    chunk: int
+    base: str
+    members: tuple[Member, ...]
+    analyses: tuple[str, ...]
+    metrics: tuple[str, ...]
+
+
+def stop_code(status: str, reason: str) -> str:
+    """A short category of a stop reason for grouping: ``""`` (completed), ``det``, ``margin``, ``gap``,
+    ``non-finite``, ``integrator``, ``initial-domain``, ``invalid``, ``error``."""
+    if status == "completed":
+        return ""
+    if status in ("invalid", "error"):
+        return "initial-domain" if "outside the controller's domain" in reason else status
+    m = re.match(r"^([a-z-]+)", reason or "")
+    return m.group(1) if m else "stopped"
+
+
+def structure_key(scenario) -> tuple:
+    """What must agree for members to share one compiled ensemble call (everything but numbers)."""
+    s = scenario
+    sensor = None if s.sensor is None else (s.sensor.hold > 0, s.sensor.noise_std > 0 or s.sensor.rate_noise_std > 0)
+    return (s.controller.kind, s.controller.variant, s.controller.level, s.path.kind, s.timing.kind,
+            len(s.timing.w0), s.estimator.kind if s.estimator else None, sensor, s.sim.method, s.sim.t_final, s.sim.dt_output)
+
+
+def ensemble_route(scenarios: Sequence) -> tuple[Callable | None, str]:
+    """A batched simulator for members of one structure, or ``(None, why not)``.
+
+    The returned callable would take the list of scenarios and return one metrics dict per
+    member (the keys of :data:`mmctl.simulate.METRIC_COLUMNS`).  The compiled ensemble
+    integrator (issue 10, ``mmctl.engine``) is not part of this branch yet, so every group
+    falls back to single runs.
+    """
+    try:
+        import mmctl.engine  # noqa: F401
+    except ImportError:
+        return None, "the compiled ensemble integrator (mmctl.engine) is not installed"
+    return None, "mmctl.engine is present but not wired into sweeps yet"
+
+
+def route_note(scenario) -> str:
+    """One line for the user: how members like ``scenario`` are evaluated."""
+    sim, why = ensemble_route([scenario])
+    if sim is None:
+        return f"falling back to single runs: {why}"
+    return "compiled ensemble integrator"
+
+
+def orbit_columns(scenario, loop, result) -> dict:
+    """ONE adapter to :func:`mmctl.analysis.orbits.analyze_orbit` (its signature is changing:
+    it will take the loop and its run); returns the :data:`ORBIT_COLUMNS` of one member."""
+    from mmctl.analysis.orbits import analyze_orbit
+    from mmctl.assemble import initial_state
+
+    nan = float("nan")
+    try:
+        oa = analyze_orbit(scenario, loop=loop, x0=initial_state(scenario, loop))
+    except MmctlInputError as exc:
+        return {"orbit_status": "not-applicable", "orbit_stable": False, "orbit_period": nan,
+                "orbit_max_transverse_real": nan, "orbit_internal_exponent": nan, "orbit_verdict": str(exc)}
+    fl = oa.floquet
+    return {
+        "orbit_status": oa.status,
+        "orbit_stable": bool(fl is not None and fl.orbitally_stable),
+        "orbit_period": float(oa.period),
+        "orbit_max_transverse_real": float(fl.max_transverse_real) if fl is not None else nan,
+        "orbit_internal_exponent": float(oa.checks.get("internal_floquet_exponent", nan)),
+        "orbit_verdict": oa.verdict,
+    }
+
+
+def adaptive_columns(scenario, result) -> dict:
+    """Final errors of the adaptive circle's estimates (Sec. 4.2) and the decay rate of :math:`|\\hat c - c|`.
+
+    ``c_hat_rate``: minus the least-squares slope of :math:`\\log|\\hat c(t) - c|` over the second
+    half of the run [1/s] (positive: converging).
+    """
+    ts = result.timeseries
+    r, c = scenario.path.radius, np.asarray(scenario.path.center, dtype=float)
+    c_err = np.hypot(ts["c1_hat"].to_numpy() - c[0], ts["c2_hat"].to_numpy() - c[1])
+    t = ts["t"].to_numpy()
+    half = t >= 0.5 * t[-1]
+    keep = half & (c_err > 0)
+    rate = -float(np.polyfit(t[keep], np.log(c_err[keep]), 1)[0]) if keep.sum() > 2 else float("nan")
+    return {"r_hat_error": float(abs(ts["r_hat"].to_numpy()[-1] - r)), "c_hat_error": float(c_err[-1]), "c_hat_rate": rate}
+
+
+def _failed_row(job: ChunkJob, status: str, reason: str) -> dict:
+    row = {k: float("nan") for k in job.metrics if k not in ("status", "reason")}
+    row.update(status=status, reason=reason)
+    return row
+
+
+def _single_run(job: ChunkJob, scenario) -> dict:
+    from mmctl.assemble import run_scenario
+
+    try:
+        loop, result = run_scenario(scenario)
+    except MmctlInputError as exc:
+        return _failed_row(job, "invalid", str(exc))
+    row = {k: result.metrics[k] for k in job.metrics}
+    if scenario.controller.kind == "adaptive-circle" and len(result.timeseries) > 2:
+        row.update(adaptive_columns(scenario, result))
+    if "orbit" in job.analyses:
+        row.update(orbit_columns(scenario, loop, result))
+    return row
+
+
+def evaluate_chunk(job: ChunkJob) -> dict:
+    """Evaluate every member of a chunk.
+
+    Returns
+    -------
+    dict
+        ``{"chunk": id, "rows": [row, ...] (member order), "seconds": wall time, "route": str}``;
+        each row has ``member``, the swept values, the kept metrics (``status``, ``reason``),
+        ``stop_code`` and, where asked or applicable, :data:`ORBIT_COLUMNS` and :data:`ADAPTIVE_COLUMNS`.
+    """
+    from mmctl.scenario import load_scenario
+
+    start = time.perf_counter()
+    rows: dict[int, dict] = {}
+    scenarios = {}
+    for m in job.members:
+        try:
+            scenarios[m.id] = load_scenario(job.base, m.overrides)
+        except MmctlInputError as exc:
+            rows[m.id] = _failed_row(job, "invalid", str(exc))
+    groups: dict[tuple, list[int]] = {}
+    for mid, s in scenarios.items():
+        groups.setdefault(structure_key(s), []).append(mid)
+    routes = []
+    for ids in groups.values():
+        batched, why = ensemble_route([scenarios[i] for i in ids])
+        if batched is not None and "orbit" not in job.analyses:
+            for i, metrics in zip(ids, batched([scenarios[i] for i in ids])):
+                rows[i] = {k: metrics[k] for k in job.metrics}
+            routes.append("ensemble")
+            continue
+        routes.append("single")
+        for i in ids:
+            try:
+                rows[i] = _single_run(job, scenarios[i])
+            except Exception as exc:  # a bug in one member must not lose the sweep
+                rows[i] = _failed_row(job, "error", f"{type(exc).__name__}: {exc}")
+    out = []
+    for m in job.members:
+        row = {"member": m.id, **m.values, **rows[m.id]}
+        row["stop_code"] = stop_code(row["status"], row["reason"])
+        if "orbit" in job.analyses and "orbit_status" not in row:
+            row.update({"orbit_status": "not-run", "orbit_stable": False, "orbit_period": math.nan,
+                        "orbit_max_transverse_real": math.nan, "orbit_internal_exponent": math.nan,
+                        "orbit_verdict": f"no run ({row['status']})"})
+        out.append(row)
+    return {"chunk": job.chunk, "rows": out, "seconds": time.perf_counter() - start, "route": "+".join(sorted(set(routes)))}
