@@ -27,6 +27,7 @@ LAYERS = {
     "mmctl.synthesis": 8,
     "mmctl.report": 9,
     "mmctl.reproduce": 9,
+    "mmctl.sweep": 9,
     "mmctl.cli": 10,
 }
 

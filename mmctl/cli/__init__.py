@@ -12,6 +12,7 @@ subcommand's ``func``)::
     zero-dynamics  Z, Z*, the internal return map        (mmctl.cli.zero_dynamics)
     pe             persistence of excitation             (mmctl.cli.pe)
     report         design-review report (HTML + CSV)     (mmctl.cli.report)
+    sweep          sweeps and Monte Carlo                (mmctl.cli.sweep)
 
 Bad input (a scenario field, an option) gives one line on stderr naming the field and
 exit code 2, never a traceback (:mod:`mmctl.cli._common`).
@@ -27,7 +28,7 @@ from mmctl.errors import MmctlInputError
 __all__ = ["main", "build_parser"]
 
 #: The subcommand modules, in the order ``mmctl --help`` lists them.
-SUBCOMMAND_MODULES = ("scenarios", "scenario", "simulate", "reproduce", "gains", "orbit", "zero_dynamics", "pe", "report")
+SUBCOMMAND_MODULES = ("scenarios", "scenario", "simulate", "reproduce", "gains", "orbit", "zero_dynamics", "pe", "report", "sweep")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -80,7 +80,7 @@ def run_sweep(spec_or_path, *, out: str | Path | None = None, executor: str = "l
     -------
     pandas.DataFrame
         The members table (see :mod:`mmctl.sweep.results`); ``.attrs`` holds ``summary`` (the
-        summary table), ``seconds`` (wall time of this call), ``computed`` (members computed by
+        summary table), ``seconds`` (wall time of this call up to the tables and charts), ``computed`` (members computed by
         this call, the rest came from a resume) and ``files``.
     """
     from tqdm import tqdm
@@ -129,6 +129,7 @@ def run_sweep(spec_or_path, *, out: str | Path | None = None, executor: str = "l
                 ex.close()
     finally:
         bar.close()
+    seconds = time.perf_counter() - start
     frame = members_frame([r for k in sorted(done) for r in done[k]], spec)
     summary = summary_frame(frame, spec)
     files: list[str] = []
@@ -138,7 +139,7 @@ def run_sweep(spec_or_path, *, out: str | Path | None = None, executor: str = "l
             from mmctl.sweep.charts import write_charts
 
             files += write_charts(Path(out), frame, spec)
-    frame.attrs.update(summary=summary, seconds=time.perf_counter() - start, computed=computed, files=files)
+    frame.attrs.update(summary=summary, seconds=seconds, computed=computed, files=files)
     return frame
 
 

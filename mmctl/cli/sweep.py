@@ -1,0 +1,64 @@
+"""``mmctl sweep``: a sweep or Monte Carlo study of a scenario (issue 11).
+
+::
+
+    mmctl sweep SPEC --out DIR [--executor local|dask] [--workers N] [--scheduler ADDR] [--resume] [--quiet]
+
+SPEC is a sweep file or a bundled sweep's name (``mmctl/sweeps/``).  Writes ``DIR/members.parquet``,
+``DIR/members.csv`` (one row per member), ``DIR/summary.csv`` and the charts (SVG and PNG); the
+finished chunks are kept in ``DIR/chunks`` so that ``--resume`` continues an interrupted sweep.
+The progress bar goes to stderr (``--quiet``: none); stdout has the final summary only.
+Exit code 0; 2 on a bad sweep file or option (one line naming the field); 130 when interrupted.
+"""
+
+from __future__ import annotations
+
+import sys
+
+from mmctl.errors import MmctlInputError
+
+__all__ = ["register", "run"]
+
+
+def register(subparsers) -> None:
+    """Add the ``sweep`` subcommand."""
+    p = subparsers.add_parser(
+        "sweep",
+        help="sweep or Monte Carlo over scenario fields: members.parquet/csv, summary.csv, charts",
+        description=(
+            "Run every member of a sweep file (base scenario + [set] + the members' values on [[axis]]: grid, "
+            "random or Latin hypercube) in chunks on this machine's processes or a Dask cluster, keep each finished "
+            "chunk (resumable), and write one row per member, a summary per metric and charts."
+        ),
+    )
+    p.add_argument("spec", help="sweep file (TOML) or bundled sweep name")
+    p.add_argument("--out", required=True, help="output directory")
+    p.add_argument("--executor", default="local", help="local (processes on this machine, default) or dask")
+    p.add_argument("--workers", default=None, help="worker processes (local: default the CPUs; dask LocalCluster: default 2)")
+    p.add_argument("--scheduler", default=None, metavar="ADDR", help="Dask scheduler address (default: a LocalCluster)")
+    p.add_argument("--resume", action="store_true", help="keep the finished chunks in --out and compute the rest")
+    p.add_argument("--quiet", action="store_true", help="no progress bar or notes on stderr")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    """Run the sweep; print the final summary."""
+    from mmctl.sweep import run_sweep, summary_text
+
+    workers = None
+    if args.workers is not None:
+        try:
+            workers = int(args.workers)
+        except ValueError:
+            raise MmctlInputError("--workers", f"expected a positive integer, got {args.workers!r}") from None
+        if workers < 1:
+            raise MmctlInputError("--workers", f"must be a positive integer, got {args.workers!r}")
+    try:
+        frame = run_sweep(args.spec, out=args.out, executor=args.executor, workers=workers, scheduler=args.scheduler,
+                          resume=args.resume, progress=not args.quiet)
+    except KeyboardInterrupt:
+        print(f"mmctl sweep: interrupted; the finished chunks are kept: continue with --resume --out {args.out}", file=sys.stderr)
+        return 130
+    print(summary_text(frame))
+    print(f"wrote      {args.out}/" + ", ".join(frame.attrs["files"]))
+    return 0
