@@ -99,12 +99,14 @@ def _heat_maps(members, spec, ay, ax_, out) -> list[str]:
     boundary = "completed" + (" with an orbitally stable orbit" if "orbit_stable" in members.columns else "")
     for metric in _metrics_to_plot(members):
         z = np.full((ys.size, xs.size), np.nan)
-        z[iy, ix] = members[metric].to_numpy(dtype=float)
-        fig = _figure(6.8, 5.0)
+        # a member that did not complete has a partial metric: not coloured (grey), marked by its stop code
+        z[iy, ix] = np.where(members["status"].to_numpy() == "completed", members[metric].to_numpy(dtype=float), np.nan)
+        fig = _figure(6.8, 5.4)
         axes = fig.add_subplot()
+        axes.set_facecolor("0.8")
         norm = LogNorm() if _positive(z.ravel()) else None
         mesh = axes.pcolormesh(xs, ys, np.ma.masked_invalid(z), shading="nearest", cmap="viridis", norm=norm)
-        fig.colorbar(mesh, ax=axes, label=_LABELS.get(metric, metric))
+        fig.colorbar(mesh, ax=axes, label=_LABELS.get(metric, metric) + " (completed members)")
         if xs.size > 1 and ys.size > 1 and np.nanmin(ok) < 0.5 < np.nanmax(ok):
             axes.contour(xs, ys, np.nan_to_num(ok, nan=0.0), levels=[0.5], colors="red", linewidths=2)
             axes.plot([], [], color="red", linewidth=2, label=f"boundary of {boundary}")
@@ -117,7 +119,7 @@ def _heat_maps(members, spec, ay, ax_, out) -> list[str]:
             lo, hi = max(xs.min(), ys.min()), min(xs.max(), ys.max())
             axes.plot([lo, hi], [lo, hi], "--", color="white", linewidth=1.5, label=f"{ax_.name} = {ay.name}")
         if axes.get_legend_handles_labels()[0]:
-            axes.legend(loc="upper left", fontsize=8, framealpha=0.8)
+            fig.legend(loc="outside lower center", fontsize=8, ncol=3)
         axes.set_xlabel(ax_.name)
         axes.set_ylabel(ay.name)
         axes.set_title(f"{spec.name}: {metric}")

@@ -79,8 +79,7 @@ def member_overrides(spec: SweepSpec, base, values: dict) -> tuple[str, ...]:
     plain: dict[str, object] = {}
     arrays: dict[tuple[str, str], object] = {}
     for axis in spec.axes:
-        value = values[axis.name]
-        for field in axis.fields:
+        for field, value in axis.field_values(values[axis.name]):
             section, key, index = _split(field)
             if not index:
                 plain[f"{section}.{key}"] = value
@@ -134,11 +133,15 @@ def check_axes(spec: SweepSpec) -> SweepSpec:
                     raise MmctlInputError(where, f"{field}: {section}.{key} has no element {list(index[:depth + 1])} "
                                           f"in the base scenario (value {toml_value(_to_lists(value)) if value is not None else 'none'})")
                 value = value[j]
+            if not index and isinstance(value, tuple):
+                value = None  # a vector or matrix field given one number (estimator.gamma = g I): the trial load decides
             if isinstance(value, bool) or (value is not None and not isinstance(value, (int, float))):
                 raise MmctlInputError(where, f"{field} is not a numeric field of the base scenario (value {value!r})")
             integer = integer or (isinstance(value, int) and not isinstance(value, bool))
         if integer and axis.values is not None and not all(float(v).is_integer() for v in axis.values):
             raise MmctlInputError(f"axis[{i}].values", f"{axis.fields[0]} is an integer field; got non-integer values")
+        if integer and axis.scale is not None:
+            raise MmctlInputError(f"axis[{i}].scale", f"{axis.fields[0]} is an integer field; it takes no scale")
         if integer and axis.distribution not in (None, "integers"):
             raise MmctlInputError(f"axis[{i}].distribution", f"{axis.fields[0]} is an integer field; use distribution = \"integers\"")
         axis = dataclasses.replace(axis, integer=integer)

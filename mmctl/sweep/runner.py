@@ -64,7 +64,9 @@ def run_sweep(spec_or_path, *, out: str | Path | None = None, executor: str = "l
     out : str or Path, optional
         Output directory: ``manifest.json``, ``chunks/``, ``members.parquet``, ``members.csv``,
         ``summary.csv`` and the charts.  ``None``: nothing written (no resume).
-    executor : {"local", "dask"}
+    executor : {"local", "dask"} or executor object
+        An object with ``map_unordered(fn, jobs)`` (:class:`~mmctl.sweep.executors.LocalExecutor`,
+        :class:`~mmctl.sweep.executors.DaskExecutor`) is used as is and left open.
     workers : int, optional
         Processes (local; default: the CPUs) or LocalCluster workers (dask; default 2).
     scheduler : str, optional
@@ -94,7 +96,11 @@ def run_sweep(spec_or_path, *, out: str | Path | None = None, executor: str = "l
     if resume and out is None:
         raise MmctlInputError("--resume", "resuming needs the output directory of the interrupted sweep (--out)")
     members, jobs = plan_chunks(spec)
-    ex = make_executor(executor, workers=workers, scheduler=scheduler) if executor != "dask" else None  # validate early
+    owned = isinstance(executor, str)
+    if owned:
+        ex = make_executor(executor, workers=workers, scheduler=scheduler) if executor != "dask" else None  # validate early
+    else:
+        ex = executor  # an executor object (e.g. one Dask cluster for several sweeps): not closed here
     store = None
     done: dict[int, list[dict]] = {}
     if out is not None:
@@ -126,7 +132,8 @@ def run_sweep(spec_or_path, *, out: str | Path | None = None, executor: str = "l
                     bar.update(len(rows))
                     bar.set_postfix(failures=failures)
             finally:
-                ex.close()
+                if owned:
+                    ex.close()
     finally:
         bar.close()
     seconds = time.perf_counter() - start

@@ -2,7 +2,7 @@
 
 Schema (defaults in parentheses; ``*`` = required)::
 
-    name (file stem)  description ("")
+    name (file stem)  description ("")  notes ("")
     base*               a bundled scenario name or a scenario file (relative to the sweep file)
     mode ("grid")       "grid" (Cartesian product of the axes) | "random" | "lhs" (Latin hypercube)
     n                   number of members ("random", "lhs"; required there, refused for "grid")
@@ -20,6 +20,8 @@ Schema (defaults in parentheses; ``*`` = required)::
         values | linspace = [start, stop, n] | logspace = [start, stop, n] (geometric, start, stop > 0)
                | distribution = "uniform" (low, high) | "normal" (mean, std)
                                | "lognormal" (median, sigma: of log) | "integers" (low, high: [low, high))
+        scale           one factor per field: field = factor * value (e.g. fields = ["robot.l1", "robot.l2"],
+                        scale = [0.5, 0.5], name = "L": the total arm length)
         tie             axes with the same tie group vary together (grid: equal lengths, the same
                         index; random/lhs: the same uniform variate)
     [charts]            identity_line (false): draw y = x on a 2-D heat map (e.g. L = r)
@@ -53,9 +55,9 @@ DISTRIBUTIONS = {
     "lognormal": ("median", "sigma"),
     "integers": ("low", "high"),
 }
-_TOP_KEYS = ("name", "description", "base", "mode", "n", "seed", "analyses", "metrics", "chunk_size", "set", "axis", "charts")
+_TOP_KEYS = ("name", "description", "notes", "base", "mode", "n", "seed", "analyses", "metrics", "chunk_size", "set", "axis", "charts")
 _PARAM_KEYS = tuple(sorted({p for ps in DISTRIBUTIONS.values() for p in ps}))
-_AXIS_KEYS = ("field", "fields", "name", "values", "linspace", "logspace", "distribution", "tie", *_PARAM_KEYS)
+_AXIS_KEYS = ("field", "fields", "name", "values", "linspace", "logspace", "distribution", "tie", "scale", *_PARAM_KEYS)
 #: A scenario field: ``section.key`` with optional element indices ``[i]`` or ``[i][j]``.
 FIELD_RE = re.compile(r"^([A-Za-z_][A-Za-z0-9_]*)\.([A-Za-z_][A-Za-z0-9_]*)((?:\[\d+\])*)$")
 
@@ -80,6 +82,8 @@ class Axis:
         Tie group.
     integer : bool
         Values are integers (the base's field is an integer, e.g. ``sensor.seed``).
+    scale : tuple of float
+        One factor per field: each field is set to ``factor * value``.
     """
 
     fields: tuple[str, ...]
@@ -89,6 +93,13 @@ class Axis:
     params: tuple[float, ...] = ()
     tie: str | None = None
     integer: bool = False
+    scale: tuple[float, ...] | None = None
+
+    def field_values(self, value) -> list[tuple[str, object]]:
+        """``[(field, value set on it), ...]`` for the axis value ``value``."""
+        if self.scale is None:
+            return [(f, value) for f in self.fields]
+        return [(f, float(k * value)) for f, k in zip(self.fields, self.scale)]
 
 
 @dataclass(frozen=True)
@@ -97,7 +108,7 @@ class SweepSpec:
 
     Parameters
     ----------
-    name, description : str
+    name, description, notes : str
     base : str
         Bundled scenario name or absolute scenario file path.
     overrides : tuple of str
@@ -118,6 +129,7 @@ class SweepSpec:
     base: str
     axes: tuple[Axis, ...]
     description: str = ""
+    notes: str = ""
     overrides: tuple[str, ...] = ()
     mode: str = "grid"
     n: int | None = None
@@ -133,6 +145,7 @@ class SweepSpec:
         data = asdict(self)
         data.pop("source")
         data.pop("description")
+        data.pop("notes")
         data.pop("identity_line")
         return hashlib.sha256(json.dumps(data, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
@@ -222,11 +235,11 @@ def _axis_values(raw: Mapping, f: str) -> tuple[tuple[float, ...] | None, str | 
         if n == 1:
             return (start,), None, ()
         if kind == "linspace":
-            return tuple(start + (stop - start) * k / (n - 1) for k in range(n)), None, ()
+            return tuple(start + (stop - start) * k / (n - 1) for k in range(n - 1)) + (stop,), None, ()
         if not (start > 0 and stop > 0):
             raise MmctlInputError(ff, f"logspace needs start, stop > 0 (geometric spacing), got {start!r}, {stop!r}")
         ratio = math.log(stop / start)
-        return tuple(start * math.exp(ratio * k / (n - 1)) for k in range(n)), None, ()
+        return (start,) + tuple(start * math.exp(ratio * k / (n - 1)) for k in range(1, n - 1)) + (stop,), None, ()
     dist = _string(raw["distribution"], f"{f}.distribution")
     if dist not in DISTRIBUTIONS:
         raise MmctlInputError(f"{f}.distribution", f"unknown distribution {dist!r}; expected one of {', '.join(DISTRIBUTIONS)}")
@@ -277,7 +290,13 @@ def _parse_axis(raw: Any, f: str) -> Axis:
     name = _string(raw["name"], f"{f}.name") if "name" in raw else "+".join(fields)
     values, dist, params = _axis_values(raw, f)
     tie = _string(raw["tie"], f"{f}.tie") if "tie" in raw else None
-    return Axis(fields=fields, name=name, values=values, distribution=dist, params=params, tie=tie)
+    scale = None
+    if "scale" in raw:
+        lst = raw["scale"]
+        if not isinstance(lst, list) or len(lst) != len(fields):
+            raise MmctlInputError(f"{f}.scale", f"expected one factor per field ({len(fields)}), got {lst!r}")
+        scale = tuple(_number(x, f"{f}.scale[{i}]") for i, x in enumerate(lst))
+    return Axis(fields=fields, name=name, values=values, distribution=dist, params=params, tie=tie, scale=scale)
 
 
 def parse_sweep(data: Mapping[str, Any], *, source: str = "<dict>", base_dir: str | Path | None = None,
@@ -316,6 +335,7 @@ def parse_sweep(data: Mapping[str, Any], *, source: str = "<dict>", base_dir: st
         base = str(p.resolve())
     name = _string(data.get("name", Path(source).stem if source != "<dict>" else "sweep"), "name")
     description = _string(data.get("description", ""), "description")
+    notes = _string(data.get("notes", ""), "notes")
     mode = _string(data.get("mode", "grid"), "mode")
     if mode not in MODES:
         raise MmctlInputError("mode", f"unknown mode {mode!r}; expected one of {', '.join(MODES)}")
@@ -384,7 +404,7 @@ def parse_sweep(data: Mapping[str, Any], *, source: str = "<dict>", base_dir: st
             if len(lengths) > 1:
                 raise MmctlInputError(f"axis[{idx[-1]}].tie", f"tied axes ({tie!r}) of a grid need the same number of values, "
                                       f"got {', '.join(str(len(axes[i].values)) for i in idx)}")
-    spec = SweepSpec(name=name, description=description, base=base, overrides=overrides, axes=tuple(axes), mode=mode, n=n,
+    spec = SweepSpec(name=name, description=description, notes=notes, base=base, overrides=overrides, axes=tuple(axes), mode=mode, n=n,
                      seed=seed, analyses=analyses, metrics=metrics, chunk_size=chunk_size, identity_line=identity, source=source)
     if check_base:
         from mmctl.sweep.members import check_axes

@@ -1,0 +1,351 @@
+"""Sweeps and Monte Carlo (issue 11): the sweep file, members, executors, resume, tables, CLI.
+
+Tiny sweeps (sim.t_final of a second or less) so that the default run stays lean; the
+arm-length x radius boundary is in test_sweep_slow.py.
+"""
+
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from mmctl.assemble import run_scenario
+from mmctl.cli import main
+from mmctl.errors import MmctlInputError
+from mmctl.scenario import load_scenario
+from mmctl.sweep import build_members, bundled_sweeps, load_sweep, parse_sweep, run_sweep
+from mmctl.sweep.executors import DaskExecutor, LocalExecutor
+from mmctl.sweep.sampling import inverse_cdf, member_values
+
+ROOT = Path(__file__).resolve().parents[1]
+
+GRID = {
+    "name": "grid", "base": "fig-3.2-known-circle", "set": {"sim": {"t_final": 0.5}},
+    "axis": [{"field": "robot.l1", "values": [0.8, 1.0]},
+             {"name": "xb0", "field": "initial.q[2]", "linspace": [0.5, 1.5, 3]}],
+}
+RANDOM = {
+    "name": "random", "base": "fig-3.4-known-ellipse-pf1", "mode": "random", "n": 5, "seed": 3,
+    "set": {"sim.t_final": 0.5, "controller_robot": {"mb": 5.0}},
+    "axis": [{"field": "robot.mb", "distribution": "lognormal", "median": 5.0, "sigma": 0.3},
+             {"name": "yb0", "field": "initial.q[3]", "distribution": "uniform", "low": 1.8, "high": 2.2}],
+}
+LHS = {
+    "name": "lhs", "base": "fig-3.2-known-circle", "mode": "lhs", "n": 5, "seed": 7,
+    "set": {"sim.t_final": 0.5},
+    "axis": [{"name": "L", "fields": ["robot.l1", "robot.l2"], "scale": [0.5, 0.5], "distribution": "uniform", "low": 1.6, "high": 2.2},
+             {"field": "gains.F_t[0]", "distribution": "normal", "mean": -25.0, "std": 2.0}],
+}
+
+
+def write_toml(path: Path, text: str) -> Path:
+    path.write_text(text, encoding="utf-8")
+    return path
+
+
+# ----------------------------------------------------------------------------- the sweep file
+
+
+BAD = [
+    ("base = 'fig-3.2-known-circle'\n", "axis"),
+    ("[[axis]]\nfield = 'robot.l1'\nvalues = [1.0]\n", "base"),
+    ("base = 'no-such-scenario'\n[[axis]]\nfield = 'robot.l1'\nvalues = [1.0]\n", "base"),
+    ("base = 'fig-3.2-known-circle'\nfoo = 1\n[[axis]]\nfield = 'robot.l1'\nvalues = [1.0]\n", "foo"),
+    ("base = 'fig-3.2-known-circle'\nmode = 'sobol'\n[[axis]]\nfield = 'robot.l1'\nvalues = [1.0]\n", "mode"),
+    ("base = 'fig-3.2-known-circle'\nmode = 'random'\n[[axis]]\nfield = 'robot.l1'\nvalues = [1.0]\n", "n"),
+    ("base = 'fig-3.2-known-circle'\nn = 4\n[[axis]]\nfield = 'robot.l1'\nvalues = [1.0]\n", "n"),
+    ("base = 'fig-3.2-known-circle'\nmode = 'lhs'\nn = 0\n[[axis]]\nfield = 'robot.l1'\nvalues = [1.0]\n", "n"),
+    ("base = 'fig-3.2-known-circle'\n[[axis]]\nfield = 'robot.l9'\nvalues = [1.0]\n", "axis[0].field"),
+    ("base = 'fig-3.2-known-circle'\n[[axis]]\nfield = 'robot.l1'\nvalues = [1.0]\n[[axis]]\nfield = 'initial.q[7]'\nvalues = [1.0]\n", "axis[1].field"),
+    ("base = 'fig-3.2-known-circle'\n[[axis]]\nfield = 'robot.l1'\nlinspace = [0.5, 1.0]\n", "axis[0].linspace"),
+    ("base = 'fig-3.2-known-circle'\n[[axis]]\nfield = 'robot.l1'\nlogspace = [0.0, 1.0, 3]\n", "axis[0].logspace"),
+    ("base = 'fig-3.2-known-circle'\n[[axis]]\nfield = 'robot.l1'\nvalues = []\n", "axis[0].values"),
+    ("base = 'fig-3.2-known-circle'\n[[axis]]\nfield = 'robot.l1'\nvalues = ['a']\n", "axis[0].values[0]"),
+    ("base = 'fig-3.2-known-circle'\n[[axis]]\nfield = 'robot.l1'\ndistribution = 'uniform'\nlow = 0.5\nhigh = 1.0\n", "axis[0].distribution"),
+    ("base = 'fig-3.2-known-circle'\nmode = 'random'\nn = 3\n[[axis]]\nfield = 'robot.l1'\ndistribution = 'lognormal'\nmedian = 1.0\nsigma = -1.0\n", "axis[0].sigma"),
+    ("base = 'fig-3.2-known-circle'\nmode = 'random'\nn = 3\n[[axis]]\nfield = 'robot.l1'\ndistribution = 'normal'\nmean = 1.0\n", "axis[0].std"),
+    ("base = 'fig-3.2-known-circle'\n[[axis]]\nfield = 'robot.l1'\nvalues = [1.0]\nlow = 2.0\n", "axis[0].low"),
+    ("base = 'fig-3.2-known-circle'\n[[axis]]\nfield = 'robot.l1'\nvalues = [1.0, 2.0]\ntie = 'a'\n[[axis]]\nfield = 'robot.l2'\nvalues = [1.0]\ntie = 'a'\n", "axis[1].tie"),
+    ("base = 'fig-3.2-known-circle'\n[[axis]]\nfield = 'robot.l1'\nvalues = [1.0]\n[[axis]]\nfield = 'robot.l1'\nvalues = [2.0]\n", "axis[1].field"),
+    ("base = 'fig-3.2-known-circle'\nmetrics = ['e_pff']\n[[axis]]\nfield = 'robot.l1'\nvalues = [1.0]\n", "metrics[0]"),
+    ("base = 'fig-3.2-known-circle'\nanalyses = ['margins']\n[[axis]]\nfield = 'robot.l1'\nvalues = [1.0]\n", "analyses[0]"),
+    ("base = 'fig-3.2-known-circle'\n[set]\nrobot.mb = -1.0\n[[axis]]\nfield = 'robot.l1'\nvalues = [1.0]\n", "robot.mb"),
+    ("base = 'fig-3.2-known-circle'\n[[axis]]\nfield = 'controller.kind'\nvalues = [1.0]\n", "axis[0].field"),
+    ("base = 'fig-4.2-unknown-circle'\n[[axis]]\nfield = 'sensor.seed'\nvalues = [0.5]\n", "axis[0].values"),
+    ("base = 'fig-3.2-known-circle'\n[[axis]]\nfields = ['robot.l1', 'robot.l2']\nscale = [0.5]\nvalues = [1.0]\n", "axis[0].scale"),
+    ("base = 'fig-3.2-known-circle'\n[[axis]\nfield = 'robot.l1'\n", "bad.toml"),
+]
+
+
+@pytest.mark.parametrize("text, field", BAD, ids=[f for _, f in BAD])
+def test_bad_sweep_file_exits_2_naming_the_field(tmp_path, capsys, text, field):
+    spec = write_toml(tmp_path / "bad.toml", text)
+    with pytest.raises(MmctlInputError) as err:
+        load_sweep(spec)
+    assert err.value.field == field
+    code = main(["sweep", str(spec), "--out", str(tmp_path / "out"), "--quiet"])
+    captured = capsys.readouterr()
+    assert code == 2
+    assert captured.out == ""
+    lines = captured.err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f"mmctl sweep: error: {field}")
+    assert not (tmp_path / "out" / "members.csv").exists()
+
+
+@pytest.mark.parametrize("options, field", [
+    (["--workers", "0"], "--workers"), (["--workers", "two"], "--workers"),
+    (["--executor", "slurm"], "--executor"), (["--scheduler", "tcp://x:1"], "--scheduler"),
+])
+def test_bad_options_exit_2(tmp_path, capsys, options, field):
+    spec = write_toml(tmp_path / "s.toml", "base = 'fig-3.2-known-circle'\n[[axis]]\nfield = 'robot.l1'\nvalues = [1.0]\n")
+    assert main(["sweep", str(spec), "--out", str(tmp_path / "o"), "--quiet", *options]) == 2
+    assert capsys.readouterr().err.startswith(f"mmctl sweep: error: {field}")
+
+
+def test_resume_of_a_different_sweep_is_refused(tmp_path):
+    run_sweep(GRID, out=tmp_path, workers=1, progress=False, charts=False)
+    other = {**GRID, "axis": [GRID["axis"][0]]}
+    with pytest.raises(MmctlInputError, match="different sweep") as err:
+        run_sweep(other, out=tmp_path, workers=1, progress=False, resume=True)
+    assert err.value.field == "--resume"
+
+
+def test_bundled_sweeps_load_and_their_descriptions_state_their_size():
+    names = bundled_sweeps()
+    assert {"arm-length-x-radius", "initial-offset-x-heading", "mass-mismatch-mc", "sensor-noise-x-hold", "adaptation-gain"} <= set(names)
+    for name in names:
+        spec = load_sweep(name)
+        n = len(build_members(spec))
+        assert f"{n} members" in spec.description, (name, n, spec.description)
+        assert "each today" in spec.description  # the cost per member at today's speed
+
+
+# ----------------------------------------------------------------------------- sampling and members
+
+
+def test_grid_is_the_cartesian_product_first_axis_slowest():
+    spec = parse_sweep(GRID)
+    values = member_values(spec)
+    assert [(v["robot.l1"], v["xb0"]) for v in values] == [(a, b) for a in (0.8, 1.0) for b in (0.5, 1.0, 1.5)]
+
+
+def test_tied_axes_move_together():
+    spec = parse_sweep({**GRID, "axis": [
+        {"field": "robot.l1", "values": [0.7, 0.8, 0.9], "tie": "arm"},
+        {"field": "robot.l2", "values": [0.6, 0.5, 0.4], "tie": "arm"},
+        {"field": "path.radius", "values": [1.9, 2.5]}]})
+    values = member_values(spec)
+    assert len(values) == 6
+    assert [(v["robot.l1"], v["robot.l2"]) for v in values[::2]] == [(0.7, 0.6), (0.8, 0.5), (0.9, 0.4)]
+    lhs = parse_sweep({**LHS, "axis": [
+        {"field": "robot.l1", "distribution": "uniform", "low": 0.5, "high": 1.0, "tie": "arm"},
+        {"field": "robot.l2", "distribution": "uniform", "low": 2.0, "high": 4.0, "tie": "arm"}]})
+    for v in member_values(lhs):  # the same variate u
+        assert (v["robot.l1"] - 0.5) / 0.5 == pytest.approx((v["robot.l2"] - 2.0) / 2.0, abs=1e-12)
+
+
+def test_lhs_has_one_member_per_stratum_and_random_is_seeded():
+    n = 16
+    spec = parse_sweep({**LHS, "n": n, "axis": [
+        {"field": "robot.l1", "distribution": "uniform", "low": 0.5, "high": 1.3},
+        {"field": "path.radius", "distribution": "uniform", "low": 1.5, "high": 2.5}]})
+    values = member_values(spec)
+    for name, low, high in (("robot.l1", 0.5, 1.3), ("path.radius", 1.5, 2.5)):
+        strata = sorted(int((v[name] - low) / (high - low) * n) for v in values)
+        assert strata == list(range(n))
+    rnd = parse_sweep({**RANDOM, "n": 200})
+    a, b = member_values(rnd), member_values(rnd)
+    assert a == b
+    assert a != member_values(parse_sweep({**RANDOM, "n": 200, "seed": 4}))
+    yb = np.array([v["yb0"] for v in a])
+    assert yb.min() >= 1.8 and yb.max() < 2.2
+
+
+def test_inverse_cdfs_against_closed_forms():
+    from mmctl.sweep.spec import Axis
+    from scipy import stats
+
+    u = np.array([0.5, stats.norm.cdf(1.0), stats.norm.cdf(-2.0)])
+    normal = Axis(fields=("a.b",), name="x", distribution="normal", params=(3.0, 0.5))
+    assert inverse_cdf(normal, u) == pytest.approx([3.0, 3.5, 2.0], abs=1e-12)
+    lognormal = Axis(fields=("a.b",), name="x", distribution="lognormal", params=(5.0, 0.2))
+    assert inverse_cdf(lognormal, u) == pytest.approx([5.0, 5.0 * math.exp(0.2), 5.0 * math.exp(-0.4)], rel=1e-12)
+    integers = Axis(fields=("a.b",), name="x", distribution="integers", params=(0.0, 10.0))
+    assert list(inverse_cdf(integers, np.array([0.0, 0.099, 0.1, 0.999]))) == [0, 0, 1, 9]
+
+
+def test_member_overrides_are_the_scenario_machinery():
+    spec = parse_sweep(LHS)
+    for m in build_members(spec):
+        s = load_scenario("fig-3.2-known-circle", m.overrides)
+        assert s.robot.l1 == s.robot.l2 == pytest.approx(m.values["L"] / 2, rel=1e-15)
+        assert s.gains.F_t == (m.values["gains.F_t[0]"], -10.0)  # only the element swept
+        assert s.sim.t_final == 0.5
+    grid = build_members(parse_sweep(GRID))
+    assert load_scenario("fig-3.2-known-circle", grid[4].overrides).initial.q == (0.0, 0.7853981633974483, 1.0, 3.0, 0.0)
+    seeds = parse_sweep({"base": "fig-4.2-unknown-circle", "axis": [{"field": "sensor.seed", "values": [3, 4]}]})
+    assert seeds.axes[0].integer
+    assert build_members(seeds)[1].overrides[-1] == "sensor.seed=4"
+
+
+# ----------------------------------------------------------------------------- rows: executors, single runs
+
+
+@pytest.fixture(scope="module")
+def reference_rows():
+    """Each sweep with the local executor and 1 worker (in this process)."""
+    return {s["name"]: run_sweep(s, workers=1, progress=False) for s in (GRID, RANDOM, LHS)}
+
+
+def test_rows_do_not_depend_on_the_executor_or_the_workers(reference_rows, tmp_path):
+    local2 = LocalExecutor(workers=2)
+    dask = DaskExecutor(workers=2)
+    try:
+        for spec in (GRID, RANDOM, LHS):
+            ref = reference_rows[spec["name"]]
+            assert len(ref) == len(build_members(parse_sweep(spec)))
+            assert (ref["status"] == "completed").all()
+            for ex in (local2, dask):
+                rows = run_sweep(spec, executor=ex, progress=False, out=tmp_path / f"{spec['name']}-{ex.name}")
+                pd.testing.assert_frame_equal(rows, ref, check_exact=True)
+                # and what was written is the same table
+                pd.testing.assert_frame_equal(pd.read_parquet(tmp_path / f"{spec['name']}-{ex.name}" / "members.parquet"), ref,
+                                              check_exact=True)
+    finally:
+        dask.close()
+
+
+def test_members_equal_single_simulate_runs(reference_rows, tmp_path):
+    rng = np.random.default_rng(0)
+    for spec in (GRID, RANDOM, LHS):
+        frame = reference_rows[spec["name"]]
+        members = build_members(parse_sweep(spec))
+        for k in rng.choice(len(members), size=2, replace=False):
+            m = members[k]
+            row = frame.loc[frame["member"] == m.id].iloc[0]
+            for axis_name, value in m.values.items():
+                assert row[axis_name] == value
+            _, result = run_scenario(load_scenario(spec["base"], m.overrides))
+            assert abs(row["e_pf"] - result.metrics["e_pf"]) <= 1e-9 * abs(result.metrics["e_pf"])
+            assert row["final_dist"] == pytest.approx(result.metrics["final_dist"], rel=1e-9, abs=1e-15)
+            assert row["n_rhs"] == result.metrics["n_rhs"]
+    # and one member through the command line, as a user would re-run it
+    m = build_members(parse_sweep(RANDOM))[2]
+    out = tmp_path / "single"
+    assert main(["simulate", RANDOM["base"], *sum((["--set", o] for o in m.overrides), []), "--out", str(out)]) == 0
+    single = pd.read_csv(out / "metrics.csv")
+    row = reference_rows["random"].iloc[2]
+    assert abs(row["e_pf"] - single["e_pf"][0]) <= 1e-9 * abs(single["e_pf"][0])
+
+
+def test_a_member_that_leaves_the_domain_or_is_invalid_is_a_row(tmp_path):
+    spec = {"name": "domain", "base": "fig-3.4-known-ellipse-pf1", "set": {"sim.t_final": 0.6},
+            "axis": [{"name": "heading0", "field": "initial.q[4]", "values": [0.0, -1.5]},
+                     {"field": "robot.mb", "values": [5.0, -1.0]}]}
+    frame = run_sweep(spec, out=tmp_path, workers=1, progress=False)
+    assert list(frame["status"]) == ["completed", "invalid", "stopped", "invalid"]
+    stopped = frame.iloc[2]
+    assert stopped["stop_code"] == "det" and stopped["reason"].startswith("det at t = ")
+    assert 0 < stopped["t_end"] < 0.6 and math.isfinite(stopped["e_pf"])  # what it computed is kept
+    for _, bad in frame[frame["status"] == "invalid"].iterrows():
+        assert bad["stop_code"] == "invalid" and "robot.mb" in bad["reason"] and math.isnan(bad["e_pf"])
+    summary = pd.read_csv(tmp_path / "summary.csv")
+    e_pf = summary[summary["metric"] == "e_pf"].iloc[0]
+    assert e_pf["count"] == 2 and e_pf["failures"] == 3
+    assert e_pf["failures_by_reason"] == "det=1; invalid=2"
+
+
+def test_tables_and_charts(tmp_path, reference_rows):
+    for spec, expected in ((GRID, "heatmap_e_pf"), (RANDOM, "mc_e_pf"),
+                           ({**GRID, "name": "line", "axis": [GRID["axis"][0]]}, "e_pf_vs_robot.l1")):
+        out = tmp_path / spec["name"]
+        frame = run_sweep(spec, out=out, workers=1, progress=False)
+        csv = pd.read_csv(out / "members.csv", keep_default_na=False, na_values=[""])
+        for col in ("e_pf", "final_dist", "max_abs_u", "laps"):
+            assert np.array_equal(csv[col].to_numpy(), frame[col].to_numpy())  # %.17g round-trips
+        assert list(csv.columns[:1 + len(spec["axis"])]) == ["member", *(a.get("name", a.get("field")) for a in spec["axis"])]
+        summary = pd.read_csv(out / "summary.csv")
+        row = summary[summary["metric"] == "final_dist"].iloc[0]
+        v = frame["final_dist"].to_numpy()
+        assert row["count"] == len(v) and row["mean"] == pytest.approx(v.mean(), rel=1e-11)
+        assert row["q95"] == pytest.approx(np.quantile(v, 0.95), rel=1e-11)
+        for ext, magic in (("svg", b"<?xml"), ("png", b"\x89PNG")):
+            assert (out / f"{expected}.{ext}").read_bytes()[:5].startswith(magic)
+        manifest = json.loads((out / "manifest.json").read_text())
+        assert sum(len(c) for c in manifest["chunks"]) == len(frame) == manifest["members"]
+
+
+# ----------------------------------------------------------------------------- kill -9 and resume, progress
+
+
+def _children(pid: int) -> list[int]:
+    out = []
+    for d in Path("/proc").iterdir():
+        if d.name.isdigit():
+            try:
+                fields = (d / "stat").read_text().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            if int(fields[1]) == pid:
+                out.append(int(d.name))
+    return out
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="uses /proc")
+def test_kill_9_then_resume_equals_the_uninterrupted_sweep(tmp_path):
+    spec = {"name": "killed", "base": "fig-3.2-known-circle", "set": {"sim.t_final": 0.5}, "chunk_size": 2,
+            "axis": [{"field": "robot.l1", "linspace": [0.8, 1.1, 6]}, {"field": "path.radius", "values": [1.9, 2.1, 2.3, 2.5]}]}
+    path = tmp_path / "killed.toml"
+    lines = ['name = "killed"', 'base = "fig-3.2-known-circle"', "chunk_size = 2", "[set]", "sim.t_final = 0.5",
+             "[[axis]]", 'field = "robot.l1"', "linspace = [0.8, 1.1, 6]", "[[axis]]", 'field = "path.radius"', "values = [1.9, 2.1, 2.3, 2.5]"]
+    write_toml(path, "\n".join(lines) + "\n")
+    uninterrupted = run_sweep(spec, workers=1, progress=False)
+    out = tmp_path / "out"
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    proc = subprocess.Popen([sys.executable, "-m", "mmctl.cli", "sweep", str(path), "--out", str(out), "--workers", "2", "--quiet"],
+                            env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    chunks = out / "chunks"
+    deadline = time.monotonic() + 120
+    workers = []
+    while time.monotonic() < deadline:
+        workers = _children(proc.pid) or workers
+        if chunks.is_dir() and len(list(chunks.glob("chunk-*.pkl"))) >= 3:
+            break
+        assert proc.poll() is None, proc.stderr.read().decode()
+        time.sleep(0.01)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    finished = len(list(chunks.glob("chunk-*.pkl")))
+    assert 3 <= finished < 12, finished  # killed mid-way
+    assert workers, "the local executor with 2 workers ran no worker processes"
+    time.sleep(1.0)
+    alive = [p for p in workers if Path(f"/proc/{p}").exists() and "Z" not in (Path(f"/proc/{p}") / "stat").read_text().rsplit(")", 1)[1].split()[0]]
+    assert not alive, f"workers {alive} outlived their parent"
+    resumed = run_sweep(path, out=out, workers=2, resume=True, progress=False)
+    assert resumed.attrs["computed"] == len(uninterrupted) - 2 * finished
+    pd.testing.assert_frame_equal(resumed, uninterrupted, check_exact=True)
+    assert list(resumed["member"]) == list(range(24))  # none lost, none twice
+
+
+def test_progress_on_stderr_and_only_the_summary_on_stdout(tmp_path):
+    path = write_toml(tmp_path / "p.toml", "base = 'fig-3.2-known-circle'\n[set]\nsim.t_final = 0.3\n"
+                      "[[axis]]\nfield = 'robot.l1'\nvalues = [0.9, 1.0, 1.1]\n")
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    run = lambda *extra: subprocess.run([sys.executable, "-m", "mmctl.cli", "sweep", str(path), "--workers", "1", *extra],
+                                        env=env, capture_output=True, text=True, timeout=120)
+    loud = run("--out", str(tmp_path / "a"))
+    assert loud.returncode == 0, loud.stderr
+    assert "3/3" in loud.stderr and "member/s" in loud.stderr and "failures=0" in loud.stderr
+    assert "falling back to single runs" in loud.stderr
+    assert loud.stdout.startswith("members    3: 3 completed\n") and "%|" not in loud.stdout
+    quiet = run("--out", str(tmp_path / "b"), "--quiet")
+    assert quiet.returncode == 0 and quiet.stderr == ""
+    assert quiet.stdout.splitlines()[0] == loud.stdout.splitlines()[0]
