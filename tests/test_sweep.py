@@ -205,20 +205,28 @@ def reference_rows():
     return {s["name"]: run_sweep(s, workers=1, progress=False) for s in (GRID, RANDOM, LHS)}
 
 
-def test_rows_do_not_depend_on_the_executor_or_the_workers(reference_rows, tmp_path):
-    local2 = LocalExecutor(workers=2)
+def _same_rows_with(executor, reference_rows, tmp_path):
+    for spec in (GRID, RANDOM, LHS):
+        ref = reference_rows[spec["name"]]
+        assert len(ref) == len(build_members(parse_sweep(spec)))
+        assert (ref["status"] == "completed").all()
+        out = tmp_path / f"{spec['name']}-{executor.name}"
+        rows = run_sweep(spec, executor=executor, progress=False, out=out, charts=False)
+        pd.testing.assert_frame_equal(rows, ref, check_exact=True)
+        # and what was written is the same table
+        pd.testing.assert_frame_equal(pd.read_parquet(out / "members.parquet"), ref, check_exact=True)
+
+
+def test_rows_do_not_depend_on_the_number_of_local_workers(reference_rows, tmp_path):
+    _same_rows_with(LocalExecutor(workers=2), reference_rows, tmp_path)
+
+
+@pytest.mark.slow
+def test_rows_are_the_same_on_a_dask_cluster(reference_rows, tmp_path):
     dask = DaskExecutor(workers=2)
     try:
-        for spec in (GRID, RANDOM, LHS):
-            ref = reference_rows[spec["name"]]
-            assert len(ref) == len(build_members(parse_sweep(spec)))
-            assert (ref["status"] == "completed").all()
-            for ex in (local2, dask):
-                rows = run_sweep(spec, executor=ex, progress=False, out=tmp_path / f"{spec['name']}-{ex.name}")
-                pd.testing.assert_frame_equal(rows, ref, check_exact=True)
-                # and what was written is the same table
-                pd.testing.assert_frame_equal(pd.read_parquet(tmp_path / f"{spec['name']}-{ex.name}" / "members.parquet"), ref,
-                                              check_exact=True)
+        assert len(dask.client.scheduler_info()["workers"]) == 2
+        _same_rows_with(dask, reference_rows, tmp_path)
     finally:
         dask.close()
 
@@ -335,17 +343,15 @@ def test_kill_9_then_resume_equals_the_uninterrupted_sweep(tmp_path):
     assert list(resumed["member"]) == list(range(24))  # none lost, none twice
 
 
-def test_progress_on_stderr_and_only_the_summary_on_stdout(tmp_path):
+def test_progress_on_stderr_and_only_the_summary_on_stdout(tmp_path, capsys):
     path = write_toml(tmp_path / "p.toml", "base = 'fig-3.2-known-circle'\n[set]\nsim.t_final = 0.3\n"
                       "[[axis]]\nfield = 'robot.l1'\nvalues = [0.9, 1.0, 1.1]\n")
-    env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    run = lambda *extra: subprocess.run([sys.executable, "-m", "mmctl.cli", "sweep", str(path), "--workers", "1", *extra],
-                                        env=env, capture_output=True, text=True, timeout=120)
-    loud = run("--out", str(tmp_path / "a"))
-    assert loud.returncode == 0, loud.stderr
-    assert "3/3" in loud.stderr and "member/s" in loud.stderr and "failures=0" in loud.stderr
-    assert "falling back to single runs" in loud.stderr
-    assert loud.stdout.startswith("members    3: 3 completed\n") and "%|" not in loud.stdout
-    quiet = run("--out", str(tmp_path / "b"), "--quiet")
-    assert quiet.returncode == 0 and quiet.stderr == ""
-    assert quiet.stdout.splitlines()[0] == loud.stdout.splitlines()[0]
+    assert main(["sweep", str(path), "--workers", "1", "--out", str(tmp_path / "a")]) == 0
+    loud = capsys.readouterr()
+    assert "3/3" in loud.err and "member/s" in loud.err and "failures=0" in loud.err
+    assert "falling back to single runs" in loud.err
+    assert loud.out.startswith("members    3: 3 completed\n") and "%|" not in loud.out
+    assert main(["sweep", str(path), "--workers", "1", "--out", str(tmp_path / "b"), "--quiet"]) == 0
+    quiet = capsys.readouterr()
+    assert quiet.err == ""
+    assert quiet.out.splitlines()[0] == loud.out.splitlines()[0]
