@@ -52,6 +52,8 @@ class ChunkJob:
     analyses : tuple of str
     metrics : tuple of str
         metrics.csv columns kept (``status`` and ``reason`` included).
+    route : {"auto", "single"}
+        ``"auto"``: the compiled ensemble integrator where it applies, else single runs.
     """
 
     chunk: int
@@ -59,6 +61,7 @@ class ChunkJob:
     members: tuple[Member, ...]
     analyses: tuple[str, ...]
     metrics: tuple[str, ...]
+    route: str = "auto"
 
 
 def stop_code(status: str, reason: str) -> str:
@@ -73,34 +76,81 @@ def stop_code(status: str, reason: str) -> str:
 
 
 def structure_key(scenario) -> tuple:
-    """What must agree for members to share one compiled ensemble call (everything but numbers)."""
+    """What must agree for members to share one compiled ensemble call: everything but numbers,
+    and the integrator settings (one :class:`~mmctl.simulate.SimOptions` per call)."""
     s = scenario
     sensor = None if s.sensor is None else (s.sensor.hold > 0, s.sensor.noise_std > 0 or s.sensor.rate_noise_std > 0)
     return (s.controller.kind, s.controller.variant, s.controller.level, s.path.kind, s.timing.kind,
-            len(s.timing.w0), s.estimator.kind if s.estimator else None, sensor, s.sim.method, s.sim.t_final, s.sim.dt_output)
+            len(s.timing.w0), s.estimator.kind if s.estimator else None, sensor, s.sim)
 
 
-def ensemble_route(scenarios: Sequence) -> tuple[Callable | None, str]:
-    """A batched simulator for members of one structure, or ``(None, why not)``.
-
-    The returned callable would take the list of scenarios and return one metrics dict per
-    member (the keys of :data:`mmctl.simulate.METRIC_COLUMNS`).  The compiled ensemble
-    integrator (issue 10, ``mmctl.engine``) is not part of this branch yet, so every group
-    falls back to single runs.
-    """
+def _engine():
+    """The compiled ensemble integrator's entry points (issue 10), or None when it is not installed."""
     try:
-        import mmctl.engine  # noqa: F401
+        from mmctl.engine.compile import supports
+        from mmctl.engine.ensemble import simulate_ensemble
     except ImportError:
-        return None, "the compiled ensemble integrator (mmctl.engine) is not installed"
-    return None, "mmctl.engine is present but not wired into sweeps yet"
+        return None
+    return supports, simulate_ensemble
 
 
-def route_note(scenario) -> str:
+def _unsupported(scenario) -> str | None:
+    """Why a member cannot go to the compiled ensemble integrator (None: it can), from its scenario alone."""
+    if _engine() is None:
+        return "the compiled ensemble integrator (mmctl.engine) is not installed"
+    if scenario.controller.kind not in ("pf1", "pf2"):
+        return f"controller.kind = {scenario.controller.kind!r}: the compiled engine has no kernel for the adaptive controllers yet"
+    if scenario.sim.method != "DOP853":
+        return f"sim.method = {scenario.sim.method!r}: the compiled engine integrates with DOP853 only"
+    return None
+
+
+def ensemble_route(scenarios: Sequence, *, route: str = "auto") -> tuple[Callable | None, str]:
+    """A batched simulator for members of one structure (:func:`structure_key`), or ``(None, why not)``.
+
+    Parameters
+    ----------
+    scenarios : sequence of Scenario
+        Members of one structure.
+    route : {"auto", "single"}
+        ``"single"``: never batch (the sweep's ``route``).
+
+    Returns
+    -------
+    simulate : callable or None
+        ``simulate(loops) -> list of metrics dicts`` (keys :data:`mmctl.simulate.METRIC_COLUMNS`),
+        one compiled :func:`mmctl.engine.ensemble.simulate_ensemble` call for the members' loops.
+    why : str
+        Why not, when ``simulate`` is None.
+    """
+    if route == "single":
+        return None, "the sweep asks for single runs (route = \"single\")"
+    why = _unsupported(scenarios[0]) if scenarios else "no members"
+    if why is not None:
+        return None, why
+    _, simulate_ensemble = _engine()
+    from mmctl.assemble import sim_options
+
+    options = sim_options(scenarios[0])
+
+    def simulate(loops) -> list[dict]:
+        x0s = np.stack([loop.initial_state(s.initial.q, s.initial.v) for loop, s in zip(loops, scenarios)])
+        result = simulate_ensemble(list(loops), x0s, options=options)
+        rows = result.metrics.to_dict("records")
+        for row, stop in zip(rows, result.stop):
+            if stop == "initial":  # as the single route: an initial state outside the domain is bad input
+                row["status"], row["reason"] = "invalid", f"initial: {row['reason']}"
+        return rows
+
+    return simulate, ""
+
+
+def route_note(scenario, *, route: str = "auto") -> str:
     """One line for the user: how members like ``scenario`` are evaluated."""
-    sim, why = ensemble_route([scenario])
+    sim, why = ensemble_route([scenario], route=route)
     if sim is None:
         return f"falling back to single runs: {why}"
-    return "compiled ensemble integrator"
+    return "compiled ensemble integrator (mmctl.engine.ensemble.simulate_ensemble), one call per chunk and structure"
 
 
 def orbit_columns(scenario, loop, result) -> dict:
@@ -148,6 +198,16 @@ def _failed_row(job: ChunkJob, status: str, reason: str) -> dict:
     return row
 
 
+def _member_row(job: ChunkJob, scenario, loop, result, metrics: dict) -> dict:
+    """The row of one member from its metrics; adaptive columns and the orbit analysis where they apply."""
+    row = {k: metrics[k] for k in job.metrics}
+    if result is not None and scenario.controller.kind == "adaptive-circle" and len(result.timeseries) > 2:
+        row.update(adaptive_columns(scenario, result))
+    if "orbit" in job.analyses and row["status"] != "invalid":
+        row.update(orbit_columns(scenario, loop, result))
+    return row
+
+
 def _single_run(job: ChunkJob, scenario) -> dict:
     from mmctl.assemble import run_scenario
 
@@ -155,12 +215,24 @@ def _single_run(job: ChunkJob, scenario) -> dict:
         loop, result = run_scenario(scenario)
     except MmctlInputError as exc:
         return _failed_row(job, "invalid", str(exc))
-    row = {k: result.metrics[k] for k in job.metrics}
-    if scenario.controller.kind == "adaptive-circle" and len(result.timeseries) > 2:
-        row.update(adaptive_columns(scenario, result))
-    if "orbit" in job.analyses:
-        row.update(orbit_columns(scenario, loop, result))
-    return row
+    return _member_row(job, scenario, loop, result, result.metrics)
+
+
+def _ensemble_runs(job: ChunkJob, batched: Callable, scenarios: dict, ids: list[int]) -> dict[int, dict]:
+    """The members ``ids`` in one compiled ensemble call (those whose loop cannot be built are invalid rows)."""
+    from mmctl.assemble import build_closed_loop
+
+    rows, loops, ok = {}, [], []
+    for i in ids:
+        try:
+            loops.append(build_closed_loop(scenarios[i]))
+            ok.append(i)
+        except MmctlInputError as exc:
+            rows[i] = _failed_row(job, "invalid", str(exc))
+    if ok:
+        for i, loop, metrics in zip(ok, loops, batched(loops)):
+            rows[i] = _member_row(job, scenarios[i], loop, None, metrics)
+    return rows
 
 
 def evaluate_chunk(job: ChunkJob) -> dict:
@@ -188,12 +260,14 @@ def evaluate_chunk(job: ChunkJob) -> dict:
         groups.setdefault(structure_key(s), []).append(mid)
     routes = []
     for ids in groups.values():
-        batched, why = ensemble_route([scenarios[i] for i in ids])
-        if batched is not None and "orbit" not in job.analyses:
-            for i, metrics in zip(ids, batched([scenarios[i] for i in ids])):
-                rows[i] = {k: metrics[k] for k in job.metrics}
-            routes.append("ensemble")
-            continue
+        batched, _ = ensemble_route([scenarios[i] for i in ids], route=job.route)
+        if batched is not None:
+            try:
+                rows.update(_ensemble_runs(job, batched, scenarios, ids))
+                routes.append("ensemble")
+                continue
+            except MmctlInputError:
+                pass  # the engine refused a loop of this group: its members run one by one
         routes.append("single")
         for i in ids:
             try:

@@ -48,7 +48,8 @@ def plan_chunks(spec: SweepSpec):
     members = build_members(spec)
     size = chunk_size(spec, base_scenario(spec))
     kept = tuple(m for m in METRIC_COLUMNS if spec.metrics is None or m in spec.metrics or m in ("status", "reason"))
-    jobs = [ChunkJob(chunk=k, base=spec.base, members=tuple(members[i:i + size]), analyses=spec.analyses, metrics=kept)
+    jobs = [ChunkJob(chunk=k, base=spec.base, members=tuple(members[i:i + size]), analyses=spec.analyses, metrics=kept,
+                     route=spec.route)
             for k, i in enumerate(range(0, len(members), size))]
     return members, jobs
 
@@ -110,7 +111,7 @@ def run_sweep(spec_or_path, *, out: str | Path | None = None, executor: str = "l
     todo = [j for j in jobs if j.chunk not in done]
     if progress and todo:
         print(f"mmctl sweep: {spec.name}: {len(members)} members in {len(jobs)} chunks; "
-              f"{route_note(member_scenario(spec.base, members[0]))}", file=sys.stderr)
+              f"{route_note(member_scenario(spec.base, members[0]), route=spec.route)}", file=sys.stderr)
     failures = sum(r["status"] != "completed" for rows in done.values() for r in rows)
     tqdm.monitor_interval = 0  # no monitor thread (the local executor forks)
     bar = tqdm(total=len(members), initial=sum(len(r) for r in done.values()), unit="member", file=sys.stderr,

@@ -10,6 +10,8 @@ Schema (defaults in parentheses; ``*`` = required)::
     analyses (["simulate"])   per-member analyses: "simulate" (always) and "orbit" (Floquet exponents, verdict)
     metrics (all)       which metrics of metrics.csv to keep (status and reason are always kept)
     chunk_size (auto)   members per chunk (auto: enough members for >= 0.1 s of work)
+    route ("auto")      "auto": the compiled ensemble integrator (mmctl.engine) for the members it covers,
+                        single runs for the others; "single": single runs only (mmctl simulate's route)
     [set]               overrides applied to the base before the axes (as ``--set``), e.g.
                         ``"sim.t_final" = 5.0`` or ``[set.sim] t_final = 5.0``
     [[axis]]*           one or more; each has
@@ -47,6 +49,7 @@ from mmctl.errors import MmctlInputError
 __all__ = ["Axis", "SweepSpec", "load_sweep", "parse_sweep", "MODES", "ANALYSES", "DISTRIBUTIONS", "toml_value"]
 
 MODES = ("grid", "random", "lhs")
+ROUTES = ("auto", "single")
 ANALYSES = ("simulate", "orbit")
 #: Distributions and their parameters, in order.
 DISTRIBUTIONS = {
@@ -55,7 +58,7 @@ DISTRIBUTIONS = {
     "lognormal": ("median", "sigma"),
     "integers": ("low", "high"),
 }
-_TOP_KEYS = ("name", "description", "notes", "base", "mode", "n", "seed", "analyses", "metrics", "chunk_size", "set", "axis", "charts")
+_TOP_KEYS = ("name", "description", "notes", "base", "mode", "n", "seed", "analyses", "metrics", "chunk_size", "route", "set", "axis", "charts")
 _PARAM_KEYS = tuple(sorted({p for ps in DISTRIBUTIONS.values() for p in ps}))
 _AXIS_KEYS = ("field", "fields", "name", "values", "linspace", "logspace", "distribution", "tie", "scale", *_PARAM_KEYS)
 #: A scenario field: ``section.key`` with optional element indices ``[i]`` or ``[i][j]``.
@@ -121,6 +124,7 @@ class SweepSpec:
     metrics : tuple of str or None
         Metrics kept (None: all of :data:`mmctl.simulate.METRIC_COLUMNS`).
     chunk_size : int or None
+    route : {"auto", "single"}
     identity_line : bool
     source : str
     """
@@ -137,6 +141,7 @@ class SweepSpec:
     analyses: tuple[str, ...] = ("simulate",)
     metrics: tuple[str, ...] | None = None
     chunk_size: int | None = None
+    route: str = "auto"
     identity_line: bool = False
     source: str = field(default="<dict>", compare=False)
 
@@ -365,6 +370,9 @@ def parse_sweep(data: Mapping[str, Any], *, source: str = "<dict>", base_dir: st
                 raise MmctlInputError(f"metrics[{i}]", f"unknown metric {m!r}; expected some of {', '.join(METRIC_COLUMNS)}")
         metrics = tuple(dict.fromkeys(lst))
     chunk_size = _int(data["chunk_size"], "chunk_size", ge=1) if "chunk_size" in data else None
+    route = _string(data.get("route", "auto"), "route")
+    if route not in ROUTES:
+        raise MmctlInputError("route", f"unknown route {route!r}; expected one of {', '.join(ROUTES)}")
     overrides = _flatten_set(data.get("set", {}))
     charts = data.get("charts", {})
     if not isinstance(charts, Mapping):
@@ -405,7 +413,7 @@ def parse_sweep(data: Mapping[str, Any], *, source: str = "<dict>", base_dir: st
                 raise MmctlInputError(f"axis[{idx[-1]}].tie", f"tied axes ({tie!r}) of a grid need the same number of values, "
                                       f"got {', '.join(str(len(axes[i].values)) for i in idx)}")
     spec = SweepSpec(name=name, description=description, notes=notes, base=base, overrides=overrides, axes=tuple(axes), mode=mode, n=n,
-                     seed=seed, analyses=analyses, metrics=metrics, chunk_size=chunk_size, identity_line=identity, source=source)
+                     seed=seed, analyses=analyses, metrics=metrics, chunk_size=chunk_size, route=route, identity_line=identity, source=source)
     if check_base:
         from mmctl.sweep.members import check_axes
 
