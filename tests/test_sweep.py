@@ -28,18 +28,18 @@ from mmctl.sweep.sampling import inverse_cdf, member_values
 ROOT = Path(__file__).resolve().parents[1]
 
 GRID = {
-    "name": "grid", "base": "fig-3.2-known-circle", "set": {"sim": {"t_final": 0.5}},
+    "name": "grid", "base": "fig-3.2-known-circle", "chunk_size": 2, "set": {"sim": {"t_final": 0.5}},
     "axis": [{"field": "robot.l1", "values": [0.8, 1.0]},
              {"name": "xb0", "field": "initial.q[2]", "linspace": [0.5, 1.5, 3]}],
 }
 RANDOM = {
-    "name": "random", "base": "fig-3.4-known-ellipse-pf1", "mode": "random", "n": 5, "seed": 3,
+    "name": "random", "base": "fig-3.4-known-ellipse-pf1", "mode": "random", "n": 5, "seed": 3, "chunk_size": 2,
     "set": {"sim.t_final": 0.5, "controller_robot": {"mb": 5.0}},
     "axis": [{"field": "robot.mb", "distribution": "lognormal", "median": 5.0, "sigma": 0.3},
              {"name": "yb0", "field": "initial.q[3]", "distribution": "uniform", "low": 1.8, "high": 2.2}],
 }
 LHS = {
-    "name": "lhs", "base": "fig-3.2-known-circle", "mode": "lhs", "n": 5, "seed": 7,
+    "name": "lhs", "base": "fig-3.2-known-circle", "mode": "lhs", "n": 5, "seed": 7, "chunk_size": 2,
     "set": {"sim.t_final": 0.5},
     "axis": [{"name": "L", "fields": ["robot.l1", "robot.l2"], "scale": [0.5, 0.5], "distribution": "uniform", "low": 1.6, "high": 2.2},
              {"field": "gains.F_t[0]", "distribution": "normal", "mean": -25.0, "std": 2.0}],
@@ -200,9 +200,20 @@ def test_member_overrides_are_the_scenario_machinery():
 
 
 @pytest.fixture(scope="module")
-def reference_rows():
-    """Each sweep with the local executor and 1 worker (in this process)."""
-    return {s["name"]: run_sweep(s, workers=1, progress=False) for s in (GRID, RANDOM, LHS)}
+def warm_engine():
+    """The compiled engine's kernels in numba's cache (compiled here when cold), so that route = "auto" is the engine."""
+    from mmctl.engine.warmup import cache_is_warm, warm_up
+
+    warm_up()
+    assert cache_is_warm()
+
+
+@pytest.fixture(scope="module")
+def reference_rows(warm_engine):
+    """Each sweep with the local executor and 1 worker (in this process), on the compiled ensemble route."""
+    rows = {s["name"]: run_sweep(s, workers=1, progress=False) for s in (GRID, RANDOM, LHS)}
+    assert {r.attrs["route"] for r in rows.values()} == {"engine"}
+    return rows
 
 
 def _same_rows_with(executor, reference_rows, tmp_path):
@@ -244,7 +255,8 @@ def test_members_equal_single_simulate_runs(reference_rows, tmp_path):
             _, result = run_scenario(load_scenario(spec["base"], m.overrides))
             assert abs(row["e_pf"] - result.metrics["e_pf"]) <= 1e-9 * abs(result.metrics["e_pf"])
             assert row["final_dist"] == pytest.approx(result.metrics["final_dist"], rel=1e-9, abs=1e-15)
-            assert row["n_rhs"] == result.metrics["n_rhs"]
+            assert row["max_abs_u"] == pytest.approx(result.metrics["max_abs_u"], rel=1e-9)
+            assert row["status"] == result.metrics["status"]
     # and one member through the command line, as a user would re-run it
     m = build_members(parse_sweep(RANDOM))[2]
     out = tmp_path / "single"
@@ -254,12 +266,45 @@ def test_members_equal_single_simulate_runs(reference_rows, tmp_path):
     assert abs(row["e_pf"] - single["e_pf"][0]) <= 1e-9 * abs(single["e_pf"][0])
 
 
-def test_a_member_that_leaves_the_domain_or_is_invalid_is_a_row(tmp_path):
+def test_single_run_route_equals_the_engine_route(reference_rows):
+    from mmctl.simulate import METRIC_COLUMNS
+
+    for spec in (GRID, RANDOM, LHS):
+        single = run_sweep({**spec, "route": "single"}, workers=1, progress=False)
+        assert single.attrs["route"] == "single"
+        engine = reference_rows[spec["name"]]
+        assert list(single.columns) == list(engine.columns)
+        assert (single["status"] == engine["status"]).all() and (single["reason"] == engine["reason"]).all()
+        for col in ("e_pf", "final_dist", "max_abs_u", "winding", "laps", "min_abs_det", "t_end"):
+            assert np.allclose(single[col], engine[col], rtol=1e-9, atol=1e-13), col
+        members = build_members(parse_sweep(spec))
+        _, result = run_scenario(load_scenario(spec["base"], members[1].overrides))
+        assert all(single.iloc[1][k] == result.metrics[k] for k in METRIC_COLUMNS)  # the very same numbers
+
+
+def test_members_the_engine_does_not_cover_fall_back_to_single_runs():
+    from mmctl.sweep.evaluate import resolve_route
+
+    route, note = resolve_route("auto", load_scenario("fig-4.2-unknown-circle"))
+    assert route == "single" and note.startswith("falling back to single runs: controller.kind = 'adaptive-circle'")
+    spec = {"base": "fig-4.2-unknown-circle", "set": {"sim.t_final": 0.3}, "axis": [{"field": "estimator.gamma", "values": [2.0, 20.0]}]}
+    rows = run_sweep(spec, workers=1, progress=False)
+    assert rows.attrs["route"] == "single" and (rows["status"] == "completed").all()
+    _, result = run_scenario(load_scenario("fig-4.2-unknown-circle", ["sim.t_final=0.3", "estimator.gamma=20.0"]))
+    assert rows.iloc[1]["e_pf"] == result.metrics["e_pf"]
+    c_err = math.hypot(result.timeseries["c1_hat"].iloc[-1] - 1.0, result.timeseries["c2_hat"].iloc[-1] - 1.0)
+    assert rows.iloc[1]["c_hat_error"] == pytest.approx(c_err, rel=1e-12)  # true centre (1, 1) of Fig. 4.2
+
+
+def test_a_member_that_leaves_the_domain_or_is_invalid_is_a_row(tmp_path, warm_engine):
     spec = {"name": "domain", "base": "fig-3.4-known-ellipse-pf1", "set": {"sim.t_final": 0.6},
             "axis": [{"name": "heading0", "field": "initial.q[4]", "values": [0.0, -1.5]},
                      {"field": "robot.mb", "values": [5.0, -1.0]}]}
     frame = run_sweep(spec, out=tmp_path, workers=1, progress=False)
-    assert list(frame["status"]) == ["completed", "invalid", "stopped", "invalid"]
+    single = run_sweep({**spec, "route": "single"}, workers=1, progress=False)
+    assert frame.attrs["route"] == "engine"
+    assert list(frame["status"]) == list(single["status"]) == ["completed", "invalid", "stopped", "invalid"]
+    assert list(frame["reason"]) == list(single["reason"])
     stopped = frame.iloc[2]
     assert stopped["stop_code"] == "det" and stopped["reason"].startswith("det at t = ")
     assert 0 < stopped["t_end"] < 0.6 and math.isfinite(stopped["e_pf"])  # what it computed is kept
@@ -308,11 +353,11 @@ def _children(pid: int) -> list[int]:
 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="uses /proc")
-def test_kill_9_then_resume_equals_the_uninterrupted_sweep(tmp_path):
-    spec = {"name": "killed", "base": "fig-3.2-known-circle", "set": {"sim.t_final": 0.5}, "chunk_size": 2,
+def test_kill_9_then_resume_equals_the_uninterrupted_sweep(tmp_path, warm_engine):
+    spec = {"name": "killed", "base": "fig-3.2-known-circle", "set": {"sim.t_final": 20.0}, "chunk_size": 2,
             "axis": [{"field": "robot.l1", "linspace": [0.8, 1.1, 6]}, {"field": "path.radius", "values": [1.9, 2.1, 2.3, 2.5]}]}
     path = tmp_path / "killed.toml"
-    lines = ['name = "killed"', 'base = "fig-3.2-known-circle"', "chunk_size = 2", "[set]", "sim.t_final = 0.5",
+    lines = ['name = "killed"', 'base = "fig-3.2-known-circle"', "chunk_size = 2", "[set]", "sim.t_final = 20.0",
              "[[axis]]", 'field = "robot.l1"', "linspace = [0.8, 1.1, 6]", "[[axis]]", 'field = "path.radius"', "values = [1.9, 2.1, 2.3, 2.5]"]
     write_toml(path, "\n".join(lines) + "\n")
     uninterrupted = run_sweep(spec, workers=1, progress=False)
@@ -337,19 +382,20 @@ def test_kill_9_then_resume_equals_the_uninterrupted_sweep(tmp_path):
     time.sleep(1.0)
     alive = [p for p in workers if Path(f"/proc/{p}").exists() and "Z" not in (Path(f"/proc/{p}") / "stat").read_text().rsplit(")", 1)[1].split()[0]]
     assert not alive, f"workers {alive} outlived their parent"
+    assert json.loads((out / "manifest.json").read_text())["route"] == uninterrupted.attrs["route"] == "engine"
     resumed = run_sweep(path, out=out, workers=2, resume=True, progress=False)
     assert resumed.attrs["computed"] == len(uninterrupted) - 2 * finished
     pd.testing.assert_frame_equal(resumed, uninterrupted, check_exact=True)
     assert list(resumed["member"]) == list(range(24))  # none lost, none twice
 
 
-def test_progress_on_stderr_and_only_the_summary_on_stdout(tmp_path, capsys):
+def test_progress_on_stderr_and_only_the_summary_on_stdout(tmp_path, capsys, warm_engine):
     path = write_toml(tmp_path / "p.toml", "base = 'fig-3.2-known-circle'\n[set]\nsim.t_final = 0.3\n"
                       "[[axis]]\nfield = 'robot.l1'\nvalues = [0.9, 1.0, 1.1]\n")
     assert main(["sweep", str(path), "--workers", "1", "--out", str(tmp_path / "a")]) == 0
     loud = capsys.readouterr()
     assert "3/3" in loud.err and "member/s" in loud.err and "failures=0" in loud.err
-    assert "falling back to single runs" in loud.err
+    assert "compiled ensemble integrator" in loud.err  # the route note
     assert loud.out.startswith("members    3: 3 completed\n") and "%|" not in loud.out
     assert main(["sweep", str(path), "--workers", "1", "--out", str(tmp_path / "b"), "--quiet"]) == 0
     quiet = capsys.readouterr()

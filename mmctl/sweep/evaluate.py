@@ -3,8 +3,9 @@
 :func:`evaluate_chunk` builds each member's scenario, groups the members by structure (the
 members a compiled ensemble integrator could take in one call: same controller, path kind,
 timing law, sensor and integrator settings) and, per group, asks :func:`ensemble_route` for
-a batched simulator.  Until one exists for a group, the group falls back to single runs
-(:func:`mmctl.assemble.run_scenario` per member) and :func:`route_note` says so.  Orbit
+a batched simulator: the compiled ensemble integrator (issue 10, :mod:`mmctl.engine`) where it
+covers the members, else single runs (:func:`mmctl.assemble.run_scenario` per member); the
+parent decides once per sweep (:func:`resolve_route`) and says so ("falling back to single runs: ...").  Orbit
 analysis, when asked, goes through the one adapter :func:`orbit_columns`.
 
 A member never crashes the sweep: invalid values (the scenario's validation, an initial
@@ -26,7 +27,7 @@ import numpy as np
 from mmctl.errors import MmctlInputError
 from mmctl.sweep.members import Member
 
-__all__ = ["ChunkJob", "evaluate_chunk", "ensemble_route", "route_note", "orbit_columns", "stop_code",
+__all__ = ["ChunkJob", "evaluate_chunk", "ensemble_route", "resolve_route", "orbit_columns", "stop_code",
            "ORBIT_COLUMNS", "ADAPTIVE_COLUMNS", "STATUS_COLUMNS"]
 
 #: Columns added by the orbit analysis (``analyses = ["orbit"]``).
@@ -52,8 +53,9 @@ class ChunkJob:
     analyses : tuple of str
     metrics : tuple of str
         metrics.csv columns kept (``status`` and ``reason`` included).
-    route : {"auto", "single"}
-        ``"auto"``: the compiled ensemble integrator where it applies, else single runs.
+    route : {"engine", "single"}
+        The sweep's resolved route (:func:`resolve_route`): ``"engine"``, the compiled ensemble
+        integrator for the groups of members it covers (single runs for the others).
     """
 
     chunk: int
@@ -61,7 +63,7 @@ class ChunkJob:
     members: tuple[Member, ...]
     analyses: tuple[str, ...]
     metrics: tuple[str, ...]
-    route: str = "auto"
+    route: str = "single"
 
 
 def stop_code(status: str, reason: str) -> str:
@@ -105,15 +107,38 @@ def _unsupported(scenario) -> str | None:
     return None
 
 
-def ensemble_route(scenarios: Sequence, *, route: str = "auto") -> tuple[Callable | None, str]:
+def resolve_route(route: str, scenario) -> tuple[str, str]:
+    """Decide once, in the parent, how a sweep's members are simulated: ``("engine" | "single", note)``.
+
+    ``route = "auto"`` takes the compiled ensemble integrator when it is installed, covers the
+    base scenario's kind and its kernels are in numba's on-disk cache (a cold cache is compiled
+    in the background for the next sweep: this one falls back to single runs, so that no worker
+    spends minutes compiling).  The decision is stored in the manifest: a resumed sweep keeps it.
+    """
+    if route == "single":
+        return "single", "single runs (route = \"single\")"
+    why = _unsupported(scenario)
+    if why is None:
+        from mmctl.engine.warmup import cache_is_warm, warm_up_in_background
+
+        if not cache_is_warm():
+            warm_up_in_background()
+            why = ("numba's cache of the compiled kernels is cold; compiling them in the background "
+                   "(python -m mmctl.engine) for the next sweep")
+    if why is not None:
+        return "single", f"falling back to single runs: {why}"
+    return "engine", "compiled ensemble integrator (mmctl.engine.ensemble.simulate_ensemble), one call per chunk and structure"
+
+
+def ensemble_route(scenarios: Sequence, *, route: str = "engine") -> tuple[Callable | None, str]:
     """A batched simulator for members of one structure (:func:`structure_key`), or ``(None, why not)``.
 
     Parameters
     ----------
     scenarios : sequence of Scenario
         Members of one structure.
-    route : {"auto", "single"}
-        ``"single"``: never batch (the sweep's ``route``).
+    route : {"engine", "single"}
+        The sweep's resolved route (:func:`resolve_route`); ``"single"``: never batch.
 
     Returns
     -------
@@ -124,7 +149,7 @@ def ensemble_route(scenarios: Sequence, *, route: str = "auto") -> tuple[Callabl
         Why not, when ``simulate`` is None.
     """
     if route == "single":
-        return None, "the sweep asks for single runs (route = \"single\")"
+        return None, "single runs"
     why = _unsupported(scenarios[0]) if scenarios else "no members"
     if why is not None:
         return None, why
@@ -143,14 +168,6 @@ def ensemble_route(scenarios: Sequence, *, route: str = "auto") -> tuple[Callabl
         return rows
 
     return simulate, ""
-
-
-def route_note(scenario, *, route: str = "auto") -> str:
-    """One line for the user: how members like ``scenario`` are evaluated."""
-    sim, why = ensemble_route([scenario], route=route)
-    if sim is None:
-        return f"falling back to single runs: {why}"
-    return "compiled ensemble integrator (mmctl.engine.ensemble.simulate_ensemble), one call per chunk and structure"
 
 
 def orbit_columns(scenario, loop, result) -> dict:

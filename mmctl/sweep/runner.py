@@ -10,8 +10,8 @@ from pathlib import Path
 import pandas as pd
 
 from mmctl.errors import MmctlInputError
-from mmctl.sweep.evaluate import ChunkJob, evaluate_chunk, route_note
-from mmctl.sweep.members import build_members, member_scenario
+from mmctl.sweep.evaluate import ChunkJob, evaluate_chunk, resolve_route
+from mmctl.sweep.members import build_members
 from mmctl.sweep.spec import SweepSpec, load_sweep
 
 __all__ = ["run_sweep", "chunk_size", "plan_chunks", "summary_text", "MIN_CHUNK_SECONDS"]
@@ -21,35 +21,40 @@ __all__ = ["run_sweep", "chunk_size", "plan_chunks", "summary_text", "MIN_CHUNK_
 MIN_CHUNK_SECONDS = 0.1
 
 
-def estimated_member_seconds(spec: SweepSpec, scenario) -> float:
-    """Rough wall time of one member on today's single-run route [s].
+def estimated_member_seconds(spec: SweepSpec, scenario, route: str = "single") -> float:
+    """Rough wall time of one member [s] (only the chunk size depends on it).
 
-    Measured on the 2-core CI machine: a 20 s PF1 run takes 0.2-1.3 s (about 0.05 s per simulated
-    second, plus ~0.02 s to build); the orbit analysis adds 1-4 s.  Only the chunk size depends on it.
+    Measured on the 2-core CI machine, unloaded: a 20 s PF1 run takes 0.2-1.3 s on the single-run
+    route (about 0.05 s per simulated second, plus ~0.02 s to build) and ~0.045 s in the compiled
+    ensemble (0.0017 s per simulated second, plus ~0.01 s to load and build); the orbit analysis adds 1-4 s.
     """
-    seconds = 0.02 + 0.05 * scenario.sim.t_final
+    if route == "engine":
+        seconds = 0.01 + 0.0017 * scenario.sim.t_final
+    else:
+        seconds = 0.02 + 0.05 * scenario.sim.t_final
     if "orbit" in spec.analyses:
         seconds += 2.0
     return seconds
 
 
-def chunk_size(spec: SweepSpec, scenario) -> int:
+def chunk_size(spec: SweepSpec, scenario, route: str = "single") -> int:
     """Members per chunk: ``spec.chunk_size``, or enough for :data:`MIN_CHUNK_SECONDS` of work."""
     if spec.chunk_size is not None:
         return spec.chunk_size
-    return max(1, math.ceil(MIN_CHUNK_SECONDS / estimated_member_seconds(spec, scenario)))
+    return max(1, math.ceil(MIN_CHUNK_SECONDS / estimated_member_seconds(spec, scenario, route)))
 
 
-def plan_chunks(spec: SweepSpec):
-    """The members and the jobs (chunks of consecutive member ids) of a sweep; independent of the executor."""
+def plan_chunks(spec: SweepSpec, route: str = "single"):
+    """The members and the jobs (chunks of consecutive member ids) of a sweep on a resolved route
+    (``"engine"`` or ``"single"``, :func:`~mmctl.sweep.evaluate.resolve_route`); independent of the executor."""
     from mmctl.simulate import METRIC_COLUMNS
     from mmctl.sweep.members import base_scenario
 
     members = build_members(spec)
-    size = chunk_size(spec, base_scenario(spec))
+    size = chunk_size(spec, base_scenario(spec), route)
     kept = tuple(m for m in METRIC_COLUMNS if spec.metrics is None or m in spec.metrics or m in ("status", "reason"))
     jobs = [ChunkJob(chunk=k, base=spec.base, members=tuple(members[i:i + size]), analyses=spec.analyses, metrics=kept,
-                     route=spec.route)
+                     route=route)
             for k, i in enumerate(range(0, len(members), size))]
     return members, jobs
 
@@ -84,7 +89,8 @@ def run_sweep(spec_or_path, *, out: str | Path | None = None, executor: str = "l
     pandas.DataFrame
         The members table (see :mod:`mmctl.sweep.results`); ``.attrs`` holds ``summary`` (the
         summary table), ``seconds`` (wall time of this call up to the tables and charts), ``computed`` (members computed by
-        this call, the rest came from a resume) and ``files``.
+        this call, the rest came from a resume), ``route`` (``"engine"``: the compiled ensemble
+        integrator, ``"single"``: single runs) and ``files``.
     """
     from tqdm import tqdm
 
@@ -96,7 +102,15 @@ def run_sweep(spec_or_path, *, out: str | Path | None = None, executor: str = "l
     spec = load_sweep(spec_or_path)
     if resume and out is None:
         raise MmctlInputError("--resume", "resuming needs the output directory of the interrupted sweep (--out)")
-    members, jobs = plan_chunks(spec)
+    from mmctl.sweep.members import base_scenario
+    from mmctl.sweep.store import read_manifest
+
+    route, note = resolve_route(spec.route, base_scenario(spec))
+    old = read_manifest(Path(out)) if resume else None
+    if old is not None and old.get("fingerprint") == spec.fingerprint() and old.get("route") in ("engine", "single") \
+            and old["route"] != route:
+        route, note = old["route"], f"{old['route']} route of the interrupted sweep (resumed as it was computed)"
+    members, jobs = plan_chunks(spec, route)
     owned = isinstance(executor, str)
     if owned:
         ex = make_executor(executor, workers=workers, scheduler=scheduler) if executor != "dask" else None  # validate early
@@ -105,13 +119,13 @@ def run_sweep(spec_or_path, *, out: str | Path | None = None, executor: str = "l
     store = None
     done: dict[int, list[dict]] = {}
     if out is not None:
-        store = SweepStore(Path(out), fingerprint=spec.fingerprint(), chunks=[[m.id for m in j.members] for j in jobs], resume=resume)
+        store = SweepStore(Path(out), fingerprint=spec.fingerprint(), chunks=[[m.id for m in j.members] for j in jobs], resume=resume,
+                            route=route)
         if resume:
             done = store.finished()
     todo = [j for j in jobs if j.chunk not in done]
     if progress and todo:
-        print(f"mmctl sweep: {spec.name}: {len(members)} members in {len(jobs)} chunks; "
-              f"{route_note(member_scenario(spec.base, members[0]), route=spec.route)}", file=sys.stderr)
+        print(f"mmctl sweep: {spec.name}: {len(members)} members in {len(jobs)} chunks; {note}", file=sys.stderr)
     failures = sum(r["status"] != "completed" for rows in done.values() for r in rows)
     tqdm.monitor_interval = 0  # no monitor thread (the local executor forks)
     bar = tqdm(total=len(members), initial=sum(len(r) for r in done.values()), unit="member", file=sys.stderr,
@@ -147,7 +161,7 @@ def run_sweep(spec_or_path, *, out: str | Path | None = None, executor: str = "l
             from mmctl.sweep.charts import write_charts
 
             files += write_charts(Path(out), frame, spec)
-    frame.attrs.update(summary=summary, seconds=seconds, computed=computed, files=files)
+    frame.attrs.update(summary=summary, seconds=seconds, computed=computed, files=files, route=route)
     return frame
 
 

@@ -2,7 +2,7 @@
 
 Layout of ``OUT``::
 
-    OUT/manifest.json             the sweep's fingerprint, member count and every chunk's member ids
+    OUT/manifest.json             the sweep's fingerprint, member count, route and every chunk's member ids
     OUT/chunks/chunk-000012.pkl   the rows of chunk 12 (written atomically when the chunk finishes)
 
 Every file is written to a temporary name in the same directory and renamed into place
@@ -23,7 +23,7 @@ from pathlib import Path
 
 from mmctl.errors import MmctlInputError
 
-__all__ = ["SweepStore", "atomic_write_bytes"]
+__all__ = ["SweepStore", "atomic_write_bytes", "read_manifest"]
 
 MANIFEST_VERSION = 1
 
@@ -46,6 +46,14 @@ def atomic_write_bytes(path: Path, data: bytes) -> None:
         raise
 
 
+def read_manifest(out: Path) -> dict | None:
+    """The manifest in ``out``, or None when there is none (or it is unreadable)."""
+    try:
+        return json.loads((Path(out) / "manifest.json").read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+
+
 class SweepStore:
     """The manifest and chunk files of one sweep in ``out``.
 
@@ -58,14 +66,16 @@ class SweepStore:
         Member ids of each chunk.
     resume : bool
         Keep the finished chunks of a previous run of the same sweep (else start afresh).
+    route : str
+        The resolved route (``"engine"`` or ``"single"``), kept so that a resume simulates the same way.
     """
 
-    def __init__(self, out: Path, *, fingerprint: str, chunks: list[list[int]], resume: bool):
+    def __init__(self, out: Path, *, fingerprint: str, chunks: list[list[int]], resume: bool, route: str = "single"):
         self.out = Path(out)
         self.chunk_dir = self.out / "chunks"
         self.chunks = chunks
         manifest = {"version": MANIFEST_VERSION, "fingerprint": fingerprint,
-                    "members": sum(len(c) for c in chunks), "chunks": chunks}
+                    "members": sum(len(c) for c in chunks), "route": route, "chunks": chunks}
         path = self.out / "manifest.json"
         if resume and path.is_file():
             try:
@@ -75,6 +85,8 @@ class SweepStore:
             if old.get("fingerprint") != fingerprint:
                 raise MmctlInputError("--resume", f"{self.out} holds a different sweep (fingerprint {old.get('fingerprint')} "
                                       f"!= {fingerprint}); use another --out or drop --resume")
+            if old.get("route", route) != route:
+                raise MmctlInputError("--resume", f"{self.out} was computed by the {old.get('route')} route, not {route}")
             if old.get("chunks") != chunks:
                 raise MmctlInputError("--resume", f"{self.out} was chunked differently (chunk_size); cannot resume")
         else:
