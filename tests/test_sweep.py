@@ -242,6 +242,27 @@ def test_rows_are_the_same_on_a_dask_cluster(reference_rows, tmp_path):
         dask.close()
 
 
+@pytest.mark.slow
+def test_sweep_on_a_dask_scheduler_address_from_the_command_line(reference_rows, tmp_path, capsys):
+    import logging
+
+    from dask.distributed import LocalCluster
+
+    cluster = LocalCluster(n_workers=2, threads_per_worker=1, dashboard_address=None, silence_logs=logging.ERROR)
+    try:
+        path = tmp_path / "grid.toml"
+        lines = ['name = "grid"', 'base = "fig-3.2-known-circle"', "chunk_size = 2", "[set]", "sim.t_final = 0.5",
+                 "[[axis]]", 'field = "robot.l1"', "values = [0.8, 1.0]",
+                 "[[axis]]", 'name = "xb0"', 'field = "initial.q[2]"', "linspace = [0.5, 1.5, 3]"]
+        write_toml(path, "\n".join(lines) + "\n")
+        code = main(["sweep", str(path), "--out", str(tmp_path / "o"), "--executor", "dask",
+                     "--scheduler", cluster.scheduler_address, "--quiet"])
+        assert code == 0, capsys.readouterr().err
+        pd.testing.assert_frame_equal(pd.read_parquet(tmp_path / "o" / "members.parquet"), reference_rows["grid"], check_exact=True)
+    finally:
+        cluster.close()
+
+
 def test_members_equal_single_simulate_runs(reference_rows, tmp_path):
     rng = np.random.default_rng(0)
     for spec in (GRID, RANDOM, LHS):
