@@ -335,6 +335,14 @@ def test_a_member_that_leaves_the_domain_or_is_invalid_is_a_row(tmp_path, warm_e
     e_pf = summary[summary["metric"] == "e_pf"].iloc[0]
     assert e_pf["count"] == 2 and e_pf["failures"] == 3
     assert e_pf["failures_by_reason"] == "det=1; invalid=2"
+    # an initial state outside the domain (arm folded: theta2 = pi, the decoupling matrix is singular)
+    folded = {"name": "folded", "base": "fig-3.4-known-ellipse-pf1", "set": {"sim.t_final": 0.3},
+              "axis": [{"field": "initial.q[1]", "values": [0.7853981633974483, math.pi]}]}
+    for route in ("auto", "single"):
+        rows = run_sweep({**folded, "route": route}, workers=1, progress=False)
+        assert list(rows["status"]) == ["completed", "invalid"] and rows["stop_code"].iloc[1] == "initial-domain"
+        assert rows["reason"].iloc[1].startswith("initial: the initial state is outside the controller's domain: decoupling")
+        assert rows.iloc[1].drop(["member", "initial.q[1]", "status", "reason", "stop_code"]).isna().all()
 
 
 def test_tables_and_charts(tmp_path, reference_rows):

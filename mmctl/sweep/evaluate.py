@@ -162,9 +162,11 @@ def ensemble_route(scenarios: Sequence, *, route: str = "engine") -> tuple[Calla
         x0s = np.stack([loop.initial_state(s.initial.q, s.initial.v) for loop, s in zip(loops, scenarios)])
         result = simulate_ensemble(list(loops), x0s, options=options)
         rows = result.metrics.to_dict("records")
-        for row, stop in zip(rows, result.stop):
-            if stop == "initial":  # as the single route: an initial state outside the domain is bad input
-                row["status"], row["reason"] = "invalid", f"initial: {row['reason']}"
+        for k, stop in enumerate(result.stop):
+            if stop == "initial":  # as the single route: an initial state outside the domain is bad input, no metrics
+                reason = rows[k]["reason"]
+                rows[k] = {m: math.nan for m in rows[k]}
+                rows[k].update(status="invalid", reason=f"initial: {reason}")
         return rows
 
     return simulate, ""
