@@ -430,3 +430,28 @@ def test_progress_on_stderr_and_only_the_summary_on_stdout(tmp_path, capsys, war
     quiet = capsys.readouterr()
     assert quiet.err == ""
     assert quiet.out.splitlines()[0] == loud.out.splitlines()[0]
+
+
+def test_orbit_adapter_calls_either_signature_of_analyze_orbit(monkeypatch):
+    """The one adapter to analyze_orbit: today's (scenario, loop=, x0=) and issue 9's (loop, x0, transient=, ...)."""
+    import mmctl.analysis.orbits as orbits
+    from mmctl.assemble import initial_state, sim_options
+    from mmctl.sweep.evaluate import ORBIT_COLUMNS, orbit_columns
+
+    scenario = load_scenario("orbit-circle-l0.5", ["sim.t_final=8.0"])
+    loop, result = run_scenario(scenario)
+    today = orbit_columns(scenario, loop, result)
+    assert set(today) == set(ORBIT_COLUMNS) and today["orbit_stable"]
+    assert today["orbit_internal_exponent"] == pytest.approx(-math.sqrt((1.9 / 1.0) ** 2 - 1.0), rel=1e-6)
+    calls = []
+    old = orbits.analyze_orbit
+
+    def new_style(loop, x0=None, *, transient=None, sim_options=None, options=None, name="<loop>"):
+        calls.append((loop, x0, transient, sim_options, name))
+        return old(scenario, loop=loop, x0=x0)
+
+    monkeypatch.setattr(orbits, "analyze_orbit", new_style)
+    assert orbit_columns(scenario, loop, result) == today
+    (c_loop, c_x0, c_transient, c_options, c_name), = calls
+    assert c_loop is loop and c_transient is result and c_name == scenario.name
+    assert np.array_equal(c_x0, initial_state(scenario, loop)) and c_options == sim_options(scenario)

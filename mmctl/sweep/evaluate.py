@@ -173,14 +173,25 @@ def ensemble_route(scenarios: Sequence, *, route: str = "engine") -> tuple[Calla
 
 
 def orbit_columns(scenario, loop, result) -> dict:
-    """ONE adapter to :func:`mmctl.analysis.orbits.analyze_orbit` (its signature is changing:
-    it will take the loop and its run); returns the :data:`ORBIT_COLUMNS` of one member."""
+    """ONE adapter to :func:`mmctl.analysis.orbits.analyze_orbit`; the :data:`ORBIT_COLUMNS` of one member.
+
+    ``analyze_orbit`` is changing (issue 9) from ``analyze_orbit(scenario, loop=, x0=)`` to
+    ``analyze_orbit(loop, x0, transient=, sim_options=, name=)``, which reuses the member's run as
+    its transient; both are called here, by the name of the first parameter.  ``result`` is the
+    member's run (None on the ensemble route: the analysis then integrates its own transient).
+    """
+    import inspect
+
     from mmctl.analysis.orbits import analyze_orbit
-    from mmctl.assemble import initial_state
+    from mmctl.assemble import initial_state, sim_options
 
     nan = float("nan")
+    x0 = initial_state(scenario, loop)
     try:
-        oa = analyze_orbit(scenario, loop=loop, x0=initial_state(scenario, loop))
+        if next(iter(inspect.signature(analyze_orbit).parameters)) == "loop":
+            oa = analyze_orbit(loop, x0, transient=result, sim_options=sim_options(scenario), name=scenario.name)
+        else:
+            oa = analyze_orbit(scenario, loop=loop, x0=x0)
     except MmctlInputError as exc:
         return {"orbit_status": "not-applicable", "orbit_stable": False, "orbit_period": nan,
                 "orbit_max_transverse_real": nan, "orbit_internal_exponent": nan, "orbit_verdict": str(exc)}
