@@ -82,6 +82,10 @@ BAD = [
     ("base = 'fig-4.2-unknown-circle'\n[[axis]]\nfield = 'sensor.seed'\nvalues = [0.5]\n", "axis[0].values"),
     ("base = 'fig-3.2-known-circle'\n[[axis]]\nfields = ['robot.l1', 'robot.l2']\nscale = [0.5]\nvalues = [1.0]\n", "axis[0].scale"),
     ("base = 'fig-3.2-known-circle'\n[[axis]\nfield = 'robot.l1'\n", "bad.toml"),
+    ("base = 'fig-3.2-known-circle'\n[[axis]]\nfield = 'robot.l1'\nvalues = [1.0]\n[requirements]\nfraction = 1.5\n", "requirements.fraction"),
+    ("base = 'fig-3.2-known-circle'\n[[axis]]\nfield = 'robot.l1'\nvalues = [1.0]\n[requirements.max]\ne_pff = 1.0\n", "requirements.max.e_pff"),
+    ("base = 'fig-3.2-known-circle'\n[[axis]]\nfield = 'robot.l1'\nvalues = [1.0]\n[requirements]\norbit_stable = true\n", "requirements.orbit_stable"),
+    ("base = 'fig-3.2-known-circle'\nroute = 'gpu'\n[[axis]]\nfield = 'robot.l1'\nvalues = [1.0]\n", "route"),
 ]
 
 
@@ -455,3 +459,33 @@ def test_orbit_adapter_calls_either_signature_of_analyze_orbit(monkeypatch):
     (c_loop, c_x0, c_transient, c_options, c_name), = calls
     assert c_loop is loop and c_transient is result and c_name == scenario.name
     assert np.array_equal(c_x0, initial_state(scenario, loop)) and c_options == sim_options(scenario)
+
+
+def test_requirements_verdict_and_the_review_page(tmp_path, capsys, reference_rows):
+    ref = reference_rows["grid"]
+    bound = float(np.median(ref["final_dist"]))
+    meeting = int((ref["final_dist"] <= bound).sum())
+    assert 0 < meeting < len(ref)
+    for fraction, code in ((meeting / len(ref), 0), (min(1.0, (meeting + 1) / len(ref)), 3)):
+        path = tmp_path / f"req-{code}.toml"
+        lines = ['name = "grid"', 'base = "fig-3.2-known-circle"', "chunk_size = 2", "[set]", "sim.t_final = 0.5",
+                 "[[axis]]", 'field = "robot.l1"', "values = [0.8, 1.0]",
+                 "[[axis]]", 'name = "xb0"', 'field = "initial.q[2]"', "linspace = [0.5, 1.5, 3]",
+                 "[requirements]", f"fraction = {fraction!r}", "[requirements.max]", f"final_dist = {bound!r}"]
+        write_toml(path, "\n".join(lines) + "\n")
+        out = tmp_path / f"out-{code}"
+        assert main(["sweep", str(path), "--out", str(out), "--quiet"]) == code
+        printed = capsys.readouterr().out
+        assert f"verdict    {'PASS' if code == 0 else 'FAIL'}: {meeting} of {len(ref)} members" in printed
+        verdict = pd.read_csv(out / "verdict.csv")
+        assert list(verdict["requirement"]) == ["completed", f"final_dist <= {bound:g}", "every requirement"]
+        assert list(verdict["meeting"]) == [len(ref), meeting, meeting]
+        assert list(verdict["passed"]) == [True, code == 0, code == 0]
+        members = pd.read_parquet(out / "members.parquet")
+        assert list(members["meets_requirements"]) == list(ref["final_dist"] <= bound)
+        pd.testing.assert_frame_equal(members.drop(columns="meets_requirements"), ref, check_exact=True)  # no row changed
+        page = (out / "index.html").read_text(encoding="utf-8")
+        assert f"Verdict: {'PASS' if code == 0 else 'FAIL'}" in page
+        assert page.count("<svg") == 2 and "<script" not in page  # the two heat maps inline, no script
+    # the requirements change no member: the same fingerprint, so a resume keeps the chunks
+    assert json.loads((tmp_path / "out-0" / "manifest.json").read_text())["fingerprint"] == parse_sweep(GRID).fingerprint()

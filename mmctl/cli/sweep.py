@@ -8,7 +8,10 @@ SPEC is a sweep file or a bundled sweep's name (``mmctl/sweeps/``).  Writes ``DI
 ``DIR/members.csv`` (one row per member), ``DIR/summary.csv`` and the charts (SVG and PNG); the
 finished chunks are kept in ``DIR/chunks`` so that ``--resume`` continues an interrupted sweep.
 The progress bar goes to stderr (``--quiet``: none); stdout has the final summary only.
-Exit code 0; 2 on a bad sweep file or option (one line naming the field); 130 when interrupted.
+``DIR/index.html`` is the design-review page (the verdict of the sweep's ``[requirements]`` over
+every member, the summary, the charts).  Exit code 0; 3 when the ``[requirements]`` verdict fails
+(a CI gate, as ``mmctl report``); 2 on a bad sweep file or option (one line naming the field);
+130 when interrupted.
 """
 
 from __future__ import annotations
@@ -61,4 +64,4 @@ def run(args) -> int:
         return 130
     print(summary_text(frame))
     print(f"wrote      {args.out}/" + ", ".join(frame.attrs["files"]))
-    return 0
+    return 3 if frame.attrs.get("passed") is False else 0

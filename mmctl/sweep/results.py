@@ -48,7 +48,7 @@ def members_frame(rows: list[dict], spec) -> pd.DataFrame:
     for col in frame.columns:
         if col in _TEXT:
             frame[col] = frame[col].fillna("").astype(str)
-        elif col == "orbit_stable":
+        elif col in ("orbit_stable", "meets_requirements"):
             frame[col] = frame[col].fillna(False).astype(bool)
         elif col != "member" and not any(a.name == col and a.integer for a in spec.axes):
             frame[col] = frame[col].astype("float64")
@@ -63,7 +63,7 @@ def summary_frame(members: pd.DataFrame, spec) -> pd.DataFrame:
     by_reason = "; ".join(f"{k}={int(v)}" for k, v in codes.items())
     rows = []
     for col in members.columns:
-        if col in axis_names or col == "member" or col in _TEXT or col == "orbit_stable":
+        if col in axis_names or col == "member" or col in _TEXT or col in ("orbit_stable", "meets_requirements"):
             continue
         values = members[col].to_numpy(dtype=float)
         finite = values[np.isfinite(values)]
@@ -87,6 +87,8 @@ def write_tables(out: Path, members: pd.DataFrame, summary: pd.DataFrame) -> lis
     import io
 
     out = Path(out)
+    members = members.copy()
+    members.attrs = {}  # run_sweep's attrs (the summary table, timings) are not data of the table
     buf = io.BytesIO()
     members.to_parquet(buf, index=False)
     atomic_write_bytes(out / "members.parquet", buf.getvalue())

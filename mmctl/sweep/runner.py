@@ -69,7 +69,8 @@ def run_sweep(spec_or_path, *, out: str | Path | None = None, executor: str = "l
         A sweep file, a bundled sweep's name (``mmctl/sweeps/``), a raw dict or a :class:`SweepSpec`.
     out : str or Path, optional
         Output directory: ``manifest.json``, ``chunks/``, ``members.parquet``, ``members.csv``,
-        ``summary.csv`` and the charts.  ``None``: nothing written (no resume).
+        ``summary.csv``, the charts, ``index.html`` (the design-review page) and, with
+        ``[requirements]``, ``verdict.csv``.  ``None``: nothing written (no resume).
     executor : {"local", "dask"} or executor object
         An object with ``map_unordered(fn, jobs)`` (:class:`~mmctl.sweep.executors.LocalExecutor`,
         :class:`~mmctl.sweep.executors.DaskExecutor`) is used as is and left open.
@@ -90,7 +91,8 @@ def run_sweep(spec_or_path, *, out: str | Path | None = None, executor: str = "l
         The members table (see :mod:`mmctl.sweep.results`); ``.attrs`` holds ``summary`` (the
         summary table), ``seconds`` (wall time of this call up to the tables and charts), ``computed`` (members computed by
         this call, the rest came from a resume), ``route`` (``"engine"``: the compiled ensemble
-        integrator, ``"single"``: single runs) and ``files``.
+        integrator, ``"single"``: single runs), ``passed`` (the ``[requirements]`` verdict, None
+        without) and ``files``.
     """
     from tqdm import tqdm
 
@@ -153,15 +155,30 @@ def run_sweep(spec_or_path, *, out: str | Path | None = None, executor: str = "l
         bar.close()
     seconds = time.perf_counter() - start
     frame = members_frame([r for k in sorted(done) for r in done[k]], spec)
+    if spec.requirements is not None:
+        from mmctl.sweep.review import member_checks
+
+        frame["meets_requirements"] = member_checks(frame, spec.requirements).all(axis=1).to_numpy(dtype=bool)
     summary = summary_frame(frame, spec)
     files: list[str] = []
+    passed = None
+    frame.attrs.update(summary=summary, seconds=seconds, computed=computed, route=route)
     if out is not None:
         files += write_tables(Path(out), frame, summary)
+        chart_files = []
         if charts:
             from mmctl.sweep.charts import write_charts
 
-            files += write_charts(Path(out), frame, spec)
-    frame.attrs.update(summary=summary, seconds=seconds, computed=computed, files=files, route=route)
+            chart_files = write_charts(Path(out), frame, spec)
+        from mmctl.sweep.review import write_review
+
+        _, passed = write_review(Path(out), frame, spec, chart_files, route=route)
+        files += chart_files + (["verdict.csv"] if spec.requirements is not None else []) + ["index.html"]
+    elif spec.requirements is not None:
+        from mmctl.sweep.review import verdict_frame
+
+        passed = bool(verdict_frame(frame, spec.requirements)["passed"].iloc[-1])
+    frame.attrs.update(files=files, passed=passed)
     return frame
 
 
@@ -187,4 +204,8 @@ def summary_text(frame: pd.DataFrame) -> str:
                              f"q95 {r['q95']:.4g}   max {r['max']:.4g}   ({int(r['count'])} members)")
         if "orbit_stable" in frame.columns:
             lines.append(f"orbit      {int(frame['orbit_stable'].sum())} of {len(frame)} members orbitally asymptotically stable")
+    if frame.attrs.get("passed") is not None:
+        meets = int(frame["meets_requirements"].sum())
+        lines.append(f"verdict    {'PASS' if frame.attrs['passed'] else 'FAIL'}: {meets} of {len(frame)} members "
+                     f"({meets / len(frame):.1%}) meet every requirement")
     return "\n".join(lines)

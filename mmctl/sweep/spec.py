@@ -27,6 +27,10 @@ Schema (defaults in parentheses; ``*`` = required)::
         tie             axes with the same tie group vary together (grid: equal lengths, the same
                         index; random/lhs: the same uniform variate)
     [charts]            identity_line (false): draw y = x on a 2-D heat map (e.g. L = r)
+    [requirements]      a verdict over the members (index.html, verdict.csv; ``mmctl sweep`` exits 3 when it fails):
+                        fraction (1.0: the share of members that must meet every requirement), completed (true),
+                        orbit_stable (false), [requirements.max] metric = upper bound, [requirements.min] metric = lower
+                        bound (metrics of metrics.csv, the orbit and the adaptive columns); changes no member
 
 Validation happens on load (:func:`load_sweep`): every bad entry raises
 :class:`~mmctl.errors.MmctlInputError` naming the field (``axis[1].linspace``); the base scenario,
@@ -46,7 +50,7 @@ from typing import Any, Mapping
 
 from mmctl.errors import MmctlInputError
 
-__all__ = ["Axis", "SweepSpec", "load_sweep", "parse_sweep", "MODES", "ANALYSES", "DISTRIBUTIONS", "toml_value"]
+__all__ = ["Axis", "SweepSpec", "SweepRequirements", "REQUIREMENT_METRICS", "load_sweep", "parse_sweep", "MODES", "ANALYSES", "DISTRIBUTIONS", "toml_value"]
 
 MODES = ("grid", "random", "lhs")
 ROUTES = ("auto", "single")
@@ -58,7 +62,7 @@ DISTRIBUTIONS = {
     "lognormal": ("median", "sigma"),
     "integers": ("low", "high"),
 }
-_TOP_KEYS = ("name", "description", "notes", "base", "mode", "n", "seed", "analyses", "metrics", "chunk_size", "route", "set", "axis", "charts")
+_TOP_KEYS = ("name", "description", "notes", "base", "mode", "n", "seed", "analyses", "metrics", "chunk_size", "route", "set", "axis", "charts", "requirements")
 _PARAM_KEYS = tuple(sorted({p for ps in DISTRIBUTIONS.values() for p in ps}))
 _AXIS_KEYS = ("field", "fields", "name", "values", "linspace", "logspace", "distribution", "tie", "scale", *_PARAM_KEYS)
 #: A scenario field: ``section.key`` with optional element indices ``[i]`` or ``[i][j]``.
@@ -105,6 +109,69 @@ class Axis:
         return [(f, float(k * value)) for f, k in zip(self.fields, self.scale)]
 
 
+#: Metrics a requirement may bound.
+REQUIREMENT_METRICS = ("e_pf", "final_dist", "max_abs_u", "max_abs_u1", "max_abs_u2", "max_abs_u3", "max_abs_u4", "winding",
+                       "laps", "min_abs_det", "final_tracking_error", "t_end", "orbit_period", "orbit_max_transverse_real",
+                       "orbit_internal_exponent", "r_hat_error", "c_hat_error", "c_hat_rate")
+
+
+@dataclass(frozen=True)
+class SweepRequirements:
+    """What every member should meet, and the share of members that must (a design review's verdict).
+
+    Parameters
+    ----------
+    fraction : float
+        In (0, 1]: the share of members that must meet every requirement.
+    completed : bool
+        The member's run stays in the controller's domain to ``sim.t_final``.
+    orbit_stable : bool
+        The member has an orbitally asymptotically stable periodic orbit (needs ``analyses = ["orbit"]``).
+    max, min : tuple of (str, float)
+        Upper / lower bounds on metrics.
+    """
+
+    fraction: float = 1.0
+    completed: bool = True
+    orbit_stable: bool = False
+    max: tuple[tuple[str, float], ...] = ()
+    min: tuple[tuple[str, float], ...] = ()
+
+
+def _parse_requirements(raw: Any, analyses: tuple[str, ...]) -> SweepRequirements:
+    f = "requirements"
+    if not isinstance(raw, Mapping):
+        raise MmctlInputError(f, f"expected a table, got {_typename(raw)}")
+    allowed = ("fraction", "completed", "orbit_stable", "max", "min")
+    for k in raw:
+        if k not in allowed:
+            raise MmctlInputError(f"{f}.{k}", f"unknown key (allowed: {', '.join(allowed)})")
+    fraction = _number(raw.get("fraction", 1.0), f"{f}.fraction")
+    if not 0 < fraction <= 1:
+        raise MmctlInputError(f"{f}.fraction", f"must be in (0, 1], got {fraction!r}")
+    flags = {}
+    for k, default in (("completed", True), ("orbit_stable", False)):
+        v = raw.get(k, default)
+        if not isinstance(v, bool):
+            raise MmctlInputError(f"{f}.{k}", f"expected a boolean, got {_typename(v)}")
+        flags[k] = v
+    if flags["orbit_stable"] and "orbit" not in analyses:
+        raise MmctlInputError(f"{f}.orbit_stable", 'needs the orbit analysis: analyses = ["orbit"]')
+    bounds = {}
+    for side in ("max", "min"):
+        table = raw.get(side, {})
+        if not isinstance(table, Mapping):
+            raise MmctlInputError(f"{f}.{side}", f"expected a table of metric = bound, got {_typename(table)}")
+        for metric, bound in table.items():
+            if metric not in REQUIREMENT_METRICS:
+                raise MmctlInputError(f"{f}.{side}.{metric}", f"not a metric a requirement can bound ({', '.join(REQUIREMENT_METRICS)})")
+            if metric.startswith("orbit_") and "orbit" not in analyses:
+                raise MmctlInputError(f"{f}.{side}.{metric}", 'needs the orbit analysis: analyses = ["orbit"]')
+            bounds.setdefault(side, []).append((metric, _number(bound, f"{f}.{side}.{metric}")))
+    return SweepRequirements(fraction=fraction, completed=flags["completed"], orbit_stable=flags["orbit_stable"],
+                             max=tuple(bounds.get("max", ())), min=tuple(bounds.get("min", ())))
+
+
 @dataclass(frozen=True)
 class SweepSpec:
     """A validated sweep file.
@@ -125,6 +192,7 @@ class SweepSpec:
         Metrics kept (None: all of :data:`mmctl.simulate.METRIC_COLUMNS`).
     chunk_size : int or None
     route : {"auto", "single"}
+    requirements : SweepRequirements or None
     identity_line : bool
     source : str
     """
@@ -142,6 +210,7 @@ class SweepSpec:
     metrics: tuple[str, ...] | None = None
     chunk_size: int | None = None
     route: str = "auto"
+    requirements: SweepRequirements | None = None
     identity_line: bool = False
     source: str = field(default="<dict>", compare=False)
 
@@ -152,6 +221,7 @@ class SweepSpec:
         data.pop("description")
         data.pop("notes")
         data.pop("identity_line")
+        data.pop("requirements")  # a verdict over the rows: changes no row
         return hashlib.sha256(json.dumps(data, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 
@@ -373,6 +443,7 @@ def parse_sweep(data: Mapping[str, Any], *, source: str = "<dict>", base_dir: st
     route = _string(data.get("route", "auto"), "route")
     if route not in ROUTES:
         raise MmctlInputError("route", f"unknown route {route!r}; expected one of {', '.join(ROUTES)}")
+    requirements = _parse_requirements(data["requirements"], analyses) if "requirements" in data else None
     overrides = _flatten_set(data.get("set", {}))
     charts = data.get("charts", {})
     if not isinstance(charts, Mapping):
@@ -413,7 +484,7 @@ def parse_sweep(data: Mapping[str, Any], *, source: str = "<dict>", base_dir: st
                 raise MmctlInputError(f"axis[{idx[-1]}].tie", f"tied axes ({tie!r}) of a grid need the same number of values, "
                                       f"got {', '.join(str(len(axes[i].values)) for i in idx)}")
     spec = SweepSpec(name=name, description=description, notes=notes, base=base, overrides=overrides, axes=tuple(axes), mode=mode, n=n,
-                     seed=seed, analyses=analyses, metrics=metrics, chunk_size=chunk_size, route=route, identity_line=identity, source=source)
+                     seed=seed, analyses=analyses, metrics=metrics, chunk_size=chunk_size, route=route, requirements=requirements, identity_line=identity, source=source)
     if check_base:
         from mmctl.sweep.members import check_axes
 
