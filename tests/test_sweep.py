@@ -489,3 +489,18 @@ def test_requirements_verdict_and_the_review_page(tmp_path, capsys, reference_ro
         assert page.count("<svg") == 2 and "<script" not in page  # the two heat maps inline, no script
     # the requirements change no member: the same fingerprint, so a resume keeps the chunks
     assert json.loads((tmp_path / "out-0" / "manifest.json").read_text())["fingerprint"] == parse_sweep(GRID).fingerprint()
+
+
+def test_mmctl_report_of_a_sweep_writes_its_review_page(tmp_path, capsys, warm_engine):
+    from mmctl.sweep.spec import is_sweep
+
+    assert is_sweep("mass-mismatch-mc") and not is_sweep("fig-3.2-known-circle")
+    path = write_toml(tmp_path / "s.toml", "base = 'fig-3.2-known-circle'\n[set]\nsim.t_final = 0.3\n"
+                      "[[axis]]\nfield = 'robot.l1'\nvalues = [0.9, 1.1]\n[requirements.max]\nfinal_dist = 1e-9\n")
+    assert is_sweep(path) and not is_sweep(ROOT / "mmctl" / "scenarios" / "fig-3.2-known-circle.toml")
+    assert main(["report", str(path), "--out", str(tmp_path / "r"), "--quiet"]) == 3  # no member within 1 nm after 0.3 s
+    out = capsys.readouterr().out
+    assert "verdict    FAIL: 0 of 2 members" in out
+    assert "Verdict: FAIL" in (tmp_path / "r" / "index.html").read_text(encoding="utf-8")
+    assert main(["report", str(path), "--out", str(tmp_path / "r2"), "--set", "robot.l1=1.0"]) == 2
+    assert capsys.readouterr().err.startswith("mmctl report: error: --set")

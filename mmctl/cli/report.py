@@ -3,6 +3,7 @@
 ::
 
     mmctl report SCENARIO [--set KEY=VALUE ...] --out DIR [--orbit auto|on|off] [--orbit-timeout S]
+    mmctl report SWEEP --out DIR          (a sweep file or bundled sweep: as ``mmctl sweep SWEEP --out DIR``)
 
 Runs what applies to the scenario (simulation, gains check, domain and zero-dynamics
 checks, the periodic-orbit / Floquet analysis, persistence of excitation for adaptive
@@ -46,6 +47,12 @@ def register(subparsers) -> None:
 
 def run(args) -> int:
     """Run ``mmctl report``; returns 0 (all pass) or 3 (a requirement fails)."""
+    from mmctl.sweep.spec import is_sweep
+
+    if is_sweep(args.scenario):  # a sweep's review page: the verdict of its [requirements] over every member
+        from mmctl.cli.sweep import run_report
+
+        return run_report(args)
     from mmctl.report.html import write_report
     from mmctl.report.review import ReviewOptions, review
     from mmctl.scenario import load_scenario

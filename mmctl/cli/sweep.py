@@ -20,7 +20,7 @@ import sys
 
 from mmctl.errors import MmctlInputError
 
-__all__ = ["register", "run"]
+__all__ = ["register", "run", "run_report"]
 
 
 def register(subparsers) -> None:
@@ -65,3 +65,15 @@ def run(args) -> int:
     print(summary_text(frame))
     print(f"wrote      {args.out}/" + ", ".join(frame.attrs["files"]))
     return 3 if frame.attrs.get("passed") is False else 0
+
+
+def run_report(args) -> int:
+    """``mmctl report SWEEP --out DIR``: the sweep with the local executor and its review page (``DIR/index.html``)."""
+    import argparse
+
+    if args.set:
+        raise MmctlInputError("--set", "a sweep's overrides go in its [set] table")
+    if args.orbit != "auto":
+        raise MmctlInputError("--orbit", 'a sweep asks for the orbit analysis in its file: analyses = ["orbit"]')
+    return run(argparse.Namespace(spec=args.scenario, out=args.out, executor="local", workers=None, scheduler=None,
+                                  resume=False, quiet=args.quiet))

@@ -50,7 +50,8 @@ from typing import Any, Mapping
 
 from mmctl.errors import MmctlInputError
 
-__all__ = ["Axis", "SweepSpec", "SweepRequirements", "REQUIREMENT_METRICS", "load_sweep", "parse_sweep", "MODES", "ANALYSES", "DISTRIBUTIONS", "toml_value"]
+__all__ = ["Axis", "SweepSpec", "SweepRequirements", "REQUIREMENT_METRICS", "load_sweep", "parse_sweep", "is_sweep",
+           "bundled_sweeps", "bundled_sweep_path", "MODES", "ANALYSES", "DISTRIBUTIONS", "toml_value"]
 
 MODES = ("grid", "random", "lhs")
 ROUTES = ("auto", "single")
@@ -522,6 +523,22 @@ def load_sweep(spec_or_path: SweepSpec | str | Path | Mapping) -> SweepSpec:
         raise MmctlInputError(path.name, f"malformed TOML: {exc}") from None
     data.setdefault("name", path.stem)
     return parse_sweep(data, source=str(path), base_dir=path.resolve().parent)
+
+
+def is_sweep(name_or_path: str | Path) -> bool:
+    """True when ``name_or_path`` is a sweep rather than a scenario: a bundled sweep's name (that is
+    not a bundled scenario's), or a TOML file with top-level ``base`` and ``[[axis]]``."""
+    path = Path(name_or_path)
+    if path.is_file():
+        try:
+            data = tomllib.loads(path.read_text(encoding="utf-8"))
+        except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError):
+            return False
+        return "base" in data and "axis" in data
+    from mmctl.scenario import bundled_scenarios
+
+    text = str(name_or_path)
+    return text in bundled_sweeps() and text not in bundled_scenarios()
 
 
 def bundled_sweeps() -> list[str]:
