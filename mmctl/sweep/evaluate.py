@@ -1,0 +1,316 @@
+"""Evaluating a chunk of members: ONE function, run in a worker (process, Dask worker or here).
+
+:func:`evaluate_chunk` builds each member's scenario, groups the members by structure (the
+members a compiled ensemble integrator could take in one call: same controller, path kind,
+timing law, sensor and integrator settings) and, per group, asks :func:`ensemble_route` for
+a batched simulator: the compiled ensemble integrator (issue 10, :mod:`mmctl.engine`) where it
+covers the members, else single runs (:func:`mmctl.assemble.run_scenario` per member); the
+parent decides once per sweep (:func:`resolve_route`) and says so ("falling back to single runs: ...").  Orbit
+analysis, when asked, goes through the one adapter :func:`orbit_columns`.
+
+A member never crashes the sweep: invalid values (the scenario's validation, an initial
+state outside the controller's domain) give a row with ``status = "invalid"``, an
+unexpected exception ``status = "error"``, each with its reason; a run that leaves the
+controller's domain is ``status = "stopped"`` with the simulator's reason and what it computed.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from mmctl.errors import MmctlInputError
+from mmctl.sweep.members import Member
+
+__all__ = ["ChunkJob", "evaluate_chunk", "ensemble_route", "resolve_route", "orbit_columns", "stop_code",
+           "ORBIT_COLUMNS", "ADAPTIVE_COLUMNS", "STATUS_COLUMNS"]
+
+#: Columns added by the orbit analysis (``analyses = ["orbit"]``).
+ORBIT_COLUMNS = ("orbit_status", "orbit_stable", "orbit_period", "orbit_max_transverse_real",
+                 "orbit_internal_exponent", "orbit_verdict")
+#: Columns added for the adaptive circle (Sec. 4.2): final estimate errors and the decay rate of |c_hat - c|.
+ADAPTIVE_COLUMNS = ("r_hat_error", "c_hat_error", "c_hat_rate")
+#: Status columns (besides metrics.csv's ``status`` and ``reason``).
+STATUS_COLUMNS = ("stop_code",)
+
+
+@dataclass(frozen=True)
+class ChunkJob:
+    """What a worker needs to evaluate one chunk (small and picklable).
+
+    Parameters
+    ----------
+    chunk : int
+        Chunk id.
+    base : str
+        Base scenario (bundled name or absolute file).
+    members : tuple of Member
+    analyses : tuple of str
+    metrics : tuple of str
+        metrics.csv columns kept (``status`` and ``reason`` included).
+    route : {"engine", "single"}
+        The sweep's resolved route (:func:`resolve_route`): ``"engine"``, the compiled ensemble
+        integrator for the groups of members it covers (single runs for the others).
+    """
+
+    chunk: int
+    base: str
+    members: tuple[Member, ...]
+    analyses: tuple[str, ...]
+    metrics: tuple[str, ...]
+    route: str = "single"
+
+
+def stop_code(status: str, reason: str) -> str:
+    """A short category of a stop reason for grouping: ``""`` (completed), ``det``, ``margin``, ``gap``,
+    ``non-finite``, ``integrator``, ``initial-domain``, ``invalid``, ``error``."""
+    if status == "completed":
+        return ""
+    if status in ("invalid", "error"):
+        return "initial-domain" if "outside the controller's domain" in reason else status
+    m = re.match(r"^([a-z-]+)", reason or "")
+    return m.group(1) if m else "stopped"
+
+
+def structure_key(scenario) -> tuple:
+    """What must agree for members to share one compiled ensemble call: everything but numbers,
+    and the integrator settings (one :class:`~mmctl.simulate.SimOptions` per call)."""
+    s = scenario
+    sensor = None if s.sensor is None else (s.sensor.hold > 0, s.sensor.noise_std > 0 or s.sensor.rate_noise_std > 0)
+    return (s.controller.kind, s.controller.variant, s.controller.level, s.path.kind, s.timing.kind,
+            len(s.timing.w0), s.estimator.kind if s.estimator else None, sensor, s.sim)
+
+
+def _engine():
+    """The compiled ensemble integrator's entry points (issue 10), or None when it is not installed."""
+    try:
+        from mmctl.engine.compile import supports
+        from mmctl.engine.ensemble import simulate_ensemble
+    except ImportError:
+        return None
+    return supports, simulate_ensemble
+
+
+def _unsupported(scenario) -> str | None:
+    """Why a member cannot go to the compiled ensemble integrator (None: it can), from its scenario alone."""
+    if _engine() is None:
+        return "the compiled ensemble integrator (mmctl.engine) is not installed"
+    if scenario.controller.kind not in ("pf1", "pf2"):
+        return f"controller.kind = {scenario.controller.kind!r}: the compiled engine has no kernel for the adaptive controllers yet"
+    if scenario.sim.method != "DOP853":
+        return f"sim.method = {scenario.sim.method!r}: the compiled engine integrates with DOP853 only"
+    return None
+
+
+def resolve_route(route: str, scenario) -> tuple[str, str]:
+    """Decide once, in the parent, how a sweep's members are simulated: ``("engine" | "single", note)``.
+
+    ``route = "auto"`` takes the compiled ensemble integrator when it is installed, covers the
+    base scenario's kind and its kernels are in numba's on-disk cache (a cold cache is compiled
+    in the background for the next sweep: this one falls back to single runs, so that no worker
+    spends minutes compiling).  The decision is stored in the manifest: a resumed sweep keeps it.
+    """
+    if route == "single":
+        return "single", "single runs (route = \"single\")"
+    why = _unsupported(scenario)
+    if why is None:
+        from mmctl.engine.warmup import cache_is_warm, warm_up_in_background
+
+        if not cache_is_warm():
+            warm_up_in_background()
+            why = ("numba's cache of the compiled kernels is cold; compiling them in the background "
+                   "(python -m mmctl.engine) for the next sweep")
+    if why is not None:
+        return "single", f"falling back to single runs: {why}"
+    return "engine", "compiled ensemble integrator (mmctl.engine.ensemble.simulate_ensemble), one call per chunk and structure"
+
+
+def ensemble_route(scenarios: Sequence, *, route: str = "engine") -> tuple[Callable | None, str]:
+    """A batched simulator for members of one structure (:func:`structure_key`), or ``(None, why not)``.
+
+    Parameters
+    ----------
+    scenarios : sequence of Scenario
+        Members of one structure.
+    route : {"engine", "single"}
+        The sweep's resolved route (:func:`resolve_route`); ``"single"``: never batch.
+
+    Returns
+    -------
+    simulate : callable or None
+        ``simulate(loops) -> list of metrics dicts`` (keys :data:`mmctl.simulate.METRIC_COLUMNS`),
+        one compiled :func:`mmctl.engine.ensemble.simulate_ensemble` call for the members' loops.
+    why : str
+        Why not, when ``simulate`` is None.
+    """
+    if route == "single":
+        return None, "single runs"
+    why = _unsupported(scenarios[0]) if scenarios else "no members"
+    if why is not None:
+        return None, why
+    _, simulate_ensemble = _engine()
+    from mmctl.assemble import sim_options
+
+    options = sim_options(scenarios[0])
+
+    def simulate(loops) -> list[dict]:
+        x0s = np.stack([loop.initial_state(s.initial.q, s.initial.v) for loop, s in zip(loops, scenarios)])
+        result = simulate_ensemble(list(loops), x0s, options=options)
+        rows = result.metrics.to_dict("records")
+        for k, stop in enumerate(result.stop):
+            if stop == "initial":  # as the single route: an initial state outside the domain is bad input, no metrics
+                reason = rows[k]["reason"]
+                rows[k] = {m: math.nan for m in rows[k]}
+                rows[k].update(status="invalid", reason=f"initial: {reason}")
+        return rows
+
+    return simulate, ""
+
+
+def orbit_columns(scenario, loop, result) -> dict:
+    """ONE adapter to :func:`mmctl.analysis.orbits.analyze_orbit`; the :data:`ORBIT_COLUMNS` of one member.
+
+    ``analyze_orbit`` is changing (issue 9) from ``analyze_orbit(scenario, loop=, x0=)`` to
+    ``analyze_orbit(loop, x0, transient=, sim_options=, name=)``, which reuses the member's run as
+    its transient; both are called here, by the name of the first parameter.  ``result`` is the
+    member's run (None on the ensemble route: the analysis then integrates its own transient).
+    """
+    import inspect
+
+    from mmctl.analysis.orbits import analyze_orbit
+    from mmctl.assemble import initial_state, sim_options
+
+    nan = float("nan")
+    x0 = initial_state(scenario, loop)
+    try:
+        if next(iter(inspect.signature(analyze_orbit).parameters)) == "loop":
+            oa = analyze_orbit(loop, x0, transient=result, sim_options=sim_options(scenario), name=scenario.name)
+        else:
+            oa = analyze_orbit(scenario, loop=loop, x0=x0)
+    except MmctlInputError as exc:
+        return {"orbit_status": "not-applicable", "orbit_stable": False, "orbit_period": nan,
+                "orbit_max_transverse_real": nan, "orbit_internal_exponent": nan, "orbit_verdict": str(exc)}
+    fl = oa.floquet
+    return {
+        "orbit_status": oa.status,
+        "orbit_stable": bool(fl is not None and fl.orbitally_stable),
+        "orbit_period": float(oa.period),
+        "orbit_max_transverse_real": float(fl.max_transverse_real) if fl is not None else nan,
+        "orbit_internal_exponent": float(oa.checks.get("internal_floquet_exponent", nan)),
+        "orbit_verdict": oa.verdict,
+    }
+
+
+def adaptive_columns(scenario, result) -> dict:
+    """Final errors of the adaptive circle's estimates (Sec. 4.2) and the decay rate of :math:`|\\hat c - c|`.
+
+    ``c_hat_rate``: minus the least-squares slope of :math:`\\log|\\hat c(t) - c|` over the second
+    half of the run [1/s] (positive: converging).
+    """
+    ts = result.timeseries
+    r, c = scenario.path.radius, np.asarray(scenario.path.center, dtype=float)
+    c_err = np.hypot(ts["c1_hat"].to_numpy() - c[0], ts["c2_hat"].to_numpy() - c[1])
+    t = ts["t"].to_numpy()
+    half = t >= 0.5 * t[-1]
+    keep = half & (c_err > 0)
+    rate = -float(np.polyfit(t[keep], np.log(c_err[keep]), 1)[0]) if keep.sum() > 2 else float("nan")
+    return {"r_hat_error": float(abs(ts["r_hat"].to_numpy()[-1] - r)), "c_hat_error": float(c_err[-1]), "c_hat_rate": rate}
+
+
+def _failed_row(job: ChunkJob, status: str, reason: str) -> dict:
+    row = {k: float("nan") for k in job.metrics if k not in ("status", "reason")}
+    row.update(status=status, reason=reason)
+    return row
+
+
+def _member_row(job: ChunkJob, scenario, loop, result, metrics: dict) -> dict:
+    """The row of one member from its metrics; adaptive columns and the orbit analysis where they apply."""
+    row = {k: metrics[k] for k in job.metrics}
+    if result is not None and scenario.controller.kind == "adaptive-circle" and len(result.timeseries) > 2:
+        row.update(adaptive_columns(scenario, result))
+    if "orbit" in job.analyses and row["status"] != "invalid":
+        row.update(orbit_columns(scenario, loop, result))
+    return row
+
+
+def _single_run(job: ChunkJob, scenario) -> dict:
+    from mmctl.assemble import run_scenario
+
+    try:
+        loop, result = run_scenario(scenario)
+    except MmctlInputError as exc:
+        return _failed_row(job, "invalid", str(exc))
+    return _member_row(job, scenario, loop, result, result.metrics)
+
+
+def _ensemble_runs(job: ChunkJob, batched: Callable, scenarios: dict, ids: list[int]) -> dict[int, dict]:
+    """The members ``ids`` in one compiled ensemble call (those whose loop cannot be built are invalid rows)."""
+    from mmctl.assemble import build_closed_loop
+
+    rows, loops, ok = {}, [], []
+    for i in ids:
+        try:
+            loops.append(build_closed_loop(scenarios[i]))
+            ok.append(i)
+        except MmctlInputError as exc:
+            rows[i] = _failed_row(job, "invalid", str(exc))
+    if ok:
+        for i, loop, metrics in zip(ok, loops, batched(loops)):
+            rows[i] = _member_row(job, scenarios[i], loop, None, metrics)
+    return rows
+
+
+def evaluate_chunk(job: ChunkJob) -> dict:
+    """Evaluate every member of a chunk.
+
+    Returns
+    -------
+    dict
+        ``{"chunk": id, "rows": [row, ...] (member order), "seconds": wall time, "route": str}``;
+        each row has ``member``, the swept values, the kept metrics (``status``, ``reason``),
+        ``stop_code`` and, where asked or applicable, :data:`ORBIT_COLUMNS` and :data:`ADAPTIVE_COLUMNS`.
+    """
+    from mmctl.scenario import load_scenario
+
+    start = time.perf_counter()
+    rows: dict[int, dict] = {}
+    scenarios = {}
+    for m in job.members:
+        try:
+            scenarios[m.id] = load_scenario(job.base, m.overrides)
+        except MmctlInputError as exc:
+            rows[m.id] = _failed_row(job, "invalid", str(exc))
+    groups: dict[tuple, list[int]] = {}
+    for mid, s in scenarios.items():
+        groups.setdefault(structure_key(s), []).append(mid)
+    routes = []
+    for ids in groups.values():
+        batched, _ = ensemble_route([scenarios[i] for i in ids], route=job.route)
+        if batched is not None:
+            try:
+                rows.update(_ensemble_runs(job, batched, scenarios, ids))
+                routes.append("ensemble")
+                continue
+            except MmctlInputError:
+                pass  # the engine refused a loop of this group: its members run one by one
+        routes.append("single")
+        for i in ids:
+            try:
+                rows[i] = _single_run(job, scenarios[i])
+            except Exception as exc:  # a bug in one member must not lose the sweep
+                rows[i] = _failed_row(job, "error", f"{type(exc).__name__}: {exc}")
+    out = []
+    for m in job.members:
+        row = {"member": m.id, **m.values, **rows[m.id]}
+        row["stop_code"] = stop_code(row["status"], row["reason"])
+        if "orbit" in job.analyses and "orbit_status" not in row:
+            row.update({"orbit_status": "not-run", "orbit_stable": False, "orbit_period": math.nan,
+                        "orbit_max_transverse_real": math.nan, "orbit_internal_exponent": math.nan,
+                        "orbit_verdict": f"no run ({row['status']})"})
+        out.append(row)
+    return {"chunk": job.chunk, "rows": out, "seconds": time.perf_counter() - start, "route": "+".join(sorted(set(routes)))}
