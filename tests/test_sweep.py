@@ -17,7 +17,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from mmctl.assemble import run_scenario
+from mmctl.run import run_scenario
 from mmctl.cli import main
 from mmctl.errors import MmctlInputError
 from mmctl.scenario import load_scenario
@@ -206,7 +206,8 @@ def test_member_overrides_are_the_scenario_machinery():
 @pytest.fixture(scope="module")
 def warm_engine():
     """The compiled engine's kernels in numba's cache (compiled here when cold), so that route = "auto" is the engine."""
-    from mmctl.engine.warmup import cache_is_warm, warm_up
+    from mmctl.engine.cache import cache_is_warm
+    from mmctl.engine.warmup import warm_up
 
     warm_up()
     assert cache_is_warm()
@@ -277,7 +278,7 @@ def test_members_equal_single_simulate_runs(reference_rows, tmp_path):
             row = frame.loc[frame["member"] == m.id].iloc[0]
             for axis_name, value in m.values.items():
                 assert row[axis_name] == value
-            _, result = run_scenario(load_scenario(spec["base"], m.overrides))
+            result = run_scenario(load_scenario(spec["base"], m.overrides)).result
             assert abs(row["e_pf"] - result.metrics["e_pf"]) <= 1e-9 * abs(result.metrics["e_pf"])
             assert row["final_dist"] == pytest.approx(result.metrics["final_dist"], rel=1e-9, abs=1e-15)
             assert row["max_abs_u"] == pytest.approx(result.metrics["max_abs_u"], rel=1e-9)
@@ -303,19 +304,22 @@ def test_single_run_route_equals_the_engine_route(reference_rows):
         for col in ("e_pf", "final_dist", "max_abs_u", "winding", "laps", "min_abs_det", "t_end"):
             assert np.allclose(single[col], engine[col], rtol=1e-9, atol=1e-13), col
         members = build_members(parse_sweep(spec))
-        _, result = run_scenario(load_scenario(spec["base"], members[1].overrides))
+        result = run_scenario(load_scenario(spec["base"], members[1].overrides)).result
         assert all(single.iloc[1][k] == result.metrics[k] for k in METRIC_COLUMNS)  # the very same numbers
 
 
 def test_members_the_engine_does_not_cover_fall_back_to_single_runs():
     from mmctl.sweep.evaluate import resolve_route
 
-    route, note = resolve_route("auto", load_scenario("fig-4.2-unknown-circle"))
-    assert route == "single" and note.startswith("falling back to single runs: controller.kind = 'adaptive-circle'")
-    spec = {"base": "fig-4.2-unknown-circle", "set": {"sim.t_final": 0.3}, "axis": [{"field": "estimator.gamma", "values": [2.0, 20.0]}]}
+    # a sampled-data sensor (sample-and-hold) has no compiled kernel
+    route, note = resolve_route("auto", load_scenario("fig-4.2-unknown-circle", ["sensor.hold=0.05"]))
+    assert route == "single" and note.startswith("falling back to single runs: sensor.hold")
+    # single runs of the adaptive circle carry the estimates' columns (the true path is the loop's)
+    spec = {"base": "fig-4.2-unknown-circle", "route": "single", "set": {"sim.t_final": 0.3},
+            "axis": [{"field": "estimator.gamma", "values": [2.0, 20.0]}]}
     rows = run_sweep(spec, workers=1, progress=False)
     assert rows.attrs["route"] == "single" and (rows["status"] == "completed").all()
-    _, result = run_scenario(load_scenario("fig-4.2-unknown-circle", ["sim.t_final=0.3", "estimator.gamma=20.0"]))
+    result = run_scenario(load_scenario("fig-4.2-unknown-circle", ["sim.t_final=0.3", "estimator.gamma=20.0"])).result
     assert rows.iloc[1]["e_pf"] == result.metrics["e_pf"]
     c_err = math.hypot(result.timeseries["c1_hat"].iloc[-1] - 1.0, result.timeseries["c2_hat"].iloc[-1] - 1.0)
     assert rows.iloc[1]["c_hat_error"] == pytest.approx(c_err, rel=1e-12)  # true centre (1, 1) of Fig. 4.2
@@ -436,29 +440,21 @@ def test_progress_on_stderr_and_only_the_summary_on_stdout(tmp_path, capsys, war
     assert quiet.out.splitlines()[0] == loud.out.splitlines()[0]
 
 
-def test_orbit_adapter_calls_either_signature_of_analyze_orbit(monkeypatch):
-    """The one adapter to analyze_orbit: today's (scenario, loop=, x0=) and issue 9's (loop, x0, transient=, ...)."""
-    import mmctl.analysis.orbits as orbits
+def test_orbit_adapter_hands_the_members_run_to_analyze_orbit():
+    """The one adapter to analyze_orbit: the member's run is the analysis' transient, and the
+    columns are the analysis' own numbers (the towed-base closed form on the circle, L = 1 < r)."""
+    from mmctl.analysis.orbits import analyze_orbit
     from mmctl.assemble import initial_state, sim_options
     from mmctl.sweep.evaluate import ORBIT_COLUMNS, orbit_columns
 
     scenario = load_scenario("orbit-circle-l0.5", ["sim.t_final=8.0"])
-    loop, result = run_scenario(scenario)
-    today = orbit_columns(scenario, loop, result)
-    assert set(today) == set(ORBIT_COLUMNS) and today["orbit_stable"]
-    assert today["orbit_internal_exponent"] == pytest.approx(-math.sqrt((1.9 / 1.0) ** 2 - 1.0), rel=1e-6)
-    calls = []
-    old = orbits.analyze_orbit
-
-    def new_style(loop, x0=None, *, transient=None, sim_options=None, options=None, name="<loop>"):
-        calls.append((loop, x0, transient, sim_options, name))
-        return old(scenario, loop=loop, x0=x0)
-
-    monkeypatch.setattr(orbits, "analyze_orbit", new_style)
-    assert orbit_columns(scenario, loop, result) == today
-    (c_loop, c_x0, c_transient, c_options, c_name), = calls
-    assert c_loop is loop and c_transient is result and c_name == scenario.name
-    assert np.array_equal(c_x0, initial_state(scenario, loop)) and c_options == sim_options(scenario)
+    run = run_scenario(scenario)
+    cols = orbit_columns(scenario, run.loop, run.result)
+    assert set(cols) == set(ORBIT_COLUMNS) and cols["orbit_stable"]
+    assert cols["orbit_internal_exponent"] == pytest.approx(-math.sqrt((1.9 / 1.0) ** 2 - 1.0), rel=1e-6)
+    direct = analyze_orbit(run.loop, initial_state(scenario, run.loop), transient=run.result,
+                           sim_options=sim_options(scenario), name=scenario.name)
+    assert cols["orbit_period"] == direct.period and cols["orbit_verdict"] == direct.verdict
 
 
 def test_requirements_verdict_and_the_review_page(tmp_path, capsys, reference_rows):

@@ -25,6 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from mmctl.errors import MmctlInputError
+from mmctl.paths import Circle
 from mmctl.sweep.members import Member
 
 __all__ = ["ChunkJob", "evaluate_chunk", "ensemble_route", "resolve_route", "orbit_columns", "stop_code",
@@ -77,13 +78,21 @@ def stop_code(status: str, reason: str) -> str:
     return m.group(1) if m else "stopped"
 
 
-def structure_key(scenario) -> tuple:
-    """What must agree for members to share one compiled ensemble call: everything but numbers,
-    and the integrator settings (one :class:`~mmctl.simulate.SimOptions` per call)."""
-    s = scenario
-    sensor = None if s.sensor is None else (s.sensor.hold > 0, s.sensor.noise_std > 0 or s.sensor.rate_noise_std > 0)
-    return (s.controller.kind, s.controller.variant, s.controller.level, s.path.kind, s.timing.kind,
-            len(s.timing.w0), s.estimator.kind if s.estimator else None, sensor, s.sim)
+def structure_key(loop, scenario) -> tuple:
+    """What must agree for members to share one compiled ensemble call: the compiled loop's
+    structure (:attr:`mmctl.engine.compile.CompiledLoop.structure`) and the integrator settings
+    (one :class:`~mmctl.simulate.SimOptions` per call).  A loop without a compiled kernel is a
+    group of its own (``None`` in the first entry)."""
+    engine = _engine()
+    structure = None
+    if engine is not None and engine[0](loop):
+        from mmctl.engine.compile import compile_loop
+
+        try:
+            structure = compile_loop(loop, horizon=scenario.sim.t_final).structure
+        except MmctlInputError:
+            structure = None
+    return (structure, scenario.sim)
 
 
 def _engine():
@@ -96,14 +105,17 @@ def _engine():
     return supports, simulate_ensemble
 
 
-def _unsupported(scenario) -> str | None:
-    """Why a member cannot go to the compiled ensemble integrator (None: it can), from its scenario alone."""
+def _unsupported(loop, options) -> str | None:
+    """Why a member cannot go to the compiled ensemble integrator (None: it can), from its loop."""
     if _engine() is None:
         return "the compiled ensemble integrator (mmctl.engine) is not installed"
-    if scenario.controller.kind not in ("pf1", "pf2"):
-        return f"controller.kind = {scenario.controller.kind!r}: the compiled engine has no kernel for the adaptive controllers yet"
-    if scenario.sim.method != "DOP853":
-        return f"sim.method = {scenario.sim.method!r}: the compiled engine integrates with DOP853 only"
+    from mmctl.engine.compile import _why_not
+
+    why = _why_not(loop)
+    if why is not None:
+        return f"{why[0]}: {why[1]}"
+    if options.method != "DOP853":
+        return f"sim.method = {options.method!r}: the compiled engine integrates with DOP853 only"
     return None
 
 
@@ -111,15 +123,20 @@ def resolve_route(route: str, scenario) -> tuple[str, str]:
     """Decide once, in the parent, how a sweep's members are simulated: ``("engine" | "single", note)``.
 
     ``route = "auto"`` takes the compiled ensemble integrator when it is installed, covers the
-    base scenario's kind and its kernels are in numba's on-disk cache (a cold cache is compiled
+    base scenario's loop and its kernels are in numba's on-disk cache (a cold cache is compiled
     in the background for the next sweep: this one falls back to single runs, so that no worker
     spends minutes compiling).  The decision is stored in the manifest: a resumed sweep keeps it.
     """
+    from mmctl.assemble import build_closed_loop, sim_options
+
     if route == "single":
         return "single", "single runs (route = \"single\")"
-    why = _unsupported(scenario)
+    try:
+        why = _unsupported(build_closed_loop(scenario), sim_options(scenario))
+    except MmctlInputError as exc:
+        why = f"the base scenario's loop cannot be built ({exc})"
     if why is None:
-        from mmctl.engine.warmup import cache_is_warm, warm_up_in_background
+        from mmctl.engine.cache import cache_is_warm, warm_up_in_background
 
         if not cache_is_warm():
             warm_up_in_background()
@@ -130,35 +147,39 @@ def resolve_route(route: str, scenario) -> tuple[str, str]:
     return "engine", "compiled ensemble integrator (mmctl.engine.ensemble.simulate_ensemble), one call per chunk and structure"
 
 
-def ensemble_route(scenarios: Sequence, *, route: str = "engine") -> tuple[Callable | None, str]:
+def ensemble_route(loops: Sequence, scenarios: Sequence, *, route: str = "engine") -> tuple[Callable | None, str]:
     """A batched simulator for members of one structure (:func:`structure_key`), or ``(None, why not)``.
 
     Parameters
     ----------
+    loops : sequence of ClosedLoop
+        The members' loops (one structure).
     scenarios : sequence of Scenario
-        Members of one structure.
+        Their scenarios (initial state and integrator settings).
     route : {"engine", "single"}
         The sweep's resolved route (:func:`resolve_route`); ``"single"``: never batch.
 
     Returns
     -------
     simulate : callable or None
-        ``simulate(loops) -> list of metrics dicts`` (keys :data:`mmctl.simulate.METRIC_COLUMNS`),
+        ``simulate() -> list of metrics dicts`` (keys :data:`mmctl.simulate.METRIC_COLUMNS`),
         one compiled :func:`mmctl.engine.ensemble.simulate_ensemble` call for the members' loops.
     why : str
         Why not, when ``simulate`` is None.
     """
     if route == "single":
         return None, "single runs"
-    why = _unsupported(scenarios[0]) if scenarios else "no members"
-    if why is not None:
-        return None, why
-    _, simulate_ensemble = _engine()
+    if not loops:
+        return None, "no members"
     from mmctl.assemble import sim_options
 
     options = sim_options(scenarios[0])
+    why = _unsupported(loops[0], options)
+    if why is not None:
+        return None, why
+    _, simulate_ensemble = _engine()
 
-    def simulate(loops) -> list[dict]:
+    def simulate() -> list[dict]:
         x0s = np.stack([loop.initial_state(s.initial.q, s.initial.v) for loop, s in zip(loops, scenarios)])
         result = simulate_ensemble(list(loops), x0s, options=options)
         rows = result.metrics.to_dict("records")
@@ -175,23 +196,16 @@ def ensemble_route(scenarios: Sequence, *, route: str = "engine") -> tuple[Calla
 def orbit_columns(scenario, loop, result) -> dict:
     """ONE adapter to :func:`mmctl.analysis.orbits.analyze_orbit`; the :data:`ORBIT_COLUMNS` of one member.
 
-    ``analyze_orbit`` is changing (issue 9) from ``analyze_orbit(scenario, loop=, x0=)`` to
-    ``analyze_orbit(loop, x0, transient=, sim_options=, name=)``, which reuses the member's run as
-    its transient; both are called here, by the name of the first parameter.  ``result`` is the
-    member's run (None on the ensemble route: the analysis then integrates its own transient).
+    ``result`` is the member's run, handed to the analysis as its transient (None on the
+    ensemble route: the analysis then integrates its own transient).
     """
-    import inspect
-
     from mmctl.analysis.orbits import analyze_orbit
     from mmctl.assemble import initial_state, sim_options
 
     nan = float("nan")
     x0 = initial_state(scenario, loop)
     try:
-        if next(iter(inspect.signature(analyze_orbit).parameters)) == "loop":
-            oa = analyze_orbit(loop, x0, transient=result, sim_options=sim_options(scenario), name=scenario.name)
-        else:
-            oa = analyze_orbit(scenario, loop=loop, x0=x0)
+        oa = analyze_orbit(loop, x0, transient=result, sim_options=sim_options(scenario), name=scenario.name)
     except MmctlInputError as exc:
         return {"orbit_status": "not-applicable", "orbit_stable": False, "orbit_period": nan,
                 "orbit_max_transverse_real": nan, "orbit_internal_exponent": nan, "orbit_verdict": str(exc)}
@@ -206,14 +220,14 @@ def orbit_columns(scenario, loop, result) -> dict:
     }
 
 
-def adaptive_columns(scenario, result) -> dict:
+def adaptive_columns(loop, result) -> dict:
     """Final errors of the adaptive circle's estimates (Sec. 4.2) and the decay rate of :math:`|\\hat c - c|`.
 
     ``c_hat_rate``: minus the least-squares slope of :math:`\\log|\\hat c(t) - c|` over the second
     half of the run [1/s] (positive: converging).
     """
     ts = result.timeseries
-    r, c = scenario.path.radius, np.asarray(scenario.path.center, dtype=float)
+    r, c = loop.curve.radius, np.asarray(loop.curve.center, dtype=float)
     c_err = np.hypot(ts["c1_hat"].to_numpy() - c[0], ts["c2_hat"].to_numpy() - c[1])
     t = ts["t"].to_numpy()
     half = t >= 0.5 * t[-1]
@@ -231,38 +245,26 @@ def _failed_row(job: ChunkJob, status: str, reason: str) -> dict:
 def _member_row(job: ChunkJob, scenario, loop, result, metrics: dict) -> dict:
     """The row of one member from its metrics; adaptive columns and the orbit analysis where they apply."""
     row = {k: metrics[k] for k in job.metrics}
-    if result is not None and scenario.controller.kind == "adaptive-circle" and len(result.timeseries) > 2:
-        row.update(adaptive_columns(scenario, result))
+    if result is not None and loop.adaptive and isinstance(loop.curve, Circle) and len(result.timeseries) > 2:
+        row.update(adaptive_columns(loop, result))
     if "orbit" in job.analyses and row["status"] != "invalid":
         row.update(orbit_columns(scenario, loop, result))
     return row
 
 
-def _single_run(job: ChunkJob, scenario) -> dict:
-    from mmctl.assemble import run_scenario
+def _single_run(job: ChunkJob, scenario, loop) -> dict:
+    from mmctl.run import run_scenario
 
     try:
-        loop, result = run_scenario(scenario)
+        run = run_scenario(scenario, loop=loop)
     except MmctlInputError as exc:
         return _failed_row(job, "invalid", str(exc))
-    return _member_row(job, scenario, loop, result, result.metrics)
+    return _member_row(job, scenario, run.loop, run.result, run.result.metrics)
 
 
-def _ensemble_runs(job: ChunkJob, batched: Callable, scenarios: dict, ids: list[int]) -> dict[int, dict]:
-    """The members ``ids`` in one compiled ensemble call (those whose loop cannot be built are invalid rows)."""
-    from mmctl.assemble import build_closed_loop
-
-    rows, loops, ok = {}, [], []
-    for i in ids:
-        try:
-            loops.append(build_closed_loop(scenarios[i]))
-            ok.append(i)
-        except MmctlInputError as exc:
-            rows[i] = _failed_row(job, "invalid", str(exc))
-    if ok:
-        for i, loop, metrics in zip(ok, loops, batched(loops)):
-            rows[i] = _member_row(job, scenarios[i], loop, None, metrics)
-    return rows
+def _ensemble_runs(job: ChunkJob, batched: Callable, scenarios: dict, loops: dict, ids: list[int]) -> dict[int, dict]:
+    """The members ``ids`` in one compiled ensemble call."""
+    return {i: _member_row(job, scenarios[i], loops[i], None, metrics) for i, metrics in zip(ids, batched())}
 
 
 def evaluate_chunk(job: ChunkJob) -> dict:
@@ -275,25 +277,29 @@ def evaluate_chunk(job: ChunkJob) -> dict:
         each row has ``member``, the swept values, the kept metrics (``status``, ``reason``),
         ``stop_code`` and, where asked or applicable, :data:`ORBIT_COLUMNS` and :data:`ADAPTIVE_COLUMNS`.
     """
+    from mmctl.assemble import build_closed_loop
     from mmctl.scenario import load_scenario
 
     start = time.perf_counter()
     rows: dict[int, dict] = {}
-    scenarios = {}
+    scenarios, loops = {}, {}
     for m in job.members:
         try:
             scenarios[m.id] = load_scenario(job.base, m.overrides)
+            loops[m.id] = build_closed_loop(scenarios[m.id])
         except MmctlInputError as exc:
+            scenarios.pop(m.id, None)
             rows[m.id] = _failed_row(job, "invalid", str(exc))
     groups: dict[tuple, list[int]] = {}
     for mid, s in scenarios.items():
-        groups.setdefault(structure_key(s), []).append(mid)
+        key = structure_key(loops[mid], s)
+        groups.setdefault(key if key[0] is not None else ("single", mid), []).append(mid)
     routes = []
     for ids in groups.values():
-        batched, _ = ensemble_route([scenarios[i] for i in ids], route=job.route)
+        batched, _ = ensemble_route([loops[i] for i in ids], [scenarios[i] for i in ids], route=job.route)
         if batched is not None:
             try:
-                rows.update(_ensemble_runs(job, batched, scenarios, ids))
+                rows.update(_ensemble_runs(job, batched, scenarios, loops, ids))
                 routes.append("ensemble")
                 continue
             except MmctlInputError:
@@ -301,7 +307,7 @@ def evaluate_chunk(job: ChunkJob) -> dict:
         routes.append("single")
         for i in ids:
             try:
-                rows[i] = _single_run(job, scenarios[i])
+                rows[i] = _single_run(job, scenarios[i], loops[i])
             except Exception as exc:  # a bug in one member must not lose the sweep
                 rows[i] = _failed_row(job, "error", f"{type(exc).__name__}: {exc}")
     out = []
