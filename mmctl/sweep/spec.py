@@ -292,25 +292,25 @@ def _axis_values(raw: Mapping, f: str) -> tuple[tuple[float, ...] | None, str | 
     if len(given) != 1:
         raise MmctlInputError(f, "give exactly one of values, linspace, logspace, distribution"
                               + (f" (got {', '.join(given)})" if given else ""))
-    kind = given[0]
-    if kind != "distribution":
+    given_by = given[0]
+    if given_by != "distribution":
         for extra in (k for k in raw if k in _PARAM_KEYS):
-            raise MmctlInputError(f"{f}.{extra}", f"a distribution parameter on an axis given by {kind}")
-    if kind == "values":
+            raise MmctlInputError(f"{f}.{extra}", f"a distribution parameter on an axis given by {given_by}")
+    if given_by == "values":
         vals = raw["values"]
         if not isinstance(vals, list) or not vals:
             raise MmctlInputError(f"{f}.values", "expected a non-empty array of numbers")
         return tuple(_number(v, f"{f}.values[{i}]") for i, v in enumerate(vals)), None, ()
-    if kind in ("linspace", "logspace"):
-        item = raw[kind]
-        ff = f"{f}.{kind}"
+    if given_by in ("linspace", "logspace"):
+        item = raw[given_by]
+        ff = f"{f}.{given_by}"
         if not isinstance(item, list) or len(item) != 3:
             raise MmctlInputError(ff, f"expected [start, stop, n], got {item!r}")
         start, stop = _number(item[0], f"{ff}[0]"), _number(item[1], f"{ff}[1]")
         n = _int(item[2], f"{ff}[2]", ge=1)
         if n == 1:
             return (start,), None, ()
-        if kind == "linspace":
+        if given_by == "linspace":
             return tuple(start + (stop - start) * k / (n - 1) for k in range(n - 1)) + (stop,), None, ()
         if not (start > 0 and stop > 0):
             raise MmctlInputError(ff, f"logspace needs start, stop > 0 (geometric spacing), got {start!r}, {stop!r}")
