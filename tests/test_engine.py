@@ -397,3 +397,6 @@ def test_compiled_field_equals_fast_path_and_carries_the_warm_start():
     for x in X:  # consecutive calls: warm start from the previous state's lambda*
         np.testing.assert_allclose(f(0.0, x), loop._rhs(0.0, x), rtol=1e-11, atol=1e-11)
     np.testing.assert_allclose(f(0.0, X.reshape(4, 5, -1)), loop.vector_field(0.0, X).reshape(4, 5, -1), rtol=1e-11, atol=1e-11)
+    # times per row (the Floquet probes pass a (..., 1) time array)
+    np.testing.assert_allclose(f(np.linspace(0.0, 1.0, 20).reshape(4, 5, 1)[..., 0], X.reshape(4, 5, -1)),
+                               loop.vector_field(0.0, X).reshape(4, 5, -1), rtol=1e-11, atol=1e-11)

@@ -52,7 +52,7 @@ class CompiledField:
 
     One state ``x`` (n,) goes through :func:`~mmctl.engine.kernels.rhs_one` with the previous
     :math:`\\lambda^*` as the projection's warm start; a batch (..., n) through
-    :func:`~mmctl.engine.kernels.rhs_many`.  A singular plant solve (model mismatch) raises
+    :func:`~mmctl.engine.kernels.rhs_many` (``t`` a scalar or an array broadcasting to the batch).  A singular plant solve (model mismatch) raises
     ``numpy.linalg.LinAlgError``, as the numpy field does.
     """
 
@@ -70,7 +70,8 @@ class CompiledField:
                 raise np.linalg.LinAlgError("Singular matrix")
             return out
         flat = np.ascontiguousarray(x.reshape(-1, x.shape[-1]))
-        ok, out = K.rhs_many(float(t), flat, c.flags, c.params)
+        times = np.ascontiguousarray(np.broadcast_to(np.asarray(t, dtype=float), x.shape[:-1]).reshape(-1))
+        ok, out = K.rhs_many(times, flat, c.flags, c.params)
         if not ok.all():
             raise np.linalg.LinAlgError("Singular matrix")
         return out.reshape(x.shape)

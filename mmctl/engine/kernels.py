@@ -1238,8 +1238,8 @@ def rhs_one(t, x, flags, prm, ws):
 
 
 @njit(cache=True)
-def rhs_many(t, X, flags, prm):
-    """Vector field at time ``t`` at each row of ``X`` (M, n), cold projections; returns ``(ok (M,), Xdot (M, n))``."""
+def rhs_many(T, X, flags, prm):
+    """Vector field at times ``T`` (M,) and rows of ``X`` (M, n), cold projections; returns ``(ok (M,), Xdot (M, n))``."""
     M, n = X.shape
     out = np.empty((M, n))
     ok = np.empty(M, dtype=np.bool_)
@@ -1247,5 +1247,5 @@ def rhs_many(t, X, flags, prm):
     scratch = np.zeros(32)
     for i in range(M):
         ws[1] = 0.0
-        ok[i] = rhs(t, X[i], ws, flags, prm, out[i], scratch)
+        ok[i] = rhs(T[i], X[i], ws, flags, prm, out[i], scratch)
     return ok, out
