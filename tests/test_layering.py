@@ -37,6 +37,7 @@ LAYERS = {
     "mmctl.analysis": 8,
     "mmctl.synthesis": 8,
     "mmctl.report": 9,
+    "mmctl.sweep": 9,  # sweeps and Monte Carlo: members of scenarios, run, tabulated and charted
     "mmctl.cli": 10,
 }
 
