@@ -762,10 +762,10 @@ def _events(fam, a: ContinuationPoint, b: ContinuationPoint, options, bracket_op
             return out
     if stab:
         bd = _localise(fam, a, b, _g_stability, "stability", options, bracket_opts, beyond_evidence, sense)
-        kind = classify_crossing(np.log(bd.multiplier)) if np.isfinite(bd.multiplier) and bd.multiplier != 0 else "+1"
-        if kind == "+1":
+        crossing = classify_crossing(np.log(bd.multiplier)) if np.isfinite(bd.multiplier) and bd.multiplier != 0 else "+1"
+        if crossing == "+1":
             typ = "fold" if fold else "branch point"
-        elif kind == "-1":
+        elif crossing == "-1":
             typ = "period doubling"
         else:
             typ = "torus"
@@ -805,7 +805,7 @@ def _point_on_chord(fam, a: ContinuationPoint, b: ContinuationPoint, theta, opti
     return pt, msg
 
 
-def _localise(fam, a, b, g, kind, options, bracket_opts, beyond_evidence, sense) -> Boundary:
+def _localise(fam, a, b, g, event, options, bracket_opts, beyond_evidence, sense) -> Boundary:
     """Bracket the zero of ``g`` between ``a`` and ``b`` (bisection with Illinois steps)."""
     lo, hi = a, b
     t_lo, t_hi = 0.0, 1.0
@@ -854,7 +854,7 @@ def _localise(fam, a, b, g, kind, options, bracket_opts, beyond_evidence, sense)
     lead = after.leading()
     mult = complex(np.exp(after.exponents[lead] * after.period)) if after.exponents.size > 1 else complex("nan")
     lead_att = after.attribution[lead] if after.exponents.size > 1 else ""
-    evidence.insert(0, f"{kind} test function {glo:+.3e} at p = {lo.parameter:.12g} ({lo.stability}, leading exponent "
+    evidence.insert(0, f"{event} test function {glo:+.3e} at p = {lo.parameter:.12g} ({lo.stability}, leading exponent "
                        f"{lo.max_transverse_real:+.6e}) and {ghi:+.3e} at p = {hi.parameter:.12g} ({hi.stability}, leading "
                        f"exponent {hi.max_transverse_real:+.6e})")
     for pt in (lo, hi):
@@ -863,7 +863,7 @@ def _localise(fam, a, b, g, kind, options, bracket_opts, beyond_evidence, sense)
                             + f" (|mu_trivial - 1| {pt.gates.trivial_distance:.1e}, Liouville {pt.gates.liouville_relative:.1e}, "
                               f"doubling spread {pt.gates.doubling_spread:.1e})")
     beyond_p, beyond_txt = float("nan"), ""
-    if kind == "fold":
+    if event == "fold":
         # past the fold: the side of p* away from where the branch lies
         side_sign = 1.0 if (a.parameter - p_star) < 0 else -1.0
         beyond_p = p_star + side_sign * options.beyond * max(1.0, abs(p_star))
@@ -874,7 +874,7 @@ def _localise(fam, a, b, g, kind, options, bracket_opts, beyond_evidence, sense)
     evidence.insert(1, f"branch points enclosing it: p = {a.parameter:.9g} {a.stability} (leading exponent "
                        f"{a.max_transverse_real:+.6e}, {a.attribution[a.leading()]}), p = {b.parameter:.9g} {b.stability} "
                        f"(leading exponent {b.max_transverse_real:+.6e}, {b.attribution[b.leading()]})")
-    return Boundary(type=kind, parameter=float(p_star), bracket=(lo.parameter, hi.parameter), before=before, after=aft,
+    return Boundary(type=event, parameter=float(p_star), bracket=(lo.parameter, hi.parameter), before=before, after=aft,
                     side_before=a, side_after=b,
                     multiplier=mult, leading_attribution=lead_att, bisections=steps, beyond_parameter=beyond_p,
                     beyond_verdict=beyond_txt, evidence=tuple(evidence))

@@ -14,6 +14,7 @@ subcommand's ``func``)::
     zero-dynamics  Z, Z*, the internal return map        (mmctl.cli.zero_dynamics)
     pe             persistence of excitation             (mmctl.cli.pe)
     report         design-review report (HTML + CSV)     (mmctl.cli.report)
+    sweep          sweeps and Monte Carlo                (mmctl.cli.sweep)
 
 Bad input (a scenario field, an option) gives one line on stderr naming the field and
 exit code 2, never a traceback (:mod:`mmctl.cli._common`).
@@ -23,14 +24,24 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 
-from mmctl.errors import MmctlInputError
+# Small-matrix linear algebra (4x4 solves, the batched 9x9 expm of the Floquet factors) is fastest
+# on ONE BLAS thread: multithreaded OpenBLAS on the shared 2-core machine made that expm 60-90x
+# slower and `mmctl orbit` erratic (issue 10).  Set before numpy loads (the console script imports
+# this module first); threadpoolctl in main() covers a numpy loaded earlier.  MMCTL_BLAS_THREADS
+# overrides the limit; an explicit OPENBLAS/OMP/MKL_NUM_THREADS is kept.
+BLAS_THREADS = max(1, int(os.environ.get("MMCTL_BLAS_THREADS", "1") or 1))
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, str(BLAS_THREADS))
+
+from mmctl.errors import MmctlInputError  # noqa: E402
 
 __all__ = ["main", "build_parser"]
 
 #: The subcommand modules, in the order ``mmctl --help`` lists them.
-SUBCOMMAND_MODULES = ("scenarios", "scenario", "simulate", "reproduce", "gains", "orbit", "continue_", "margins", "zero_dynamics", "pe",
-                      "report")
+SUBCOMMAND_MODULES = ("scenarios", "scenario", "simulate", "reproduce", "gains", "orbit", "continue_", "margins", "zero_dynamics",
+                      "pe", "report", "sweep")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -50,9 +61,12 @@ def main(argv=None) -> int:
     """Entry point of the ``mmctl`` console script."""
     from mmctl.cli._common import report_error
 
+    from threadpoolctl import threadpool_limits
+
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
-        return int(args.func(args) or 0)
+        with threadpool_limits(limits=BLAS_THREADS):
+            return int(args.func(args) or 0)
     except (MmctlInputError, OSError) as exc:
         return report_error(args.command, exc)
