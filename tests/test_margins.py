@@ -99,3 +99,16 @@ def test_input_gain_margin_all_channels_verified_by_simulation():
     assert inside.converged and inside.value == pytest.approx(1.05 * m.lower)
     assert margins_frame([m])["verified"].iloc[0]
     assert len(verification_frame([m])) == 2
+
+
+def test_an_actuator_loop_runs_the_numpy_field(circle_loop):
+    # the compiled kernels apply the preliminary feedback's force as is: a gain must not go through them
+    from mmctl.analysis.orbits import OrbitSpace
+    from mmctl.engine.compile import supports
+
+    loop, x = circle_loop
+    scaled = replace(loop, actuator=Actuator(gain=(0.5, 0.5, 0.5, 0.5)))
+    assert not supports(scaled)
+    space = OrbitSpace.from_loop(scaled, x)
+    np.testing.assert_allclose(space.field(0.0, space.reduce(x)), scaled._rhs(0.0, x)[space.dynamic], rtol=1e-13, atol=1e-13)
+    assert not np.allclose(space.field(0.0, space.reduce(x)), OrbitSpace.from_loop(loop, x).field(0.0, space.reduce(x)))

@@ -56,6 +56,10 @@ _CURVES = (paths.Circle, paths.Ellipse, paths.FourierCurve, paths.SplineCurve)
 def _why_not(loop) -> tuple[str, str] | None:
     """``(field, reason)`` when ``loop`` has no compiled kernel, else None."""
     ctrl = loop.controller
+    actuator = getattr(loop, "actuator", None)
+    if actuator is not None and not actuator.static_identity:
+        # the kernels apply the preliminary feedback's force as is
+        return "actuator", "an actuator with a gain or saturation has no compiled kernel (numpy field)"
     if loop.adaptive:
         if not isinstance(ctrl, AdaptiveCircleController):
             return "controller.kind", f"controller {ctrl.name!r} has no compiled kernel"
