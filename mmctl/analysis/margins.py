@@ -11,8 +11,15 @@ towards the orbit inside, and do not (or the run leaves the domain) outside.
   scaled by :math:`k` (:class:`mmctl.closedloop.Actuator`), all channels together and each
   channel alone: the interval of :math:`k` around 1 with a stable orbit.
 
-With :math:`k = 1` the first continuation point is the nominal loop's orbit: its exponents are
-those of ``mmctl orbit``.
+* parameter-mismatch margins: one plant parameter (a mass, the inertia, a link length; Sec. 2.2,
+  :class:`mmctl.model.RobotParams`) varied in the plant only, the controller's model (its
+  preliminary feedback (2.27) and its output map) FIXED at the nominal values: the interval of the
+  parameter around its nominal value with a stable orbit, and the residual distance to the path on
+  the orbit inside it (the TRUE end effector, plant kinematics, projected on the path: with the
+  controller's model wrong the output it zeroes is not the true distance).
+
+With :math:`k = 1` (or the nominal parameter) the first continuation point is the nominal loop's
+orbit: its exponents are those of ``mmctl orbit``.
 """
 
 from __future__ import annotations
@@ -28,15 +35,19 @@ from scipy import integrate
 from mmctl.analysis.continuation import ContinuationOptions, ContinuationResult, continue_orbit, loop_family_orbits
 from mmctl.errors import MmctlInputError
 
-__all__ = ["MarginOptions", "Verification", "Margin", "gain_margins", "verify_orbit_convergence", "MARGIN_COLUMNS",
+__all__ = ["MarginOptions", "Verification", "Margin", "gain_margins", "mismatch_margins", "orbit_residual_distance",
+           "MISMATCH_PARAMETERS", "verify_orbit_convergence", "MARGIN_COLUMNS",
            "VERIFICATION_COLUMNS"]
 
 #: Columns of ``margins.csv``.
 MARGIN_COLUMNS = ("margin", "channel", "nominal", "lower", "lower_type", "lower_bounded", "upper", "upper_type",
-                  "upper_bounded", "verified", "evidence")
+                  "upper_bounded", "residual_distance_nominal", "residual_distance_max", "verified", "evidence")
 #: Columns of ``verification.csv``.
 VERIFICATION_COLUMNS = ("margin", "channel", "bound", "value", "factor", "side", "expected", "converged", "agrees",
                         "ratio", "first_return_distance", "last_return_distance", "laps", "evidence")
+
+#: Plant parameters with a mismatch margin (:class:`mmctl.model.RobotParams`).
+MISMATCH_PARAMETERS = ("mb", "m1", "m2", "Iz", "l1", "l2")
 
 _LOSS_TYPES = ("fold", "branch point", "period doubling", "torus", "domain", "lost", "stability")
 
@@ -56,13 +67,21 @@ class MarginOptions:
         The simulations' values relative to the margin (0.95x and 1.05x).
     laps : int
         Poincaré returns watched by each verification run.
+    mismatch_range : (float, float)
+        Plant-parameter values searched relative to the nominal value: the continuation runs
+        from the nominal value ``p0`` down to ``mismatch_range[0] * p0`` and up to
+        ``mismatch_range[1] * p0``.
     continuation : ContinuationOptions
+    residual_samples : int
+        Points of the orbit at which the residual distance is evaluated.
     """
 
     gain_range: tuple = (0.05, 5.0)
     channels: tuple = ("all", 0, 1, 2, 3)
     verify_factors: tuple = (0.95, 1.05)
     laps: int = 8
+    mismatch_range: tuple = (0.2, 5.0)
+    residual_samples: int = 128
     continuation: ContinuationOptions = field(default_factory=lambda: ContinuationOptions(step=0.1, step_max=0.5, easy_iterations=4,
                                                                                             stop_after_fold=0))
 
@@ -73,6 +92,9 @@ class MarginOptions:
         for c in self.channels:
             if c != "all" and c not in (0, 1, 2, 3):
                 raise MmctlInputError("margins.channels", f"expected 'all' or 0..3, got {c!r}")
+        mlo, mhi = self.mismatch_range
+        if not (0 < mlo < 1 < mhi and math.isfinite(mhi)):
+            raise MmctlInputError("margins.mismatch_range", f"need 0 < low < 1 < high (finite), got {self.mismatch_range!r}")
         if not (isinstance(self.laps, int) and self.laps >= 3):
             raise MmctlInputError("margins.laps", f"must be an integer >= 3, got {self.laps!r}")
 
@@ -113,9 +135,9 @@ class Margin:
     Attributes
     ----------
     margin : str
-        What is varied (``"input gain"``).
+        What is varied (``"input gain"``, ``"plant mismatch"``).
     channel : str
-        ``"all"`` or ``"u1"`` .. ``"u4"``.
+        ``"all"`` or ``"u1"`` .. ``"u4"`` (input gain); the plant parameter's name (mismatch).
     nominal : float
     lower, upper : float
         The interval's ends (the searched range's end when no loss was found there: see ``*_bounded``).
@@ -123,6 +145,10 @@ class Margin:
         Boundary type (fold, torus, ...) or ``"none in range"``.
     lower_bounded, upper_bounded : bool
         True when a loss was found (the margin is the value), False when the margin is beyond the range.
+    residual_distance_nominal : float
+        Max over the orbit of the TRUE end effector's distance to the path at the nominal value [m].
+    residual_distance_max : float
+        The largest of those maxima over the stable continuation points inside the interval [m].
     verification : tuple of Verification
     continuation : tuple of ContinuationResult
         Downwards and upwards.
@@ -137,6 +163,8 @@ class Margin:
     upper: float
     upper_type: str
     upper_bounded: bool
+    residual_distance_nominal: float = float("nan")
+    residual_distance_max: float = float("nan")
     verification: tuple = ()
     continuation: tuple = field(default=(), repr=False)
 
@@ -150,7 +178,9 @@ class Margin:
                        f" (ratio {v.ratio:.4g})" for v in self.verification)
         return {"margin": self.margin, "channel": self.channel, "nominal": self.nominal, "lower": self.lower,
                 "lower_type": self.lower_type, "lower_bounded": self.lower_bounded, "upper": self.upper,
-                "upper_type": self.upper_type, "upper_bounded": self.upper_bounded, "verified": self.verified,
+                "upper_type": self.upper_type, "upper_bounded": self.upper_bounded,
+                "residual_distance_nominal": self.residual_distance_nominal,
+                "residual_distance_max": self.residual_distance_max, "verified": self.verified,
                 "evidence": ev}
 
 
@@ -229,6 +259,85 @@ def _first_loss(result: ContinuationResult):
     return None
 
 
+def orbit_residual_distance(loop, template, point, *, samples: int = 128) -> float:
+    """Max over one period of the TRUE end effector's distance to the path on a continuation point's orbit.
+
+    Parameters
+    ----------
+    loop : ClosedLoop
+        The loop of the point (its plant's kinematics give the end effector).
+    template : ndarray, shape (n_full,)
+        Full state holding the orbit space's constant components.
+    point : ContinuationPoint
+    samples : int
+
+    Returns
+    -------
+    float
+        :math:`\\max_t |d(t)|` [m], :math:`d` the signed distance of :math:`p(q)` (Eq. (2.5), plant
+        parameters) to the path's closest point (Eq. (3.7)); NaN without a dense orbit.
+    """
+    from mmctl import model
+    from mmctl.analysis.orbits import OrbitSpace
+
+    if point.orbit is None:
+        return float("nan")
+    space = OrbitSpace.from_loop(loop, template)
+    t = np.linspace(0.0, point.period, samples, endpoint=False)
+    X = space.full(np.asarray(point.orbit(t)).T)
+    p = model.end_effector(X[..., :5], loop.plant)
+    return float(np.max(np.abs(loop.curve.project(p).distance)))
+
+
+def _margin_by_continuation(loop_of, p0, low, high, *, margin, label, x0_full, sim_options, options, start, progress,
+                            residual: bool) -> Margin:
+    """Continue the orbit of ``loop_of(p)`` from ``p0`` down to ``low`` and up to ``high``; verify each loss found."""
+    problem_of, start, _ = loop_family_orbits(loop_of, p0, x0_full, sim_options=sim_options, start=start,
+                                              parameter_name=f"{margin} {label}")
+    template = start.space.template.copy()
+    ends, results = {}, []
+    for bound, target in (("lower", low), ("upper", high)):
+        res = continue_orbit(problem_of, start.x0, start.period, p0, target, parameter_name=f"{margin} {label}",
+                             options=options.continuation)
+        results.append(res)
+        b = _first_loss(res)
+        ends[bound] = (b.parameter, b.type, True, b) if b is not None else (target, "none in range", False, None)
+        if progress:
+            progress(f"{margin} {label} {bound}: " + (f"{b.type} at {b.parameter:.6g}" if b else
+                                                     f"none in [{min(p0, target):g}, {max(p0, target):g}]"))
+    lo, up = ends["lower"], ends["upper"]
+    res_nominal = res_max = float("nan")
+    if residual:
+        dists = []
+        for res in results:
+            for pt in res.points:
+                if lo[0] <= pt.parameter <= up[0] and pt.stability == "stable":
+                    dists.append((pt.parameter, orbit_residual_distance(loop_of(pt.parameter), template, pt,
+                                                                        samples=options.residual_samples)))
+        if results[0].points:
+            first = results[0].points[0]
+            res_nominal = orbit_residual_distance(loop_of(first.parameter), template, first, samples=options.residual_samples)
+        finite = [d for _, d in dists if math.isfinite(d)]
+        res_max = max(finite) if finite else float("nan")
+    verifications = []
+    for bound, (value, typ, bounded, b) in ends.items():
+        if not bounded:
+            continue
+        x_start = (b.before or b.side_before).x0
+        for factor in options.verify_factors:
+            v = value * factor
+            inside = (v > value) if bound == "lower" else (v < value)
+            conv, ratio, first, last, ev = verify_orbit_convergence(problem_of(v), x_start, start.period, laps=options.laps)
+            verifications.append(Verification(
+                margin=margin, channel=label, bound=bound, value=float(v), factor=float(factor),
+                side="inside" if inside else "outside", expected=inside, converged=conv, ratio=ratio,
+                first_return_distance=first, last_return_distance=last, laps=options.laps, evidence=ev))
+    return Margin(margin=margin, channel=label, nominal=float(p0), lower=float(lo[0]), lower_type=lo[1],
+                  lower_bounded=lo[2], upper=float(up[0]), upper_type=up[1], upper_bounded=up[2],
+                  residual_distance_nominal=res_nominal, residual_distance_max=res_max,
+                  verification=tuple(verifications), continuation=tuple(results))
+
+
 def gain_margins(loop, x0_full, *, sim_options=None, options: MarginOptions | None = None, start=None,
                  progress: Callable | None = None) -> list:
     """Input gain margins of the loop's periodic orbit, all channels and per channel.
@@ -249,6 +358,7 @@ def gain_margins(loop, x0_full, *, sim_options=None, options: MarginOptions | No
     Returns
     -------
     list of Margin
+        One per channel; the residual distances are left NaN (see :func:`mismatch_margins`).
     """
     options = options or MarginOptions()
     out = []
@@ -258,35 +368,57 @@ def gain_margins(loop, x0_full, *, sim_options=None, options: MarginOptions | No
         def loop_of(k, channel=channel):
             return replace(loop, actuator=replace(loop.actuator, gain=_gain_vector(k, channel)))
 
-        problem_of, start, _ = loop_family_orbits(loop_of, 1.0, x0_full, sim_options=sim_options, start=start,
-                                                  parameter_name=f"gain {label}")
-        ends = {}
-        results = []
-        for bound, target in (("lower", options.gain_range[0]), ("upper", options.gain_range[1])):
-            res = continue_orbit(problem_of, start.x0, start.period, 1.0, target, parameter_name=f"gain {label}",
-                                 options=options.continuation)
-            results.append(res)
-            b = _first_loss(res)
-            ends[bound] = (b.parameter, b.type, True, b) if b is not None else (target, "none in range", False, None)
-            if progress:
-                progress(f"input gain {label} {bound}: " + (f"{b.type} at k = {b.parameter:.6g}" if b else f"none in [{min(1, target):g}, {max(1, target):g}]"))
-        verifications = []
-        for bound, (value, typ, bounded, b) in ends.items():
-            if not bounded:
-                continue
-            x_start = (b.before or b.side_before).x0
-            for factor in options.verify_factors:
-                k = value * factor
-                inside = (k > value) if bound == "lower" else (k < value)
-                conv, ratio, first, last, ev = verify_orbit_convergence(problem_of(k), x_start, start.period, laps=options.laps)
-                verifications.append(Verification(
-                    margin="input gain", channel=label, bound=bound, value=float(k), factor=float(factor),
-                    side="inside" if inside else "outside", expected=inside, converged=conv, ratio=ratio,
-                    first_return_distance=first, last_return_distance=last, laps=options.laps, evidence=ev))
-        lo, up = ends["lower"], ends["upper"]
-        out.append(Margin(margin="input gain", channel=label, nominal=1.0, lower=float(lo[0]), lower_type=lo[1],
-                          lower_bounded=lo[2], upper=float(up[0]), upper_type=up[1], upper_bounded=up[2],
-                          verification=tuple(verifications), continuation=tuple(results)))
+        out.append(_margin_by_continuation(loop_of, 1.0, options.gain_range[0], options.gain_range[1], margin="input gain",
+                                           label=label, x0_full=x0_full, sim_options=sim_options, options=options,
+                                           start=start, progress=progress, residual=False))
+    return out
+
+
+def mismatch_margins(loop, x0_full, parameters=MISMATCH_PARAMETERS, *, sim_options=None, options: MarginOptions | None = None,
+                     start=None, progress: Callable | None = None) -> list:
+    """Parameter-mismatch margins: each plant parameter varied alone, the controller's model fixed.
+
+    For each name the loop's plant becomes ``replace(loop.plant, name=value)`` (the controller,
+    its nominal :class:`~mmctl.model.RobotParams` and its output map untouched) and the orbit is
+    continued from the nominal value ``p0`` down to ``options.mismatch_range[0] * p0`` and up to
+    ``options.mismatch_range[1] * p0``.
+
+    Parameters
+    ----------
+    loop : ClosedLoop
+        The nominal loop (plant and controller's model may already differ).
+    x0_full : array_like, shape (n_full,)
+    parameters : sequence of str
+        Names in :data:`MISMATCH_PARAMETERS`.
+    sim_options, options, start, progress
+        As :func:`gain_margins` (``start``: the orbit at the nominal plant).
+
+    Returns
+    -------
+    list of Margin
+        ``channel`` is the parameter's name; ``residual_distance_nominal`` (0 up to the
+        shooting's accuracy when the plant equals the controller's model) and
+        ``residual_distance_max`` over the stable interval.
+
+    Raises
+    ------
+    MmctlInputError
+        ``margins.mismatch`` for a name that is not a plant parameter.
+    """
+    options = options or MarginOptions()
+    for name in parameters:
+        if name not in MISMATCH_PARAMETERS:
+            raise MmctlInputError("margins.mismatch", f"expected plant parameters among {', '.join(MISMATCH_PARAMETERS)}, got {name!r}")
+    out = []
+    for name in parameters:
+        p0 = float(getattr(loop.plant, name))
+
+        def loop_of(value, name=name):
+            return replace(loop, plant=replace(loop.plant, **{name: float(value)}))
+
+        out.append(_margin_by_continuation(loop_of, p0, options.mismatch_range[0] * p0, options.mismatch_range[1] * p0,
+                                           margin="plant mismatch", label=name, x0_full=x0_full, sim_options=sim_options,
+                                           options=options, start=start, progress=progress, residual=True))
     return out
 
 
