@@ -3,14 +3,19 @@
 ::
 
     mmctl margins SCENARIO --out DIR [--set KEY=VALUE] [--channels all] [--gain-range 0.05,5]
+                  [--mismatch mb,m1,m2,Iz,l1,l2|all|none] [--mismatch-range 0.2,5]
 
 For each input-gain margin (the plant input scaled by k: all channels together, and each
 channel alone) the orbit is continued from k = 1 down and up to the first place where it stops
 being orbitally asymptotically stable or stops existing, and the margin is verified by
-simulation at 0.95x and 1.05x (the Poincaré returns contract inside, not outside).  Writes
+simulation at 0.95x and 1.05x (the Poincaré returns contract inside, not outside).  With
+``--mismatch`` each named plant parameter is varied in the plant alone (the controller's model
+fixed) the same way, from its nominal value p0 down to 0.2 p0 and up to 5 p0 (``--mismatch-range``),
+and the residual distance of the true end effector to the path on the orbit is reported (at p0
+and the largest over the stable interval).  Writes
 ``margins.csv`` (one row per margin: the interval, the boundary types, verified), ``verification.csv``
 (every verification run with its evidence), ``nominal_floquet.csv`` (the exponents at k = 1:
-those of ``mmctl orbit``), ``continuation_<channel>_<lower|upper>.csv`` and ``report.txt``.
+those of ``mmctl orbit``), ``continuation_<channel>_<lower|upper>.csv`` (``continuation_mismatch_<parameter>_...`` for the mismatch) and ``report.txt``.
 Exit code 0 whatever was found; 2 on bad input (including no orbit at the nominal loop).
 """
 
@@ -28,19 +33,46 @@ def register(subparsers) -> None:
     """Add the ``margins`` subcommand."""
     p = subparsers.add_parser(
         "margins",
-        help="nonlinear margins of the periodic orbit (input gain), verified by simulation",
-        description=("Continue the closed loop's periodic orbit in the input gain (all channels, each channel) to where it is "
-                     "lost, and verify each margin by simulation at 0.95x and 1.05x."),
+        help="nonlinear margins of the periodic orbit (input gain, plant-parameter mismatch), verified by simulation",
+        description=("Continue the closed loop's periodic orbit in the input gain (all channels, each channel) and, with "
+                     "--mismatch, in plant parameters with the controller's model fixed, to where it is lost, and verify "
+                     "each margin by simulation at 0.95x and 1.05x."),
     )
     p.add_argument("scenario", help="bundled name or path to a TOML file")
     p.add_argument("--out", required=True, help="output directory")
     p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a field, e.g. robot.l1=0.7")
-    p.add_argument("--channels", default="all", help="'all' and/or input channels 1..4, e.g. all,1,2 (default all; each channel is one more pair of continuations, minutes each)")
+    p.add_argument("--channels", default="all", help="'all' and/or input channels 1..4, e.g. all,1,2, or 'none' (default all; each channel is one more pair of continuations, minutes each)")
     p.add_argument("--gain-range", default="0.05,5", help="gains searched below and above 1 (default 0.05,5)")
+    p.add_argument("--mismatch", default="none",
+                   help="plant parameters varied with the controller's model fixed: a list of mb,m1,m2,Iz,l1,l2, 'all' or "
+                        "'none' (default none; each parameter is one more pair of continuations, about 2-3 min on the "
+                        "bundled circle)")
+    p.add_argument("--mismatch-range", default="0.2,5",
+                   help="plant-parameter values searched relative to the nominal value, LOW,HIGH (default 0.2,5)")
     p.set_defaults(func=run)
 
 
+def _mismatch(text):
+    from mmctl.analysis.margins import MISMATCH_PARAMETERS
+
+    text = str(text).strip()
+    if text == "none":
+        return ()
+    if text == "all":
+        return MISMATCH_PARAMETERS
+    out = []
+    for item in text.split(","):
+        item = item.strip()
+        if item not in MISMATCH_PARAMETERS:
+            raise MmctlInputError("--mismatch", f"expected 'all', 'none' or plant parameters among {','.join(MISMATCH_PARAMETERS)}, got {item!r}")
+        if item not in out:
+            out.append(item)
+    return tuple(out)
+
+
 def _channels(text):
+    if str(text).strip() == "none":
+        return ()
     out = []
     for item in str(text).split(","):
         item = item.strip()
@@ -57,7 +89,7 @@ def _channels(text):
 
 def run(args) -> int:
     """Run ``mmctl margins``."""
-    from mmctl.analysis.margins import MarginOptions, gain_margins, margins_frame, verification_frame
+    from mmctl.analysis.margins import MarginOptions, gain_margins, margins_frame, mismatch_margins, verification_frame
     from mmctl.analysis.orbits import analyze_orbit
     from mmctl.run import run_scenario
     from mmctl.scenario import load_scenario
@@ -66,7 +98,11 @@ def run(args) -> int:
     rng = parse_floats(args.gain_range, "--gain-range")
     if len(rng) != 2:
         raise MmctlInputError("--gain-range", f"expected two numbers LOW,HIGH, got {args.gain_range!r}")
-    options = MarginOptions(gain_range=(rng[0], rng[1]), channels=channels)
+    mismatch = _mismatch(args.mismatch)
+    mrng = parse_floats(args.mismatch_range, "--mismatch-range")
+    if len(mrng) != 2:
+        raise MmctlInputError("--mismatch-range", f"expected two numbers LOW,HIGH, got {args.mismatch_range!r}")
+    options = MarginOptions(gain_range=(rng[0], rng[1]), channels=channels, mismatch_range=(mrng[0], mrng[1]))
     scenario = load_scenario(args.scenario, args.set or ())
     run_ = run_scenario(scenario)
     start = analyze_orbit(run_.loop, run_.x0, transient=run_.result, sim_options=run_.options, name=run_.name)
@@ -78,18 +114,24 @@ def run(args) -> int:
     start.modes.to_csv(out / "nominal_floquet.csv", index=False, float_format=fmt)
     margins = gain_margins(run_.loop, run_.x0, sim_options=run_.options, options=options, start=start,
                            progress=lambda text: print(f"progress   {text}", flush=True))
+    margins += mismatch_margins(run_.loop, run_.x0, mismatch, sim_options=run_.options, options=options, start=start,
+                                progress=lambda text: print(f"progress   {text}", flush=True))
     margins_frame(margins).to_csv(out / "margins.csv", index=False, float_format=fmt)
     verification_frame(margins).to_csv(out / "verification.csv", index=False, float_format=fmt)
     lines = [f"scenario   {scenario.name}", f"orbit      {start.verdict}"]
     for m in margins:
         for res, bound in zip(m.continuation, ("lower", "upper")):
-            res.frame().to_csv(out / f"continuation_{m.channel}_{bound}.csv", index=False, float_format=fmt)
+            stem = m.channel if m.margin == "input gain" else f"mismatch_{m.channel}"
+            res.frame().to_csv(out / f"continuation_{stem}_{bound}.csv", index=False, float_format=fmt)
         lo = f"{m.lower:.6g} ({m.lower_type})" if m.lower_bounded else f"< {m.lower:g} (none in range)"
         up = f"{m.upper:.6g} ({m.upper_type})" if m.upper_bounded else f"> {m.upper:g} (none in range)"
-        lines.append(f"margin     {m.margin} [{m.channel}]: stable orbit for k in ({lo}, {up}); "
+        what = "k" if m.margin == "input gain" else f"{m.channel} (nominal {m.nominal:g})"
+        residual = (f"; residual distance on the orbit {m.residual_distance_nominal:.3g} m at nominal, up to "
+                    f"{m.residual_distance_max:.3g} m inside" if m.margin != "input gain" else "")
+        lines.append(f"margin     {m.margin} [{m.channel}]: stable orbit for {what} in ({lo}, {up}){residual}; "
                      + ("verified by simulation" if m.verified else ("NOT verified" if m.verification else "no bound to verify")))
         for v in m.verification:
-            lines.append(f"  verify   k = {v.value:.6g} ({v.factor:g} x the {v.bound} margin, {v.side}): "
+            lines.append(f"  verify   {'k' if m.margin == 'input gain' else m.channel} = {v.value:.6g} ({v.factor:g} x the {v.bound} margin, {v.side}): "
                          f"{'converges' if v.converged else 'does not converge'} ({'agrees' if v.agrees else 'DISAGREES'}): {v.evidence}")
     (out / "report.txt").write_text("\n".join(lines) + "\n", encoding="utf-8")
     for line in lines:
