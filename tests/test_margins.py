@@ -112,3 +112,60 @@ def test_an_actuator_loop_runs_the_numpy_field(circle_loop):
     space = OrbitSpace.from_loop(scaled, x)
     np.testing.assert_allclose(space.field(0.0, space.reduce(x)), scaled._rhs(0.0, x)[space.dynamic], rtol=1e-13, atol=1e-13)
     assert not np.allclose(space.field(0.0, space.reduce(x)), OrbitSpace.from_loop(loop, x).field(0.0, space.reduce(x)))
+
+
+# ----------------------------------------------------------------------------- parameter-mismatch margins
+
+
+def test_mismatch_margin_link_length_residual_distance():
+    # the plant's l1 varied, the controller's model fixed at the nominal l1 = 0.5
+    from mmctl.analysis.margins import mismatch_margins, orbit_residual_distance
+
+    run = run_scenario(load_scenario("orbit-circle-l0.5"))
+    nominal = analyze_orbit(run.loop, run.x0, transient=run.result, sim_options=run.options)
+    options = MarginOptions(mismatch_range=(0.9, 1.2), channels=())
+    (m,) = mismatch_margins(run.loop, run.x0, ("l1",), sim_options=run.options, options=options, start=nominal)
+    assert m.margin == "plant mismatch" and m.channel == "l1" and m.nominal == run.loop.plant.l1
+    # the interval contains the nominal value; matched at the nominal value: the true end effector is on the path
+    assert m.lower <= m.nominal <= m.upper
+    assert m.residual_distance_nominal <= 1e-9
+    # the controller never sees the plant (the continuation replaced the plant only)
+    first = m.continuation[0].points[0]
+    assert first.parameter == m.nominal
+    np.testing.assert_allclose(np.sort(first.exponents.real), np.sort(nominal.floquet.exponents.real), atol=1e-8)
+    # off nominal the controller zeroes ITS model's distance: the true end effector is off the path,
+    # by a residual checked here against the circle's closed-form distance | |p - c| - r |
+    pt = m.continuation[1].points[-1]
+    assert pt.parameter > m.nominal
+    loop_p = replace(run.loop, plant=replace(run.loop.plant, l1=pt.parameter))
+    assert loop_p.controller is run.loop.controller and loop_p.controller.params.l1 == m.nominal
+    d = orbit_residual_distance(loop_p, nominal.space.template, pt, samples=64)
+    from mmctl.analysis.orbits import OrbitSpace
+
+    space = OrbitSpace.from_loop(loop_p, nominal.space.template)
+    t = np.linspace(0.0, pt.period, 64, endpoint=False)
+    p = model.end_effector(space.full(np.asarray(pt.orbit(t)).T)[..., :5], loop_p.plant)
+    curve = loop_p.curve
+    closed_form = np.max(np.abs(np.hypot(*(p - np.asarray(curve.center)).T) - curve.radius))
+    assert d == pytest.approx(closed_form, rel=1e-9, abs=1e-12)
+    assert d > 1e-3  # a 20 % longer link moves the true end effector off the path
+    assert m.residual_distance_max >= d - 1e-12
+    row = margins_frame([m]).iloc[0]
+    assert row["residual_distance_max"] == m.residual_distance_max
+
+
+def test_mismatch_bad_parameter():
+    from mmctl.analysis.margins import mismatch_margins
+
+    run = run_scenario(load_scenario("orbit-circle-l0.5"))
+    with pytest.raises(MmctlInputError, match="margins.mismatch"):
+        mismatch_margins(run.loop, run.x0, ("mass",), sim_options=run.options)
+    with pytest.raises(MmctlInputError, match="margins.mismatch_range"):
+        MarginOptions(mismatch_range=(0.5, 0.9))
+
+
+@pytest.mark.parametrize("argv, field", [(["--mismatch", "l3"], "--mismatch"), (["--mismatch-range", "0.5"], "--mismatch-range")])
+def test_cli_mismatch_bad_input(tmp_path, capsys, argv, field):
+    assert main(["margins", "orbit-circle-l0.5", "--out", str(tmp_path), "--channels", "none"] + argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and field in err[0]
