@@ -3,6 +3,7 @@
 ::
 
     mmctl report SCENARIO [--set KEY=VALUE ...] --out DIR [--orbit auto|on|off] [--orbit-timeout S]
+                 [--robustness auto|on|off] [--robustness-mismatch l1,l2] [--robustness-timeout S]
     mmctl report SWEEP --out DIR          (a sweep file or bundled sweep: as ``mmctl sweep SWEEP --out DIR``)
 
 Runs what applies to the scenario (simulation, gains check, domain and zero-dynamics
@@ -41,6 +42,14 @@ def register(subparsers) -> None:
                         "[requirements] orbit_stable asks), on, off")
     p.add_argument("--orbit-timeout", dest="orbit_timeout", type=float, default=120.0, metavar="S",
                    help="wall-clock limit of the orbit analysis in seconds (default 120)")
+    p.add_argument("--robustness", choices=("auto", "on", "off"), default="auto",
+                   help="Robustness section: the orbit's input gain margin (all channels) by continuation, verified by "
+                        "simulation; MINUTES. auto (default): only when [requirements] min_gain_margin asks; on; off")
+    p.add_argument("--robustness-mismatch", dest="robustness_mismatch", default="", metavar="NAMES",
+                   help="plant parameters (mb,m1,m2,Iz,l1,l2) whose mismatch margin the Robustness section adds "
+                        "(controller's model fixed; 0.5-3 min each)")
+    p.add_argument("--robustness-timeout", dest="robustness_timeout", type=float, default=1800.0, metavar="S",
+                   help="wall-clock limit of the Robustness section in seconds (default 1800)")
     p.add_argument("--quiet", action="store_true", help="print only the verdict and where the report is")
     p.set_defaults(func=run)
 
@@ -57,7 +66,9 @@ def run(args) -> int:
     from mmctl.report.review import ReviewOptions, review
     from mmctl.scenario import load_scenario
 
-    options = ReviewOptions(orbit=args.orbit, orbit_timeout=args.orbit_timeout)
+    mismatch = tuple(x.strip() for x in str(args.robustness_mismatch).split(",") if x.strip())
+    options = ReviewOptions(orbit=args.orbit, orbit_timeout=args.orbit_timeout, robustness=args.robustness,
+                            robustness_mismatch=mismatch, robustness_timeout=args.robustness_timeout)
     scenario = load_scenario(args.scenario, args.set or ())
     echo = None if args.quiet else print
     if echo:
@@ -66,6 +77,8 @@ def run(args) -> int:
     for item in args.set or ():
         parts += ["--set", item]
     parts += ["--out", str(args.out), "--orbit", args.orbit, "--orbit-timeout", f"{args.orbit_timeout:g}"]
+    if args.robustness != "auto" or mismatch:
+        parts += ["--robustness", args.robustness] + (["--robustness-mismatch", ",".join(mismatch)] if mismatch else [])
     command = " ".join(shlex.quote(p) for p in parts)
     rv = review(scenario, options=options, echo=echo, command=command)
     path = write_report(rv, Path(args.out))

@@ -340,11 +340,35 @@ def _tables(rv) -> list[Table]:
     return out
 
 
+def _robustness_tables(rv) -> list[Table]:
+    """The Robustness section's tables (empty when it did not run)."""
+    f = rv.frames
+    if "robustness_margins.csv" not in f:
+        return []
+    mcols = [c for c in ("margin", "channel", "nominal", "lower", "lower_type", "upper", "upper_type",
+                         "residual_distance_nominal", "residual_distance_max", "verified") if c in f["robustness_margins.csv"]]
+    vcols = [c for c in ("margin", "channel", "bound", "value", "factor", "side", "converged", "agrees", "ratio", "evidence")
+             if c in f["robustness_verification.csv"]]
+    return [
+        html_table(f["robustness_margins.csv"], "robustness_margins.csv", id="table-robustness-margins",
+                   caption="Nonlinear margins of the orbit (continuation + bracketing, mmctl.analysis.margins)", columns=mcols,
+                   note="Input gain: the plant input scaled by k (all channels); plant mismatch: one plant parameter varied, the "
+                        "controller's model fixed; the interval with an orbitally asymptotically stable orbit. An end whose type "
+                        "is 'none in range' is the searched range's end (the margin is beyond it). Residual distance: max |dist| "
+                        "of the true end effector on the orbit [m]."),
+        html_table(f["robustness_verification.csv"], "robustness_verification.csv", id="table-robustness-verification",
+                   caption="Verification runs: the loop at 0.95x and 1.05x of each margin, started on the orbit at the boundary",
+                   columns=vcols,
+                   note="converged: the Poincaré returns contract (geometric ratio per lap < 1); agrees: converged inside "
+                        "the margin and not outside."),
+    ]
+
+
 def _unavailable(rv) -> list[tuple[str, str, str]]:
     """Analyses that did not run: (name, status, why)."""
     labels = {"gains": "Poles and margins", "domain": "Domain along the run", "zero_dynamics": "Zero dynamics (Z, Z*)",
               "internal_map": "Internal return map", "orbit": "Periodic orbit and Floquet exponents",
-              "excitation": "Persistence of excitation"}
+              "excitation": "Persistence of excitation", "robustness": "Robustness (nonlinear margins of the orbit)"}
     return [(labels.get(k, k), sec.status, sec.message) for k, sec in rv.sections.items() if not sec.ok]
 
 
@@ -383,6 +407,7 @@ def render_report(rv, *, figures=None) -> str:
         toml=scenario_to_toml(rv.scenario),
         figures=figures,
         tables=_tables(rv),
+        robustness_tables=_robustness_tables(rv),
         unavailable=_unavailable(rv),
         orbit_message=rv.sections["orbit"].message,
         provenance=html_table(rv.frames["provenance.csv"], "provenance.csv", id="table-provenance", caption="Provenance"),

@@ -12,6 +12,14 @@ controller's domain to ``t_final``), the distance settles into a 1 cm band withi
 :math:`(y_3, y_4)` stays 0.05 rad away from the singular set of the decoupling matrix
 (ERRATA 4), every linear subsystem has a balanced disk margin of at least 0.5 (gain
 margins [0.6, 1.67], phase ±28°).
+
+``min_gain_margin = x`` (not required by default): the nonlinear input gain margin of the
+orbit (all channels together, :func:`mmctl.analysis.margins.gain_margins`, computed by the
+report's robustness section) must contain :math:`[1/x, x]`: with :math:`(k_-, k_+)` the interval
+of :math:`k` around 1 with an orbitally asymptotically stable orbit, the measured factor
+:math:`g = \\min(k_+, 1/k_-)` must be :math:`> x`, and every verification run must agree with
+the margin.  An end with no loss in the searched range (which covers :math:`[1/(2x), 2x]`)
+counts as beyond it; the measured factor is then a lower bound.
 """
 
 from __future__ import annotations
@@ -67,8 +75,11 @@ class Measurements:
     pe : dict of str -> (bool, float) or None
         Per parameter: persistently excited, and :math:`\\min e_i/\\lambda_{max}`.
     pe_threshold : float or None
+    gain_margin : dict or None
+        The all-channel input gain margin (:func:`mmctl.report.review.gain_margin_measurement`):
+        ``lower, upper, lower_bounded, upper_bounded, verified, lower_type, upper_type``.
     why : dict of str -> str
-        Why a measurement is not available (keys ``singular``, ``gains``, ``orbit``, ``pe``).
+        Why a measurement is not available (keys ``singular``, ``gains``, ``orbit``, ``pe``, ``gain_margin``).
     """
 
     status: str
@@ -85,6 +96,7 @@ class Measurements:
     pe: dict | None = None
     pe_threshold: float | None = None
     adaptive: bool = False
+    gain_margin: dict | None = None
     why: dict | None = None
 
 
@@ -187,6 +199,28 @@ def evaluate_requirements(requirements: RequirementsSection | None, m: Measureme
         req.orbit_stable, "stable" if req.orbit_stable else "—", measured, m.orbit_stable,
         value=math.nan if m.orbit_stable is None else float(m.orbit_stable), note=note,
     ))
+    # nonlinear input gain margin of the orbit (robustness section)
+    x = req.min_gain_margin
+    gm = m.gain_margin
+    if gm is None:
+        g, ok, measured, note = math.nan, None, "not available", why.get("gain_margin", "")
+    else:
+        g = min(gm["upper"], 1.0 / gm["lower"])
+        lo = f"{gm['lower']:.6g} ({gm['lower_type']})" if gm["lower_bounded"] else f"< {gm['lower']:.6g}"
+        up = f"{gm['upper']:.6g} ({gm['upper_type']})" if gm["upper_bounded"] else f"> {gm['upper']:.6g}"
+        measured = f"k in ({lo}, {up}): g = {'≥ ' if not (gm['lower_bounded'] and gm['upper_bounded']) else ''}{g:.6g}"
+        needs_check = gm["lower_bounded"] or gm["upper_bounded"]
+        if needs_check and not gm["verified"]:
+            ok, note = None, "a verification run at 0.95x/1.05x of the margin disagrees with it (robustness_verification.csv)"
+        else:
+            ok = None if x is None else bool(g > x)
+            note = "verified by simulation at 0.95x and 1.05x" if needs_check else "no loss in the searched range"
+    if x is not None or gm is not None:  # shown when required or measured
+        rows.append(_row(
+            "min_gain_margin", "the stable input-gain interval of the orbit (all channels, nonlinear loop) contains [1/x, x]",
+            x is not None, f"[1/{x:g}, {x:g}] inside (g > {x:g})" if x is not None else "—", measured,
+            ok, limit=math.nan if x is None else x, value=g, note=note,
+        ))
     # persistence of excitation (adaptive only)
     if m.adaptive:
         for p in PE_PARAMETERS:

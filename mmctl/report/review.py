@@ -14,6 +14,10 @@
   bounded in time (it runs in a child process that is stopped at the time limit);
 * persistence of excitation and the estimates against the true values (adaptive
   controllers, :mod:`mmctl.analysis.excitation`);
+* on request (``robustness="on"``, or ``"auto"`` when ``[requirements] min_gain_margin`` is
+  set; minutes), the robustness of the orbit (:mod:`mmctl.analysis.margins`, issue 12): the
+  input gain margin of all channels together and the plant-mismatch margins of
+  ``robustness_mismatch``, each verified by simulation at 0.95x/1.05x, bounded in time;
 
 and checks the scenario's ``[requirements]`` (:mod:`mmctl.report.requirements`).  Each
 analysis is a :class:`Section` with a status: ``"ok"``, ``"not applicable"``, ``"not
@@ -46,11 +50,16 @@ from mmctl.report.requirements import Measurements, evaluate_requirements, faile
 from mmctl.run import Run, run_scenario
 from mmctl.scenario import Scenario, scenario_hash
 
-__all__ = ["ReviewOptions", "Section", "Review", "review", "run_bounded", "scenario_frame", "robot_frame", "ORBIT_MODES"]
+__all__ = ["ReviewOptions", "Section", "Review", "review", "run_bounded", "scenario_frame", "robot_frame", "ORBIT_MODES", "ROBUSTNESS_MODES",
+           "gain_margin_measurement"]
 
 #: ``auto``: the orbit analysis runs for velocity-tracking PF1/PF2 loops or when
 #: ``[requirements] orbit_stable`` asks for it; ``on``: always; ``off``: never.
 ORBIT_MODES = ("auto", "on", "off")
+
+#: ``auto``: the robustness margins run only when ``[requirements] min_gain_margin`` asks; ``on``: always;
+#: ``off``: never (the default ``auto`` costs nothing for a scenario that does not ask).
+ROBUSTNESS_MODES = ("auto", "on", "off")
 
 
 @dataclass(frozen=True)
@@ -70,6 +79,13 @@ class ReviewOptions:
         Spacing of the PE windows' ends [s] (default :data:`mmctl.analysis.excitation.DEFAULT_STRIDE`).
     zero_dynamics : bool
         Run the zero-dynamics checks (Z, Z*, the internal return map).
+    robustness : {"auto", "on", "off"}
+        When to compute the nonlinear margins of the orbit (:data:`ROBUSTNESS_MODES`).
+    robustness_mismatch : tuple of str
+        Plant parameters (of :data:`mmctl.analysis.margins.MISMATCH_PARAMETERS`) whose mismatch
+        margin the robustness section adds (each one about 0.5-3 min).
+    robustness_timeout : float
+        Wall-clock limit of the robustness section [s].
     """
 
     orbit: str = "auto"
@@ -77,8 +93,21 @@ class ReviewOptions:
     pe_window: float | None = None
     pe_stride: float | None = DEFAULT_STRIDE
     zero_dynamics: bool = True
+    robustness: str = "auto"
+    robustness_mismatch: tuple = ()
+    robustness_timeout: float = 1800.0
 
     def __post_init__(self):
+        if self.robustness not in ROBUSTNESS_MODES:
+            raise MmctlInputError("--robustness", f"expected one of {', '.join(ROBUSTNESS_MODES)}, got {self.robustness!r}")
+        from mmctl.analysis.margins import MISMATCH_PARAMETERS
+
+        for name in self.robustness_mismatch:
+            if name not in MISMATCH_PARAMETERS:
+                raise MmctlInputError("--robustness-mismatch", f"expected plant parameters among {','.join(MISMATCH_PARAMETERS)}, got {name!r}")
+        if not (isinstance(self.robustness_timeout, (int, float)) and self.robustness_timeout > 0
+                and math.isfinite(self.robustness_timeout)):
+            raise MmctlInputError("--robustness-timeout", f"must be a positive number of seconds, got {self.robustness_timeout!r}")
         if self.orbit not in ORBIT_MODES:
             raise MmctlInputError("--orbit", f"expected one of {', '.join(ORBIT_MODES)}, got {self.orbit!r}")
         if not (isinstance(self.orbit_timeout, (int, float)) and self.orbit_timeout > 0 and math.isfinite(self.orbit_timeout)):
@@ -126,7 +155,7 @@ class Review:
         The scenario, its loop and its one simulation (also as ``scenario``, ``loop``,
         ``result``; ``curve`` is ``loop.curve``, the true path).
     sections : dict of str -> Section
-        ``simulation, gains, domain, zero_dynamics, internal_map, orbit, excitation``.
+        ``simulation, gains, domain, zero_dynamics, internal_map, orbit, excitation, robustness``.
     frames : dict of str -> DataFrame
         Keyed by CSV file name (``metrics.csv``, ``requirements.csv``, ...).
     requirements : DataFrame
@@ -392,6 +421,43 @@ def _excitation(loop, result, options: ReviewOptions):
     return excitation_tables(loop, result.timeseries, window=window, stride=options.pe_stride)
 
 
+def _robustness(run: Run, options: ReviewOptions):
+    """The orbit's nonlinear margins (:mod:`mmctl.analysis.margins`): input gain (all channels) and plant mismatch.
+
+    Returns ``(margins frame, verification frame)``; bounded by ``options.robustness_timeout``
+    (a forked child, like the orbit analysis).  The gain range searched covers
+    :math:`[1/(2x), 2x]` for ``[requirements] min_gain_margin = x`` (at least [0.05, 5]), so an
+    end with no loss in range is beyond the requirement.
+    """
+    requirements = run.scenario.requirements
+    wanted = requirements is not None and requirements.min_gain_margin is not None
+    if options.robustness == "off" or (options.robustness == "auto" and not wanted):
+        return Section("robustness", "not applicable",
+                       "switched off (--robustness on, or [requirements] min_gain_margin, runs the margins: minutes)")
+    from mmctl.analysis.margins import MarginOptions, gain_margins, margins_frame, mismatch_margins, verification_frame
+
+    x = requirements.min_gain_margin if wanted else 2.0
+    margin_options = MarginOptions(gain_range=(min(0.05, 0.5 / x), max(5.0, 2.0 * x)), channels=("all",))
+
+    def compute():
+        ms = gain_margins(run.loop, run.x0, sim_options=run.options, options=margin_options)
+        ms += mismatch_margins(run.loop, run.x0, options.robustness_mismatch, sim_options=run.options, options=margin_options)
+        return margins_frame(ms), verification_frame(ms)
+
+    return run_bounded(compute, options.robustness_timeout)
+
+
+def gain_margin_measurement(margins: pd.DataFrame) -> dict | None:
+    """The all-channel input gain margin row of a margins frame as the requirements read it (None without one)."""
+    rows = margins[(margins["margin"] == "input gain") & (margins["channel"] == "all")]
+    if not len(rows):
+        return None
+    r = rows.iloc[0]
+    return {"lower": float(r["lower"]), "upper": float(r["upper"]), "lower_bounded": bool(r["lower_bounded"]),
+            "upper_bounded": bool(r["upper_bounded"]), "verified": bool(r["verified"]),
+            "lower_type": str(r["lower_type"]), "upper_type": str(r["upper_type"])}
+
+
 # ----------------------------------------------------------------------------- review
 
 
@@ -494,6 +560,10 @@ def review(run: Run | Scenario, *, options: ReviewOptions | None = None, echo: C
             for v in pe.verdicts.values()
         ])
 
+    sec = add("robustness", lambda: _robustness(run, options))
+    if sec.ok:
+        frames["robustness_margins.csv"], frames["robustness_verification.csv"] = sec.data
+
     # requirements
     why = {}
     dsing = None
@@ -518,13 +588,19 @@ def review(run: Run | Scenario, *, options: ReviewOptions | None = None, echo: C
         pe_threshold = analysis.threshold
     else:
         why["pe"] = f"excitation analysis {sections['excitation'].status}: {sections['excitation'].message}"
+    gain_margin = None
+    if sections["robustness"].ok:
+        gain_margin = gain_margin_measurement(sections["robustness"].data[0])
+    if gain_margin is None:
+        rsec = sections["robustness"]
+        why["gain_margin"] = f"robustness analysis {rsec.status}" + (f": {rsec.message}" if rsec.message else "")
     ts = result.timeseries
     meas = Measurements(
         status=m["status"], reason=m["reason"], t_end=float(m["t_end"]), t_final=float(scenario.sim.t_final),
         time=ts["t"].to_numpy(), dist=ts["dist"].to_numpy(),
         max_abs_u=tuple(float(m[f"max_abs_u{i}"]) for i in range(1, 5)),
         min_singular_distance=dsing, disk_margins=disk, orbit_stable=orbit_stable,
-        orbit_verdict=orbit_sec.message if orbit_sec.ok else "", pe=pe, pe_threshold=pe_threshold,
+        orbit_verdict=orbit_sec.message if orbit_sec.ok else "", pe=pe, pe_threshold=pe_threshold, gain_margin=gain_margin,
         adaptive=loop.adaptive, why=why,
     )
     requirements = evaluate_requirements(scenario.requirements, meas)
@@ -549,6 +625,8 @@ def review(run: Run | Scenario, *, options: ReviewOptions | None = None, echo: C
         "n_rhs": int(m["n_rhs"]),
         "orbit_mode": options.orbit,
         "orbit_timeout_s": options.orbit_timeout,
+        "robustness_mode": options.robustness,
+        "robustness_mismatch": ",".join(options.robustness_mismatch),
         **{f"wall_time_{k}_s": round(v.wall_time, 3) for k, v in sections.items()},
         **{f"version_{k}": v for k, v in _versions().items() if k != "mmctl"},
     }

@@ -317,6 +317,12 @@ class RequirementsSection:
         Smallest allowed balanced disk margin of the linear subsystems (>= 0).
     orbit_stable : bool
         The periodic orbit is orbitally asymptotically stable (Floquet); ``False``: not required.
+    min_gain_margin : float or None
+        :math:`x > 1`: the interval of the input gain :math:`k` (all channels together, the plant
+        input scaled by :math:`k`) over which the orbit stays orbitally asymptotically stable
+        (``mmctl margins``, found by continuation, verified by simulation) must contain
+        :math:`[1/x, x]`, both ends strictly.  ``None``: not required.  Computed by the report's
+        robustness section (minutes).
     persistently_excited : tuple of str
         Parameters (of ``"r", "c1", "c2"``) whose regressor must be persistently exciting
         (adaptive controllers only).
@@ -330,6 +336,7 @@ class RequirementsSection:
     min_disk_margin: float = 0.5
     orbit_stable: bool = False
     persistently_excited: tuple[str, ...] = ()
+    min_gain_margin: float | None = None
 
 
 @dataclass(frozen=True)

@@ -604,6 +604,7 @@ _REQUIREMENT_KEYS = {
     "min_disk_margin": _Key(_real(ge=0.0), 0.5),
     "orbit_stable": _Key(_boolean, False),
     "persistently_excited": _Key(_pe_parameters, ()),
+    "min_gain_margin": _Key(_real(gt=1.0)),
 }
 
 
