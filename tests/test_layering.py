@@ -14,6 +14,8 @@ ROOT = Path(__file__).resolve().parents[1] / "mmctl"
 LAYERS = {
     "mmctl": 0,  # the package itself (__version__)
     "mmctl.errors": 0,
+    "mmctl.interrupt": 0,
+    "mmctl.outdir": 1,  # output folders: errors, interrupt and (lazily) the scenario writer
     "mmctl.scenario": 1,
     "mmctl.model": 1,
     "mmctl.paths": 2,

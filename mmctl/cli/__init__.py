@@ -12,9 +12,12 @@ subcommand's ``func``)::
     zero-dynamics  Z, Z*, the internal return map        (mmctl.cli.zero_dynamics)
     pe             persistence of excitation             (mmctl.cli.pe)
     report         design-review report (HTML + CSV)     (mmctl.cli.report)
+    verify         check an output folder's manifest     (mmctl.cli.verify)
 
 Bad input (a scenario field, an option) gives one line on stderr naming the field and
-exit code 2, never a traceback (:mod:`mmctl.cli._common`).
+exit code 2, never a traceback (:mod:`mmctl.cli._common`).  SIGINT / SIGTERM stop with one
+line and exit 130 / 143 (:mod:`mmctl.interrupt`); output folders are written through
+:class:`mmctl.outdir.OutputFolder` (atomic files, ``manifest.json`` last).
 """
 
 from __future__ import annotations
@@ -27,7 +30,8 @@ from mmctl.errors import MmctlInputError
 __all__ = ["main", "build_parser"]
 
 #: The subcommand modules, in the order ``mmctl --help`` lists them.
-SUBCOMMAND_MODULES = ("scenarios", "scenario", "simulate", "reproduce", "gains", "orbit", "zero_dynamics", "pe", "report")
+SUBCOMMAND_MODULES = ("scenarios", "scenario", "simulate", "reproduce", "gains", "orbit", "zero_dynamics", "pe", "report",
+                      "verify")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -45,11 +49,24 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv=None) -> int:
     """Entry point of the ``mmctl`` console script."""
-    from mmctl.cli._common import report_error
+    import shlex
+    import sys
 
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    from mmctl import interrupt
+
+    interrupt.install()
+    command = "mmctl"
     try:
-        return int(args.func(args) or 0)
-    except (MmctlInputError, OSError) as exc:
-        return report_error(args.command, exc)
+        from mmctl.cli._common import report_error, report_interrupt
+
+        argv = list(sys.argv[1:] if argv is None else argv)
+        parser = build_parser()
+        args = parser.parse_args(argv)
+        command = f"mmctl {args.command}"
+        args.command_line = " ".join(shlex.quote(a) for a in ["mmctl", *argv])
+        try:
+            return int(args.func(args) or 0)
+        except (MmctlInputError, OSError) as exc:
+            return report_error(args.command, exc)
+    except (KeyboardInterrupt, interrupt.Terminated) as exc:
+        return report_interrupt(command, exc)

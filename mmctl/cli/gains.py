@@ -218,16 +218,14 @@ def run(args) -> int:
         print("\n\n".join(_describe(d) for d in designs))
         print()
         print(text, end="")
-        for path, content in ((args.out, text), (args.csv, None)):
+        for path, content, option in ((args.out, text, "--out"), (args.csv, None, "--csv")):
             if path is None:
                 continue
-            try:
-                if content is None:
-                    synthesis.designs_to_dataframe(designs).to_csv(path, index=False)
-                else:
-                    Path(path).write_text(content)
-            except OSError as exc:
-                raise MmctlInputError("--out" if content is not None else "--csv", f"cannot write {path}: {exc.strerror}") from None
+            from mmctl.outdir import write_file_atomic
+
+            if content is None:
+                content = synthesis.designs_to_dataframe(designs).to_csv(index=False)
+            write_file_atomic(path, content, field=option)
             print(f"wrote {path}")
         return 0
     except MmctlInputError as exc:

@@ -17,11 +17,9 @@ self-checks.  Without a periodic orbit the verdict says why; ``floquet.csv`` and
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import pandas as pd
 
-from mmctl.cli._common import parse_float
+from mmctl.cli._common import add_out_options, output_folder, parse_float
 from mmctl.errors import MmctlInputError
 
 __all__ = ["register", "run"]
@@ -41,7 +39,7 @@ def register(subparsers) -> None:
     )
     p.add_argument("scenario", help="bundled name or path to a TOML file")
     p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a field, e.g. robot.l1=0.7")
-    p.add_argument("--out", required=True, help="output directory")
+    add_out_options(p)
     p.add_argument("--section", default="0", help="lambda* of the Poincare section (default 0)")
     p.add_argument("--transient", default=None, help="transient length [s] (default: the scenario's sim.t_final)")
     p.add_argument("--laps", default="3", help="Poincare returns recorded after the transient (default 3)")
@@ -68,32 +66,35 @@ def run(args) -> int:
         tol=parse_float(args.tol, "--tol"),
         use_internal_map=not args.always_shoot,
     )
-    result = analyze_orbit(scenario, options=options)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    fmt = "%.12g"
-    if result.has_orbit:
-        result.modes.to_csv(out / "floquet.csv", index=False, float_format=fmt)
-        result.orbit_frame(scenario.sim.dt_output).to_csv(out / "orbit.csv", index=False, float_format=fmt)
-        rows = []
-        for im in result.internal_modes:
-            row = {"mode": im.index, "exponent_real": im.exponent.real, "exponent_imag": im.exponent.imag,
-                   "multiplier_abs": im.multiplier_abs, "words": im.words}
-            row.update({f"d_{k}": v for k, v in im.eigenvector.items()})
-            row.update({f"reading_{k}": v for k, v in im.reading.items()})
-            rows.append(row)
-        pd.DataFrame(rows).to_csv(out / "internal_modes.csv", index=False, float_format=fmt)
-        B = result.floquet.transverse_monodromy()
-        pd.DataFrame(B, columns=[f"c{i}" for i in range(B.shape[1])]).to_csv(out / "transverse_monodromy.csv", index=False, float_format="%.17g")
-    else:
-        pd.DataFrame(columns=list(FLOQUET_COLUMNS)).to_csv(out / "floquet.csv", index=False)
-        pd.DataFrame(columns=list(TIMESERIES_COLUMNS)).to_csv(out / "orbit.csv", index=False)
-    if result.returns is not None:
-        result.returns.to_csv(out / "returns.csv", index=False, float_format=fmt)
-    if result.internal_map is not None:
-        result.internal_map.frame().to_csv(out / "internal_map.csv", index=False, float_format=fmt)
-    lines = result.report_lines()
-    (out / "report.txt").write_text("\n".join(lines) + "\n", encoding="utf-8")
+    with output_folder(args) as folder:
+        result = analyze_orbit(scenario, options=options)
+        folder.write_scenario(scenario)
+        fmt = "%.12g"
+        if result.has_orbit:
+            folder.write_csv("floquet.csv", result.modes, float_format=fmt)
+            folder.write_csv("orbit.csv", result.orbit_frame(scenario.sim.dt_output), float_format=fmt)
+            rows = []
+            for im in result.internal_modes:
+                row = {"mode": im.index, "exponent_real": im.exponent.real, "exponent_imag": im.exponent.imag,
+                       "multiplier_abs": im.multiplier_abs, "words": im.words}
+                row.update({f"d_{k}": v for k, v in im.eigenvector.items()})
+                row.update({f"reading_{k}": v for k, v in im.reading.items()})
+                rows.append(row)
+            folder.write_csv("internal_modes.csv", pd.DataFrame(rows), float_format=fmt)
+            B = result.floquet.transverse_monodromy()
+            folder.write_csv("transverse_monodromy.csv", pd.DataFrame(B, columns=[f"c{i}" for i in range(B.shape[1])]),
+                             float_format="%.17g")
+        else:
+            folder.write_csv("floquet.csv", pd.DataFrame(columns=list(FLOQUET_COLUMNS)))
+            folder.write_csv("orbit.csv", pd.DataFrame(columns=list(TIMESERIES_COLUMNS)))
+        if result.returns is not None:
+            folder.write_csv("returns.csv", result.returns, float_format=fmt)
+        if result.internal_map is not None:
+            folder.write_csv("internal_map.csv", result.internal_map.frame(), float_format=fmt)
+        lines = result.report_lines()
+        folder.write_text("report.txt", "\n".join(lines) + "\n")
+        folder.write_provenance(scenario=scenario)
+    out = folder.root
     print("\n".join(lines))
     written = "floquet.csv, orbit.csv" + ("" if result.has_orbit else " (header only: no orbit)")
     print(f"wrote      {out}/{written}, report.txt")

@@ -14,6 +14,7 @@ from pathlib import Path
 import pandas as pd
 
 from mmctl.analysis.excitation import default_window, true_parameters
+from mmctl.cli._common import add_out_options, one_line, output_folder, parse_float
 from mmctl.errors import MmctlInputError
 
 __all__ = ["register", "run"]
@@ -23,14 +24,14 @@ def register(subparsers) -> None:
     """Add the ``pe`` subcommand."""
     p = subparsers.add_parser("pe", help="persistence of excitation of an adaptive scenario's regressor (Ch. 4)")
     p.add_argument("scenario", help="bundled name or path to a TOML file (an adaptive controller)")
-    p.add_argument("--window", type=float, default=None, metavar="T0",
+    p.add_argument("--window", default=None, metavar="T0",
                    help="window length [s] (default: one turn, 2 pi / eta2_ref, for the circle; 40 s for a curve)")
-    p.add_argument("--threshold", type=float, default=None, metavar="DELTA",
+    p.add_argument("--threshold", default=None, metavar="DELTA",
                    help="relative threshold of the verdict (default 1e-4, see docs/adaptive.md)")
-    p.add_argument("--stride", type=float, default=None, help="spacing of the window ends [s] (default: every sample)")
+    p.add_argument("--stride", default=None, help="spacing of the window ends [s], > 0 (default: every sample)")
     p.add_argument("--timeseries", default=None, metavar="CSV", help="analyse this timeseries.csv instead of simulating")
     p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a scenario field")
-    p.add_argument("--out", required=True, help="output directory")
+    add_out_options(p)
     p.set_defaults(func=run)
 
 
@@ -39,33 +40,38 @@ def run(args) -> int:
     from mmctl.analysis.excitation import DEFAULT_THRESHOLD, persistence_of_excitation
     from mmctl.scenario import ADAPTIVE_CONTROLLER_KINDS, load_scenario
 
+    window = None if args.window is None else _positive(args.window, "--window")
+    threshold = None if args.threshold is None else parse_float(args.threshold, "--threshold")
+    if threshold is not None and not 0 < threshold < 1:
+        raise MmctlInputError("--threshold", f"must be in (0, 1), got {threshold:g}")
+    stride = None if args.stride is None else _positive(args.stride, "--stride")
     scenario = load_scenario(args.scenario, args.set or ())
     if scenario.controller.kind not in ADAPTIVE_CONTROLLER_KINDS:
         raise MmctlInputError("controller.kind", f"mmctl pe analyses an adaptive controller ({', '.join(ADAPTIVE_CONTROLLER_KINDS)}); "
                               f"{scenario.name} has {scenario.controller.kind!r}")
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    if args.timeseries:
-        path = Path(args.timeseries)
-        if not path.is_file():
-            raise MmctlInputError("--timeseries", f"no such file {str(path)!r}")
-        ts = pd.read_csv(path)
-        print(f"timeseries {path} ({len(ts)} rows)")
-    else:
-        from mmctl.assemble import run_scenario
-        from mmctl.report.runfiles import write_run
+    with output_folder(args) as folder:
+        if args.timeseries:
+            ts = _read_timeseries(args.timeseries)
+            print(f"timeseries {args.timeseries} ({len(ts)} rows)")
+        else:
+            from mmctl.assemble import run_scenario
+            from mmctl.report.runfiles import write_run
 
-        loop, result = run_scenario(scenario)
-        write_run(out, scenario, loop, result)
-        ts = result.timeseries
-        print(f"simulated  {scenario.name}: {result.status}{' (' + result.reason + ')' if result.reason else ''}, "
-              f"t_end = {result.metrics['t_end']:g} s, final dist = {result.metrics['final_dist']:.3e} m")
-    window = args.window if args.window is not None else default_window(scenario)
-    threshold = args.threshold if args.threshold is not None else DEFAULT_THRESHOLD
-    analysis = persistence_of_excitation(ts, window=window, threshold=threshold, stride=args.stride)
-    analysis.frame.to_csv(out / "pe.csv", index=False, float_format="%.12g")
-    est = true_parameters(scenario, ts)
-    est.to_csv(out / "estimates.csv", index=False, float_format="%.12g")
+            loop, result = run_scenario(scenario)
+            write_run(folder, scenario, loop, result)
+            ts = result.timeseries
+            print(f"simulated  {scenario.name}: {result.status}{' (' + result.reason + ')' if result.reason else ''}, "
+                  f"t_end = {result.metrics['t_end']:g} s, final dist = {result.metrics['final_dist']:.3e} m")
+        window = window if window is not None else default_window(scenario)
+        threshold = threshold if threshold is not None else DEFAULT_THRESHOLD
+        analysis = persistence_of_excitation(ts, window=window, threshold=threshold, stride=stride)
+        folder.write_csv("pe.csv", analysis.frame, float_format="%.12g")
+        est = true_parameters(scenario, ts)
+        folder.write_csv("estimates.csv", est, float_format="%.12g")
+        if args.timeseries:
+            folder.write_scenario(scenario)
+        folder.write_provenance(scenario=scenario)
+    out = folder.root
     print(analysis.summary())
     if "r_err" in est:
         last = est.iloc[-1]
@@ -74,3 +80,45 @@ def run(args) -> int:
               f"|c_hat - c| = {last['c_err']:.3e}")
     print(f"wrote      {out}/pe.csv, estimates.csv" + ("" if args.timeseries else ", timeseries.csv, metrics.csv, trajectory.svg"))
     return 0
+
+
+#: Largest window or stride [s] accepted (far beyond any run; keeps the window arithmetic exact).
+MAX_SECONDS = 1e9
+
+
+def _positive(text: str, field: str) -> float:
+    value = parse_float(text, field)
+    if not 0 < value <= MAX_SECONDS:
+        raise MmctlInputError(field, f"must be > 0 and <= {MAX_SECONDS:g} s, got {value:g}")
+    return value
+
+
+def _read_timeseries(name: str) -> pd.DataFrame:
+    """A ``timeseries.csv`` of ``mmctl simulate``, checked: readable, numeric, finite ``t`` increasing, >= 2 rows."""
+    import numpy as np
+
+    path = Path(name)
+    if not str(name).strip() or not path.is_file():
+        raise MmctlInputError("--timeseries", f"no such file {one_line(str(path))!r}")
+    try:
+        ts = pd.read_csv(path)
+    except pd.errors.EmptyDataError:
+        raise MmctlInputError("--timeseries", f"{one_line(str(path))!r} is empty (expected a timeseries.csv of mmctl simulate)") from None
+    except (pd.errors.ParserError, UnicodeDecodeError, ValueError, OSError) as exc:
+        raise MmctlInputError("--timeseries", f"cannot read {one_line(str(path))!r} as CSV: {one_line(str(exc))}") from None
+    if "t" not in ts.columns:
+        raise MmctlInputError("--timeseries", f"{one_line(str(path))!r} has no column 't' (expected a timeseries.csv of mmctl simulate)")
+    if len(ts) < 2:
+        raise MmctlInputError("--timeseries", f"{one_line(str(path))!r} has {len(ts)} rows; at least 2 are needed")
+    for col in ts.columns:
+        values = pd.to_numeric(ts[col], errors="coerce").to_numpy(dtype=float)
+        if col in ("t", "lambda_star", "phi1", "phi2", "phi3", "xi2", "sdot_meas", "theta1", "theta2", "xb", "yb",
+                   "thetah", "dtheta1", "dtheta2", "v", "dthetah", "r_hat", "c1_hat", "c2_hat") and not np.all(np.isfinite(values)):
+            bad = int(np.argmin(np.isfinite(values)))
+            raise MmctlInputError("--timeseries", f"column {col!r}, row {bad + 2}: expected a finite number, got {ts[col].iloc[bad]!r}")
+    t = ts["t"].to_numpy(dtype=float)
+    if not np.all(np.diff(t) > 0):
+        raise MmctlInputError("--timeseries", "column 't' must be strictly increasing")
+    if "lambda_star" not in ts.columns:
+        raise MmctlInputError("--timeseries", "no column 'lambda_star' (expected a timeseries.csv of mmctl simulate)")
+    return ts

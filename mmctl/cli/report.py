@@ -14,12 +14,16 @@ review can gate CI), 2 on bad input (one line on stderr, from :mod:`mmctl.cli._c
 from __future__ import annotations
 
 import shlex
-from pathlib import Path
+
+from mmctl.cli._common import add_out_options, output_folder, parse_float
+from mmctl.errors import MmctlInputError
 
 __all__ = ["register", "run", "EXIT_FAILED_REQUIREMENT"]
 
 #: Exit code of ``mmctl report`` when a requirement fails.
 EXIT_FAILED_REQUIREMENT = 3
+#: Largest ``--orbit-timeout`` [s] accepted (one day).
+MAX_ORBIT_TIMEOUT = 86400.0
 
 
 def register(subparsers) -> None:
@@ -34,11 +38,11 @@ def register(subparsers) -> None:
     p.add_argument("scenario", help="bundled name or path to a TOML file")
     p.add_argument("--set", action="append", metavar="KEY=VALUE",
                    help="override a field with a TOML value, e.g. requirements.max_abs_u=50")
-    p.add_argument("--out", required=True, help="output directory")
+    add_out_options(p)
     p.add_argument("--orbit", choices=("auto", "on", "off"), default="auto",
                    help="periodic-orbit / Floquet analysis: auto (velocity-tracking PF1/PF2, or when "
                         "[requirements] orbit_stable asks), on, off")
-    p.add_argument("--orbit-timeout", dest="orbit_timeout", type=float, default=120.0, metavar="S",
+    p.add_argument("--orbit-timeout", dest="orbit_timeout", default="120", metavar="S",
                    help="wall-clock limit of the orbit analysis in seconds (default 120)")
     p.add_argument("--quiet", action="store_true", help="print only the verdict and where the report is")
     p.set_defaults(func=run)
@@ -50,7 +54,10 @@ def run(args) -> int:
     from mmctl.report.review import ReviewOptions, review
     from mmctl.scenario import load_scenario
 
-    options = ReviewOptions(orbit=args.orbit, orbit_timeout=args.orbit_timeout)
+    orbit_timeout = parse_float(args.orbit_timeout, "--orbit-timeout")
+    if not 0 < orbit_timeout <= MAX_ORBIT_TIMEOUT:
+        raise MmctlInputError("--orbit-timeout", f"must be > 0 and <= {MAX_ORBIT_TIMEOUT:g} s, got {orbit_timeout:g}")
+    options = ReviewOptions(orbit=args.orbit, orbit_timeout=orbit_timeout)
     scenario = load_scenario(args.scenario, args.set or ())
     echo = None if args.quiet else print
     if echo:
@@ -58,10 +65,12 @@ def run(args) -> int:
     parts = ["mmctl", "report", args.scenario]
     for item in args.set or ():
         parts += ["--set", item]
-    parts += ["--out", str(args.out), "--orbit", args.orbit, "--orbit-timeout", f"{args.orbit_timeout:g}"]
+    parts += ["--out", str(args.out), "--orbit", args.orbit, "--orbit-timeout", f"{orbit_timeout:g}"]
     command = " ".join(shlex.quote(p) for p in parts)
-    rv = review(scenario, options=options, echo=echo, command=command)
-    path = write_report(rv, Path(args.out))
+    with output_folder(args) as folder:
+        rv = review(scenario, options=options, echo=echo, command=command)
+        path = write_report(rv, folder)
+        folder.write_provenance(scenario=scenario)
     req = rv.requirements
     for _, row in req.iterrows():
         if args.quiet and row["status"] != "fail":

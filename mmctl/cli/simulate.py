@@ -2,8 +2,7 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
+from mmctl.cli._common import add_out_options, output_folder
 from mmctl.report.runfiles import write_run
 
 __all__ = ["register", "run", "summary"]
@@ -14,7 +13,7 @@ def register(subparsers) -> None:
     p = subparsers.add_parser("simulate", help="simulate a scenario and write timeseries.csv, metrics.csv, trajectory.svg")
     p.add_argument("scenario", help="bundled name or path to a TOML file")
     p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a field with a TOML value, e.g. robot.l1=0.7")
-    p.add_argument("--out", required=True, help="output directory")
+    add_out_options(p)
     p.set_defaults(func=run)
 
 
@@ -40,9 +39,10 @@ def run(args) -> int:
     from mmctl.scenario import load_scenario
 
     scenario = load_scenario(args.scenario, args.set or ())
-    loop, result = run_scenario(scenario)
-    out = Path(args.out)
-    write_run(out, scenario, loop, result)
+    with output_folder(args) as folder:
+        loop, result = run_scenario(scenario)
+        write_run(folder, scenario, loop, result)
+        folder.write_provenance(scenario=scenario)
     print(summary(scenario, result))
-    print(f"wrote      {out}/timeseries.csv, metrics.csv, trajectory.svg")
+    print(f"wrote      {folder.root}/timeseries.csv, metrics.csv, trajectory.svg, scenario.toml, provenance.json, manifest.json")
     return 0

@@ -13,9 +13,7 @@ W along the scenario's run), ``internal_map.csv``, optionally ``internal_sweep.c
 
 from __future__ import annotations
 
-from pathlib import Path
-
-from mmctl.cli._common import parse_float, parse_floats
+from mmctl.cli._common import add_out_options, output_folder, parse_float, parse_floats
 from mmctl.errors import MmctlInputError
 
 __all__ = ["register", "run"]
@@ -35,7 +33,7 @@ def register(subparsers) -> None:
     )
     p.add_argument("scenario", help="bundled name or path to a TOML file")
     p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a field, e.g. robot.l1=0.7")
-    p.add_argument("--out", required=True, help="output directory")
+    add_out_options(p)
     p.add_argument("--lam0", default="0", help="path parameter of Z (y_PF = (0, lam0, 0, 0); default 0)")
     p.add_argument("--section", default="0", help="lambda* of the internal return map's section (default 0)")
     p.add_argument("--arm-lengths", dest="arm_lengths", default=None, metavar="L1,L2,...",
@@ -45,11 +43,6 @@ def register(subparsers) -> None:
 
 def run(args) -> int:
     """Run ``mmctl zero-dynamics``: Z, Z*, the internal return map and the domain along the run."""
-    import numpy as np
-
-    from mmctl.analysis.orbits import OrbitSpace
-    from mmctl.analysis.zerodynamics import domain_along_run, internal_exponent_sweep, internal_return_map, zero_dynamics
-    from mmctl.assemble import run_scenario
     from mmctl.scenario import load_scenario
 
     scenario = load_scenario(args.scenario, args.set or ())
@@ -58,9 +51,23 @@ def run(args) -> int:
     arms = None if args.arm_lengths is None else parse_floats(args.arm_lengths, "--arm-lengths")
     if arms is not None and any(a <= 0 for a in arms):
         raise MmctlInputError("--arm-lengths", f"arm lengths must be positive, got {args.arm_lengths!r}")
+    with output_folder(args) as folder:
+        lines, known = _write(folder, scenario, lam0, section, arms)
+    out = folder.root
+    print("\n".join(lines))
+    print(f"wrote      {out}/" + ("zstar.csv, spectrum.csv, " if known else "") + "domain.csv, report.txt")
+    return 0
+
+
+def _write(folder, scenario, lam0, section, arms) -> tuple[list[str], bool]:
+    """Compute and write the zero-dynamics files into the open output folder; (report lines, Z* known)."""
+    import numpy as np
+
+    from mmctl.analysis.orbits import OrbitSpace
+    from mmctl.analysis.zerodynamics import domain_along_run, internal_exponent_sweep, internal_return_map, zero_dynamics
+    from mmctl.assemble import run_scenario
+
     loop, result = run_scenario(scenario)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
     fmt = "%.12g"
     lines = [f"scenario   {scenario.name}"]
     try:
@@ -70,11 +77,11 @@ def run(args) -> int:
         lines.append(f"Lemma 3.2.1 (Z, Z*): not applicable ({exc.message})")
     else:
         known = True
-        zd.points.to_csv(out / "zstar.csv", index=False, float_format=fmt)
-        zd.spectrum.to_csv(out / "spectrum.csv", index=False, float_format=fmt)
+        folder.write_csv("zstar.csv", zd.points, float_format=fmt)
+        folder.write_csv("spectrum.csv", zd.spectrum, float_format=fmt)
         lines += ["Lemma 3.2.1 (Z, Z*):"] + [f"  {f}" for f in zd.findings]
     dom = domain_along_run(loop, result)
-    dom.timeseries.to_csv(out / "domain.csv", index=False, float_format=fmt)
+    folder.write_csv("domain.csv", dom.timeseries, float_format=fmt)
     lines += ["along the run (ERRATA 4, Prop. 3.2.1):"] + [f"  {x}" for x in dom.lines()]
     try:
         if not known:
@@ -87,18 +94,18 @@ def run(args) -> int:
             lines.append("internal exponent vs arm length: not available (needs the internal return map)")
             arms = None
     else:
-        imap.frame().to_csv(out / "internal_map.csv", index=False, float_format=fmt)
+        folder.write_csv("internal_map.csv", imap.frame(), float_format=fmt)
         lines += ["zero dynamics moving along the path (Remarks 3.2.1, 3.2.2):",
                   f"  L = l1 + l2 = {imap.arm_length:g} m: {imap.classification}; {imap.explanation}"]
     if arms is not None:
         sweep = internal_exponent_sweep(scenario, arms, section=section)
-        sweep.to_csv(out / "internal_sweep.csv", index=False, float_format=fmt)
+        folder.write_csv("internal_sweep.csv", sweep, float_format=fmt)
         lines.append("internal exponent vs total arm length (ratio l1/l2 kept; only L matters on the path):")
         lines.append("  L [m]    classification   stable exp [1/s]   unstable exp   rel. rotation [turns/lap]   closed form")
         for _, r in sweep.iterrows():
             lines.append(f"  {r['L']:6.3f}   {r['classification']:<14s}   {r['stable_exponent']:+14.9f}   "
                          f"{r['unstable_exponent']:+12.6f}   {r['relative_rotation']:+12.6f}   {r['closed_form_stable']:+.9f}")
-    (out / "report.txt").write_text("\n".join(lines) + "\n", encoding="utf-8")
-    print("\n".join(lines))
-    print(f"wrote      {out}/" + ("zstar.csv, spectrum.csv, " if known else "") + "domain.csv, report.txt")
-    return 0
+    folder.write_text("report.txt", "\n".join(lines) + "\n")
+    folder.write_scenario(scenario)
+    folder.write_provenance(scenario=scenario)
+    return lines, known

@@ -452,15 +452,23 @@ def render_report(rv, *, figures=None) -> str:
 
 
 def write_report(rv, out_dir) -> Path:
-    """Write ``out_dir/index.html``, every CSV it was built from and ``scenario.toml``; returns the HTML's path."""
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    for name, frame in rv.frames.items():
-        (out / name).write_text(csv_text(frame), encoding="utf-8")
-    (out / "scenario.toml").write_text(scenario_to_toml(rv.scenario), encoding="utf-8")
+    """Write ``index.html``, every CSV it was built from and ``scenario.toml``; returns the HTML's path.
+
+    ``out_dir`` is an open :class:`mmctl.outdir.OutputFolder` (atomic files, listed in its
+    manifest) or a folder path (then written as its own output folder).  The HTML is
+    rendered before any file is written and written last, after the CSVs it names.
+    """
+    from contextlib import nullcontext
+
+    from mmctl.outdir import OutputFolder
+
     html = render_report(rv)
-    path = out / "index.html"
-    path.write_text(html, encoding="utf-8")
+    opened = isinstance(out_dir, OutputFolder)
+    with (nullcontext(out_dir) if opened else OutputFolder(out_dir, command=getattr(rv, "command", None))) as folder:
+        for name, frame in rv.frames.items():
+            folder.write_text(name, csv_text(frame))
+        folder.write_scenario(rv.scenario)
+        path = folder.write_text("index.html", html)
     return path
 
 

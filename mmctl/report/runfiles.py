@@ -1,29 +1,32 @@
-"""The files of one simulation run: ``timeseries.csv``, ``metrics.csv``, ``trajectory.svg``."""
+"""The files of one simulation run: ``timeseries.csv``, ``metrics.csv``, ``trajectory.svg``, ``scenario.toml``."""
 
 from __future__ import annotations
 
-from pathlib import Path
+from contextlib import nullcontext
 
 __all__ = ["write_run"]
 
 
-def write_run(out_dir, scenario, loop, result) -> None:
-    """Write ``timeseries.csv``, ``metrics.csv`` and ``trajectory.svg`` of a run into ``out_dir``.
+def write_run(out, scenario, loop, result, *, force: bool = False, command: str | None = None) -> None:
+    """Write ``timeseries.csv``, ``metrics.csv``, ``trajectory.svg`` and ``scenario.toml`` of a run.
 
     Parameters
     ----------
-    out_dir : path-like
-        Created if missing.
+    out : mmctl.outdir.OutputFolder or path-like
+        An open output folder, or a folder path (then written as its own
+        :class:`~mmctl.outdir.OutputFolder`, with ``force`` and ``command``).
     scenario : mmctl.scenario.Scenario
     loop : mmctl.closedloop.ClosedLoop
     result : mmctl.simulate.SimulationResult
     """
     from mmctl.assemble import build_path
+    from mmctl.outdir import OutputFolder
     from mmctl.report.figures import trajectory_svg
 
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    result.timeseries.to_csv(out_dir / "timeseries.csv", index=False, float_format="%.12g")
-    result.metrics_frame().to_csv(out_dir / "metrics.csv", index=False, float_format="%.12g")
-    svg = trajectory_svg(result.timeseries, build_path(scenario.path), title=scenario.name)
-    (out_dir / "trajectory.svg").write_text(svg, encoding="utf-8")
+    opened = isinstance(out, OutputFolder)
+    with (nullcontext(out) if opened else OutputFolder(out, force=force, command=command)) as folder:
+        folder.write_scenario(scenario)
+        folder.write_csv("timeseries.csv", result.timeseries, float_format="%.12g")
+        folder.write_csv("metrics.csv", result.metrics_frame(), float_format="%.12g")
+        svg = trajectory_svg(result.timeseries, build_path(scenario.path), title=scenario.name)
+        folder.write_text("trajectory.svg", svg)
