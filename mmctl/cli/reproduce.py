@@ -2,16 +2,20 @@
 
 from __future__ import annotations
 
-from pathlib import Path
+from mmctl.cli._common import add_out_options, parse_int
+from mmctl.errors import MmctlInputError
 
-__all__ = ["register", "run"]
+__all__ = ["register", "run", "MAX_JOBS"]
+
+#: Most worker processes ``--jobs`` may ask for (there are 27 runs).
+MAX_JOBS = 64
 
 
 def register(subparsers) -> None:
     """Add the ``reproduce`` subcommand."""
     p = subparsers.add_parser("reproduce", help="reproduce the thesis's figures and Table 3.1")
-    p.add_argument("--out", default="reports/thesis", help="output directory (default: reports/thesis)")
-    p.add_argument("--jobs", type=int, default=2, help="parallel processes (default 2)")
+    add_out_options(p, required=False, default="reports/thesis")
+    p.add_argument("--jobs", default="2", help="parallel processes, >= 1 (default 2)")
     p.set_defaults(func=run)
 
 
@@ -19,7 +23,9 @@ def run(args) -> int:
     """Reproduce every figure and the table into ``--out`` and print the summary."""
     from mmctl.report.reproduce import reproduce
 
-    out = Path(args.out)
-    summary = reproduce(out, jobs=args.jobs, echo=print)
+    jobs = parse_int(args.jobs, "--jobs", ge=1)
+    if jobs > MAX_JOBS:
+        raise MmctlInputError("--jobs", f"must be <= {MAX_JOBS}, got {jobs}")
+    summary = reproduce(args.out, jobs=jobs, echo=print, force=args.force, command=getattr(args, "command_line", None))
     print(summary)
     return 0

@@ -13,7 +13,6 @@ One common scale per controller is fitted by least squares,
 
 from __future__ import annotations
 
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -77,33 +76,36 @@ def table_3_1(e_pf: dict[tuple[int, str], float]) -> pd.DataFrame:
     return pd.DataFrame(rows, columns=["ic", "controller", "e_pf", "e_pf_thesis", "scale", "ratio"])
 
 
-def _run_one(name: str, out_dir: str, report: bool = False) -> dict:
+def _run_one(name: str, out_dir: str, report: bool = False, force: bool = False, command: str | None = None) -> dict:
+    """One job: scenario ``name`` into its own output folder ``out_dir/name`` (own manifest)."""
     if report:
         # a figure: the full design-review report (mmctl report) in its folder
         from mmctl.report.reproduction_index import figure_report
 
-        return figure_report(name, out_dir)
+        return figure_report(name, out_dir, force=force, command=command)
     from mmctl.assemble import run_scenario
+    from mmctl.outdir import OutputFolder
     from mmctl.report.runfiles import write_run
     from mmctl.scenario import load_scenario
 
     scenario = load_scenario(name)
-    loop, result = run_scenario(scenario)
-    write_run(Path(out_dir) / name, scenario, loop, result)
-    extra = {}
-    if scenario.estimator is not None:
-        # Chapter 4: persistence of excitation of the estimator's regressor
-        from mmctl.analysis.excitation import persistence_of_excitation
-        from mmctl.analysis.excitation import default_window, true_parameters
+    with OutputFolder(Path(out_dir) / name, force=force, command=command or f"mmctl reproduce ({name})") as folder:
+        loop, result = run_scenario(scenario)
+        write_run(folder, scenario, loop, result)
+        extra = {}
+        if scenario.estimator is not None:
+            # Chapter 4: persistence of excitation of the estimator's regressor
+            from mmctl.analysis.excitation import default_window, persistence_of_excitation, true_parameters
 
-        pe = persistence_of_excitation(result.timeseries, window=default_window(scenario), stride=0.5)
-        pe.frame.to_csv(Path(out_dir) / name / "pe.csv", index=False, float_format="%.12g")
-        true_parameters(scenario, result.timeseries).to_csv(Path(out_dir) / name / "estimates.csv", index=False, float_format="%.12g")
-        extra = {f"pe_{p}": v.excited for p, v in pe.verdicts.items()}
+            pe = persistence_of_excitation(result.timeseries, window=default_window(scenario), stride=0.5)
+            folder.write_csv("pe.csv", pe.frame, float_format="%.12g")
+            folder.write_csv("estimates.csv", true_parameters(scenario, result.timeseries), float_format="%.12g")
+            extra = {f"pe_{p}": v.excited for p, v in pe.verdicts.items()}
     return {"name": name, **result.metrics, "wall_time": result.wall_time, **extra}
 
 
-def reproduce(out_dir, *, jobs: int = 2, echo=None, names=None, reports: bool = True) -> str:
+def reproduce(out_dir, *, jobs: int = 2, echo=None, names=None, reports: bool = True, force: bool = False,
+              command: str | None = None) -> str:
     """Run the thesis scenarios and write their files, ``table_3_1.csv`` and ``index.html`` under ``out_dir``.
 
     Each figure scenario (:data:`CHAPTER3_FIGURES`, :data:`CHAPTER4_FIGURES`) gets a
@@ -112,25 +114,38 @@ def reproduce(out_dir, *, jobs: int = 2, echo=None, names=None, reports: bool = 
     reports, shows Table 3.1 beside the thesis's values and lists where we differ
     (:mod:`mmctl.report.reproduction_index`).
 
+    Every folder is an :class:`mmctl.outdir.OutputFolder`: each ``out_dir/<name>/`` has its
+    own ``manifest.json`` (written by the worker), and ``out_dir/manifest.json`` lists the
+    top files and each sub-manifest (by hash), so ``mmctl verify out_dir`` checks everything.
+    The workers die with the parent (:func:`mmctl.workers.worker_pool`).
+
     Parameters
     ----------
     out_dir : path-like
     jobs : int
-        Worker processes (the runs are independent).
+        Worker processes (the runs are independent), >= 1.
     echo : callable, optional
         Called with a progress line per finished run.
     names : sequence of str, optional
         Restrict to these scenarios (default: all figures and Table 3.1 runs).
     reports : bool
         Write a report per figure and the index (default); ``False``: only the runs' files.
+    force : bool
+        Write into a non-empty folder that holds no mmctl manifest (``--force``).
+    command : str, optional
+        The command line recorded in the manifests.
 
     Returns
     -------
     str
         A short summary saying where everything was written.
     """
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    from mmctl.errors import MmctlInputError
+    from mmctl.outdir import OutputFolder
+    from mmctl.workers import worker_pool
+
+    if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
+        raise MmctlInputError("--jobs", f"must be an integer >= 1, got {jobs!r}")
     table_runs = table_3_1_scenarios()
     all_names = list(CHAPTER3_FIGURES) + [n for _, _, n in table_runs] + list(CHAPTER4_FIGURES)
     names = list(names) if names is not None else all_names
@@ -139,34 +154,40 @@ def reproduce(out_dir, *, jobs: int = 2, echo=None, names=None, reports: bool = 
     order = [n for n in CHAPTER4_FIGURES if n in figure_names] + [n for n in names if n not in CHAPTER4_FIGURES or n not in figure_names]
     flags = [n in figure_names for n in order]
     results = {}
-    if jobs > 1 and len(names) > 1:
-        with ProcessPoolExecutor(max_workers=jobs) as pool:
-            for res in pool.map(_run_one, order, [str(out_dir)] * len(order), flags):
-                results[res["name"]] = res
-                if echo:
-                    echo(f"  {res['name']:36s} {res['status']:9s} e_pf = {res['e_pf']:.6g}  ({res['wall_time']:.1f} s)"
-                         + (f"  report: {res['verdict']}" if "verdict" in res else ""))
-    else:
-        for name, flag in zip(order, flags):
-            res = _run_one(name, str(out_dir), flag)
-            results[name] = res
-            if echo:
-                echo(f"  {res['name']:36s} {res['status']:9s} e_pf = {res['e_pf']:.6g}  ({res['wall_time']:.1f} s)")
-    runs = pd.DataFrame([results[n] for n in names])
-    runs.to_csv(out_dir / "runs.csv", index=False, float_format="%.12g")
-    e_pf = {(ic, ctrl): results[n]["e_pf"] for ic, ctrl, n in table_runs if n in results}
-    table = table_3_1(e_pf)
-    table.to_csv(out_dir / "table_3_1.csv", index=False, float_format="%.12g")
-    lines = [f"wrote {out_dir}/ (one folder per scenario, runs.csv, table_3_1.csv)"]
-    if reports:
-        from mmctl.report.reproduction_index import write_index
+    with OutputFolder(out_dir, force=force, command=command or "mmctl reproduce") as folder:
+        out_dir = folder.root
+        command = folder.command
 
-        index = write_index(out_dir, runs=runs, table=table, figure_names=figure_names,
-                            table_names=[n for _, _, n in table_runs if n in results])
-        failing = [n for n in figure_names if results[n].get("verdict") == "fail"]
-        lines[0] = f"wrote {index.absolute()} (a report per figure: {len(figure_names)}; runs.csv, table_3_1.csv)"
-        if failing:
-            lines.append(f"figure reports with a failed requirement: {', '.join(failing)}")
+        def done(res):
+            results[res["name"]] = res
+            folder.add_subfolder(res["name"])
+            if echo:
+                echo(f"  {res['name']:36s} {res['status']:9s} e_pf = {res['e_pf']:.6g}  ({res['wall_time']:.1f} s)"
+                     + (f"  report: {res['verdict']}" if "verdict" in res else ""))
+
+        if jobs > 1 and len(names) > 1:
+            n = len(order)
+            with worker_pool(jobs) as pool:
+                for res in pool.map(_run_one, order, [str(out_dir)] * n, flags, [force] * n, [command] * n):
+                    done(res)
+        else:
+            for name, flag in zip(order, flags):
+                done(_run_one(name, str(out_dir), flag, force, command))
+        runs = pd.DataFrame([results[n] for n in names])
+        folder.write_csv("runs.csv", runs, float_format="%.12g")
+        e_pf = {(ic, ctrl): results[n]["e_pf"] for ic, ctrl, n in table_runs if n in results}
+        table = table_3_1(e_pf)
+        folder.write_csv("table_3_1.csv", table, float_format="%.12g")
+        lines = [f"wrote {out_dir}/ (one folder per scenario, runs.csv, table_3_1.csv)"]
+        if reports:
+            from mmctl.report.reproduction_index import write_index
+
+            index = write_index(folder, runs=runs, table=table, figure_names=figure_names,
+                                table_names=[n for _, _, n in table_runs if n in results])
+            failing = [n for n in figure_names if results[n].get("verdict") == "fail"]
+            lines[0] = f"wrote {index.absolute()} (a report per figure: {len(figure_names)}; runs.csv, table_3_1.csv)"
+            if failing:
+                lines.append(f"figure reports with a failed requirement: {', '.join(failing)}")
     if len(table):
         for ctrl, grp in table.groupby("controller", sort=False):
             lines.append(

@@ -29,21 +29,27 @@ __all__ = ["figure_report", "side_by_side", "differences", "write_index", "DIFFE
 DIFFERENCE_COLUMNS = ("topic", "thesis", "finding", "why", "source")
 
 
-def figure_report(name: str, out_dir: str, *, orbit_timeout: float = 120.0) -> dict:
+def figure_report(name: str, out_dir: str, *, orbit_timeout: float = 120.0, force: bool = False,
+                  command: str | None = None) -> dict:
     """Review bundled scenario ``name`` and write its report to ``out_dir/name/``; returns its ``runs.csv`` row.
 
-    Besides the report's files, writes ``trajectory.svg`` (as ``mmctl simulate`` does).
+    Besides the report's files, writes ``trajectory.svg`` (as ``mmctl simulate`` does) and
+    ``provenance.json``; the folder is an :class:`mmctl.outdir.OutputFolder` with its own
+    ``manifest.json``.
     """
+    from mmctl.outdir import OutputFolder
     from mmctl.report.figures import trajectory_svg
     from mmctl.report.html import write_report
     from mmctl.report.review import ReviewOptions, review
     from mmctl.scenario import load_scenario
 
     scenario = load_scenario(name)
-    rv = review(scenario, options=ReviewOptions(orbit_timeout=orbit_timeout), command=f"mmctl reproduce ({name})")
-    folder = Path(out_dir) / name
-    write_report(rv, folder)
-    (folder / "trajectory.svg").write_text(trajectory_svg(rv.result.timeseries, rv.curve), encoding="utf-8")
+    command = command or f"mmctl reproduce ({name})"
+    with OutputFolder(Path(out_dir) / name, force=force, command=command) as folder:
+        rv = review(scenario, options=ReviewOptions(orbit_timeout=orbit_timeout), command=command)
+        write_report(rv, folder)
+        folder.write_text("trajectory.svg", trajectory_svg(rv.result.timeseries, rv.curve))
+        folder.write_provenance(scenario=scenario)
     extra = {}
     if rv.sections["excitation"].ok:
         extra = {f"pe_{p}": v.excited for p, v in rv.sections["excitation"].data[0].verdicts.items()}
@@ -251,11 +257,25 @@ def differences(out_dir, table: pd.DataFrame) -> pd.DataFrame:
 
 
 def write_index(out_dir, *, runs: pd.DataFrame, table: pd.DataFrame, figure_names, table_names=()) -> Path:
-    """Write ``out_dir/index.html`` (and ``figures.csv``, ``table_3_1_side_by_side.csv``, ``differences.csv``)."""
+    """Write ``index.html`` (and ``figures.csv``, ``table_3_1_side_by_side.csv``, ``differences.csv``, ``provenance.csv``).
+
+    ``out_dir`` is an open :class:`mmctl.outdir.OutputFolder` (the files are written
+    atomically and listed in its manifest; ``index.html`` last) or a folder path.
+    """
+    from contextlib import nullcontext
+
+    from mmctl.outdir import OutputFolder
+
+    opened = isinstance(out_dir, OutputFolder)
+    with (nullcontext(out_dir) if opened else OutputFolder(out_dir, command="mmctl reproduce")) as folder:
+        return _write_index(folder, runs=runs, table=table, figure_names=figure_names, table_names=table_names)
+
+
+def _write_index(folder, *, runs, table, figure_names, table_names) -> Path:
     from mmctl import __version__
     from mmctl.report.review import _key_value_frame
 
-    out_dir = Path(out_dir)
+    out_dir = folder.root
     by_name = runs.set_index("name")
     entries, fig_rows = [], []
     from mmctl.scenario import load_scenario
@@ -274,12 +294,12 @@ def write_index(out_dir, *, runs: pd.DataFrame, table: pd.DataFrame, figure_name
         fig_rows.append({"name": name, "description": description, "status": r["status"], "verdict": verdict,
                          "failed": ";".join(failed), "report": report if has_report else ""})
     figures = pd.DataFrame(fig_rows, columns=["name", "description", "status", "verdict", "failed", "report"])
-    (out_dir / "figures.csv").write_text(csv_text(figures), encoding="utf-8")
+    folder.write_text("figures.csv", csv_text(figures))
     sbs = side_by_side(table) if len(table) else pd.DataFrame()
     table_html = None
     note = ""
     if len(sbs):
-        (out_dir / "table_3_1_side_by_side.csv").write_text(csv_text(sbs), encoding="utf-8")
+        folder.write_text("table_3_1_side_by_side.csv", csv_text(sbs))
         scales = {c: float(g["scale"].iloc[0]) for c, g in table.groupby("controller", sort=False)}
         note = ("ours = the integral (3.42) as written; scaled = ours × the common scale of the controller "
                 "(least squares over the rows, ERRATA 10): " + ", ".join(f"{c}: {s:.4g}" for c, s in scales.items())
@@ -290,7 +310,7 @@ def write_index(out_dir, *, runs: pd.DataFrame, table: pd.DataFrame, figure_name
         table_html = html_table(sbs, "table_3_1_side_by_side.csv", id="table-3-1", caption="Table 3.1: e_PF, the thesis beside ours",
                                 columns=labels)
     diffs = differences(out_dir, table)
-    (out_dir / "differences.csv").write_text(csv_text(diffs), encoding="utf-8")
+    folder.write_text("differences.csv", csv_text(diffs))
     runs_html = None
     if len(table_names):
         rows = [i for i, n in enumerate(runs["name"]) if n in set(table_names)]
@@ -306,12 +326,10 @@ def write_index(out_dir, *, runs: pd.DataFrame, table: pd.DataFrame, figure_name
         "output_directory": str(out_dir.resolve()),
     }
     prov_frame = _key_value_frame(provenance)
-    (out_dir / "provenance.csv").write_text(csv_text(prov_frame), encoding="utf-8")
+    folder.write_text("provenance.csv", csv_text(prov_frame))
     html = render_index(
         entries=entries, table=table_html, table_note=note, runs=runs_html,
         differences=html_table(diffs, "differences.csv", id="table-differences", caption="Where our findings differ from the thesis's text, and why"),
         provenance=html_table(prov_frame, "provenance.csv", id="table-provenance", caption="Provenance"),
     )
-    path = out_dir / "index.html"
-    path.write_text(html, encoding="utf-8")
-    return path
+    return folder.write_text("index.html", html)
