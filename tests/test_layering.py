@@ -24,6 +24,7 @@ LAYERS = {
     "mmctl": 0,  # the package itself (__version__)
     "mmctl.errors": 0,
     "mmctl.interrupt": 0,
+    "mmctl.workers": 0,  # process pools whose workers die with the parent (stdlib only)
     "mmctl.outdir": 1,  # output folders: errors, interrupt and (lazily) the scenario writer
     "mmctl.scenario": 1,  # plain data: schema, validation, overrides, io
     "mmctl.model": 1,

@@ -31,6 +31,11 @@ import numpy as np
 
 from mmctl import synthesis
 from mmctl.cli._common import report_error
+
+#: Largest magnitude of a pole, weight or bound given to ``mmctl gains``.
+MAX_MAGNITUDE = 1e6
+#: Largest ``--spec`` file read [bytes].
+MAX_SPEC_BYTES = 1_000_000
 from mmctl.control.linear import SUBSYSTEMS, Gains
 from mmctl.errors import MmctlInputError
 
@@ -103,6 +108,13 @@ def _parse_list(text: str, option: str, *, complex_ok: bool = False) -> np.ndarr
         except ValueError:
             kind = "numbers (complex as -1+2j)" if complex_ok else "numbers"
             raise MmctlInputError(option, f"expected comma-separated {kind}, got {text!r}") from None
+        if not (math.isfinite(values[-1].real) and math.isfinite(values[-1].imag)):
+            raise MmctlInputError(option, f"must be finite, got {item!r}")
+        if abs(values[-1]) > MAX_MAGNITUDE:
+            raise MmctlInputError(option, f"magnitude must be <= {MAX_MAGNITUDE:g} (what the design's arithmetic "
+                                          f"holds: gains grow like the poles' product), got {item!r}")
+    if len(values) > 64:
+        raise MmctlInputError(option, f"expected at most 64 numbers, got {len(values)}")
     return np.array(values)
 
 
@@ -138,13 +150,26 @@ def _design_one(args) -> synthesis.Design:
 
 
 def _load_spec(path: str) -> dict:
+    from mmctl.scenario.validation import check_raw_tree, check_toml_text
+
     try:
         with open(path, "rb") as fh:
-            return tomllib.load(fh)
+            text = fh.read(MAX_SPEC_BYTES + 1).decode("utf-8")
     except OSError as exc:
         raise MmctlInputError("--spec", f"cannot read {path}: {exc.strerror}") from None
+    except UnicodeDecodeError:
+        raise MmctlInputError("--spec", f"{path} is not UTF-8 text") from None
+    if len(text) > MAX_SPEC_BYTES:
+        raise MmctlInputError("--spec", f"{path} is larger than {MAX_SPEC_BYTES} bytes")
+    check_toml_text(text, "--spec")
+    try:
+        data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise MmctlInputError("--spec", f"{path} is not valid TOML: {exc}") from None
+    except (RecursionError, ValueError, OverflowError) as exc:
+        raise MmctlInputError("--spec", f"{path}: TOML beyond what mmctl reads ({type(exc).__name__})") from None
+    check_raw_tree(data, "")
+    return data
 
 
 def _check(args) -> list[synthesis.Design]:

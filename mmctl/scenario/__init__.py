@@ -82,6 +82,8 @@ from mmctl.scenario.io import bundled_scenario_path, bundled_scenarios, load_sce
 from mmctl.scenario.schema import (
     ADAPTIVE_CONTROLLER_KINDS,
     CONTROLLER_KINDS,
+    DEFAULT_MAX_RHS_EVALS,
+    DEFAULT_MAX_WALL_TIME,
     ESTIMATOR_KINDS,
     IMPLICIT_PATH_KINDS,
     PATH_KINDS,
@@ -127,6 +129,8 @@ __all__ = [
     "PF1_LEVELS",
     "TIMING_KINDS",
     "SIM_METHODS",
+    "DEFAULT_MAX_RHS_EVALS",
+    "DEFAULT_MAX_WALL_TIME",
     "load_scenario",
     "parse_scenario",
     "bundled_scenarios",

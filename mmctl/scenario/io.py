@@ -16,7 +16,7 @@ from typing import Any
 from mmctl.errors import MmctlInputError
 from mmctl.scenario.overrides import apply_overrides
 from mmctl.scenario.schema import Scenario
-from mmctl.scenario.validation import parse_scenario
+from mmctl.scenario.validation import check_toml_text, parse_scenario
 
 __all__ = ["load_scenario", "bundled_scenarios", "bundled_scenario_path", "scenario_to_toml", "scenario_hash"]
 
@@ -50,11 +50,14 @@ def bundled_scenario_path(name: str):
 
 
 def _parse_toml(text: str, filename: str) -> dict:
+    check_toml_text(text, filename)  # depth, size and digit limits before tomllib recurses
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         # tomllib's message ends with "(at line L, column C)".
         raise MmctlInputError(filename, f"malformed TOML: {exc}") from None
+    except (RecursionError, ValueError, OverflowError, MemoryError) as exc:
+        raise MmctlInputError(filename, f"TOML beyond what mmctl reads ({type(exc).__name__}: {exc})") from None
 
 
 def load_scenario(name_or_path: str | Path, overrides: Sequence[str] = ()) -> Scenario:

@@ -11,30 +11,58 @@ from pathlib import Path
 from typing import Any
 
 from mmctl.errors import MmctlInputError
-from mmctl.scenario.validation import TOP_LEVEL_KEYS, _SECTIONS, _typename
+from mmctl.scenario.validation import TOP_LEVEL_KEYS, _SECTIONS, _typename, check_toml_text
 
 __all__ = ["parse_override", "apply_overrides"]
 
 
 _BARE_KEY = re.compile(r"^[A-Za-z0-9_-]+$")
+#: A value that is not TOML but taken as a bare string (``controller.kind=pf2``, ``sim.method=RK45``).
+_BARE_STRING = re.compile(r"^[A-Za-z_][A-Za-z0-9_.+-]*$")
+#: Longest ``--set`` item [characters].
+MAX_OVERRIDE = 100_000
+
+
+def _shown(text: str) -> str:
+    """``repr`` of user text, shortened, one line (newlines escaped by repr)."""
+    return repr(text if len(text) <= 80 else text[:77] + "...")
 
 
 def parse_override(item: str) -> tuple[list[str], str, Any]:
-    """``"robot.l1=0.7"`` -> (["robot", "l1"], "robot.l1", 0.7)."""
+    """``"robot.l1=0.7"`` -> (["robot", "l1"], "robot.l1", 0.7).
+
+    ``VALUE`` must be exactly one TOML value on one line (no newline, nothing after the
+    value: ``robot.l1=0.7\nrobot.l2=-5`` is refused, not cut); a value that is not TOML is
+    a bare string only when it looks like a word (``pf2``, ``least-squares``, ``RK45``).
+    """
+    if not isinstance(item, str):
+        raise MmctlInputError("--set", f"expected KEY=VALUE text, got {type(item).__name__}")
+    if len(item) > MAX_OVERRIDE:
+        raise MmctlInputError("--set", f"--set item of {len(item)} characters; at most {MAX_OVERRIDE}")
     if "=" not in item:
-        raise MmctlInputError(item.strip() or "--set", f"expected KEY=VALUE in --set, got {item!r} (no '=')")
+        raise MmctlInputError(item.strip()[:80] or "--set", f"expected KEY=VALUE in --set, got {_shown(item)} (no '=')")
     key, _, text = item.partition("=")
     key, text = key.strip(), text.strip()
     parts = key.split(".")
     if not key or not all(_BARE_KEY.match(p) for p in parts):
-        raise MmctlInputError(key or "--set", f"expected a dotted key like robot.l1 in --set, got {key!r}")
+        raise MmctlInputError("--set", f"expected a dotted key like robot.l1 in --set, got {_shown(key)}")
+    if any(c in text for c in "\n\r") or any(ord(c) < 32 and c != "\t" for c in text):
+        raise MmctlInputError(key, f"--set value must be one TOML value on one line, got {_shown(text)} "
+                                   "(a newline or control character; give each key its own --set)")
+    if not text:
+        raise MmctlInputError(key, "--set value is empty (expected a TOML value, e.g. robot.l1=0.7)")
+    check_toml_text(f"__value__ = {text}", key)
     try:
-        value = tomllib.loads(f"__value__ = {text}")["__value__"]
+        doc = tomllib.loads(f"__value__ = {text}")
     except tomllib.TOMLDecodeError as exc:
-        if text[:1] in "[{\"'" or not text:
-            raise MmctlInputError(key, f"cannot parse --set value {text!r} as TOML: {exc}") from None
-        value = text  # a bare string such as controller.kind=pf2
-    return parts, key, value
+        if not _BARE_STRING.match(text):
+            raise MmctlInputError(key, f"cannot parse --set value {_shown(text)} as one TOML value: {exc}") from None
+        return parts, key, text  # a bare string such as controller.kind=pf2
+    except (RecursionError, ValueError, OverflowError, MemoryError) as exc:
+        raise MmctlInputError(key, f"--set value beyond what mmctl reads ({type(exc).__name__})") from None
+    if list(doc) != ["__value__"]:
+        raise MmctlInputError(key, f"--set value must be exactly one TOML value, got {_shown(text)}")
+    return parts, key, doc["__value__"]
 
 
 def _apply_override(data: dict, parts: list[str], key: str, value: Any) -> None:

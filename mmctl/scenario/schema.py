@@ -31,6 +31,8 @@ __all__ = [
     "IMPLICIT_PATH_KINDS",
     "TIMING_KINDS",
     "SIM_METHODS",
+    "DEFAULT_MAX_RHS_EVALS",
+    "DEFAULT_MAX_WALL_TIME",
 ]
 
 
@@ -199,6 +201,12 @@ class InitialSection:
     v: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0)
 
 
+#: Default budget of vector-field evaluations of one run (``sim.max_rhs_evals``): generous,
+#: about 40 times the longest bundled run.
+DEFAULT_MAX_RHS_EVALS = 20_000_000
+#: Default wall-clock budget of one integration [s] (``sim.max_wall_time``).
+DEFAULT_MAX_WALL_TIME = 3600.0
+
 @dataclass(frozen=True)
 class SimSection:
     """Integrator settings and stop conditions.
@@ -221,6 +229,12 @@ class SimSection:
         Stop when :math:`|\\det(dh_q G(q))|` falls below it (>= 0).
     margin_min : float
         Stop when the projection's non-degeneracy margin falls below it (>= 0).
+    max_rhs_evals : int, optional
+        Budget of vector-field evaluations; the run stops with a reason when it is spent.
+        ``None``: :data:`DEFAULT_MAX_RHS_EVALS` (omitted from the TOML, so the hash of a
+        scenario that does not set it is unchanged).
+    max_wall_time : float, optional
+        Wall-clock budget of the integration [s]; ``None``: :data:`DEFAULT_MAX_WALL_TIME`.
     """
 
     t_final: float = 20.0
@@ -231,6 +245,8 @@ class SimSection:
     dt_output: float = 0.01
     det_min: float = 1e-3
     margin_min: float = 1e-3
+    max_rhs_evals: int | None = None
+    max_wall_time: float | None = None
 
 
 @dataclass(frozen=True)

@@ -36,9 +36,139 @@ from mmctl.scenario.schema import (
     SensorSection,
     SimSection,
     TimingSection,
+    DEFAULT_MAX_RHS_EVALS,
 )
 
-__all__ = ["parse_scenario", "TOP_LEVEL_KEYS", "DEFAULT_GAINS"]
+__all__ = ["parse_scenario", "check_toml_text", "check_raw_tree", "TOP_LEVEL_KEYS", "DEFAULT_GAINS", "MAX_MAGNITUDE",
+           "MAX_T_FINAL", "MAX_DEPTH", "MAX_ENTRIES", "MAX_TEXT", "MAX_INTEGER"]
+
+
+# --------------------------------------------------------------------------- limits
+# What the maths can hold (issue 13): a number a scenario gives is a length, mass, angle,
+# velocity, gain or time; the model multiplies such numbers (squares of lengths and
+# velocities times masses, products of gains and states), so a magnitude above 1e6 would
+# reach 1e24-1e36 in intermediate products and lose every digit to round-off (and 1e154
+# overflows).  Structure is bounded before any recursion: nesting depth, entries per
+# array, text size and integer size (TOML integers are 64-bit).
+
+#: Largest magnitude of any number in a scenario.
+MAX_MAGNITUDE = 1e6
+#: Longest horizon ``sim.t_final`` [s] (about 11.6 days of simulated time).
+MAX_T_FINAL = 1e6
+#: Deepest nesting of arrays / inline tables in a scenario document.
+MAX_DEPTH = 8
+#: Most entries of one array (spline waypoints, Fourier coefficients, ...).
+MAX_ENTRIES = 100_000
+#: Largest scenario text [characters], and longest string value.
+MAX_TEXT = 10_000_000
+#: Largest integer magnitude (TOML integers are signed 64-bit).
+MAX_INTEGER = 2**63 - 1
+#: Smallest relative tolerance (SciPy raises anything below 100 machine epsilons to it, with a warning).
+MIN_RTOL = 1e-13
+
+
+def check_toml_text(text: str, filename: str) -> None:
+    """Refuse a TOML text too large, nested deeper than :data:`MAX_DEPTH` or with an integer
+    literal beyond 64 bits, *before* ``tomllib`` parses it (its parser recurses per nesting
+    level and converts digit strings of any length).
+
+    A small scanner: it skips strings (basic, literal, multi-line) and comments and counts
+    ``[``/``{`` nesting inside values; a ``[`` that opens a table header is not a value.
+    """
+    if len(text) > MAX_TEXT:
+        raise MmctlInputError(filename, f"the scenario text has {len(text)} characters; at most {MAX_TEXT} are read")
+    depth = 0
+    i, n = 0, len(text)
+    line = 1
+    at_line_start = True
+    digits = 0
+    while i < n:
+        c = text[i]
+        if c == "\n":
+            line += 1
+            at_line_start = True
+            digits = 0
+            i += 1
+            continue
+        if c in " \t\r":
+            digits = 0
+            i += 1
+            continue
+        if c == "#":
+            j = text.find("\n", i)
+            i = n if j < 0 else j
+            continue
+        if c in "\"'":
+            triple = text.startswith(c * 3, i)
+            delim = c * 3 if triple else c
+            j = i + len(delim)
+            while j < n:
+                if c == '"' and text[j] == "\\":
+                    j += 2
+                    continue
+                if text.startswith(delim, j):
+                    break
+                if not triple and text[j] == "\n":
+                    break
+                if text[j] == "\n":
+                    line += 1
+                j += 1
+            i = j + len(delim)
+            at_line_start = False
+            digits = 0
+            continue
+        if c in "[{":
+            if at_line_start and depth == 0 and c == "[":
+                # a table header [name] or [[name]]: skip to the end of the line
+                j = text.find("\n", i)
+                i = n if j < 0 else j
+                continue
+            depth += 1
+            if depth > MAX_DEPTH:
+                raise MmctlInputError(filename, f"arrays / inline tables nested deeper than {MAX_DEPTH} levels "
+                                                f"(at line {line})")
+        elif c in "]}":
+            depth = max(depth - 1, 0)
+        if c.isdigit():
+            digits += 1
+            if digits > 40:
+                raise MmctlInputError(filename, f"a number with more than 40 digits at line {line}; numbers must "
+                                                f"be within +-{MAX_MAGNITUDE:g} (integers: 64-bit)")
+        elif c not in "_":
+            digits = 0
+        at_line_start = False
+        i += 1
+
+
+def check_raw_tree(value: Any, field: str, depth: int = 0) -> None:
+    """Refuse a parsed value nested deeper than :data:`MAX_DEPTH`, with an array longer than
+    :data:`MAX_ENTRIES`, a string longer than :data:`MAX_TEXT` or an integer beyond 64 bits
+    (naming the field).  Iterative in depth: the recursion is bounded by :data:`MAX_DEPTH`.
+    """
+    if depth > MAX_DEPTH:
+        raise MmctlInputError(field, f"nested deeper than {MAX_DEPTH} levels")
+    if isinstance(value, bool):
+        return
+    if isinstance(value, int):
+        if abs(value) > MAX_INTEGER:
+            raise MmctlInputError(field, f"integer with {len(str(abs(value)))} digits is beyond 64 bits; numbers "
+                                         f"must be within +-{MAX_MAGNITUDE:g}")
+        return
+    if isinstance(value, str):
+        if len(value) > MAX_TEXT:
+            raise MmctlInputError(field, f"string of {len(value)} characters; at most {MAX_TEXT}")
+        return
+    if isinstance(value, list):
+        if len(value) > MAX_ENTRIES:
+            raise MmctlInputError(field, f"array of {len(value)} entries; at most {MAX_ENTRIES}")
+        for x in value:
+            check_raw_tree(x, field, depth + 1)
+        return
+    if isinstance(value, dict):
+        if len(value) > MAX_ENTRIES:
+            raise MmctlInputError(field, f"table of {len(value)} keys; at most {MAX_ENTRIES}")
+        for k, x in value.items():
+            check_raw_tree(x, f"{field}.{k}" if field else str(k), depth + 1)
 
 
 # --------------------------------------------------------------------------- value checks
@@ -63,28 +193,36 @@ def _typename(value: Any) -> str:
     return f"a {type(value).__name__} ({value!r})"
 
 
-def _number(value: Any, field: str, *, allow_inf: bool = False) -> float:
+def _number(value: Any, field: str, *, allow_inf: bool = False, bound: float = MAX_MAGNITUDE) -> float:
     # bool is an int subclass in Python but not a number in a scenario.
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise MmctlInputError(field, f"expected a number, got {_typename(value)}")
+    if isinstance(value, int) and abs(value) > bound:
+        raise MmctlInputError(field, f"magnitude must be <= {bound:g} (what the model's arithmetic holds), "
+                                     f"got an integer with {len(str(abs(value)))} digits" if abs(value) > 10**20 else
+                                     f"magnitude must be <= {bound:g} (what the model's arithmetic holds), got {value}")
     x = float(value)
     if math.isnan(x) or (math.isinf(x) and not allow_inf):
         raise MmctlInputError(field, f"must be finite, got {x!r}")
+    if math.isfinite(x) and abs(x) > bound:
+        raise MmctlInputError(field, f"magnitude must be <= {bound:g} (what the model's arithmetic holds), got {x:g}")
     return x
 
 
-def _real(*, gt: float | None = None, ge: float | None = None, lt: float | None = None,
-          allow_inf: bool = False) -> Callable[[Any, str], float]:
-    """A check for a float within bounds (ints accepted, bools and NaN refused)."""
+def _real(*, gt: float | None = None, ge: float | None = None, lt: float | None = None, le: float | None = None,
+          allow_inf: bool = False, bound: float = MAX_MAGNITUDE) -> Callable[[Any, str], float]:
+    """A check for a float within bounds (ints accepted, bools and NaN refused, ``|x| <= bound``)."""
 
     def check(value: Any, field: str) -> float:
-        x = _number(value, field, allow_inf=allow_inf)
+        x = _number(value, field, allow_inf=allow_inf, bound=bound)
         if gt is not None and not x > gt:
             raise MmctlInputError(field, f"must be > {gt:g}, got {x!r}")
         if ge is not None and not x >= ge:
             raise MmctlInputError(field, f"must be >= {ge:g}, got {x!r}")
         if lt is not None and not x < lt:
             raise MmctlInputError(field, f"must be < {lt:g}, got {x!r}")
+        if le is not None and not x <= le:
+            raise MmctlInputError(field, f"must be <= {le:g}, got {x!r}")
         return x
 
     return check
@@ -282,6 +420,11 @@ def _read_waypoint_csv(path: Path, field: str) -> None:
             values = []
         if len(values) != 2 or not all(math.isfinite(v) for v in values):
             raise MmctlInputError(field, f"spline file {str(path)!r}, row {lineno}: expected two finite numbers, got {row}")
+        if any(abs(v) > MAX_MAGNITUDE for v in values):
+            raise MmctlInputError(field, f"spline file {str(path)!r}, row {lineno}: magnitude must be <= {MAX_MAGNITUDE:g} "
+                                         f"(what the model's arithmetic holds), got {row}")
+        if lineno > MAX_ENTRIES:
+            raise MmctlInputError(field, f"spline file {str(path)!r} has more than {MAX_ENTRIES} points")
     if len(rows) - 1 < 4:
         raise MmctlInputError(field, f"spline file {str(path)!r} has {len(rows) - 1} points; at least 4 are needed")
 
@@ -458,14 +601,16 @@ def _parse_initial(raw: Any, field: str, ctx: dict) -> InitialSection:
 
 
 _SIM_KEYS = {
-    "t_final": _Key(_POSITIVE, 20.0),
+    "t_final": _Key(_real(gt=0.0, le=MAX_T_FINAL), 20.0),
     "method": _Key(_choice(SIM_METHODS), "DOP853"),
-    "rtol": _Key(_real(gt=0.0, lt=1.0), 1e-9),
+    "rtol": _Key(_real(gt=0.0, ge=MIN_RTOL, lt=1.0), 1e-9),
     "atol": _Key(_POSITIVE, 1e-10),
     "max_step": _Key(_real(gt=0.0, allow_inf=True), math.inf),
     "dt_output": _Key(_POSITIVE, 0.01),
     "det_min": _Key(_real(ge=0.0), 1e-3),
     "margin_min": _Key(_real(ge=0.0), 1e-3),
+    "max_rhs_evals": _Key(lambda v, f: _integer(ge=1, le=10**12)(v, f)),
+    "max_wall_time": _Key(_real(gt=0.0, le=MAX_T_FINAL)),
 }
 
 
@@ -475,15 +620,26 @@ def _parse_sim(raw: Any, field: str, ctx: dict) -> SimSection:
         raise MmctlInputError(
             f"{field}.dt_output", f"must be <= t_final ({values['t_final']!r}), got {values['dt_output']!r}"
         )
+    budget = values["max_rhs_evals"] or DEFAULT_MAX_RHS_EVALS
+    steps = values["t_final"] / values["max_step"]
+    if steps > budget:
+        # every step evaluates the vector field at least once
+        raise MmctlInputError(
+            f"{field}.max_step",
+            f"t_final / max_step = {steps:.3g} steps exceed the evaluation budget sim.max_rhs_evals = {budget:g} "
+            "(each step takes at least one evaluation); raise max_step or sim.max_rhs_evals",
+        )
     return SimSection(**values)
 
 
-def _integer(*, ge: int) -> Callable[[Any, str], int]:
+def _integer(*, ge: int, le: int = MAX_INTEGER) -> Callable[[Any, str], int]:
     def check(value: Any, field: str) -> int:
         if isinstance(value, bool) or not isinstance(value, int):
             raise MmctlInputError(field, f"expected an integer, got {_typename(value)}")
         if value < ge:
             raise MmctlInputError(field, f"must be >= {ge}, got {value}")
+        if value > le:
+            raise MmctlInputError(field, f"must be <= {le}, got {value if value < 10**20 else 'a larger integer'}")
         return value
 
     return check
@@ -546,6 +702,9 @@ def _parse_estimator(raw: Any, field: str, ctx: dict) -> EstimatorSection | None
     values = _table(raw, field, keys, check_unknown=False)
     if "gamma" in values and not isinstance(values["gamma"], tuple):
         values["gamma"] = _gain_3x3(values["gamma"], f"{field}.gamma")
+    if not values["omega0"][0] > 0:
+        raise MmctlInputError(f"{field}.omega0", f"r_hat(0) = {values['omega0'][0]!r} must be > 0 (the estimated "
+                                                 "curvature is 1 / r_hat, Sec. 4.2.1)")
     if kind == "projection" and values["omega0"][0] < values["r_min"]:
         raise MmctlInputError(f"{field}.omega0", f"r_hat(0) = {values['omega0'][0]!r} is below r_min = {values['r_min']!r}")
     if kind == "least-squares" and values["p_max"] < values["p0"]:
@@ -679,6 +838,7 @@ def parse_scenario(data: Mapping[str, Any], *, source: str = "<dict>", base_dir:
     if not isinstance(data, Mapping):
         raise MmctlInputError("", f"a scenario must be a table, got {_typename(data)}")
     data = dict(data)
+    check_raw_tree(data, "")
     _check_keys(data, "", TOP_LEVEL_KEYS)
     out: dict[str, Any] = {}
     for name, key in _SCALARS.items():
