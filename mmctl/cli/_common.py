@@ -26,14 +26,30 @@ class Parser(argparse.ArgumentParser):
         self.exit(EXIT_BAD_INPUT, f"{self.prog}: error: {one_line(message)}\n")
 
 
-def parse_float(text: str, field: str) -> float:
-    """One finite number from an option's text; :class:`MmctlInputError` naming ``field`` otherwise."""
+#: Largest magnitude of a number given as an option (as for a scenario's numbers).
+MAX_MAGNITUDE = 1e6
+
+
+def parse_float(text: str, field: str, *, gt: float | None = None, ge: float | None = None,
+                lt: float | None = None, le: float | None = None, bound: float = MAX_MAGNITUDE) -> float:
+    """One finite number from an option's text, ``|x| <= bound`` and within the given limits;
+    :class:`MmctlInputError` naming ``field`` otherwise."""
     try:
         value = float(text)
-    except ValueError:
-        raise MmctlInputError(field, f"expected a number, got {text!r}") from None
+    except (ValueError, TypeError):
+        raise MmctlInputError(field, f"expected a number, got {one_line(repr(text))}") from None
     if not math.isfinite(value):
-        raise MmctlInputError(field, f"must be finite, got {text!r}")
+        raise MmctlInputError(field, f"must be finite, got {one_line(repr(text))}")
+    if abs(value) > bound:
+        raise MmctlInputError(field, f"magnitude must be <= {bound:g}, got {value:g}")
+    if gt is not None and not value > gt:
+        raise MmctlInputError(field, f"must be > {gt:g}, got {value:g}")
+    if ge is not None and not value >= ge:
+        raise MmctlInputError(field, f"must be >= {ge:g}, got {value:g}")
+    if lt is not None and not value < lt:
+        raise MmctlInputError(field, f"must be < {lt:g}, got {value:g}")
+    if le is not None and not value <= le:
+        raise MmctlInputError(field, f"must be <= {le:g}, got {value:g}")
     return value
 
 

@@ -22,7 +22,10 @@ import pandas as pd
 from mmctl.cli._common import add_out_options, output_folder, parse_float
 from mmctl.errors import MmctlInputError
 
-__all__ = ["register", "run"]
+__all__ = ["register", "run", "MAX_LAPS"]
+
+#: Most Poincare returns ``--laps`` may ask for.
+MAX_LAPS = 1000
 
 
 def register(subparsers) -> None:
@@ -56,14 +59,14 @@ def run(args) -> int:
     from mmctl.simulate import TIMESERIES_COLUMNS
 
     scenario = load_scenario(args.scenario, args.set or ())
-    laps = parse_float(args.laps, "--laps")
-    if laps != int(laps) or laps < 1:
+    laps = parse_float(args.laps, "--laps", ge=1, le=MAX_LAPS)
+    if laps != int(laps):
         raise MmctlInputError("--laps", f"must be a positive integer, got {args.laps!r}")
     options = OrbitOptions(
         section=parse_float(args.section, "--section"),
-        t_transient=None if args.transient is None else parse_float(args.transient, "--transient"),
+        t_transient=None if args.transient is None else parse_float(args.transient, "--transient", ge=0.0),
         laps=int(laps),
-        tol=parse_float(args.tol, "--tol"),
+        tol=parse_float(args.tol, "--tol", gt=0.0, lt=1.0),
         use_internal_map=not args.always_shoot,
     )
     with output_folder(args) as folder:

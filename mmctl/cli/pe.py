@@ -83,7 +83,7 @@ def run(args) -> int:
 
 
 #: Largest window or stride [s] accepted (far beyond any run; keeps the window arithmetic exact).
-MAX_SECONDS = 1e9
+MAX_SECONDS = 1e6
 
 
 def _positive(text: str, field: str) -> float:

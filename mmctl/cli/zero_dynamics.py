@@ -16,7 +16,10 @@ from __future__ import annotations
 from mmctl.cli._common import add_out_options, output_folder, parse_float, parse_floats
 from mmctl.errors import MmctlInputError
 
-__all__ = ["register", "run"]
+__all__ = ["register", "run", "MAX_ARM_LENGTH"]
+
+#: Longest total arm length ``--arm-lengths`` may ask for [m].
+MAX_ARM_LENGTH = 1e3
 
 
 def register(subparsers) -> None:
@@ -49,8 +52,10 @@ def run(args) -> int:
     lam0 = parse_float(args.lam0, "--lam0")
     section = parse_float(args.section, "--section")
     arms = None if args.arm_lengths is None else parse_floats(args.arm_lengths, "--arm-lengths")
-    if arms is not None and any(a <= 0 for a in arms):
-        raise MmctlInputError("--arm-lengths", f"arm lengths must be positive, got {args.arm_lengths!r}")
+    if arms is not None and any(not 0 < a <= MAX_ARM_LENGTH for a in arms):
+        raise MmctlInputError("--arm-lengths", f"arm lengths must be in (0, {MAX_ARM_LENGTH:g}] m, got {args.arm_lengths!r}")
+    if arms is not None and len(arms) > 100:
+        raise MmctlInputError("--arm-lengths", f"at most 100 arm lengths, got {len(arms)}")
     with output_folder(args) as folder:
         lines, known = _write(folder, scenario, lam0, section, arms)
     out = folder.root

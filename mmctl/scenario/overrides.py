@@ -42,6 +42,9 @@ def parse_override(item: str) -> tuple[list[str], str, Any]:
     if "=" not in item:
         raise MmctlInputError(item.strip()[:80] or "--set", f"expected KEY=VALUE in --set, got {_shown(item)} (no '=')")
     key, _, text = item.partition("=")
+    if any(c in text for c in "\n\r"):
+        raise MmctlInputError(key.strip() or "--set", f"--set value must be one TOML value on one line, got "
+                                                       f"{_shown(text.strip())} (a newline; give each key its own --set)")
     key, text = key.strip(), text.strip()
     parts = key.split(".")
     if not key or not all(_BARE_KEY.match(p) for p in parts):
