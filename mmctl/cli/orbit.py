@@ -55,6 +55,7 @@ def register(subparsers) -> None:
 def run(args) -> int:
     """Run ``mmctl orbit``: find the orbit, write its CSVs and print the report."""
     from mmctl.analysis.orbits import FLOQUET_COLUMNS, OrbitOptions, analyze_orbit
+    from mmctl.assemble import build_closed_loop, initial_state, sim_options
     from mmctl.scenario import load_scenario
     from mmctl.simulate import TIMESERIES_COLUMNS
 
@@ -69,21 +70,16 @@ def run(args) -> int:
         tol=parse_float(args.tol, "--tol", gt=0.0, lt=1.0),
         use_internal_map=not args.always_shoot,
     )
+    loop = build_closed_loop(scenario)
     with output_folder(args) as folder:
-        result = analyze_orbit(scenario, options=options)
+        result = analyze_orbit(loop, initial_state(scenario, loop), sim_options=sim_options(scenario), options=options,
+                               name=scenario.name)
         folder.write_scenario(scenario)
         fmt = "%.12g"
         if result.has_orbit:
             folder.write_csv("floquet.csv", result.modes, float_format=fmt)
             folder.write_csv("orbit.csv", result.orbit_frame(scenario.sim.dt_output), float_format=fmt)
-            rows = []
-            for im in result.internal_modes:
-                row = {"mode": im.index, "exponent_real": im.exponent.real, "exponent_imag": im.exponent.imag,
-                       "multiplier_abs": im.multiplier_abs, "words": im.words}
-                row.update({f"d_{k}": v for k, v in im.eigenvector.items()})
-                row.update({f"reading_{k}": v for k, v in im.reading.items()})
-                rows.append(row)
-            folder.write_csv("internal_modes.csv", pd.DataFrame(rows), float_format=fmt)
+            folder.write_csv("internal_modes.csv", result.internal_modes_frame(), float_format=fmt)
             B = result.floquet.transverse_monodromy()
             folder.write_csv("transverse_monodromy.csv", pd.DataFrame(B, columns=[f"c{i}" for i in range(B.shape[1])]),
                              float_format="%.17g")

@@ -13,7 +13,6 @@ from pathlib import Path
 
 import pandas as pd
 
-from mmctl.analysis.excitation import default_window, true_parameters
 from mmctl.cli._common import add_out_options, one_line, output_folder, parse_float
 from mmctl.errors import MmctlInputError
 
@@ -28,7 +27,8 @@ def register(subparsers) -> None:
                    help="window length [s] (default: one turn, 2 pi / eta2_ref, for the circle; 40 s for a curve)")
     p.add_argument("--threshold", default=None, metavar="DELTA",
                    help="relative threshold of the verdict (default 1e-4, see docs/adaptive.md)")
-    p.add_argument("--stride", default=None, help="spacing of the window ends [s], > 0 (default: every sample)")
+    p.add_argument("--stride", default=None,
+                   help="spacing of the window ends [s], > 0 (default 0.5 s, mmctl.analysis.excitation.DEFAULT_STRIDE)")
     p.add_argument("--timeseries", default=None, metavar="CSV", help="analyse this timeseries.csv instead of simulating")
     p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a scenario field")
     add_out_options(p)
@@ -37,7 +37,8 @@ def register(subparsers) -> None:
 
 def run(args) -> int:
     """Run ``mmctl pe``."""
-    from mmctl.analysis.excitation import DEFAULT_THRESHOLD, persistence_of_excitation
+    from mmctl.analysis.excitation import DEFAULT_STRIDE, DEFAULT_THRESHOLD, excitation_tables
+    from mmctl.assemble import build_closed_loop
     from mmctl.scenario import ADAPTIVE_CONTROLLER_KINDS, load_scenario
 
     window = None if args.window is None else _positive(args.window, "--window")
@@ -46,7 +47,8 @@ def run(args) -> int:
         raise MmctlInputError("--threshold", f"must be in (0, 1), got {threshold:g}")
     stride = None if args.stride is None else _positive(args.stride, "--stride")
     scenario = load_scenario(args.scenario, args.set or ())
-    if scenario.controller.kind not in ADAPTIVE_CONTROLLER_KINDS:
+    loop = build_closed_loop(scenario)
+    if not loop.adaptive:
         raise MmctlInputError("controller.kind", f"mmctl pe analyses an adaptive controller ({', '.join(ADAPTIVE_CONTROLLER_KINDS)}); "
                               f"{scenario.name} has {scenario.controller.kind!r}")
     with output_folder(args) as folder:
@@ -54,19 +56,19 @@ def run(args) -> int:
             ts = _read_timeseries(args.timeseries)
             print(f"timeseries {args.timeseries} ({len(ts)} rows)")
         else:
-            from mmctl.assemble import run_scenario
             from mmctl.report.runfiles import write_run
+            from mmctl.run import run_scenario
 
-            loop, result = run_scenario(scenario)
-            write_run(folder, scenario, loop, result)
+            run = run_scenario(scenario, loop=loop)
+            result = run.result
+            write_run(folder, run)
             ts = result.timeseries
             print(f"simulated  {scenario.name}: {result.status}{' (' + result.reason + ')' if result.reason else ''}, "
                   f"t_end = {result.metrics['t_end']:g} s, final dist = {result.metrics['final_dist']:.3e} m")
-        window = window if window is not None else default_window(scenario)
         threshold = threshold if threshold is not None else DEFAULT_THRESHOLD
-        analysis = persistence_of_excitation(ts, window=window, threshold=threshold, stride=stride)
+        stride = stride if stride is not None else DEFAULT_STRIDE
+        analysis, est = excitation_tables(loop, ts, window=window, threshold=threshold, stride=stride)
         folder.write_csv("pe.csv", analysis.frame, float_format="%.12g")
-        est = true_parameters(scenario, ts)
         folder.write_csv("estimates.csv", est, float_format="%.12g")
         if args.timeseries:
             folder.write_scenario(scenario)

@@ -16,6 +16,8 @@ def register(subparsers) -> None:
     p = subparsers.add_parser("reproduce", help="reproduce the thesis's figures and Table 3.1")
     add_out_options(p, required=False, default="reports/thesis")
     p.add_argument("--jobs", default="2", help="parallel processes, >= 1 (default 2)")
+    p.add_argument("--findings", nargs="?", const="reports", default=None, metavar="DIR",
+                   help="instead: regenerate the published findings (small CSVs and README) in DIR (default: reports)")
     p.set_defaults(func=run)
 
 
@@ -26,6 +28,11 @@ def run(args) -> int:
     jobs = parse_int(args.jobs, "--jobs", ge=1)
     if jobs > MAX_JOBS:
         raise MmctlInputError("--jobs", f"must be <= {MAX_JOBS}, got {jobs}")
+    if args.findings is not None:  # the published findings only (mmctl.report.findings)
+        from mmctl.report.findings import write_findings
+
+        print("wrote " + ", ".join(str(p) for p in write_findings(args.findings)))
+        return 0
     summary = reproduce(args.out, jobs=jobs, echo=print, force=args.force, command=getattr(args, "command_line", None))
     print(summary)
     return 0

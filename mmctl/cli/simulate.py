@@ -35,14 +35,14 @@ def summary(scenario, result) -> str:
 
 def run(args) -> int:
     """Simulate the scenario and write the run's files."""
-    from mmctl.assemble import run_scenario
+    from mmctl.run import run_scenario
     from mmctl.scenario import load_scenario
 
     scenario = load_scenario(args.scenario, args.set or ())
     with output_folder(args) as folder:
-        loop, result = run_scenario(scenario)
-        write_run(folder, scenario, loop, result)
+        run = run_scenario(scenario)
+        write_run(folder, run)
         folder.write_provenance(scenario=scenario)
-    print(summary(scenario, result))
+    print(summary(scenario, run.result))
     print(f"wrote      {folder.root}/timeseries.csv, metrics.csv, trajectory.svg, scenario.toml, provenance.json, manifest.json")
     return 0

@@ -70,9 +70,10 @@ def _write(folder, scenario, lam0, section, arms) -> tuple[list[str], bool]:
 
     from mmctl.analysis.orbits import OrbitSpace
     from mmctl.analysis.zerodynamics import domain_along_run, internal_exponent_sweep, internal_return_map, zero_dynamics
-    from mmctl.assemble import run_scenario
+    from mmctl.run import run_scenario
 
-    loop, result = run_scenario(scenario)
+    run = run_scenario(scenario)
+    loop, result = run.loop, run.result
     fmt = "%.12g"
     lines = [f"scenario   {scenario.name}"]
     try:
@@ -91,8 +92,8 @@ def _write(folder, scenario, lam0, section, arms) -> tuple[list[str], bool]:
     try:
         if not known:
             raise MmctlInputError("controller.kind", "the internal return map is for PF1/PF2 on a known path")
-        OrbitSpace.from_loop(loop, loop.initial_state(scenario.initial.q, scenario.initial.v))  # supported timing laws
-        imap = internal_return_map(loop.controller, section=section)
+        OrbitSpace.from_loop(loop, run.x0)  # supported timing laws
+        imap = internal_return_map(loop, section=section)
     except (MmctlInputError, RuntimeError, np.linalg.LinAlgError) as exc:
         lines.append(f"internal return map: not available ({exc})")
         if arms is not None:
@@ -103,7 +104,7 @@ def _write(folder, scenario, lam0, section, arms) -> tuple[list[str], bool]:
         lines += ["zero dynamics moving along the path (Remarks 3.2.1, 3.2.2):",
                   f"  L = l1 + l2 = {imap.arm_length:g} m: {imap.classification}; {imap.explanation}"]
     if arms is not None:
-        sweep = internal_exponent_sweep(scenario, arms, section=section)
+        sweep = internal_exponent_sweep(loop, arms, section=section)
         folder.write_csv("internal_sweep.csv", sweep, float_format=fmt)
         lines.append("internal exponent vs total arm length (ratio l1/l2 kept; only L matters on the path):")
         lines.append("  L [m]    classification   stable exp [1/s]   unstable exp   rel. rotation [turns/lap]   closed form")
