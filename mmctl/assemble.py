@@ -135,9 +135,14 @@ def build_closed_loop(scenario) -> ClosedLoop:
 def sim_options(scenario) -> SimOptions:
     """:class:`SimOptions` from a scenario's ``[sim]`` table."""
     s = scenario.sim
+    budgets = {}
+    if getattr(s, "max_rhs_evals", None) is not None:
+        budgets["max_rhs_evals"] = s.max_rhs_evals
+    if getattr(s, "max_wall_time", None) is not None:
+        budgets["max_wall_time"] = s.max_wall_time
     return SimOptions(
         t_final=s.t_final, method=s.method, rtol=s.rtol, atol=s.atol, max_step=s.max_step,
-        dt_output=s.dt_output, det_min=s.det_min, margin_min=s.margin_min,
+        dt_output=s.dt_output, det_min=s.det_min, margin_min=s.margin_min, **budgets,
     )
 
 

@@ -12,6 +12,18 @@ controller's domain stops with a stated reason and KEEPS what it computed:
   :math:`\\varpi` jumps);
 * ``non-finite``: the state or the vector field is not finite, or a linear solve fails.
 
+Numerical guards (issue 13) stop a run that would otherwise hang or write garbage, each
+with its reason and the data up to the stop:
+
+* ``diverged``: a state component exceeds :attr:`SimOptions.max_state` in magnitude (the
+  run grew past what the maths holds, e.g. unstable gains inside the domain);
+* ``step-size``: :data:`STEP_FLOOR_COUNT` accepted steps in a row shorter than
+  :attr:`SimOptions.min_step`;
+* ``rhs-budget``: more than :attr:`SimOptions.max_rhs_evals` vector-field evaluations;
+* ``wall-time``: the integration ran longer than :attr:`SimOptions.max_wall_time` seconds;
+* ``interrupted``: SIGINT / SIGTERM inside :func:`mmctl.interrupt.polling` (the caller
+  writes what was computed, then re-raises).
+
 Event crossings are located on the step's dense output (Brent's method) and the
 run is cut there.  Why a run ended is a :class:`StopReason` value
 (``result.stop_reason``); ``result.reason`` (and the ``reason`` column of ``metrics.csv``)
@@ -29,8 +41,11 @@ import numpy as np
 import pandas as pd
 from scipy import integrate, optimize
 
+from mmctl import interrupt
 from mmctl.closedloop import ClosedLoop
 from mmctl.errors import MmctlInputError
+# default budgets (sim.max_rhs_evals, sim.max_wall_time): owned by the scenario schema
+from mmctl.scenario.schema import DEFAULT_MAX_RHS_EVALS, DEFAULT_MAX_WALL_TIME
 
 __all__ = ["StopReason", "SimOptions", "SimulationResult", "simulate", "simulate_sampled", "METHODS", "TIMESERIES_COLUMNS", "METRIC_COLUMNS"]
 
@@ -45,6 +60,17 @@ METHODS = {
 
 #: Largest output grid a run may ask for (34 columns of float64: ~1.4 GB at this size).
 MAX_OUTPUT_SAMPLES = 5_000_000
+#: Default bound on every state component: past it the run stops as ``diverged``.
+DEFAULT_MAX_STATE = 1e8
+#: Default step-size floor [s]: relative to the horizon, ``1e-12 * max(1, t_final)``.
+DEFAULT_MIN_STEP_RELATIVE = 1e-12
+#: Wall-clock seconds after which the budgets are also checked against their projection:
+#: when the pace so far says the whole horizon would need more than the budget, the run
+#: stops now (with the projection in its reason) instead of spending it.
+PROJECTION_AFTER = 5.0
+#: Accepted steps in a row below the floor that stop the run (one short step is normal:
+#: the last step is clipped to ``t_final``, and a step after a rejection may be short).
+STEP_FLOOR_COUNT = 50
 
 #: Columns of the timeseries, in order.
 TIMESERIES_COLUMNS = (
@@ -75,6 +101,11 @@ class StopReason(enum.Enum):
     GAP = "gap"
     NON_FINITE = "non-finite"
     INTEGRATOR_FAILED = "integrator-failed"
+    DIVERGED = "diverged"
+    STEP_SIZE = "step-size"
+    RHS_BUDGET = "rhs-budget"
+    WALL_TIME = "wall-time"
+    INTERRUPTED = "interrupted"
 
     @property
     def message(self) -> str:
@@ -94,6 +125,11 @@ _STOP_MESSAGES = {
     StopReason.GAP: "left the projection's domain: the closest point on the path is no longer unique (medial axis)",
     StopReason.NON_FINITE: "the state or the vector field is not finite, or a linear solve failed",
     StopReason.INTEGRATOR_FAILED: "the integrator failed",
+    StopReason.DIVERGED: "diverged: a state component exceeded {thr:g} in magnitude (sim's divergence bound)",
+    StopReason.STEP_SIZE: "the step size fell below the floor {thr:g} s for " + f"{STEP_FLOOR_COUNT}" + " steps in a row (stiff or singular)",
+    StopReason.RHS_BUDGET: "the evaluation budget sim.max_rhs_evals = {thr:g} is spent",
+    StopReason.WALL_TIME: "the wall-clock budget sim.max_wall_time = {thr:g} s is spent",
+    StopReason.INTERRUPTED: "interrupted by a signal; the data up to the stop is kept",
 }
 
 
@@ -120,6 +156,15 @@ class SimOptions:
         Stop when the projection's margin falls below this.
     gap_min : float
         Stop when a competing closest point comes within this distance [m].
+    max_state : float
+        Stop as ``diverged`` when a state component exceeds this in magnitude.
+    max_rhs_evals : int
+        Stop when the vector field has been evaluated this many times.
+    max_wall_time : float
+        Stop when the integration has run this many seconds.
+    min_step : float, optional
+        Step-size floor [s] (default ``1e-12 * max(1, t_final)``); :data:`STEP_FLOOR_COUNT`
+        accepted steps in a row below it stop the run.
     """
 
     t_final: float = 20.0
@@ -131,6 +176,15 @@ class SimOptions:
     det_min: float = 1e-3
     margin_min: float = 1e-3
     gap_min: float = 1e-6
+    max_state: float = DEFAULT_MAX_STATE
+    max_rhs_evals: int = DEFAULT_MAX_RHS_EVALS
+    max_wall_time: float = DEFAULT_MAX_WALL_TIME
+    min_step: float | None = None
+
+    @property
+    def step_floor(self) -> float:
+        """The step-size floor [s] in use."""
+        return self.min_step if self.min_step is not None else DEFAULT_MIN_STEP_RELATIVE * max(1.0, self.t_final)
 
     def __post_init__(self):
         if self.method not in METHODS:
@@ -152,6 +206,12 @@ class SimOptions:
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and value >= 0 and math.isfinite(value)):
                 raise MmctlInputError(f"sim.{name}", f"must be finite and >= 0, got {value!r}")
+        for name in ("max_state", "max_rhs_evals", "max_wall_time"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and value > 0 and math.isfinite(value)):
+                raise MmctlInputError(f"sim.{name}", f"must be finite and > 0, got {value!r}")
+        if self.min_step is not None and not (self.min_step >= 0 and math.isfinite(self.min_step)):
+            raise MmctlInputError("sim.min_step", f"must be finite and >= 0, got {self.min_step!r}")
 
 
 @dataclass(frozen=True)
@@ -216,7 +276,33 @@ def _event_values(loop: ClosedLoop, x, options: SimOptions):
 _EVENT_REASONS = {name: StopReason(name).message for name in ("det", "margin", "gap")}
 
 
+def _projection(elapsed: float, t: float, n_rhs: int, options: SimOptions):
+    """(StopReason, reason) when the pace so far projects past a budget, else None (see :data:`PROJECTION_AFTER`)."""
+    if elapsed < PROJECTION_AFTER or not t > 0:
+        return None
+    fraction = min(t / options.t_final, 1.0)
+    wall = elapsed / fraction
+    if wall > options.max_wall_time:
+        return StopReason.WALL_TIME, (f"wall-time at t = {t:.6g}: at the pace so far ({elapsed:.1f} s for {fraction:.2%} "
+                                      f"of t_final) the run would take ~{wall:.3g} s, above sim.max_wall_time = "
+                                      f"{options.max_wall_time:g} s (raise it to let the run go on)")
+    evals = n_rhs / fraction
+    if evals > options.max_rhs_evals:
+        return StopReason.RHS_BUDGET, (f"rhs-budget at t = {t:.6g}: at the pace so far ({n_rhs} evaluations for "
+                                       f"{fraction:.2%} of t_final) the run would need ~{evals:.3g} evaluations, above "
+                                       f"sim.max_rhs_evals = {options.max_rhs_evals:g} (raise it to let the run go on)")
+    return None
+
+
 def _metrics(loop: ClosedLoop, ts: pd.DataFrame, status, reason, n_rhs):
+    if len(ts) == 0:
+        # an empty run (not even the initial state's signals are finite): no number is
+        # made up; the metrics are missing (NaN, written as empty cells) and say why
+        nan = float("nan")
+        metrics = {k: nan for k in METRIC_COLUMNS}
+        metrics.update(t_end=0.0, n_rhs=int(n_rhs), status="stopped",
+                       reason=reason or "non-finite: no finite sample (the signals at the initial state are not finite)")
+        return metrics
     t = ts["t"].to_numpy()
     dist = np.abs(ts["dist"].to_numpy())
     u = ts[["u1", "u2", "u3", "u4"]].to_numpy()
@@ -291,6 +377,31 @@ def simulate(loop: ClosedLoop, x0, *, options: SimOptions | None = None) -> Simu
     samples_t = [0.0]
     samples_x = [x0.copy()]
     gi = 1
+    short_steps = 0
+    floor = options.step_floor
+
+    def guard(t_new: float, y) -> tuple[StopReason, str] | None:
+        """The numerical guards after an accepted step: diverged, budgets, interrupt."""
+        if np.all(np.isfinite(y)):
+            big = float(np.max(np.abs(y)))
+            if big > options.max_state:
+                return StopReason.DIVERGED, (f"diverged at t = {t_new:.6g}: |state| = {big:.3g} exceeds the bound "
+                                             f"{options.max_state:g}")
+        if n_rhs[0] >= options.max_rhs_evals:
+            return StopReason.RHS_BUDGET, (f"rhs-budget at t = {t_new:.6g}: {n_rhs[0]} vector-field evaluations reached "
+                                           f"sim.max_rhs_evals = {options.max_rhs_evals:g}")
+        elapsed = time.perf_counter() - start
+        if elapsed > options.max_wall_time:
+            return StopReason.WALL_TIME, (f"wall-time at t = {t_new:.6g}: {elapsed:.1f} s exceed sim.max_wall_time = "
+                                          f"{options.max_wall_time:g} s")
+        projected = _projection(elapsed, t_new, n_rhs[0], options)
+        if projected is not None:
+            return projected
+        signal_name = interrupt.requested()
+        if signal_name:
+            return StopReason.INTERRUPTED, f"interrupted at t = {t_new:.6g} by {signal_name}; the data up to the stop is kept"
+        return None
+
     try:
         solver = solver_cls(rhs, 0.0, x0, options.t_final, rtol=options.rtol, atol=options.atol, max_step=options.max_step)
         ev_prev = ev0
@@ -300,6 +411,7 @@ def simulate(loop: ClosedLoop, x0, *, options: SimOptions | None = None) -> Simu
                 status, reason, stop = "stopped", f"integrator failed at t = {solver.t:.6g}: {msg}", StopReason.INTEGRATOR_FAILED
                 break
             t_old, t_new = solver.t_old, solver.t
+            short_steps = short_steps + 1 if (t_new - t_old) < floor and solver.status == "running" else 0
             dense = solver.dense_output()
             ev_new = _event_values(loop, solver.y, options)
             t_cut, cut_name = None, None
@@ -327,6 +439,16 @@ def simulate(loop: ClosedLoop, x0, *, options: SimOptions | None = None) -> Simu
                 break
             if not np.all(np.isfinite(solver.y)):
                 status, reason, stop = "stopped", f"non-finite: the state is not finite at t = {t_new:.6g}", StopReason.NON_FINITE
+                break
+            if short_steps >= STEP_FLOOR_COUNT:
+                status, stop = "stopped", StopReason.STEP_SIZE
+                reason = (f"step-size at t = {t_new:.6g}: {STEP_FLOOR_COUNT} steps in a row shorter than the floor "
+                          f"{floor:g} s (last {t_new - t_old:.3g} s; stiff or near-singular dynamics)")
+                break
+            stopped = guard(t_new, solver.y)
+            if stopped is not None:
+                stop, reason = stopped
+                status = "stopped"
                 break
             ev_prev = ev_new
     except _Stop as exc:
@@ -412,6 +534,28 @@ def simulate_sampled(loop, x0, *, options=None):
         if bad:
             status, reason, stop = "stopped", f"{bad[0]} at t = {t1:.6g} (sampled-data run; checked on the hold grid)", StopReason(bad[0])
             break
+        # the numerical guards, once per hold interval
+        big = float(np.max(np.abs(x)))
+        elapsed = time.perf_counter() - start
+        signal_name = interrupt.requested()
+        if big > options.max_state:
+            status, stop = "stopped", StopReason.DIVERGED
+            reason = f"diverged at t = {t1:.6g}: |state| = {big:.3g} exceeds the bound {options.max_state:g}"
+        elif n_rhs >= options.max_rhs_evals:
+            status, stop = "stopped", StopReason.RHS_BUDGET
+            reason = (f"rhs-budget at t = {t1:.6g}: {n_rhs} vector-field evaluations reached "
+                      f"sim.max_rhs_evals = {options.max_rhs_evals:g}")
+        elif elapsed > options.max_wall_time:
+            status, stop = "stopped", StopReason.WALL_TIME
+            reason = f"wall-time at t = {t1:.6g}: {elapsed:.1f} s exceed sim.max_wall_time = {options.max_wall_time:g} s"
+        elif _projection(elapsed, t1, n_rhs, options) is not None:
+            status = "stopped"
+            stop, reason = _projection(elapsed, t1, n_rhs, options)
+        elif signal_name:
+            status, stop = "stopped", StopReason.INTERRUPTED
+            reason = f"interrupted at t = {t1:.6g} by {signal_name}; the data up to the stop is kept"
+        if stop is not StopReason.COMPLETED:
+            break
     wall = time.perf_counter() - start
     if not ts_t:
         ts_t, ts_x = [0.0], [np.asarray(x0, dtype=float).tolist()]
@@ -419,6 +563,13 @@ def simulate_sampled(loop, x0, *, options=None):
     signals = loop.signals(np.asarray(ts_t), states)
     extra = [k for k in signals if k not in TIMESERIES_COLUMNS]
     frame = pd.DataFrame({k: np.asarray(signals[k], dtype=float) for k in TIMESERIES_COLUMNS + tuple(extra)})
+    finite_rows = np.all(np.isfinite(frame.drop(columns=["second_gap"]).to_numpy()), axis=1)
+    if not finite_rows.all():  # never a NaN written as a number: cut at the first non-finite sample
+        first_bad = int(np.argmin(finite_rows))
+        frame = frame.iloc[:first_bad].reset_index(drop=True)
+        states = states[:first_bad]
+        if status == "completed":
+            status, reason, stop = "stopped", "non-finite signals", StopReason.NON_FINITE
     metrics = _metrics(loop, frame, status, reason, n_rhs)
     return SimulationResult(timeseries=frame, metrics=metrics, status=status, reason=reason, states=states, wall_time=wall,
                             stop_reason=stop)

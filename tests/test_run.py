@@ -137,7 +137,8 @@ def test_stop_reasons_are_values_with_the_sentence_as_message():
     assert res.reason.startswith(StopReason.MARGIN.value + " at t = ")
     assert res.reason.endswith(StopReason.MARGIN.message.format(thr=1.5))
     assert res.metrics["reason"] == res.reason and res.metrics["status"] == "stopped"
-    assert {r.value for r in StopReason} == {"completed", "det", "margin", "gap", "non-finite", "integrator-failed"}
+    assert {r.value for r in StopReason} == {"completed", "det", "margin", "gap", "non-finite", "integrator-failed",
+                                             "diverged", "step-size", "rhs-budget", "wall-time", "interrupted"}
 
 
 # ----------------------------------------------------------------------------- one simulation per review

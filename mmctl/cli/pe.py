@@ -59,7 +59,10 @@ def run(args) -> int:
             from mmctl.report.runfiles import write_run
             from mmctl.run import run_scenario
 
-            run = run_scenario(scenario, loop=loop)
+            from mmctl import interrupt
+
+            with interrupt.polling():  # a signal stops the run with its data; raised after the files
+                run = run_scenario(scenario, loop=loop)
             result = run.result
             write_run(folder, run)
             ts = result.timeseries
@@ -73,6 +76,8 @@ def run(args) -> int:
         if args.timeseries:
             folder.write_scenario(scenario)
         folder.write_provenance(scenario=scenario)
+        if not args.timeseries:
+            interrupt.raise_pending()
     out = folder.root
     print(analysis.summary())
     if "r_err" in est:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from mmctl import interrupt
 from mmctl.cli._common import add_out_options, output_folder
 from mmctl.report.runfiles import write_run
 
@@ -40,9 +41,11 @@ def run(args) -> int:
 
     scenario = load_scenario(args.scenario, args.set or ())
     with output_folder(args) as folder:
-        run = run_scenario(scenario)
+        with interrupt.polling():  # SIGINT/SIGTERM: the run stops with its data, written below
+            run = run_scenario(scenario)
         write_run(folder, run)
         folder.write_provenance(scenario=scenario)
-    print(summary(scenario, run.result))
+        print(summary(scenario, run.result))
+        interrupt.raise_pending()  # then the command ends as interrupted (manifest status, exit 130/143)
     print(f"wrote      {folder.root}/timeseries.csv, metrics.csv, trajectory.svg, scenario.toml, provenance.json, manifest.json")
     return 0

@@ -202,8 +202,8 @@ class InitialSection:
 
 
 #: Default budget of vector-field evaluations of one run (``sim.max_rhs_evals``): generous,
-#: about 40 times the longest bundled run.
-DEFAULT_MAX_RHS_EVALS = 20_000_000
+#: about 80 times the longest bundled run (fig-4.2: 6.0e4 evaluations over 200 s).
+DEFAULT_MAX_RHS_EVALS = 5_000_000
 #: Default wall-clock budget of one integration [s] (``sim.max_wall_time``).
 DEFAULT_MAX_WALL_TIME = 3600.0
 

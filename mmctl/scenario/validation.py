@@ -721,6 +721,10 @@ _SENSOR_KEYS = {
 }
 
 
+#: Most hold intervals (t_final / sensor.hold) and noise samples (t_final / sensor.noise_dt) of a run.
+MAX_SENSOR_SAMPLES = 10_000_000
+
+
 def _parse_sensor(raw: Any, field: str, ctx: dict) -> SensorSection | None:
     controller: ControllerSection = ctx["controller"]
     if controller.kind not in ADAPTIVE_CONTROLLER_KINDS:
@@ -728,7 +732,14 @@ def _parse_sensor(raw: Any, field: str, ctx: dict) -> SensorSection | None:
             raise MmctlInputError(field, f"[sensor] is only for the adaptive controllers ({', '.join(ADAPTIVE_CONTROLLER_KINDS)}); "
                                   f"controller.kind is {controller.kind!r}")
         return None
-    return SensorSection(**_table({} if raw is None else raw, field, _SENSOR_KEYS))
+    sensor = SensorSection(**_table({} if raw is None else raw, field, _SENSOR_KEYS))
+    t_final = ctx["sim"].t_final
+    for name in ("hold", "noise_dt"):
+        step = getattr(sensor, name)
+        if step > 0 and t_final / step > MAX_SENSOR_SAMPLES:
+            raise MmctlInputError(f"{field}.{name}", f"t_final / {name} = {t_final / step:.3g} samples exceed "
+                                                     f"{MAX_SENSOR_SAMPLES:g}; raise {name} or shorten sim.t_final")
+    return sensor
 
 
 def _max_abs_u(value: Any, field: str) -> tuple[float, ...]:
