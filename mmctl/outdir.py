@@ -45,6 +45,9 @@ The contract (issue 13):
    it did not write.
 5. An error or an interrupt before any file was written leaves the folder as it was: a
    folder created by this run is removed again, an earlier run's manifest is restored.
+6. The one exception to "only files a manifest names": a leftover temporary of
+   ``manifest.json`` itself (``.manifest.json.mmctl-tmp-*``, from a writer killed while
+   writing the manifest) is removed when the folder is opened.
 
 A ``with`` block over :class:`OutputFolder` does not swallow the exception; the CLI turns
 it into its one-line message and exit code (2, 130, 143).
@@ -256,6 +259,11 @@ class OutputFolder:
             raise MmctlInputError("--out", f"{str(root)!r} contains a symlink ({', '.join(map(repr, links))}); "
                                            "mmctl never writes through a symlink: remove it or choose another folder")
         manifest_path = root / MANIFEST
+        for stale in root.glob(f".{MANIFEST}{TMP_MARK}*"):
+            # a temporary of the manifest itself, left by a writer killed while writing it:
+            # the one kind of file no manifest can name (removed here, nothing else is)
+            if stale.is_file() and not stale.is_symlink():
+                stale.unlink()
         previous = read_manifest(root)
         if previous is not None:
             self._previous_text = manifest_path.read_text(encoding="utf-8")
