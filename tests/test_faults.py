@@ -198,4 +198,5 @@ def test_report_orbit_on_then_off_leaves_no_orbit_file(tmp_path, capsys):
     assert with_orbit - without, "the orbit analysis wrote no extra file"
     on_disk = {str(p.relative_to(out)) for p in out.rglob("*") if p.is_file()} - {MANIFEST}
     assert on_disk == without and verify_folder(out) == []
-    assert "floquet.csv" not in (out / "index.html").read_text()
+    html = (out / "index.html").read_text()
+    assert 'href="floquet.csv"' not in html and "switched off (--orbit off)" in html
