@@ -174,7 +174,7 @@ def _listed_names(manifest: Mapping) -> list[str]:
     for entry in manifest.get("files", []):
         if isinstance(entry, Mapping) and isinstance(entry.get("name"), str):
             names.append(entry["name"])
-    for key in ("pending", "previous"):
+    for key in ("pending", "previous", "expected"):
         for name in manifest.get(key, []) or []:
             if isinstance(name, str):
                 names.append(name)
@@ -238,6 +238,7 @@ class OutputFolder:
         self.error: str | None = None
         self.notes: dict[str, Any] = {}
         self._pending: set[str] = set()
+        self._expected: list[str] = []
         self._previous: list[str] = []
         self._previous_text: str | None = None
         self._created = False
@@ -293,7 +294,7 @@ class OutputFolder:
             else:
                 status = "partial"
                 self.error = _one_line(str(exc)) or exc_type.__name__
-            if exc_type is not None and not self.files:
+            if exc_type is not None and not self.files and not self._expected:
                 self._undo()
             else:
                 self._remove_stale()
@@ -370,6 +371,9 @@ class OutputFolder:
         if self.status == "incomplete":
             data["pending"] = sorted(self._pending)
             data["previous"] = [n for n in self._previous if n not in self.files and n != MANIFEST]
+        expected = [n for n in self._expected if n not in self.files]
+        if expected:
+            data["expected"] = expected
         return data
 
     def _write_manifest(self) -> None:
@@ -484,6 +488,19 @@ class OutputFolder:
             self._discard(key, tmp)
             raise
         self._finish(key, target, tmp)
+
+    def expect_subfolder(self, name: str) -> None:
+        """Announce a subfolder another process is about to write (listed as ``expected``).
+
+        Until :meth:`add_subfolder` lists it, the manifest names ``name/manifest.json``
+        under ``expected``, so a later run into this folder removes what a killed writer
+        left there (the sub-manifest's files), and an interrupt before any file of this
+        folder keeps the manifest instead of undoing the folder.
+        """
+        key = str(_clean_name(f"{name}/{MANIFEST}"))
+        if key not in self._expected:
+            self._expected.append(key)
+            self._write_manifest()
 
     def add_subfolder(self, name: str) -> Path:
         """List a subfolder written by its own :class:`OutputFolder` (e.g. in a worker process).
@@ -676,6 +693,12 @@ def verify_folder(folder) -> list[str]:
             sub = PurePosixPath(name).parent
             subfolders.append(sub)
             problems += verify_folder(root / sub)
+    for name in _safe_names(manifest.get("expected", []) or []):
+        sub = PurePosixPath(name).parent
+        if name not in listed and sub not in subfolders:
+            subfolders.append(sub)  # its files are reported once, here
+            if (root / sub).exists():
+                problems.append(f"{root / sub}: a subfolder announced in the manifest and never finished")
     for dirpath, dirnames, filenames in os.walk(root, followlinks=False):
         for fname in filenames + [d for d in dirnames if (Path(dirpath) / d).is_symlink()]:
             rel_path = PurePosixPath(Path(dirpath, fname).relative_to(root).as_posix())

@@ -194,3 +194,22 @@ def test_scenario_round_trip_and_provenance(tmp_path):
     prov = json.loads((tmp_path / "o" / "provenance.json").read_text())
     assert prov["scenario_hash"] == scenario_hash(scenario) and prov["command"] == "mmctl x"
     assert prov["libraries"]["numpy"] and prov["mmctl_version"]
+
+
+def test_expected_subfolders_of_an_interrupted_run_are_cleaned_by_the_next(tmp_path):
+    out = tmp_path / "o"
+    with pytest.raises(KeyboardInterrupt):
+        with OutputFolder(out, command="x") as top:
+            top.expect_subfolder("a")
+            top.expect_subfolder("b")
+            sub = OutputFolder(out / "a", command="worker").__enter__()  # a worker, killed mid-way
+            sub.write_text("half_done.csv", "1")
+            raise KeyboardInterrupt
+    m = read_manifest(out)
+    assert m["status"] == "interrupted" and m["expected"] == ["a/manifest.json", "b/manifest.json"]
+    assert any("announced in the manifest and never finished" in p for p in verify_folder(out))
+    with OutputFolder(out, command="x") as top:  # the rerun writes only "b"
+        with OutputFolder(out / "b", command="w") as sub:
+            sub.write_text("x.csv", "1")
+        top.add_subfolder("b")
+    assert sorted(os.listdir(out)) == ["b", MANIFEST] and verify_folder(out) == []

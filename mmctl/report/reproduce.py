@@ -166,6 +166,8 @@ def reproduce(out_dir, *, jobs: int = 2, echo=None, names=None, reports: bool = 
                 echo(f"  {res['name']:36s} {res['status']:9s} e_pf = {res['e_pf']:.6g}  ({res['wall_time']:.1f} s)"
                      + (f"  report: {res['verdict']}" if "verdict" in res else ""))
 
+        for name in order:
+            folder.expect_subfolder(name)
         if jobs > 1 and len(names) > 1:
             n = len(order)
             with worker_pool(jobs) as pool:
