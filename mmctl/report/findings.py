@@ -368,17 +368,21 @@ def write_findings(out_dir="reports") -> list[Path]:
     list of Path
         The files written, the CSVs first.
     """
+    from mmctl.errors import MmctlInputError
+    from mmctl.outdir import write_file_atomic
+
+    if not str(out_dir).strip():
+        raise MmctlInputError("--findings", "a folder is required, got an empty path")
     out = Path(out_dir)
+    if out.is_symlink():
+        raise MmctlInputError("--findings", f"{str(out)!r} is a symlink; mmctl never writes through a symlink")
     out.mkdir(parents=True, exist_ok=True)
     frames = compute_findings()
     paths = []
+    # each file atomically (a tracked folder: no manifest, whose dates would change it on every run)
     for name, frame in frames.items():
-        path = out / name
-        path.write_text(_csv(frame), encoding="utf-8")
-        paths.append(path)
-    readme = out / "README.md"
-    readme.write_text(render_readme(_read_dir(out)), encoding="utf-8")
-    paths.append(readme)
+        paths.append(write_file_atomic(out / name, _csv(frame), field="--findings"))
+    paths.append(write_file_atomic(out / "README.md", render_readme(_read_dir(out)), field="--findings"))
     return paths
 
 
