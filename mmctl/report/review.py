@@ -180,6 +180,11 @@ class Review:
 
 
 def _child(conn, fn):
+    import os
+
+    from mmctl.workers import die_with_parent
+
+    die_with_parent(os.getppid())  # no orphan: killed with the parent (kill -9 included)
     try:
         conn.send(("ok", fn()))
     except BaseException as exc:  # noqa: BLE001 - reported to the parent
