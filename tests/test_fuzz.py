@@ -139,14 +139,21 @@ def _load_only_input_errors(doc, text, tmp: Path):
 
 
 def _documents_test(max_examples):
+    seen = []
+
     @settings(max_examples=max_examples, deadline=None, suppress_health_check=list(HealthCheck))
     @given(doc=documents(), data=st.data())
     def check(doc, data):
         text = data.draw(corrupted(to_toml(doc)))
+        seen.append(1)
         with tempfile.TemporaryDirectory() as tmp:
             _load_only_input_errors(doc, text, Path(tmp))
 
-    return check
+    def run():
+        check()
+        assert len(seen) >= max_examples  # that many documents went through the loader (twice: dict, file)
+
+    return run
 
 
 OVERRIDE_KEYS = [f"{s}.{k}" for s, k in KEYS if s] + ["robot", "path", "robot..l1", "x.y.z", "", "=", " robot.l1 "]
