@@ -77,6 +77,7 @@ __all__ = [
     "OutputFolder",
     "read_manifest",
     "write_file_atomic",
+    "check_out_path",
     "verify_folder",
     "provenance",
     "library_versions",
@@ -100,6 +101,18 @@ def _now() -> str:
 def _one_line(text: str) -> str:
     """``text`` with control characters escaped (messages stay one line)."""
     return text.encode("unicode_escape", "backslashreplace").decode("ascii") if any(ord(c) < 32 for c in text) else text
+
+
+def check_out_path(path, *, inside: bool = False) -> Path:
+    """The ``--out`` path, refused when empty, a symlink or not a folder (and with ``inside``,
+    when it holds a symlink anywhere below it); for writers with their own layout (sweeps)."""
+    p = _check_out_path(path)
+    if inside and p.is_dir():
+        links = _symlinks_below(p)
+        if links:
+            raise MmctlInputError("--out", f"{str(p)!r} contains a symlink ({', '.join(map(repr, links))}); "
+                                           "mmctl never writes through a symlink: remove it or choose another folder")
+    return p
 
 
 def _check_out_path(path) -> Path:

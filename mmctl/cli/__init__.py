@@ -13,6 +13,7 @@ subcommand's ``func``)::
     pe             persistence of excitation             (mmctl.cli.pe)
     report         design-review report (HTML + CSV)     (mmctl.cli.report)
     verify         check an output folder's manifest     (mmctl.cli.verify)
+    sweep          sweeps and Monte Carlo                (mmctl.cli.sweep)
 
 Bad input (a scenario field, an option) gives one line on stderr naming the field and
 exit code 2, never a traceback (:mod:`mmctl.cli._common`).  SIGINT / SIGTERM stop with one
@@ -24,14 +25,24 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 
-from mmctl.errors import MmctlInputError
+# Small-matrix linear algebra (4x4 solves, the batched 9x9 expm of the Floquet factors) is fastest
+# on ONE BLAS thread: multithreaded OpenBLAS on the shared 2-core machine made that expm 60-90x
+# slower and `mmctl orbit` erratic (issue 10).  Set before numpy loads (the console script imports
+# this module first); threadpoolctl in main() covers a numpy loaded earlier.  MMCTL_BLAS_THREADS
+# overrides the limit; an explicit OPENBLAS/OMP/MKL_NUM_THREADS is kept.
+BLAS_THREADS = max(1, int(os.environ.get("MMCTL_BLAS_THREADS", "1") or 1))
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, str(BLAS_THREADS))
+
+from mmctl.errors import MmctlInputError  # noqa: E402
 
 __all__ = ["main", "build_parser"]
 
 #: The subcommand modules, in the order ``mmctl --help`` lists them.
 SUBCOMMAND_MODULES = ("scenarios", "scenario", "simulate", "reproduce", "gains", "orbit", "zero_dynamics", "pe", "report",
-                      "verify")
+                      "sweep", "verify")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -57,6 +68,8 @@ def main(argv=None) -> int:
     interrupt.install()
     command = "mmctl"
     try:
+        from threadpoolctl import threadpool_limits
+
         from mmctl.cli._common import report_error, report_interrupt
 
         argv = list(sys.argv[1:] if argv is None else argv)
@@ -65,7 +78,8 @@ def main(argv=None) -> int:
         command = f"mmctl {args.command}"
         args.command_line = " ".join(shlex.quote(a) for a in ["mmctl", *argv])
         try:
-            return int(args.func(args) or 0)
+            with threadpool_limits(limits=BLAS_THREADS):
+                return int(args.func(args) or 0)
         except (MmctlInputError, OSError) as exc:
             return report_error(args.command, exc)
     except (KeyboardInterrupt, interrupt.Terminated) as exc:
