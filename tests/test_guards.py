@@ -20,16 +20,20 @@ from mmctl.simulate import PROJECTION_AFTER, STEP_FLOOR_COUNT, SimOptions, StopR
 UNSTABLE = ["gains.allow_unstable=true", "gains.F_t=[25, 10]"]
 
 
-def _run(name, overrides=(), **options):
+def _run(name, overrides=(), engine="auto", **options):
     scenario = load_scenario(name, list(overrides))
     loop = build_closed_loop(scenario)
     base = sim_options(scenario)
     opts = SimOptions(**{**{f: getattr(base, f) for f in base.__dataclass_fields__}, **options})
-    return loop, simulate(loop, initial_state(scenario, loop), options=opts)
+    return loop, simulate(loop, initial_state(scenario, loop), options=opts, engine=engine)
 
 
-def test_diverged_state_stops_with_the_bound_in_the_reason():
-    loop, res = _run("fig-3.2-known-circle", UNSTABLE + ["sim.t_final=5"], max_state=20.0)
+ENGINES = ["numpy", pytest.param("compiled", marks=pytest.mark.slow)]  # compiled: the numba kernel's guards
+
+
+@pytest.mark.parametrize("engine", ENGINES)
+def test_diverged_state_stops_with_the_bound_in_the_reason(engine):
+    loop, res = _run("fig-3.2-known-circle", UNSTABLE + ["sim.t_final=5"], engine=engine, max_state=20.0)
     assert res.stop_reason is StopReason.DIVERGED and res.status == "stopped"
     assert res.reason.startswith("diverged at t = ") and "exceeds the bound 20" in res.reason
     # the data up to the stop is kept, finite, and the last sample is near the bound
@@ -37,22 +41,26 @@ def test_diverged_state_stops_with_the_bound_in_the_reason():
     assert res.metrics["reason"] == res.reason and res.metrics["t_end"] < 5
 
 
-def test_step_floor():
-    loop, res = _run("fig-3.2-known-circle", ["sim.t_final=5", "sim.max_step=0.001"], min_step=0.01)
+@pytest.mark.parametrize("engine", ENGINES)
+def test_step_floor(engine):
+    loop, res = _run("fig-3.2-known-circle", ["sim.t_final=5", "sim.max_step=0.001"], engine=engine, min_step=0.01)
     assert res.stop_reason is StopReason.STEP_SIZE
     assert f"{STEP_FLOOR_COUNT} steps in a row shorter than the floor 0.01 s" in res.reason
     assert res.metrics["t_end"] == pytest.approx(STEP_FLOOR_COUNT * 0.001, abs=0.011)
 
 
-def test_rhs_budget():
-    loop, res = _run("fig-3.2-known-circle", ["sim.t_final=20"], max_rhs_evals=500)
+@pytest.mark.parametrize("engine", ENGINES)
+def test_rhs_budget(engine):
+    loop, res = _run("fig-3.2-known-circle", ["sim.t_final=20"], engine=engine, max_rhs_evals=500)
     assert res.stop_reason is StopReason.RHS_BUDGET and "sim.max_rhs_evals = 500" in res.reason
     assert 500 <= res.metrics["n_rhs"] < 500 + 40  # one step's evaluations past the budget at most
     assert 0 < res.metrics["t_end"] < 20
 
 
 def test_wall_time_budget():
-    loop, res = _run("fig-3.2-known-circle", ["sim.t_final=20", "sim.max_step=0.0005"], max_wall_time=0.3)
+    # the numpy route checks the clock after every step (the compiled kernel is bounded by the
+    # evaluation budget and the step floor, which it checks itself)
+    loop, res = _run("fig-3.2-known-circle", ["sim.t_final=20", "sim.max_step=0.0005"], engine="numpy", max_wall_time=0.3)
     assert res.stop_reason is StopReason.WALL_TIME and "sim.max_wall_time = 0.3 s" in res.reason
     assert res.wall_time < 3 and res.metrics["t_end"] < 20
 
@@ -84,15 +92,17 @@ def test_empty_run_metrics_say_why_and_hold_no_number():
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("overrides, reason", [
-    (UNSTABLE + ["sim.t_final=100"], StopReason.RHS_BUDGET),  # diverges slowly inside the domain: tiny steps
-    (["estimator.gamma=1e6"], StopReason.WALL_TIME),  # stiff estimator (gamma=1e300 is refused at the edge)
+@pytest.mark.parametrize("overrides", [
+    UNSTABLE + ["sim.t_final=100"],  # diverges slowly inside the domain: tiny steps
+    ["estimator.gamma=1e6"],  # stiff estimator (gamma=1e300 is refused at the edge)
 ], ids=["unstable-gains", "stiff-estimator"])
-def test_hang_cases_finish_within_seconds(overrides, reason):
+def test_hang_cases_finish_within_seconds(overrides):
     name = "fig-4.2-unknown-circle" if any("estimator" in o for o in overrides) else "fig-3.2-known-circle"
     start = time.perf_counter()
     res = run_scenario(load_scenario(name, overrides)).result
     elapsed = time.perf_counter() - start
-    assert res.stop_reason is reason and "at the pace so far" in res.reason
+    # a budget stops it: spent (compiled kernel) or projected from the pace so far (numpy route)
+    assert res.stop_reason in (StopReason.RHS_BUDGET, StopReason.WALL_TIME, StopReason.STEP_SIZE)
+    assert res.reason.startswith(res.stop_reason.value + " at t = ") and ("sim.max_" in res.reason or "floor" in res.reason)
     assert elapsed < PROJECTION_AFTER + 25
     assert len(res.timeseries) >= 1 and res.metrics["reason"] == res.reason

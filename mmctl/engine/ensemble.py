@@ -34,6 +34,9 @@ STOP_REASONS = {
     K.STOP_NONFINITE_STATE: StopReason.NON_FINITE,
     K.STOP_FAILED: StopReason.INTEGRATOR_FAILED,
     K.STOP_INITIAL: None,
+    K.STOP_DIVERGED: StopReason.DIVERGED,
+    K.STOP_RHS_BUDGET: StopReason.RHS_BUDGET,
+    K.STOP_STEP_SIZE: StopReason.STEP_SIZE,
 }
 
 #: Short name of each stop code: the StopReason's value, or ``"initial"``.
@@ -54,7 +57,9 @@ def output_grid(options: SimOptions) -> np.ndarray:
 
 
 def _thresholds(options: SimOptions) -> np.ndarray:
-    return np.array([options.det_min, options.margin_min, options.gap_min], dtype=float)
+    """The kernels' ``thr``: the domain thresholds, then the numerical guards (issue 13)."""
+    return np.array([options.det_min, options.margin_min, options.gap_min, options.max_state,
+                     float(options.max_rhs_evals), options.step_floor], dtype=float)
 
 
 def reason_text(code: int, t_stop: float, t_fail: float, options: SimOptions) -> str:
@@ -71,6 +76,14 @@ def reason_text(code: int, t_stop: float, t_fail: float, options: SimOptions) ->
         return f"non-finite: the state is not finite at t = {t_stop:.6g}"
     if code == K.STOP_FAILED:
         return f"integrator failed at t = {t_stop:.6g}: Required step size is less than spacing between numbers."
+    if code == K.STOP_DIVERGED:
+        return f"diverged at t = {t_stop:.6g}: |state| = {t_fail:.3g} exceeds the bound {options.max_state:g}"
+    if code == K.STOP_RHS_BUDGET:
+        return (f"rhs-budget at t = {t_stop:.6g}: {int(t_fail)} vector-field evaluations reached "
+                f"sim.max_rhs_evals = {options.max_rhs_evals:g}")
+    if code == K.STOP_STEP_SIZE:
+        return (f"step-size at t = {t_stop:.6g}: {K.STEP_FLOOR_COUNT} steps in a row shorter than the floor "
+                f"{options.step_floor:g} s (last {t_fail:.3g} s; stiff or near-singular dynamics)")
     return _initial_reason(int(t_fail), options)
 
 

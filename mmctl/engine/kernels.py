@@ -90,6 +90,12 @@ STOP_NONFINITE_RHS = 4
 STOP_NONFINITE_STATE = 5
 STOP_FAILED = 6
 STOP_INITIAL = 7  # the initial state is outside the domain (not integrated); t_fail = event index
+# numerical guards (issue 13; thr[3:6] = max_state, max_rhs_evals, step floor)
+STOP_DIVERGED = 8  # t_fail = the largest |state| component
+STOP_RHS_BUDGET = 9  # t_fail = the evaluations spent
+STOP_STEP_SIZE = 10  # t_fail = the last step
+#: Accepted steps in a row below the floor that stop a run (as mmctl.simulate.STEP_FLOOR_COUNT).
+STEP_FLOOR_COUNT = 50
 
 # -- DOP853 constants (SciPy's rk.py) -----------------------------------------------
 _N_STAGES = _dc.N_STAGES
@@ -994,7 +1000,9 @@ def integrate(x0, flags, prm, t_final, rtol, atol, max_step, grid, thr, out_t, o
     x0 : (n,) initial state.  flags, prm : the compiled loop.
     t_final, rtol, atol, max_step : as :class:`mmctl.simulate.SimOptions`.
     grid : (T,) output times, ``grid[0] = 0``.
-    thr : (3,) ``det_min, margin_min, gap_min``.
+    thr : (6,) ``det_min, margin_min, gap_min, max_state, max_rhs_evals, step floor`` (the last
+        three: the numerical guards, stop codes ``STOP_DIVERGED``, ``STOP_RHS_BUDGET``,
+        ``STOP_STEP_SIZE``).
     out_t, out_x : (T + 1,), (T + 1, n) output samples when ``keep``; else shape (1,), (1, n)
         holding the last sample.
     acc : (17,) metrics accumulated on the output samples (see :func:`_sample_metrics`).
@@ -1071,6 +1079,7 @@ def integrate(x0, flags, prm, t_final, rtol, atol, max_step, grid, thr, out_t, o
     else:
         h1 = (0.01 / max(d1, d2)) ** (1.0 / 8.0)
     h_abs = min(100.0 * h0, h1, t_final, max_step)
+    n_short = 0
     while t < t_final:
         min_step = 10.0 * abs(np.nextafter(t, math.inf) - t)
         if h_abs > max_step:
@@ -1200,6 +1209,21 @@ def integrate(x0, flags, prm, t_final, rtol, atol, max_step, grid, thr, out_t, o
             return STOP_DET + cut, n_out, t_cut, n_rhs, t_cut
         if not _finite(y_new):
             return STOP_NONFINITE_STATE, n_out, t_new, n_rhs, t_new
+        # the numerical guards (issue 13), on the accepted step; the samples up to t_new are kept
+        big = 0.0
+        for j in range(n):
+            if abs(y_new[j]) > big:
+                big = abs(y_new[j])
+        if big > thr[3]:
+            return STOP_DIVERGED, n_out, t_new, n_rhs, big
+        if n_rhs >= thr[4]:
+            return STOP_RHS_BUDGET, n_out, t_new, n_rhs, float(n_rhs)
+        if h < thr[5] and t_new < t_final:
+            n_short += 1
+            if n_short >= STEP_FLOOR_COUNT:
+                return STOP_STEP_SIZE, n_out, t_new, n_rhs, h
+        else:
+            n_short = 0
         for j in range(n):
             y[j] = y_new[j]
             f[j] = Kst[_N_STAGES, j]
