@@ -31,9 +31,9 @@ REPRODUCE = ("from mmctl.report.reproduce import reproduce; import sys; "
              "'table-3.1-ic3-pf2', 'fig-3.2-known-circle']))")
 
 
-def _start(argv, cwd, *, code=None):
+def _start(argv, cwd, *, code=None, env=None):
     cmd = [sys.executable, "-c", code, *argv] if code else [sys.executable, "-m", "mmctl.cli", *argv]
-    return subprocess.Popen(cmd, cwd=cwd, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    return subprocess.Popen(cmd, cwd=cwd, env=env or ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
 def _wait_for(path: Path, proc, timeout=120.0):
@@ -67,7 +67,8 @@ def _listed_files_intact(folder: Path) -> None:
 ], ids=["SIGINT", "SIGTERM"])
 def test_interrupt_keeps_the_run_up_to_the_stop(tmp_path, sig, code):
     out = tmp_path / "o"
-    proc = _start([*SIMULATE, "--out", str(out)], tmp_path)
+    # the numpy route polls for the signal between steps (a compiled run takes it when the kernel returns)
+    proc = _start([*SIMULATE, "--out", str(out)], tmp_path, env={**ENV, "MMCTL_ENGINE": "numpy"})
     _wait_for(out / MANIFEST, proc)
     time.sleep(1.0)  # inside the integration
     proc.send_signal(sig)
