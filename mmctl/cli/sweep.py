@@ -46,8 +46,10 @@ def register(subparsers) -> None:
 
 def run(args) -> int:
     """Run the sweep; print the final summary."""
+    from mmctl.outdir import check_out_path
     from mmctl.sweep import run_sweep, summary_text
 
+    check_out_path(args.out, inside=True)  # not empty, not a symlink, no symlink inside (issue 13)
     workers = None
     if args.workers is not None:
         try:
