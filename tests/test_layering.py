@@ -23,6 +23,9 @@ ROOT = Path(__file__).resolve().parents[1] / "mmctl"
 LAYERS = {
     "mmctl": 0,  # the package itself (__version__)
     "mmctl.errors": 0,
+    "mmctl.interrupt": 0,
+    "mmctl.workers": 0,  # process pools whose workers die with the parent (stdlib only)
+    "mmctl.outdir": 1,  # output folders: errors, interrupt and (lazily) the scenario writer
     "mmctl.scenario": 1,  # plain data: schema, validation, overrides, io
     "mmctl.model": 1,
     "mmctl.paths": 2,

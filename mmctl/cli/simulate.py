@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
+from mmctl import interrupt
+from mmctl.cli._common import add_out_options, output_folder
 from mmctl.report.runfiles import write_run
 
 __all__ = ["register", "run", "summary"]
@@ -14,7 +14,7 @@ def register(subparsers) -> None:
     p = subparsers.add_parser("simulate", help="simulate a scenario and write timeseries.csv, metrics.csv, trajectory.svg")
     p.add_argument("scenario", help="bundled name or path to a TOML file")
     p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a field with a TOML value, e.g. robot.l1=0.7")
-    p.add_argument("--out", required=True, help="output directory")
+    add_out_options(p)
     p.set_defaults(func=run)
 
 
@@ -40,9 +40,12 @@ def run(args) -> int:
     from mmctl.scenario import load_scenario
 
     scenario = load_scenario(args.scenario, args.set or ())
-    run = run_scenario(scenario)
-    out = Path(args.out)
-    write_run(out, run)
-    print(summary(scenario, run.result))
-    print(f"wrote      {out}/timeseries.csv, metrics.csv, trajectory.svg")
+    with output_folder(args) as folder:
+        with interrupt.polling():  # SIGINT/SIGTERM: the run stops with its data, written below
+            run = run_scenario(scenario)
+        write_run(folder, run)
+        folder.write_provenance(scenario=scenario)
+        print(summary(scenario, run.result))
+        interrupt.raise_pending()  # then the command ends as interrupted (manifest status, exit 130/143)
+    print(f"wrote      {folder.root}/timeseries.csv, metrics.csv, trajectory.svg, scenario.toml, provenance.json, manifest.json")
     return 0
