@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import subprocess
+import sys
 import tomllib
 
 import control
@@ -102,7 +104,9 @@ def test_unstable_refused_unless_allowed(capsys):
         (["--subsystem", "xi", "--method", "poles"], "--poles: "),
         (["--subsystem", "xi", "--method", "lqr", "--Q", "1,1"], "--R: "),
         (["--subsystem", "xi", "--method", "lqr", "--Q", "1,-1", "--R", "1"], "Q: "),
-        (["--subsystem", "xi", "--method", "lmi", "--vmax", "1"], "--box: "),
+        (["--subsystem", "xi", "--method", "lmi", "--box", "1,1"], "--vmax: "),
+        (["--subsystem", "xi", "--method", "poles", "--poles=-5,-5", "--out", "gains.toml"], "--out: "),
+        (["--subsystem", "xi", "--method", "poles", "--poles=-5,-5", "--csv", "gains.csv"], "--csv: "),
         (["--subsystem", "xi", "--method", "lmi", "--vmax", "-1", "--box", "1,1"], "vmax: "),
         (["--subsystem", "xi", "--method", "lmi", "--vmax", "1", "--box", "1,1", "--solver", "nope"], "solver: "),
         (["--subsystem", "tangential-velocity", "--method", "poles", "--zeta-wn", "1,3"], "zeta_wn: "),
@@ -144,11 +148,41 @@ box = [1, 1]
 """
 
 
-def test_spec_out_and_csv(capsys, tmp_path):
+def test_lmi_without_box_uses_the_documented_default_of_ones(capsys):
+    code, out, err = run(capsys, "--subsystem", "xi", "--method", "lmi", "--vmax", "5")
+    assert code == 0, err
+    assert "worst vertex of the box [1, 1]" in out
+    code2, out2, _ = run(capsys, "--subsystem", "xi", "--method", "lmi", "--vmax", "5", "--box", "1,1")
+    assert gains_table(out) == gains_table(out2)
+
+
+def test_old_out_file_form_is_refused_with_the_new_form(capsys, tmp_path):
+    code, out, err = run(capsys, "--subsystem", "xi", "--method", "poles", "--poles=-5,-5", "--out", str(tmp_path / "g.toml"))
+    assert code == 2 and "--out: is a directory now" in err and "gains.toml and gains.csv" in err
+    assert not (tmp_path / "g.toml").exists()
+
+
+def test_solver_warning_becomes_a_stated_caveat():
+    # vmax = 0.01 on a unit box makes CLARABEL warn "Solution may be inaccurate" (cvxpy 1.x)
+    proc = subprocess.run([sys.executable, "-m", "mmctl.cli", "gains", "--subsystem", "xi", "--method", "lmi",
+                           "--vmax", "0.01", "-v"], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    assert "UserWarning" not in proc.stderr.replace("warning raised: UserWarning", "")  # only the -v detail line
+    if "warning raised: UserWarning: Solution may be inaccurate" not in proc.stderr:
+        pytest.skip("this solver version does not warn on this problem")
+    assert "caveat: the SDP solver reported 'Solution may be inaccurate'" in proc.stdout
+    assert "checked decay rate alpha" in proc.stdout
+    quiet = subprocess.run([sys.executable, "-m", "mmctl.cli", "gains", "--subsystem", "xi", "--method", "lmi",
+                            "--vmax", "0.01"], capture_output=True, text=True)
+    assert quiet.stderr == "" and "caveat:" in quiet.stdout
+
+
+def test_spec_out_dir(capsys, tmp_path):
     spec = tmp_path / "design.toml"
     spec.write_text(SPEC)
-    out_toml, out_csv = tmp_path / "gains.toml", tmp_path / "gains.csv"
-    code, out, err = run(capsys, "--spec", str(spec), "--out", str(out_toml), "--csv", str(out_csv))
+    out_dir = tmp_path / "gains"
+    out_toml, out_csv = out_dir / "gains.toml", out_dir / "gains.csv"
+    code, out, err = run(capsys, "--spec", str(spec), "--out", str(out_dir))
     assert code == 0, err
     table = tomllib.loads(out_toml.read_text())["gains"]
     assert table["F_t"] == [-81.0, -18.0]
@@ -161,7 +195,7 @@ def test_spec_out_and_csv(capsys, tmp_path):
                                      "gm", "pm", "delay_margin", "disk_margin"]
     assert list(df["method"]) == ["poles", "lqr", "lmi"]
     assert df.loc[0, "gains"] == "F_t = [-81  -18]"
-    assert f"wrote {out_toml}" in out
+    assert f"wrote      {out_dir}/gains.toml, gains.csv" in out
     # The table plugs into a scenario.
     scenario = pytest.importorskip("mmctl.scenario")
     sc = scenario.load_scenario("fig-3.7-ellipse-pf2", [f"gains.{k}={v}" for k, v in table.items()])

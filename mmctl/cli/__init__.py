@@ -3,16 +3,22 @@
 One module per subcommand, each with ``register(subparsers)`` (which sets the
 subcommand's ``func``)::
 
-    scenarios      list the bundled scenarios            (mmctl.cli.scenarios)
-    scenario       print a scenario's full TOML          (mmctl.cli.scenario)
-    simulate       simulate and write the run's files    (mmctl.cli.simulate)
-    reproduce      the thesis's figures and Table 3.1    (mmctl.cli.reproduce)
     gains          design / check the linear gains       (mmctl.cli.gains)
     orbit          periodic orbit and Floquet exponents  (mmctl.cli.orbit)
-    zero-dynamics  Z, Z*, the internal return map        (mmctl.cli.zero_dynamics)
     pe             persistence of excitation             (mmctl.cli.pe)
     report         design-review report (HTML + CSV)     (mmctl.cli.report)
+    reproduce      the thesis's figures and Table 3.1    (mmctl.cli.reproduce)
+    scenario       print a scenario's full TOML          (mmctl.cli.scenario)
+    scenarios      list the bundled scenarios            (mmctl.cli.scenarios)
+    simulate       simulate and write the run's files    (mmctl.cli.simulate)
+    zero-dynamics  Z, Z*, the internal return map        (mmctl.cli.zero_dynamics)
 
+Building the parser imports nothing heavy: every subcommand module imports the library
+(numpy, python-control, cvxpy, ...) inside its handler, so ``mmctl --version``,
+``mmctl --help`` and ``mmctl scenarios`` stay fast (``tests/test_cli_fast.py``).
+
+Output convention (:class:`mmctl.cli._common.Console`): results on stdout, status lines
+and progress bars on stderr; ``--quiet``, ``-v`` and ``--json`` on every subcommand.
 Bad input (a scenario field, an option) gives one line on stderr naming the field and
 exit code 2, never a traceback (:mod:`mmctl.cli._common`).
 """
@@ -21,35 +27,58 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import sys
 
 from mmctl.errors import MmctlInputError
 
 __all__ = ["main", "build_parser"]
 
-#: The subcommand modules, in the order ``mmctl --help`` lists them.
-SUBCOMMAND_MODULES = ("scenarios", "scenario", "simulate", "reproduce", "gains", "orbit", "zero_dynamics", "pe", "report")
+#: The subcommand modules; ``mmctl --help`` lists the commands sorted by name.
+SUBCOMMAND_MODULES = ("gains", "orbit", "pe", "report", "reproduce", "scenario", "scenarios", "simulate", "zero_dynamics")
+
+_EPILOG = """examples:
+  mmctl scenarios                                   list the bundled scenarios
+  mmctl simulate fig-3.2-known-circle --out runs/circle
+  mmctl orbit orbit-circle-l0.7 --out runs/orbit
+  mmctl report table-3.1-ic5-pf2 --out reports/ic5
+  mmctl reproduce --out reports/thesis
+
+'mmctl COMMAND --help' describes a command and its options."""
 
 
 def build_parser() -> argparse.ArgumentParser:
-    """The ``mmctl`` argument parser."""
+    """The ``mmctl`` argument parser (cheap: imports no numerical library)."""
     from mmctl import __version__
     from mmctl.cli._common import Parser
 
-    parser = Parser(prog="mmctl", description="Path-following control analysis for a SCARA mobile manipulator.")
+    parser = Parser(prog="mmctl", description="Path-following control analysis for a SCARA mobile manipulator "
+                                              "(a 2-link arm on a differential-drive base).",
+                    epilog=_EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--version", action="version", version=f"mmctl {__version__}")
-    sub = parser.add_subparsers(dest="command", required=True, parser_class=Parser)
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=Parser, title="commands")
     for name in SUBCOMMAND_MODULES:
         importlib.import_module(f"mmctl.cli.{name}").register(sub)
     return parser
 
 
 def main(argv=None) -> int:
-    """Entry point of the ``mmctl`` console script."""
-    from mmctl.cli._common import report_error
+    """Entry point of the ``mmctl`` console script.
+
+    Bare ``mmctl`` prints the usage and the list of commands on stderr and returns 2.
+    """
+    from mmctl.cli._common import EXIT_BAD_INPUT, report_error
 
     parser = build_parser()
     args = parser.parse_args(argv)
+    if args.command is None:
+        parser.print_help(sys.stderr)
+        return EXIT_BAD_INPUT
     try:
         return int(args.func(args) or 0)
+    except BrokenPipeError:  # e.g. `mmctl scenarios | head`: the reader left; not an error of ours
+        import os
+
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
     except (MmctlInputError, OSError) as exc:
         return report_error(args.command, exc)

@@ -12,7 +12,8 @@ import sys
 
 from mmctl.errors import MmctlInputError
 
-__all__ = ["Parser", "EXIT_BAD_INPUT", "parse_float", "parse_floats", "report_error"]
+__all__ = ["Parser", "EXIT_BAD_INPUT", "parse_float", "parse_floats", "report_error", "add_common_options",
+           "Console", "add_subcommand"]
 
 #: Exit code of every subcommand on bad input.
 EXIT_BAD_INPUT = 2
@@ -60,3 +61,147 @@ def report_error(command: str, exc: Exception) -> int:
     else:
         print(f"mmctl {command}: error: {exc.filename or ''}: {exc.strerror or exc}", file=sys.stderr)
     return EXIT_BAD_INPUT
+
+
+# --------------------------------------------------------------------------- output
+# Every subcommand shares one convention for what goes where:
+#   stdout  results only (the summary, the "wrote" line; with --json one JSON object);
+#   stderr  progress bars and status lines ("simulating ..."), errors, -v details.
+# Progress bars and status lines are for a person watching: drawn only when stderr is a
+# terminal (status lines also with -v), never with --quiet.  -v adds detail (solver
+# warnings as raised, timings).  An error is always one line on stderr.
+
+def add_common_options(parser) -> None:
+    """Add ``-q/--quiet``, ``-v/--verbose`` and ``--json`` to a subcommand's parser."""
+    group = parser.add_argument_group("output options")
+    group.add_argument("-q", "--quiet", action="store_true",
+                       help="no progress bars or status lines; print only the results")
+    group.add_argument("-v", "--verbose", action="count", default=0,
+                       help="more detail on stderr (solver warnings as raised, timings); repeatable")
+    group.add_argument("--json", action="store_true",
+                       help="print the command's summary as one JSON object on stdout (instead of text)")
+
+
+class Console:
+    """Where a subcommand's text goes: results on stdout, status and progress on stderr.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed arguments; ``quiet``, ``verbose`` and ``json`` are read if present.
+    """
+
+    def __init__(self, args=None):
+        self.quiet = bool(getattr(args, "quiet", False))
+        self.verbose = int(getattr(args, "verbose", 0) or 0)
+        self.json = bool(getattr(args, "json", False))
+
+    def result(self, text: str = "") -> None:
+        """A result line on stdout (suppressed with ``--json``: the JSON summary replaces it)."""
+        if not self.json:
+            print(text, file=sys.stdout, flush=True)
+
+    def status(self, text: str) -> None:
+        """A status line on stderr: when stderr is a terminal or with ``-v``; never with ``--quiet``."""
+        if not self.quiet and (self.verbose or _isatty(sys.stderr)):
+            print(text, file=sys.stderr, flush=True)
+
+    def detail(self, text: str) -> None:
+        """A line on stderr only with ``-v``."""
+        if self.verbose and not self.quiet:
+            print(text, file=sys.stderr, flush=True)
+
+    @property
+    def show_progress(self) -> bool:
+        """True when progress bars are drawn: not ``--quiet`` and stderr is a terminal."""
+        return not self.quiet and _isatty(sys.stderr)
+
+    def progress(self, *, total=None, desc: str = "", unit: str = "it"):
+        """A tqdm bar on stderr (a no-op object when :attr:`show_progress` is false).
+
+        The returned object has ``update(n)``, ``set_postfix_str(s)``, ``write(s)``
+        and ``close()`` and is a context manager.
+        """
+        if not self.show_progress:
+            return _NoProgress()
+        from tqdm.auto import tqdm
+
+        return tqdm(total=total, desc=desc, unit=unit, file=sys.stderr, leave=False, dynamic_ncols=True)
+
+    def wrote(self, out, files) -> None:
+        """The ``wrote`` line: every file written, relative to the output directory ``out``."""
+        self.result(f"wrote      {out}/" + ", ".join(str(f) for f in files))
+
+    def emit_json(self, summary: dict) -> None:
+        """Print ``summary`` as JSON on stdout when ``--json`` was given."""
+        if self.json:
+            import json
+
+            print(json.dumps(_jsonable(summary), indent=2, allow_nan=False, sort_keys=False), file=sys.stdout, flush=True)
+
+
+class _NoProgress:
+    def update(self, n=1):
+        pass
+
+    def set_postfix_str(self, s="", refresh=True):
+        pass
+
+    def set_description_str(self, s="", refresh=True):
+        pass
+
+    def write(self, s, file=None):
+        pass
+
+    def close(self):
+        pass
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        return False
+
+
+def _isatty(stream) -> bool:
+    try:
+        return bool(stream.isatty())
+    except (AttributeError, ValueError):
+        return False
+
+
+def _jsonable(value):
+    """``value`` with numpy scalars/arrays, paths and non-finite floats made JSON-safe.
+
+    Non-finite floats become ``None`` (JSON has no NaN); numpy arrays become lists.
+    """
+    if isinstance(value, dict):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_jsonable(v) for v in value]
+    if hasattr(value, "tolist") and not isinstance(value, (str, bytes)):  # numpy scalar or array
+        return _jsonable(value.tolist())
+    if isinstance(value, complex):
+        return {"real": _jsonable(value.real), "imag": _jsonable(value.imag)}
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, (bool, int, str)) or value is None:
+        return value
+    return str(value)
+
+
+def add_subcommand(subparsers, name: str, *, help: str, description: str, examples: tuple[str, ...]):
+    """Add subcommand ``name`` with its one-line ``help``, a ``description``, an epilog of
+    ``examples`` and the shared output options (:func:`add_common_options`); returns the parser."""
+    import textwrap
+
+    text = "\n\n".join(textwrap.fill(par, 88) for par in description.split("\n\n"))
+    parser = subparsers.add_parser(name, help=help, description=text, epilog=_examples(*examples),
+                                   formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_common_options(parser)
+    return parser
+
+
+def _examples(*lines: str) -> str:
+    """An ``epilog`` of examples for a subcommand's help (one command per line)."""
+    return "examples:\n" + "\n".join(f"  {line}" for line in lines)

@@ -5,13 +5,17 @@
     mmctl gains --subsystem xi --method poles --poles=-5,-5
     mmctl gains --subsystem zeta --method poles --zeta-wn 0.9,6
     mmctl gains --subsystem tangential --method lqr --Q 1,1 --R 1
-    mmctl gains --subsystem xi --method lmi --vmax 10 --box 1,1 [--alpha-min 1]
-    mmctl gains --spec design.toml --out gains.toml --csv gains.csv
+    mmctl gains --subsystem xi --method lmi --vmax 10 [--box 1,1] [--alpha-min 1]
+    mmctl gains --spec design.toml --out DIR
     mmctl gains --check SCENARIO [--set gains.F_t=[-81,-18]]
 
 Values starting with a minus sign may follow the option (``--poles -5,-5``) or be attached
-with ``=`` (``--poles=-5,-5``, the portable form).  ``--out`` writes a ``[gains]`` table for a scenario; ``--csv`` the table of
-:func:`mmctl.synthesis.designs_to_dataframe`.  Bad input is one line on stderr,
+with ``=`` (``--poles=-5,-5``, the portable form).  ``--out DIR`` writes ``DIR/gains.toml``
+(a ``[gains]`` table for a scenario) and ``DIR/gains.csv`` (the table of
+:func:`mmctl.synthesis.designs_to_dataframe`), as every other command's ``--out`` is a
+directory; the old ``--out FILE`` / ``--csv FILE`` forms are refused with a message saying so.
+A solver's warning (cvxpy's "Solution may be inaccurate") becomes a stated caveat in the
+output (``-v`` also shows the warning as raised).  Bad input is one line on stderr,
 ``mmctl gains: error: <field>: <message>``, and exit code 2.
 
 The main CLI (:mod:`mmctl.cli`) calls :func:`register` on its subparsers and dispatches to :func:`run`;
@@ -24,17 +28,17 @@ import argparse
 import math
 import re
 import sys
-import tomllib
+import warnings
 from pathlib import Path
 
-import numpy as np
-
-from mmctl import synthesis
-from mmctl.cli._common import report_error
-from mmctl.control.linear import SUBSYSTEMS, Gains
+from mmctl.cli._common import Console, add_subcommand, report_error
 from mmctl.errors import MmctlInputError
 
-__all__ = ["register", "run", "main"]
+__all__ = ["register", "run", "main", "SUBSYSTEM_CHOICES"]
+
+#: The subsystems of :data:`mmctl.control.linear.SUBSYSTEMS` (repeated here so that building
+#: the parser imports no numerical library; tests/test_cli_fast.py checks they agree).
+SUBSYSTEM_CHOICES = ("xi", "tangential", "tangential-velocity", "zeta")
 
 _METHOD_OPTIONS = {
     "poles": ("poles", "zeta_wn", "allow_unstable"),
@@ -51,13 +55,23 @@ def register(subparsers) -> argparse.ArgumentParser:
 
     Returns the subparser; its default ``func`` is :func:`run`.
     """
-    p = subparsers.add_parser(
+    p = add_subcommand(
+        subparsers,
         "gains",
         help="design or check the linear gains F_t, F_k, F_zeta (pole placement, LQR, LMI)",
         description=(
             "Design the gains of the linear subsystems of the feedback-linearized loop, Eq. (3.22)/(3.23), "
             "and report poles, damping, settling time, peak |v| and loop margins. Gains are printed with "
-            "their signs (v = K x); the thesis prints them without. Example: --poles=-5,-5."
+            "their signs (v = K x); the thesis prints them without. Values starting with a minus sign may "
+            "follow the option or be attached with '=' (--poles=-5,-5, the portable form)."
+        ),
+        examples=(
+            "mmctl gains --subsystem xi --method poles --poles=-5,-5",
+            "mmctl gains --subsystem zeta --method poles --zeta-wn 0.9,6",
+            "mmctl gains --subsystem tangential --method lqr --Q 144,25 --R 1",
+            "mmctl gains --subsystem xi --method lmi --vmax 10            (box defaults to ones)",
+            "mmctl gains --spec design.toml --out gains/                  (gains/gains.toml, gains/gains.csv)",
+            "mmctl gains --check fig-3.7-ellipse-pf2 --set gains.F_t=[-81,-18]",
         ),
     )
     # Let values such as "-5,-5" or "-1+2j,-1-2j" follow an option without "=" (argparse takes
@@ -65,7 +79,7 @@ def register(subparsers) -> argparse.ArgumentParser:
     if hasattr(p, "_negative_number_matcher"):
         p._negative_number_matcher = re.compile(r"^-\.?\d")
     mode = p.add_argument_group("what to do (exactly one)")
-    mode.add_argument("--subsystem", choices=SUBSYSTEMS, help="design one subsystem")
+    mode.add_argument("--subsystem", choices=SUBSYSTEM_CHOICES, help="design one subsystem")
     mode.add_argument("--spec", metavar="FILE", help="design the whole controller from a TOML spec")
     mode.add_argument("--check", metavar="SCENARIO", help="print poles and margins of the gains a scenario uses")
     design = p.add_argument_group("design (with --subsystem)")
@@ -81,18 +95,21 @@ def register(subparsers) -> argparse.ArgumentParser:
     design.add_argument("--alpha-min", dest="alpha_min", metavar="A", help="LMI: required decay rate (1/s)")
     design.add_argument("--solver", metavar="NAME", help="LMI: cvxpy solver (default CLARABEL)")
     design.add_argument("--box", metavar="B1,B2,...", help="initial-error box half-widths (default all ones; "
-                        "zeta: 2 per pair or 4); the LMI design needs it")
+                        "zeta: 2 per pair or 4); the peak |v| and the LMI's input bound hold on it")
     check = p.add_argument_group("check (with --check)")
     check.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                        help="override a scenario field (repeatable)")
     out = p.add_argument_group("output")
-    out.add_argument("--out", metavar="FILE", help="write the [gains] table (TOML) for a scenario")
-    out.add_argument("--csv", metavar="FILE", help="write the table of designs (CSV)")
+    out.add_argument("--out", metavar="DIR", help="write DIR/gains.toml (the [gains] table for a scenario) and "
+                     "DIR/gains.csv (one row per design, numeric columns)")
+    out.add_argument("--csv", metavar="FILE", help=argparse.SUPPRESS)  # the old form: refused with a message
     p.set_defaults(func=run)
     return p
 
 
-def _parse_list(text: str, option: str, *, complex_ok: bool = False) -> np.ndarray:
+def _parse_list(text: str, option: str, *, complex_ok: bool = False):
+    import numpy as np
+
     items = [s for s in text.replace(";", ",").replace(" ", ",").split(",") if s]
     if not items:
         raise MmctlInputError(option, "expected comma-separated numbers, got nothing")
@@ -106,7 +123,9 @@ def _parse_list(text: str, option: str, *, complex_ok: bool = False) -> np.ndarr
     return np.array(values)
 
 
-def _design_one(args) -> synthesis.Design:
+def _design_one(args):
+    from mmctl import synthesis
+
     if args.method is None:
         raise MmctlInputError("--method", "required with --subsystem: poles, lqr or lmi")
     for key, option in _OPTION_NAMES.items():
@@ -131,13 +150,15 @@ def _design_one(args) -> synthesis.Design:
         if args.Q is None or args.R is None:
             raise MmctlInputError("--Q" if args.Q is None else "--R", "required by --method lqr (diagonals, e.g. --Q 1,1 --R 1)")
         return synthesis.lqr_design(name, _parse_list(args.Q, "--Q"), _parse_list(args.R, "--R"), box=box)
-    if args.vmax is None or box is None:
-        raise MmctlInputError("--vmax" if args.vmax is None else "--box", "required by --method lmi (e.g. --vmax 10 --box 1,1)")
+    if args.vmax is None:
+        raise MmctlInputError("--vmax", "required by --method lmi (e.g. --vmax 10; --box defaults to all ones)")
     alpha_min = None if args.alpha_min is None else float(_parse_list(args.alpha_min, "--alpha-min")[0])
     return synthesis.lmi_design(name, _parse_list(args.vmax, "--vmax"), box, solver=args.solver, alpha_min=alpha_min)
 
 
 def _load_spec(path: str) -> dict:
+    import tomllib
+
     try:
         with open(path, "rb") as fh:
             return tomllib.load(fh)
@@ -147,7 +168,9 @@ def _load_spec(path: str) -> dict:
         raise MmctlInputError("--spec", f"{path} is not valid TOML: {exc}") from None
 
 
-def _check(args) -> list[synthesis.Design]:
+def _check(args) -> list:
+    from mmctl import synthesis
+    from mmctl.control.linear import Gains
     from mmctl.scenario import load_scenario
 
     scenario = load_scenario(args.check, args.overrides)
@@ -166,7 +189,11 @@ def _f(x: float, unit: str = "", digits: int = 4) -> str:
     return f"{x:.{digits}g}{unit}"
 
 
-def _describe(d: synthesis.Design) -> str:
+def _describe(d) -> str:
+    import numpy as np
+
+    from mmctl import synthesis
+
     lines = []
     how = d.method + (f", {d.extra['algorithm']}" if "algorithm" in d.extra else "")
     lines.append(f"{d.subsystem} ({how})")
@@ -195,40 +222,101 @@ def _describe(d: synthesis.Design) -> str:
     return "\n".join(lines)
 
 
+#: Warnings of the solvers that become a stated caveat (module of the warning, text it starts with).
+_SOLVER_WARNINGS = ("Solution may be inaccurate",)
+
+
+def _caveats(designs, caught) -> list[str]:
+    """The stated caveats of a design run: a solver's warnings, and what the result still guarantees.
+
+    :func:`mmctl.synthesis.lmi_design` re-checks every certificate it accepts in floating
+    point (P > 0, the box inside the ellipsoid, the input bound, the decay rate recomputed),
+    so an inaccurate solve can cost optimality (a feasible rate rejected), not the guarantee.
+    """
+    inaccurate = [w for w in caught if any(str(w.message).startswith(t) for t in _SOLVER_WARNINGS)]
+    if not inaccurate:
+        return []
+    lines = [f"caveat: the SDP solver reported 'Solution may be inaccurate' in {len(inaccurate)} solve(s) of the "
+             "bisection; every certificate kept was re-checked in floating point, so the guarantees below hold, "
+             "but the rate may be below the optimum - compare with another --solver (e.g. SCS)"]
+    for d in designs:
+        if d.method == "lmi":
+            lines.append(f"caveat: {d.subsystem}: checked decay rate alpha = {d.extra['alpha']:.4g} 1/s "
+                         f"(slowest pole real part {max(float(p.real) for p in d.poles):.4g} 1/s), peak |v| on the box "
+                         f"{d.peak_input:.4g} <= bound {', '.join(f'{v:g}' for v in d.extra['vmax'])}")
+    return lines
+
+
+def _out_dir(path: str) -> Path:
+    """``--out`` as a directory; the old ``--out FILE`` form is refused with a message saying so."""
+    out = Path(path)
+    if out.is_file() or out.suffix.lower() in (".toml", ".csv"):
+        raise MmctlInputError("--out", f"is a directory now (it receives gains.toml and gains.csv), got the file name "
+                              f"{path!r}; use --out {str(out.parent) if str(out.parent) != '.' else 'DIR'}")
+    return out
+
+
+def _summary(designs, caveats) -> dict:
+    rows = []
+    for d in designs:
+        rows.append({
+            "subsystem": d.subsystem, "method": d.method, "K": d.K, "poles": [complex(p) for p in d.poles],
+            "stable": bool(d.stable), "damping": d.damping, "wn_rad_s": d.wn, "settling_time_s": d.settling_time,
+            "peak_input": d.peak_input, "gm": d.gm, "pm_deg": d.pm, "wc_rad_s": d.wc, "delay_margin_s": d.delay_margin,
+            "disk_margin": d.disk_margin,
+        })
+    return {"designs": rows, "caveats": caveats}
+
+
 def run(args) -> int:
     """Run ``mmctl gains`` on parsed arguments; returns the exit code (2 on bad input)."""
+    console = Console(args)
     try:
+        if getattr(args, "csv", None) is not None:
+            raise MmctlInputError("--csv", "was replaced by --out DIR, which writes DIR/gains.toml and DIR/gains.csv")
         modes = [m for m in ("subsystem", "spec", "check") if getattr(args, m) is not None]
         if len(modes) != 1:
             raise MmctlInputError("", "give exactly one of --subsystem, --spec or --check")
         if args.overrides and modes[0] != "check":
             raise MmctlInputError("--set", "only used with --check")
-        if modes[0] == "subsystem":
-            designs = [_design_one(args)]
-        else:
-            for key, option in _OPTION_NAMES.items():
-                if getattr(args, key) is not None:
-                    raise MmctlInputError(option, f"only used with --subsystem (in a spec file it goes in the subsystem's table)")
-            if args.method is not None:
-                raise MmctlInputError("--method", "only used with --subsystem")
-            designs = synthesis.design_from_spec(_load_spec(args.spec)) if modes[0] == "spec" else _check(args)
+        out = None if args.out is None else _out_dir(args.out)
+        from mmctl import synthesis
+
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            if modes[0] == "subsystem":
+                designs = [_design_one(args)]
+            else:
+                for key, option in _OPTION_NAMES.items():
+                    if getattr(args, key) is not None:
+                        raise MmctlInputError(option, "only used with --subsystem (in a spec file it goes in the subsystem's table)")
+                if args.method is not None:
+                    raise MmctlInputError("--method", "only used with --subsystem")
+                designs = synthesis.design_from_spec(_load_spec(args.spec)) if modes[0] == "spec" else _check(args)
+        for w in caught:
+            console.detail(f"warning raised: {w.category.__name__}: {w.message}")
+        caveats = _caveats(designs, caught)
         text = synthesis.gains_to_toml(designs)
         if modes[0] == "check":
-            print(f"gains of scenario {args.check}:")
-        print("\n\n".join(_describe(d) for d in designs))
-        print()
-        print(text, end="")
-        for path, content in ((args.out, text), (args.csv, None)):
-            if path is None:
-                continue
+            console.result(f"gains of scenario {args.check}:")
+        console.result("\n\n".join(_describe(d) for d in designs))
+        for line in caveats:
+            console.result(line)
+        console.result()
+        if not console.json:
+            sys.stdout.write(text)
+        files = []
+        if out is not None:
             try:
-                if content is None:
-                    synthesis.designs_to_dataframe(designs).to_csv(path, index=False)
-                else:
-                    Path(path).write_text(content)
+                out.mkdir(parents=True, exist_ok=True)
+                (out / "gains.toml").write_text(text)
+                synthesis.designs_to_dataframe(designs).to_csv(out / "gains.csv", index=False)
             except OSError as exc:
-                raise MmctlInputError("--out" if content is not None else "--csv", f"cannot write {path}: {exc.strerror}") from None
-            print(f"wrote {path}")
+                raise MmctlInputError("--out", f"cannot write into {out}: {exc.strerror}") from None
+            files = ["gains.toml", "gains.csv"]
+            console.wrote(out, files)
+        console.emit_json({**_summary(designs, caveats), "gains_toml": text, "out": None if out is None else str(out),
+                           "files": files})
         return 0
     except MmctlInputError as exc:
         return report_error("gains", exc)
@@ -242,8 +330,10 @@ def main(argv=None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if not argv or argv[0] != "gains":
         argv = ["gains", *argv]
-    parser = argparse.ArgumentParser(prog="mmctl")
-    register(parser.add_subparsers(dest="command", required=True))
+    from mmctl.cli._common import Parser
+
+    parser = Parser(prog="mmctl")
+    register(parser.add_subparsers(dest="command", required=True, parser_class=Parser))
     try:
         args = parser.parse_args(argv)
     except SystemExit as exc:  # argparse: --help (0) or a usage error (2)

@@ -19,9 +19,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import pandas as pd
-
-from mmctl.cli._common import parse_float
+from mmctl.cli._common import Console, add_subcommand, parse_float
 from mmctl.errors import MmctlInputError
 
 __all__ = ["register", "run"]
@@ -29,7 +27,8 @@ __all__ = ["register", "run"]
 
 def register(subparsers) -> None:
     """Add the ``orbit`` subcommand."""
-    p = subparsers.add_parser(
+    p = add_subcommand(
+        subparsers,
         "orbit",
         help="find the periodic orbit, its Floquet exponents and what each mode is",
         description=(
@@ -38,10 +37,13 @@ def register(subparsers) -> None:
             "self-checks (trivial multiplier, Liouville), the attribution of each exponent to the designed "
             "poles, and the internal (zero-dynamics) mode. Without an orbit, a verdict with the evidence."
         ),
+        examples=("mmctl orbit orbit-circle-l0.7 --out runs/orbit",
+                  "mmctl orbit orbit-circle-l0.5 --set robot.l1=0.6 --set robot.l2=0.6 --out runs/orbit-short-arm",
+                  "mmctl orbit orbit-ellipse-l0.7 --section 1.57 --laps 5 --out runs/ellipse --json"),
     )
     p.add_argument("scenario", help="bundled name or path to a TOML file")
     p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a field, e.g. robot.l1=0.7")
-    p.add_argument("--out", required=True, help="output directory")
+    p.add_argument("--out", required=True, metavar="DIR", help="output directory (created if missing)")
     p.add_argument("--section", default="0", help="lambda* of the Poincare section (default 0)")
     p.add_argument("--transient", default=None, help="transient length [s] (default: the scenario's sim.t_final)")
     p.add_argument("--laps", default="3", help="Poincare returns recorded after the transient (default 3)")
@@ -68,10 +70,15 @@ def run(args) -> int:
         tol=parse_float(args.tol, "--tol"),
         use_internal_map=not args.always_shoot,
     )
+    import pandas as pd
+
+    console = Console(args)
+    console.status(f"orbit      {scenario.name}: transient, shooting, Floquet ...")
     result = analyze_orbit(scenario, options=options)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     fmt = "%.12g"
+    files = ["floquet.csv", "orbit.csv"]
     if result.has_orbit:
         result.modes.to_csv(out / "floquet.csv", index=False, float_format=fmt)
         result.orbit_frame(scenario.sim.dt_output).to_csv(out / "orbit.csv", index=False, float_format=fmt)
@@ -85,16 +92,25 @@ def run(args) -> int:
         pd.DataFrame(rows).to_csv(out / "internal_modes.csv", index=False, float_format=fmt)
         B = result.floquet.transverse_monodromy()
         pd.DataFrame(B, columns=[f"c{i}" for i in range(B.shape[1])]).to_csv(out / "transverse_monodromy.csv", index=False, float_format="%.17g")
+        files += ["internal_modes.csv", "transverse_monodromy.csv"]
     else:
         pd.DataFrame(columns=list(FLOQUET_COLUMNS)).to_csv(out / "floquet.csv", index=False)
         pd.DataFrame(columns=list(TIMESERIES_COLUMNS)).to_csv(out / "orbit.csv", index=False)
     if result.returns is not None:
         result.returns.to_csv(out / "returns.csv", index=False, float_format=fmt)
+        files.append("returns.csv")
     if result.internal_map is not None:
         result.internal_map.frame().to_csv(out / "internal_map.csv", index=False, float_format=fmt)
+        files.append("internal_map.csv")
     lines = result.report_lines()
     (out / "report.txt").write_text("\n".join(lines) + "\n", encoding="utf-8")
-    print("\n".join(lines))
-    written = "floquet.csv, orbit.csv" + ("" if result.has_orbit else " (header only: no orbit)")
-    print(f"wrote      {out}/{written}, report.txt")
+    files.append("report.txt")
+    console.result("\n".join(lines))
+    if not result.has_orbit:
+        console.result("note       floquet.csv and orbit.csv hold the header only (no orbit)")
+    console.wrote(out, files)
+    console.emit_json({"scenario": scenario.name, "status": result.status, "verdict": result.verdict,
+                       "explanation": list(result.explanation), "period_s": result.period,
+                       "modes": [] if result.modes is None else result.modes.to_dict(orient="records"),
+                       "checks": dict(result.checks), "out": str(out), "files": files})
     return 0

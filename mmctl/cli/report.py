@@ -16,6 +16,8 @@ from __future__ import annotations
 import shlex
 from pathlib import Path
 
+from mmctl.cli._common import Console, add_subcommand
+
 __all__ = ["register", "run", "EXIT_FAILED_REQUIREMENT"]
 
 #: Exit code of ``mmctl report`` when a requirement fails.
@@ -24,23 +26,26 @@ EXIT_FAILED_REQUIREMENT = 3
 
 def register(subparsers) -> None:
     """Add the ``report`` subcommand (its ``func`` is :func:`run`)."""
-    p = subparsers.add_parser(
+    p = add_subcommand(
+        subparsers,
         "report",
         help="design-review report of a scenario: index.html + CSVs; exit 3 when a requirement fails",
         description="Simulate a scenario, run the analyses that apply, check its [requirements] and write a "
                     "self-contained DIR/index.html with every CSV it was built from. Exit 0: all required checks "
                     "pass; 3: one fails; 2: bad input.",
+        examples=("mmctl report fig-3.2-known-circle --out reports/circle",
+                  "mmctl report table-3.1-ic5-pf2 --set requirements.max_abs_u=50 --out reports/ic5",
+                  "mmctl report orbit-circle-l0.7 --orbit on --orbit-timeout 300 --out reports/orbit -q"),
     )
     p.add_argument("scenario", help="bundled name or path to a TOML file")
     p.add_argument("--set", action="append", metavar="KEY=VALUE",
                    help="override a field with a TOML value, e.g. requirements.max_abs_u=50")
-    p.add_argument("--out", required=True, help="output directory")
+    p.add_argument("--out", required=True, metavar="DIR", help="output directory (created if missing)")
     p.add_argument("--orbit", choices=("auto", "on", "off"), default="auto",
                    help="periodic-orbit / Floquet analysis: auto (velocity-tracking PF1/PF2, or when "
                         "[requirements] orbit_stable asks), on, off")
     p.add_argument("--orbit-timeout", dest="orbit_timeout", type=float, default=120.0, metavar="S",
                    help="wall-clock limit of the orbit analysis in seconds (default 120)")
-    p.add_argument("--quiet", action="store_true", help="print only the verdict and where the report is")
     p.set_defaults(func=run)
 
 
@@ -51,10 +56,10 @@ def run(args) -> int:
     from mmctl.scenario import load_scenario
 
     options = ReviewOptions(orbit=args.orbit, orbit_timeout=args.orbit_timeout)
+    console = Console(args)
     scenario = load_scenario(args.scenario, args.set or ())
-    echo = None if args.quiet else print
-    if echo:
-        echo(f"report     {scenario.name}")
+    echo = None if console.quiet else console.status
+    console.status(f"report     {scenario.name}")
     parts = ["mmctl", "report", args.scenario]
     for item in args.set or ():
         parts += ["--set", item]
@@ -64,12 +69,15 @@ def run(args) -> int:
     path = write_report(rv, Path(args.out))
     req = rv.requirements
     for _, row in req.iterrows():
-        if args.quiet and row["status"] != "fail":
+        if console.quiet and row["status"] != "fail":
             continue
-        print(f"  {row['status'].upper():12s} {row['requirement']:28s} {row['threshold']:34s} measured {row['measured']}")
+        console.result(f"  {row['status'].upper():12s} {row['requirement']:28s} {row['threshold']:34s} measured {row['measured']}")
     if rv.failed:
-        print(f"verdict    FAIL: {', '.join(rv.failed)}")
+        console.result(f"verdict    FAIL: {', '.join(rv.failed)}")
     else:
-        print(f"verdict    PASS ({int(req['required'].sum())} required checks)")
-    print(f"wrote      {path} (and {len(rv.frames)} CSV files beside it)")
+        console.result(f"verdict    PASS ({int(req['required'].sum())} required checks)")
+    files = ["index.html", "scenario.toml", *rv.frames]
+    console.wrote(path.parent, files)
+    console.emit_json({"scenario": scenario.name, "passed": not rv.failed, "failed": list(rv.failed),
+                       "requirements": req.to_dict(orient="records"), "out": str(path.parent), "files": files})
     return EXIT_FAILED_REQUIREMENT if rv.failed else 0

@@ -1,20 +1,34 @@
-"""``mmctl simulate SCENARIO --out DIR``: simulate and write timeseries.csv, metrics.csv, trajectory.svg."""
+"""``mmctl simulate SCENARIO --out DIR``: simulate and write the run's files.
+
+Writes ``timeseries.csv``, ``metrics.csv`` and the trajectory figure
+(:func:`mmctl.report.runfiles.write_run`), and prints the run's metrics.
+"""
 
 from __future__ import annotations
 
 from pathlib import Path
 
-from mmctl.report.runfiles import write_run
+from mmctl.cli._common import Console, add_subcommand
 
 __all__ = ["register", "run", "summary"]
 
 
 def register(subparsers) -> None:
     """Add the ``simulate`` subcommand."""
-    p = subparsers.add_parser("simulate", help="simulate a scenario and write timeseries.csv, metrics.csv, trajectory.svg")
+    p = add_subcommand(
+        subparsers, "simulate", help="simulate a scenario and write its timeseries, metrics and trajectory figure",
+        description="Simulate the closed loop of a scenario (robot, path, controller, timing law, initial state) "
+                    "and write DIR/timeseries.csv (states, outputs, inputs on the output grid), DIR/metrics.csv "
+                    "(e_pf of Eq. (3.42), final distance, max |u|, winding, min |det|, stop status) and the "
+                    "trajectory figure. A run that leaves the controller's domain stops with a stated reason "
+                    "and keeps what it computed.",
+        examples=("mmctl simulate fig-3.2-known-circle --out runs/circle",
+                  "mmctl simulate fig-3.2-known-circle --set robot.l1=0.7 --set sim.t_final=20 --out runs/l1",
+                  "mmctl simulate mine.toml --out runs/mine --json"),
+    )
     p.add_argument("scenario", help="bundled name or path to a TOML file")
     p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a field with a TOML value, e.g. robot.l1=0.7")
-    p.add_argument("--out", required=True, help="output directory")
+    p.add_argument("--out", required=True, metavar="DIR", help="output directory (created if missing)")
     p.set_defaults(func=run)
 
 
@@ -27,7 +41,7 @@ def summary(scenario, result) -> str:
         f"t_end      {m['t_end']:.6g} s   ({m['n_rhs']} vector-field evaluations, {result.wall_time:.2f} s)",
         f"e_pf       {m['e_pf']:.6g} m s   (Eq. (3.42))",
         f"final dist {m['final_dist']:.3e} m",
-        f"max |u|    {m['max_abs_u']:.6g}",
+        f"max |u|    {m['max_abs_u']:.6g}   (largest of |u1|, |u2|, |u4| [N m] and |u3| [N])",
         f"winding    {m['winding']:.4f} turns   laps of lambda* {m['laps']:.4f}",
         f"min |det|  {m['min_abs_det']:.6g}",
     ]
@@ -37,12 +51,17 @@ def summary(scenario, result) -> str:
 def run(args) -> int:
     """Simulate the scenario and write the run's files."""
     from mmctl.assemble import run_scenario
+    from mmctl.report.runfiles import write_run
     from mmctl.scenario import load_scenario
 
+    console = Console(args)
     scenario = load_scenario(args.scenario, args.set or ())
+    console.status(f"simulating {scenario.name} to t = {scenario.sim.t_final:g} s ...")
     loop, result = run_scenario(scenario)
     out = Path(args.out)
-    write_run(out, scenario, loop, result)
-    print(summary(scenario, result))
-    print(f"wrote      {out}/timeseries.csv, metrics.csv, trajectory.svg")
+    files = write_run(out, scenario, loop, result)
+    console.result(summary(scenario, result))
+    console.wrote(out, files)
+    console.emit_json({"scenario": scenario.name, "metrics": dict(result.metrics), "wall_time_s": result.wall_time,
+                       "out": str(out), "files": list(files)})
     return 0

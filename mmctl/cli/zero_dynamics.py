@@ -15,7 +15,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from mmctl.cli._common import parse_float, parse_floats
+from mmctl.cli._common import Console, add_subcommand, parse_float, parse_floats
 from mmctl.errors import MmctlInputError
 
 __all__ = ["register", "run"]
@@ -23,7 +23,8 @@ __all__ = ["register", "run"]
 
 def register(subparsers) -> None:
     """Add the ``zero-dynamics`` subcommand."""
-    p = subparsers.add_parser(
+    p = add_subcommand(
+        subparsers,
         "zero-dynamics",
         help="Z, Z* (Lemma 3.2.1), the internal return map, and the decoupling determinant along the run",
         description=(
@@ -32,10 +33,13 @@ def register(subparsers) -> None:
             "path (one lap as a circle map of the base heading); and, along the scenario's run, the decoupling "
             "determinant (ERRATA 4), the distance to its singular set and whether the run stayed in W (Prop. 3.2.1)."
         ),
+        examples=("mmctl zero-dynamics orbit-circle-l0.7 --out runs/zd",
+                  "mmctl zero-dynamics orbit-circle-l0.7 --arm-lengths 1.0,1.2,1.4,1.6,2.0 --out runs/zd-sweep",
+                  "mmctl zero-dynamics fig-3.2-known-circle --lam0 1.57 --out runs/zd-fig32"),
     )
     p.add_argument("scenario", help="bundled name or path to a TOML file")
     p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a field, e.g. robot.l1=0.7")
-    p.add_argument("--out", required=True, help="output directory")
+    p.add_argument("--out", required=True, metavar="DIR", help="output directory (created if missing)")
     p.add_argument("--lam0", default="0", help="path parameter of Z (y_PF = (0, lam0, 0, 0); default 0)")
     p.add_argument("--section", default="0", help="lambda* of the internal return map's section (default 0)")
     p.add_argument("--arm-lengths", dest="arm_lengths", default=None, metavar="L1,L2,...",
@@ -58,8 +62,11 @@ def run(args) -> int:
     arms = None if args.arm_lengths is None else parse_floats(args.arm_lengths, "--arm-lengths")
     if arms is not None and any(a <= 0 for a in arms):
         raise MmctlInputError("--arm-lengths", f"arm lengths must be positive, got {args.arm_lengths!r}")
+    console = Console(args)
+    console.status(f"zero-dynamics {scenario.name}: simulating, Z and Z*, the internal return map ...")
     loop, result = run_scenario(scenario)
     out = Path(args.out)
+    files = []
     out.mkdir(parents=True, exist_ok=True)
     fmt = "%.12g"
     lines = [f"scenario   {scenario.name}"]
@@ -72,9 +79,11 @@ def run(args) -> int:
         known = True
         zd.points.to_csv(out / "zstar.csv", index=False, float_format=fmt)
         zd.spectrum.to_csv(out / "spectrum.csv", index=False, float_format=fmt)
+        files += ["zstar.csv", "spectrum.csv"]
         lines += ["Lemma 3.2.1 (Z, Z*):"] + [f"  {f}" for f in zd.findings]
     dom = domain_along_run(loop, result)
     dom.timeseries.to_csv(out / "domain.csv", index=False, float_format=fmt)
+    files.append("domain.csv")
     lines += ["along the run (ERRATA 4, Prop. 3.2.1):"] + [f"  {x}" for x in dom.lines()]
     try:
         if not known:
@@ -88,17 +97,21 @@ def run(args) -> int:
             arms = None
     else:
         imap.frame().to_csv(out / "internal_map.csv", index=False, float_format=fmt)
+        files.append("internal_map.csv")
         lines += ["zero dynamics moving along the path (Remarks 3.2.1, 3.2.2):",
                   f"  L = l1 + l2 = {imap.arm_length:g} m: {imap.classification}; {imap.explanation}"]
     if arms is not None:
         sweep = internal_exponent_sweep(scenario, arms, section=section)
         sweep.to_csv(out / "internal_sweep.csv", index=False, float_format=fmt)
+        files.append("internal_sweep.csv")
         lines.append("internal exponent vs total arm length (ratio l1/l2 kept; only L matters on the path):")
         lines.append("  L [m]    classification   stable exp [1/s]   unstable exp   rel. rotation [turns/lap]   closed form")
         for _, r in sweep.iterrows():
             lines.append(f"  {r['L']:6.3f}   {r['classification']:<14s}   {r['stable_exponent']:+14.9f}   "
                          f"{r['unstable_exponent']:+12.6f}   {r['relative_rotation']:+12.6f}   {r['closed_form_stable']:+.9f}")
     (out / "report.txt").write_text("\n".join(lines) + "\n", encoding="utf-8")
-    print("\n".join(lines))
-    print(f"wrote      {out}/" + ("zstar.csv, spectrum.csv, " if known else "") + "domain.csv, report.txt")
+    files.append("report.txt")
+    console.result("\n".join(lines))
+    console.wrote(out, files)
+    console.emit_json({"scenario": scenario.name, "report": lines, "out": str(out), "files": files})
     return 0
