@@ -53,6 +53,24 @@ def register(subparsers) -> None:
     p.set_defaults(func=run)
 
 
+def _figures(out, scenario, result, orbit_frame) -> list[str]:
+    """floquet.svg/.png (the exponents per mode), orbit.svg/.png (one period), internal_map.svg/.png."""
+    from mmctl.assemble import build_path
+    from mmctl.report import figures
+    from mmctl.report.runfiles import write_figure
+
+    files = []
+    if result.has_orbit:
+        files += write_figure(figures.floquet_figure(result.modes), out, "floquet")
+        fig = figures.trajectory_figure(orbit_frame, build_path(scenario.path),
+                                        title=f"{scenario.name}: periodic orbit, T = {result.period:.6g} s")
+        files += write_figure(fig, out, "orbit")
+    if result.internal_map is not None:
+        fig = figures.internal_map_figure(result.internal_map.frame(), title=f"{scenario.name}: zero dynamics, one lap")
+        files += write_figure(fig, out, "internal_map")
+    return files
+
+
 def run(args) -> int:
     """Run ``mmctl orbit``: find the orbit, write its CSVs and print the report."""
     from mmctl.analysis.orbits import FLOQUET_COLUMNS, OrbitOptions, analyze_orbit
@@ -81,7 +99,8 @@ def run(args) -> int:
     files = ["floquet.csv", "orbit.csv"]
     if result.has_orbit:
         result.modes.to_csv(out / "floquet.csv", index=False, float_format=fmt)
-        result.orbit_frame(scenario.sim.dt_output).to_csv(out / "orbit.csv", index=False, float_format=fmt)
+        orbit_frame = result.orbit_frame(scenario.sim.dt_output)
+        orbit_frame.to_csv(out / "orbit.csv", index=False, float_format=fmt)
         rows = []
         for im in result.internal_modes:
             row = {"mode": im.index, "exponent_real": im.exponent.real, "exponent_imag": im.exponent.imag,
@@ -102,6 +121,7 @@ def run(args) -> int:
     if result.internal_map is not None:
         result.internal_map.frame().to_csv(out / "internal_map.csv", index=False, float_format=fmt)
         files.append("internal_map.csv")
+    files += _figures(out, scenario, result, orbit_frame if result.has_orbit else None)
     lines = result.report_lines()
     (out / "report.txt").write_text("\n".join(lines) + "\n", encoding="utf-8")
     files.append("report.txt")

@@ -82,7 +82,13 @@ def run(args) -> int:
     analysis.frame.to_csv(out / "pe.csv", index=False, float_format="%.12g")
     est = true_parameters(scenario, ts)
     est.to_csv(out / "estimates.csv", index=False, float_format="%.12g")
+    from mmctl.report.figures import estimates_figure, excitation_figure
+    from mmctl.report.runfiles import write_figure
+
     files = ["pe.csv", "estimates.csv", *files]
+    files += write_figure(excitation_figure(analysis.frame, threshold=threshold), out, "pe")
+    if {"r_hat", "r_true"} <= set(est.columns):
+        files += write_figure(estimates_figure(est), out, "estimates")
     console.result(analysis.summary())
     if "r_err" in est:
         last = est.iloc[-1]

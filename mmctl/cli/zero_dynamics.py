@@ -84,6 +84,10 @@ def run(args) -> int:
     dom = domain_along_run(loop, result)
     dom.timeseries.to_csv(out / "domain.csv", index=False, float_format=fmt)
     files.append("domain.csv")
+    from mmctl.report.figures import domain_figure
+    from mmctl.report.runfiles import write_figure
+
+    files += write_figure(domain_figure(dom.timeseries), out, "domain")
     lines += ["along the run (ERRATA 4, Prop. 3.2.1):"] + [f"  {x}" for x in dom.lines()]
     try:
         if not known:
@@ -96,8 +100,13 @@ def run(args) -> int:
             lines.append("internal exponent vs arm length: not available (needs the internal return map)")
             arms = None
     else:
+        from mmctl.report.figures import internal_map_figure
+        from mmctl.report.runfiles import write_figure
+
         imap.frame().to_csv(out / "internal_map.csv", index=False, float_format=fmt)
         files.append("internal_map.csv")
+        files += write_figure(internal_map_figure(imap.frame(), title=f"{scenario.name}: zero dynamics, one lap"),
+                              out, "internal_map")
         lines += ["zero dynamics moving along the path (Remarks 3.2.1, 3.2.2):",
                   f"  L = l1 + l2 = {imap.arm_length:g} m: {imap.classification}; {imap.explanation}"]
     if arms is not None:

@@ -34,6 +34,8 @@ __all__ = [
     "estimates_figure",
     "excitation_figure",
     "floquet_figure",
+    "internal_map_figure",
+    "INPUT_UNITS",
     "domain_figure",
     "path_points",
     "inline_svg",
@@ -43,6 +45,9 @@ __all__ = [
 matplotlib.rcParams["svg.hashsalt"] = "mmctl"
 
 _WIDTH = 6.4  # inches
+
+#: Units of the inputs u1..u4 (generalized forces paired with (dtheta1, dtheta2, v, dthetah)).
+INPUT_UNITS = ("N m", "N m", "N", "N m")
 
 
 def path_points(curve, n: int = 721):
@@ -71,9 +76,12 @@ def trajectory_figure(timeseries, curve, *, title: str = "", path=None, circles=
     else:
         pts = path_points(curve)[1]
         px, py = pts[:, 0], pts[:, 1]
-    ax.plot(px, py, "k--", lw=1.2, label="path")
-    ax.plot(timeseries["y1"], timeseries["y2"], "C0", lw=1.5, label="end effector")
-    ax.plot(timeseries["xb"], timeseries["yb"], "C1", lw=1.2, label="mobile base")
+    # the converged end-effector trace lies on the path: draw it wide and light, and the path
+    # on top of it, thin, dashed and dark, so both stay visible where they coincide
+    ax.plot(timeseries["y1"], timeseries["y2"], color="C0", lw=3.0, alpha=0.45, solid_capstyle="butt", label="end effector",
+            zorder=2)
+    ax.plot(timeseries["xb"], timeseries["yb"], "C1", lw=1.2, label="mobile base", zorder=2)
+    ax.plot(px, py, color="k", ls=(0, (4, 3)), lw=1.0, label="path", zorder=3)
     ax.plot(timeseries["y1"].iloc[0], timeseries["y2"].iloc[0], "C0o", ms=5)
     ax.plot(timeseries["xb"].iloc[0], timeseries["yb"].iloc[0], "C1s", ms=5)
     th = np.linspace(0.0, 2.0 * np.pi, 361)
@@ -142,7 +150,7 @@ def outputs_figure(timeseries, *, timing_kind: str = "velocity"):
     fig, axes = _panels(3)
     axes[0].plot(t, timeseries["xi1"], "k", lw=1.2, label="ξ1")
     axes[0].axhline(0.0, color="0.5", lw=0.6)
-    axes[0].set_ylabel("ξ1", fontsize=9)
+    axes[0].set_ylabel("ξ1 [m]", fontsize=9)
     eta1 = np.unwrap(np.asarray(timeseries["eta1"], dtype=float))
     axes[1].plot(t, eta1, "k", lw=1.2, label="η1")
     if timing_kind == "position":
@@ -154,7 +162,7 @@ def outputs_figure(timeseries, *, timing_kind: str = "velocity"):
     axes[2].plot(t, timeseries["eta2"], "k", lw=1.2, label="η2")
     if timing_kind == "velocity":
         axes[2].plot(t, timeseries["reference"], "C3--", lw=1.0, label="η2_ref")
-    axes[2].set_ylabel("η2", fontsize=9)
+    axes[2].set_ylabel("η2 [rad/s]", fontsize=9)
     return _finish(fig, axes)
 
 
@@ -172,12 +180,16 @@ def zeta_figure(timeseries):
 
 
 def inputs_figure(timeseries):
-    """The inputs :math:`u = (\\tau_1, \\tau_2, a, \\alpha)` against time, one panel each."""
+    """The inputs :math:`u = (\\tau_1, \\tau_2, a, \\alpha)` against time, one panel each.
+
+    Units (generalized forces of the reduced model, Eq. (2.16)): :math:`u_1, u_2` joint
+    torques [N m], :math:`u_3` the base's forward force [N], :math:`u_4` its turning torque [N m].
+    """
     t = timeseries["t"]
     fig, axes = _panels(4, height=1.3)
     for i, ax in enumerate(axes):
         ax.plot(t, timeseries[f"u{i + 1}"], "k", lw=1.0)
-        ax.set_ylabel(f"u{i + 1}", fontsize=9)
+        ax.set_ylabel(f"u{i + 1} [{INPUT_UNITS[i]}]", fontsize=9)
     return _finish(fig, axes)
 
 
@@ -222,29 +234,89 @@ def excitation_figure(pe, *, threshold: float | None = None):
 
 
 def floquet_figure(floquet, designed=None):
-    """Floquet exponents (real, imaginary part) with the designed poles, in the complex plane.
+    """Floquet exponents per mode on a symmetric-log real axis, with the designed poles.
 
-    ``floquet`` has columns ``exponent_real, exponent_imag``; ``designed`` (optional) is a
-    sequence of complex designed poles drawn as crosses.
+    One row per mode family (phase, internal, each designed subsystem), the exponent's real
+    part on a symlog axis (linear within +-1 1/s, so -1...-5 is not squashed against -28),
+    a cross at each designed pole of that family, and the imaginary part written beside a
+    mode only when it is resolved (not rounding of a defective block).
+
+    ``floquet`` has columns ``exponent_real, exponent_imag`` and optionally ``attribution``,
+    ``designed_pole_real``, ``designed_pole_imag`` (``floquet.csv``); ``designed`` (optional)
+    is a sequence of complex designed poles, drawn in their own row when the table does not
+    attribute them.
     """
-    fig, ax = plt.subplots(figsize=(_WIDTH, 3.6))
     re_ = np.asarray(floquet["exponent_real"], dtype=float)
     im_ = np.asarray(floquet["exponent_imag"], dtype=float)
-    ax.plot(re_, im_, "ko", ms=5, mfc="none", label="Floquet exponents")
-    if designed is not None and len(designed):
+    if "attribution" in floquet:
+        labels = [str(a).split("  [")[0].split(" (")[0] if isinstance(a, str) else "mode" for a in floquet["attribution"]]
+    else:
+        labels = ["Floquet exponents"] * len(re_)
+    rows = list(dict.fromkeys(labels))
+    if designed is not None and len(designed) and "designed_pole_real" not in floquet:
+        rows.append("designed poles")
+    fig, ax = plt.subplots(figsize=(_WIDTH, 0.9 + 0.45 * max(len(rows), 2)))
+    y_of = {r: len(rows) - 1 - i for i, r in enumerate(rows)}
+    ys = np.array([y_of[lab] for lab in labels], dtype=float)
+    ax.plot(re_, ys, "ko", ms=6, mfc="none", label="Floquet exponent (real part)", zorder=3)
+    if "designed_pole_real" in floquet:
+        d_re = np.asarray(floquet["designed_pole_real"], dtype=float)
+        ok = np.isfinite(d_re)
+        if ok.any():
+            ax.plot(d_re[ok], ys[ok], "C3x", ms=8, mew=1.5, label="designed pole", zorder=4)
+    elif designed is not None and len(designed):
         d = np.asarray(designed, dtype=complex)
-        ax.plot(d.real, d.imag, "C3x", ms=7, label="designed poles")
+        ax.plot(d.real, np.full(d.shape, y_of["designed poles"], dtype=float), "C3x", ms=8, mew=1.5, label="designed pole")
+    # imaginary parts at rounding level (defective blocks: ~sqrt(eps) of the real part) are not shown
+    resolved = np.abs(im_) > 1e-3 * np.maximum(1.0, np.abs(re_))
+    done = set()
+    for x, y, w in zip(re_[resolved], ys[resolved], np.abs(im_[resolved])):
+        key = (round(x, 6), y, round(w, 6))
+        if key not in done:
+            done.add(key)
+            ax.annotate(f"±{w:.3g}j rad/s", (x, y), textcoords="offset points", xytext=(4, 6), fontsize=7)
+    ax.set_xscale("symlog", linthresh=1.0, linscale=1.0)
     ax.axvline(0.0, color="0.5", lw=0.6)
-    ax.axhline(0.0, color="0.5", lw=0.6)
-    # imaginary parts at rounding level (defective blocks) are not magnified
-    span = max(1.0, 1.15 * float(np.max(np.abs(im_), initial=0.0)))
-    ax.set_ylim(-span, span)
-    ax.set_xlabel("Re [1/s]")
-    ax.set_ylabel("Im [rad/s]")
-    ax.grid(True, alpha=0.3)
-    ax.legend(loc="best", fontsize=8)
+    ax.set_yticks(list(y_of.values()), list(y_of.keys()), fontsize=8)
+    ax.set_ylim(-0.7, len(rows) - 0.3)
+    finite = re_[np.isfinite(re_)]
+    lo = float(np.min(finite, initial=-1.0))
+    left = min(-2.0, 3.0 * lo)
+    ax.set_xlim(left, 1.0)
+    ticks = [t for t in (-1000, -300, -100, -30, -10, -3, -1, 0, 1) if left <= t <= 1.0]
+    ax.set_xticks(ticks, [f"{t:g}" for t in ticks])
+    ax.set_xlabel("Re(exponent) [1/s]  (symmetric log scale, linear within ±1)")
+    ax.grid(True, axis="x", alpha=0.3)
+    ax.legend(loc="lower left", bbox_to_anchor=(0.0, 1.0), ncol=2, fontsize=7, frameon=False)
     fig.tight_layout()
     return fig
+
+
+def internal_map_figure(internal_map, *, title: str = ""):
+    """The zero dynamics' return map (one lap along the path, Remark 3.2.2) as a circle map.
+
+    ``internal_map`` has columns ``theta0, advance, lap_time`` (``internal_map.csv``): the
+    base heading at the section and how much it advances over one lap.  The upper panel is
+    the map :math:`\\theta_h \\mapsto \\theta_h + \\Delta\\theta_h \\pmod{2\\pi}` with the
+    diagonal: its fixed points are where it crosses the diagonal, stable where its slope is
+    below 1 (the internal exponent is ``log(slope) / lap time``); the lower panel the lap time.
+    """
+    th = np.asarray(internal_map["theta0"], dtype=float)
+    adv = np.asarray(internal_map["advance"], dtype=float)
+    after = np.mod(th + adv, 2.0 * np.pi)
+    # break the line where the heading wraps, so the map is not drawn across the jump
+    jumps = np.flatnonzero(np.abs(np.diff(after)) > np.pi) + 1
+    x, y = np.insert(th, jumps, np.nan), np.insert(after, jumps, np.nan)
+    fig, axes = _panels(2, height=1.9)
+    axes[0].plot(x, y, "k", lw=1.2, label="θh after one lap (mod 2π)")
+    axes[0].plot([0.0, 2.0 * np.pi], [0.0, 2.0 * np.pi], color="C3", ls="--", lw=0.9, label="fixed points: on the diagonal")
+    axes[0].set_ylabel("θh after a lap [rad]", fontsize=9)
+    axes[1].plot(th, internal_map["lap_time"], "k", lw=1.2, label="lap time")
+    axes[1].set_ylabel("lap time [s]", fontsize=9)
+    axes[1].set_xlabel("θh at the section [rad]")
+    if title:
+        axes[0].set_title(title, fontsize=10)
+    return _finish(fig, axes)
 
 
 def domain_figure(domain, *, threshold: float | None = None):
@@ -260,7 +332,7 @@ def domain_figure(domain, *, threshold: float | None = None):
     axes[0].set_ylabel("[rad]", fontsize=9)
     axes[1].plot(t, domain["det_task"], "k", lw=1.2, label="det dh_q G")
     axes[1].axhline(0.0, color="0.5", lw=0.6)
-    axes[1].set_ylabel("det", fontsize=9)
+    axes[1].set_ylabel("det [m]", fontsize=9)
     return _finish(fig, axes)
 
 
