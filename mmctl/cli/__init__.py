@@ -11,6 +11,7 @@ subcommand's ``func``)::
     scenario       print a scenario's full TOML          (mmctl.cli.scenario)
     scenarios      list the bundled scenarios            (mmctl.cli.scenarios)
     simulate       simulate and write the run's files    (mmctl.cli.simulate)
+    verify         check an output folder's manifest     (mmctl.cli.verify)
     zero-dynamics  Z, Z*, the internal return map        (mmctl.cli.zero_dynamics)
 
 Building the parser imports nothing heavy: every subcommand module imports the library
@@ -20,7 +21,9 @@ Building the parser imports nothing heavy: every subcommand module imports the l
 Output convention (:class:`mmctl.cli._common.Console`): results on stdout, status lines
 and progress bars on stderr; ``--quiet``, ``-v`` and ``--json`` on every subcommand.
 Bad input (a scenario field, an option) gives one line on stderr naming the field and
-exit code 2, never a traceback (:mod:`mmctl.cli._common`).
+exit code 2, never a traceback (:mod:`mmctl.cli._common`).  SIGINT / SIGTERM stop with one
+line and exit 130 / 143 (:mod:`mmctl.interrupt`); output folders are written through
+:class:`mmctl.outdir.OutputFolder` (atomic files, ``manifest.json`` last).
 """
 
 from __future__ import annotations
@@ -34,7 +37,8 @@ from mmctl.errors import MmctlInputError
 __all__ = ["main", "build_parser"]
 
 #: The subcommand modules; ``mmctl --help`` lists the commands sorted by name.
-SUBCOMMAND_MODULES = ("gains", "orbit", "pe", "report", "reproduce", "scenario", "scenarios", "simulate", "zero_dynamics")
+SUBCOMMAND_MODULES = ("gains", "orbit", "pe", "report", "reproduce", "scenario", "scenarios", "simulate", "verify",
+                      "zero_dynamics")
 
 _EPILOG = """examples:
   mmctl scenarios                                   list the bundled scenarios
@@ -42,6 +46,7 @@ _EPILOG = """examples:
   mmctl orbit orbit-circle-l0.7 --out runs/orbit
   mmctl report table-3.1-ic5-pf2 --out reports/ic5
   mmctl reproduce --out reports/thesis
+  mmctl verify runs/circle
 
 'mmctl COMMAND --help' describes a command and its options."""
 
@@ -66,19 +71,31 @@ def main(argv=None) -> int:
 
     Bare ``mmctl`` prints the usage and the list of commands on stderr and returns 2.
     """
-    from mmctl.cli._common import EXIT_BAD_INPUT, report_error
+    import shlex
 
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    if args.command is None:
-        parser.print_help(sys.stderr)
-        return EXIT_BAD_INPUT
+    from mmctl import interrupt
+
+    interrupt.install()
+    command = "mmctl"
     try:
-        return int(args.func(args) or 0)
-    except BrokenPipeError:  # e.g. `mmctl scenarios | head`: the reader left; not an error of ours
-        import os
+        from mmctl.cli._common import EXIT_BAD_INPUT, report_error, report_interrupt
 
-        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
-        return 0
-    except (MmctlInputError, OSError) as exc:
-        return report_error(args.command, exc)
+        argv = list(sys.argv[1:] if argv is None else argv)
+        parser = build_parser()
+        args = parser.parse_args(argv)
+        if args.command is None:
+            parser.print_help(sys.stderr)
+            return EXIT_BAD_INPUT
+        command = f"mmctl {args.command}"
+        args.command_line = " ".join(shlex.quote(a) for a in ["mmctl", *argv])
+        try:
+            return int(args.func(args) or 0)
+        except BrokenPipeError:  # e.g. `mmctl scenarios | head`: the reader left; not an error of ours
+            import os
+
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+            return 0
+        except (MmctlInputError, OSError) as exc:
+            return report_error(args.command, exc)
+    except (KeyboardInterrupt, interrupt.Terminated) as exc:
+        return report_interrupt(command, exc)

@@ -101,7 +101,9 @@ def register(subparsers) -> argparse.ArgumentParser:
                        help="override a scenario field (repeatable)")
     out = p.add_argument_group("output")
     out.add_argument("--out", metavar="DIR", help="write DIR/gains.toml (the [gains] table for a scenario) and "
-                     "DIR/gains.csv (one row per design, numeric columns)")
+                     "DIR/gains.csv (one row per design, numeric columns), with provenance.json and manifest.json")
+    out.add_argument("--force", action="store_true",
+                     help="write into a non-empty folder that holds no mmctl manifest (nothing of its own is removed)")
     out.add_argument("--csv", metavar="FILE", help=argparse.SUPPRESS)  # the old form: refused with a message
     p.set_defaults(func=run)
     return p
@@ -307,13 +309,13 @@ def run(args) -> int:
             sys.stdout.write(text)
         files = []
         if out is not None:
-            try:
-                out.mkdir(parents=True, exist_ok=True)
-                (out / "gains.toml").write_text(text)
-                synthesis.designs_to_dataframe(designs).to_csv(out / "gains.csv", index=False)
-            except OSError as exc:
-                raise MmctlInputError("--out", f"cannot write into {out}: {exc.strerror}") from None
-            files = ["gains.toml", "gains.csv"]
+            from mmctl.outdir import MANIFEST, OutputFolder
+
+            with OutputFolder(out, force=getattr(args, "force", False), command=getattr(args, "command_line", None)) as folder:
+                folder.write_text("gains.toml", text)
+                folder.write_csv("gains.csv", synthesis.designs_to_dataframe(designs), index=False)
+                folder.write_provenance()
+            files = [*folder.files, MANIFEST]
             console.wrote(out, files)
         console.emit_json({**_summary(designs, caveats), "gains_toml": text, "out": None if out is None else str(out),
                            "files": files})

@@ -17,9 +17,7 @@ self-checks.  Without a periodic orbit the verdict says why; ``floquet.csv`` and
 
 from __future__ import annotations
 
-from pathlib import Path
-
-from mmctl.cli._common import Console, add_subcommand, parse_float
+from mmctl.cli._common import Console, add_out_options, add_subcommand, output_folder, parse_float
 from mmctl.errors import MmctlInputError
 
 __all__ = ["register", "run"]
@@ -43,7 +41,7 @@ def register(subparsers) -> None:
     )
     p.add_argument("scenario", help="bundled name or path to a TOML file")
     p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a field, e.g. robot.l1=0.7")
-    p.add_argument("--out", required=True, metavar="DIR", help="output directory (created if missing)")
+    add_out_options(p)
     p.add_argument("--section", default="0", help="lambda* of the Poincare section (default 0)")
     p.add_argument("--transient", default=None, help="transient length [s] (default: the scenario's sim.t_final)")
     p.add_argument("--laps", default="3", help="Poincare returns recorded after the transient (default 3)")
@@ -53,7 +51,7 @@ def register(subparsers) -> None:
     p.set_defaults(func=run)
 
 
-def _figures(out, scenario, result, orbit_frame) -> list[str]:
+def _figures(folder, scenario, result, orbit_frame) -> list[str]:
     """floquet.svg/.png (the exponents per mode), orbit.svg/.png (one period), internal_map.svg/.png."""
     from mmctl.assemble import build_path
     from mmctl.report import figures
@@ -61,13 +59,13 @@ def _figures(out, scenario, result, orbit_frame) -> list[str]:
 
     files = []
     if result.has_orbit:
-        files += write_figure(figures.floquet_figure(result.modes), out, "floquet")
+        files += write_figure(figures.floquet_figure(result.modes), folder, "floquet")
         fig = figures.trajectory_figure(orbit_frame, build_path(scenario.path),
                                         title=f"{scenario.name}: periodic orbit, T = {result.period:.6g} s")
-        files += write_figure(fig, out, "orbit")
+        files += write_figure(fig, folder, "orbit")
     if result.internal_map is not None:
         fig = figures.internal_map_figure(result.internal_map.frame(), title=f"{scenario.name}: zero dynamics, one lap")
-        files += write_figure(fig, out, "internal_map")
+        files += write_figure(fig, folder, "internal_map")
     return files
 
 
@@ -92,45 +90,43 @@ def run(args) -> int:
 
     console = Console(args)
     console.status(f"orbit      {scenario.name}: transient, shooting, Floquet ...")
-    result = analyze_orbit(scenario, options=options)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    fmt = "%.12g"
-    files = ["floquet.csv", "orbit.csv"]
-    if result.has_orbit:
-        result.modes.to_csv(out / "floquet.csv", index=False, float_format=fmt)
-        orbit_frame = result.orbit_frame(scenario.sim.dt_output)
-        orbit_frame.to_csv(out / "orbit.csv", index=False, float_format=fmt)
-        rows = []
-        for im in result.internal_modes:
-            row = {"mode": im.index, "exponent_real": im.exponent.real, "exponent_imag": im.exponent.imag,
-                   "multiplier_abs": im.multiplier_abs, "words": im.words}
-            row.update({f"d_{k}": v for k, v in im.eigenvector.items()})
-            row.update({f"reading_{k}": v for k, v in im.reading.items()})
-            rows.append(row)
-        pd.DataFrame(rows).to_csv(out / "internal_modes.csv", index=False, float_format=fmt)
-        B = result.floquet.transverse_monodromy()
-        pd.DataFrame(B, columns=[f"c{i}" for i in range(B.shape[1])]).to_csv(out / "transverse_monodromy.csv", index=False, float_format="%.17g")
-        files += ["internal_modes.csv", "transverse_monodromy.csv"]
-    else:
-        pd.DataFrame(columns=list(FLOQUET_COLUMNS)).to_csv(out / "floquet.csv", index=False)
-        pd.DataFrame(columns=list(TIMESERIES_COLUMNS)).to_csv(out / "orbit.csv", index=False)
-    if result.returns is not None:
-        result.returns.to_csv(out / "returns.csv", index=False, float_format=fmt)
-        files.append("returns.csv")
-    if result.internal_map is not None:
-        result.internal_map.frame().to_csv(out / "internal_map.csv", index=False, float_format=fmt)
-        files.append("internal_map.csv")
-    files += _figures(out, scenario, result, orbit_frame if result.has_orbit else None)
-    lines = result.report_lines()
-    (out / "report.txt").write_text("\n".join(lines) + "\n", encoding="utf-8")
-    files.append("report.txt")
+    with output_folder(args) as folder:
+        result = analyze_orbit(scenario, options=options)
+        folder.write_scenario(scenario)
+        fmt = "%.12g"
+        orbit_frame = None
+        if result.has_orbit:
+            folder.write_csv("floquet.csv", result.modes, float_format=fmt)
+            orbit_frame = result.orbit_frame(scenario.sim.dt_output)
+            folder.write_csv("orbit.csv", orbit_frame, float_format=fmt)
+            rows = []
+            for im in result.internal_modes:
+                row = {"mode": im.index, "exponent_real": im.exponent.real, "exponent_imag": im.exponent.imag,
+                       "multiplier_abs": im.multiplier_abs, "words": im.words}
+                row.update({f"d_{k}": v for k, v in im.eigenvector.items()})
+                row.update({f"reading_{k}": v for k, v in im.reading.items()})
+                rows.append(row)
+            folder.write_csv("internal_modes.csv", pd.DataFrame(rows), float_format=fmt)
+            B = result.floquet.transverse_monodromy()
+            folder.write_csv("transverse_monodromy.csv", pd.DataFrame(B, columns=[f"c{i}" for i in range(B.shape[1])]),
+                             float_format="%.17g")
+        else:
+            folder.write_csv("floquet.csv", pd.DataFrame(columns=list(FLOQUET_COLUMNS)))
+            folder.write_csv("orbit.csv", pd.DataFrame(columns=list(TIMESERIES_COLUMNS)))
+        if result.returns is not None:
+            folder.write_csv("returns.csv", result.returns, float_format=fmt)
+        if result.internal_map is not None:
+            folder.write_csv("internal_map.csv", result.internal_map.frame(), float_format=fmt)
+        _figures(folder, scenario, result, orbit_frame)
+        lines = result.report_lines()
+        folder.write_text("report.txt", "\n".join(lines) + "\n")
+        folder.write_provenance(scenario=scenario)
     console.result("\n".join(lines))
     if not result.has_orbit:
         console.result("note       floquet.csv and orbit.csv hold the header only (no orbit)")
-    console.wrote(out, files)
+    files = console.wrote_folder(folder)
     console.emit_json({"scenario": scenario.name, "status": result.status, "verdict": result.verdict,
                        "explanation": list(result.explanation), "period_s": result.period,
                        "modes": [] if result.modes is None else result.modes.to_dict(orient="records"),
-                       "checks": dict(result.checks), "out": str(out), "files": files})
+                       "checks": dict(result.checks), "out": str(folder.root), "files": files})
     return 0

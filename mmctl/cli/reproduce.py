@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
-from pathlib import Path
+from mmctl.cli._common import Console, add_out_options, add_subcommand, parse_int
+from mmctl.errors import MmctlInputError
 
-from mmctl.cli._common import Console, add_subcommand
+__all__ = ["register", "run", "MAX_JOBS"]
 
-__all__ = ["register", "run"]
+#: Most worker processes ``--jobs`` may ask for (there are 27 runs).
+MAX_JOBS = 64
 
 
 def register(subparsers) -> None:
@@ -19,8 +21,8 @@ def register(subparsers) -> None:
                     "independent and run in --jobs processes; each result is printed as it completes.",
         examples=("mmctl reproduce", "mmctl reproduce --out reports/thesis --jobs 4", "mmctl reproduce -q --json"),
     )
-    p.add_argument("--out", default="reports/thesis", metavar="DIR", help="output directory (default: reports/thesis)")
-    p.add_argument("--jobs", type=int, default=2, help="parallel processes (default 2)")
+    add_out_options(p, required=False, default="reports/thesis")
+    p.add_argument("--jobs", default="2", help="parallel processes, >= 1 (default 2)")
     p.set_defaults(func=run)
 
 
@@ -29,8 +31,11 @@ def run(args) -> int:
     from mmctl.report.reproduce import reproduce
 
     console = Console(args)
-    out = Path(args.out)
-    summary = reproduce(out, jobs=args.jobs, echo=console.result)
+    jobs = parse_int(args.jobs, "--jobs", ge=1)
+    if jobs > MAX_JOBS:
+        raise MmctlInputError("--jobs", f"must be <= {MAX_JOBS}, got {jobs}")
+    summary = reproduce(args.out, jobs=jobs, echo=console.result, force=args.force,
+                        command=getattr(args, "command_line", None))
     console.result(summary)
-    console.emit_json({"out": str(out), "summary": summary.splitlines()})
+    console.emit_json({"out": str(args.out), "summary": summary.splitlines()})
     return 0

@@ -6,9 +6,7 @@ Writes ``timeseries.csv``, ``metrics.csv`` and the trajectory figure
 
 from __future__ import annotations
 
-from pathlib import Path
-
-from mmctl.cli._common import Console, add_subcommand
+from mmctl.cli._common import Console, add_out_options, add_subcommand, output_folder
 
 __all__ = ["register", "run", "summary"]
 
@@ -20,7 +18,8 @@ def register(subparsers) -> None:
         description="Simulate the closed loop of a scenario (robot, path, controller, timing law, initial state) "
                     "and write DIR/timeseries.csv (states, outputs, inputs on the output grid), DIR/metrics.csv "
                     "(e_pf of Eq. (3.42), final distance, max |u|, winding, min |det|, stop status) and the "
-                    "trajectory figure. A run that leaves the controller's domain stops with a stated reason "
+                    "trajectory figure (SVG and PNG), with scenario.toml (the resolved scenario, every --set applied), "
+                    "provenance.json and manifest.json. A run that leaves the controller's domain stops with a stated reason "
                     "and keeps what it computed.",
         examples=("mmctl simulate fig-3.2-known-circle --out runs/circle",
                   "mmctl simulate fig-3.2-known-circle --set robot.l1=0.7 --set sim.t_final=20 --out runs/l1",
@@ -28,7 +27,7 @@ def register(subparsers) -> None:
     )
     p.add_argument("scenario", help="bundled name or path to a TOML file")
     p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a field with a TOML value, e.g. robot.l1=0.7")
-    p.add_argument("--out", required=True, metavar="DIR", help="output directory (created if missing)")
+    add_out_options(p)
     p.set_defaults(func=run)
 
 
@@ -57,11 +56,12 @@ def run(args) -> int:
     console = Console(args)
     scenario = load_scenario(args.scenario, args.set or ())
     console.status(f"simulating {scenario.name} to t = {scenario.sim.t_final:g} s ...")
-    loop, result = run_scenario(scenario)
-    out = Path(args.out)
-    files = write_run(out, scenario, loop, result)
+    with output_folder(args) as folder:
+        loop, result = run_scenario(scenario)
+        write_run(folder, scenario, loop, result)
+        folder.write_provenance(scenario=scenario)
     console.result(summary(scenario, result))
-    console.wrote(out, files)
+    files = console.wrote_folder(folder)
     console.emit_json({"scenario": scenario.name, "metrics": dict(result.metrics), "wall_time_s": result.wall_time,
-                       "out": str(out), "files": list(files)})
+                       "out": str(folder.root), "files": files})
     return 0

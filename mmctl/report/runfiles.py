@@ -1,14 +1,23 @@
-"""The files of one simulation run: ``timeseries.csv``, ``metrics.csv`` and the trajectory figure."""
+"""The files of one simulation run: ``timeseries.csv``, ``metrics.csv``, the trajectory figure, ``scenario.toml``."""
 
 from __future__ import annotations
 
-from pathlib import Path
+import io
+from contextlib import nullcontext
 
 __all__ = ["write_run", "write_figure"]
 
 
-def write_figure(fig, out_dir, stem: str) -> list[str]:
-    """Write a matplotlib figure as ``stem.svg`` and ``stem.png`` into ``out_dir``; close it.
+def write_figure(fig, folder, stem: str) -> list[str]:
+    """Write a matplotlib figure as ``stem.svg`` and ``stem.png`` into an output folder; close it.
+
+    Parameters
+    ----------
+    fig : matplotlib.figure.Figure
+    folder : mmctl.outdir.OutputFolder
+        An open output folder (the files are written atomically and enter its manifest).
+    stem : str
+        File name without the extension.
 
     Returns
     -------
@@ -17,21 +26,25 @@ def write_figure(fig, out_dir, stem: str) -> list[str]:
     """
     import matplotlib.pyplot as plt
 
-    out_dir = Path(out_dir)
     names = [f"{stem}.svg", f"{stem}.png"]
-    fig.savefig(out_dir / names[0], format="svg", metadata={"Date": None})
-    fig.savefig(out_dir / names[1], format="png", dpi=150)
+    svg = io.StringIO()
+    fig.savefig(svg, format="svg", metadata={"Date": None})
+    png = io.BytesIO()
+    fig.savefig(png, format="png", dpi=150, metadata={"Software": None})
     plt.close(fig)
+    folder.write_text(names[0], svg.getvalue())
+    folder.write_bytes(names[1], png.getvalue())
     return names
 
 
-def write_run(out_dir, scenario, loop, result) -> list[str]:
-    """Write ``timeseries.csv``, ``metrics.csv`` and ``trajectory.svg``/``.png`` of a run into ``out_dir``.
+def write_run(out, scenario, loop, result, *, force: bool = False, command: str | None = None) -> list[str]:
+    """Write ``scenario.toml``, ``timeseries.csv``, ``metrics.csv`` and ``trajectory.svg``/``.png`` of a run.
 
     Parameters
     ----------
-    out_dir : path-like
-        Created if missing.
+    out : mmctl.outdir.OutputFolder or path-like
+        An open output folder, or a folder path (then written as its own
+        :class:`~mmctl.outdir.OutputFolder`, with ``force`` and ``command``).
     scenario : mmctl.scenario.Scenario
     loop : mmctl.closedloop.ClosedLoop
     result : mmctl.simulate.SimulationResult
@@ -39,14 +52,16 @@ def write_run(out_dir, scenario, loop, result) -> list[str]:
     Returns
     -------
     list of str
-        The names of the files written, in ``out_dir``.
+        The names of the files written.
     """
     from mmctl.assemble import build_path
+    from mmctl.outdir import OutputFolder
     from mmctl.report.figures import trajectory_figure
 
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    result.timeseries.to_csv(out_dir / "timeseries.csv", index=False, float_format="%.12g")
-    result.metrics_frame().to_csv(out_dir / "metrics.csv", index=False, float_format="%.12g")
-    fig = trajectory_figure(result.timeseries, build_path(scenario.path), title=scenario.name)
-    return ["timeseries.csv", "metrics.csv", *write_figure(fig, out_dir, "trajectory")]
+    opened = isinstance(out, OutputFolder)
+    with (nullcontext(out) if opened else OutputFolder(out, force=force, command=command)) as folder:
+        folder.write_scenario(scenario)
+        folder.write_csv("timeseries.csv", result.timeseries, float_format="%.12g")
+        folder.write_csv("metrics.csv", result.metrics_frame(), float_format="%.12g")
+        fig = trajectory_figure(result.timeseries, build_path(scenario.path), title=scenario.name)
+        return ["scenario.toml", "timeseries.csv", "metrics.csv", *write_figure(fig, folder, "trajectory")]
