@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import math
 import sys
+from contextlib import contextmanager
 
 from mmctl.errors import MmctlInputError
 
@@ -177,9 +178,58 @@ class Console:
         """
         if not self.show_progress:
             return _NoProgress()
-        from tqdm.auto import tqdm
+        from tqdm import tqdm
 
-        return tqdm(total=total, desc=desc, unit=unit, file=sys.stderr, leave=False, dynamic_ncols=True)
+        return tqdm(total=total, desc=desc, unit=unit, file=sys.stderr, leave=False, **_bar_width())
+
+    @contextmanager
+    def task(self, desc: str):
+        """A progress bar on stderr for one long command, fed by :mod:`mmctl.progress` events.
+
+        The bar names the current stage (``"orbit: floquet"``), its fraction and the elapsed
+        time, refreshed twice a second even between events.  A no-op when
+        :attr:`show_progress` is false (``--quiet``, or stderr not a terminal).
+        """
+        if not self.show_progress:
+            yield _NoProgress()
+            return
+        import threading
+
+        from tqdm import tqdm
+
+        from mmctl import progress
+
+        bar = tqdm(total=1000, desc=desc, file=sys.stderr, leave=False, **_bar_width(),
+                   bar_format="{desc}: {percentage:3.0f}%|{bar}| {postfix} [{elapsed}]")
+        lock = threading.Lock()
+
+        def listen(event):
+            with lock:
+                bar.set_description_str(f"{desc}: {event.stage}", refresh=False)
+                unit = f" {event.unit}" if event.unit else ""
+                if event.total:
+                    bar.n = int(1000 * min(max(event.done / event.total, 0.0), 1.0))
+                    bar.set_postfix_str(f"{event.done:.4g}/{event.total:.4g}{unit}", refresh=False)
+                else:
+                    bar.n = 0
+                    bar.set_postfix_str(f"{event.done:.4g}{unit}" if event.done else "", refresh=False)
+
+        stop = threading.Event()
+
+        def tick():
+            while not stop.wait(0.5):
+                with lock:
+                    bar.refresh()
+
+        ticker = threading.Thread(target=tick, name="mmctl-progress", daemon=True)
+        ticker.start()
+        try:
+            with progress.listening(listen):
+                yield bar
+        finally:
+            stop.set()
+            ticker.join()
+            bar.close()
 
     def wrote(self, out, files) -> None:
         """The ``wrote`` line: every file written, relative to the output directory ``out``."""
@@ -225,6 +275,18 @@ class _NoProgress:
 
     def __exit__(self, *exc):
         return False
+
+
+def _bar_width() -> dict:
+    """tqdm's size options: follow the terminal, or 100 x 24 when it reports no size (a bare pty,
+    where tqdm would otherwise draw nothing)."""
+    import os
+
+    try:
+        size = os.get_terminal_size(sys.stderr.fileno())
+    except (OSError, ValueError, AttributeError):
+        size = os.terminal_size((0, 0))
+    return {"dynamic_ncols": True} if size.columns > 0 and size.lines > 0 else {"ncols": 100, "nrows": 24}
 
 
 def _isatty(stream) -> bool:

@@ -91,7 +91,8 @@ def run(args) -> int:
     console = Console(args)
     console.status(f"orbit      {scenario.name}: transient, shooting, Floquet ...")
     with output_folder(args) as folder:
-        result = analyze_orbit(scenario, options=options)
+        with console.task("orbit"):
+            result = analyze_orbit(scenario, options=options)
         folder.write_scenario(scenario)
         fmt = "%.12g"
         orbit_frame = None

@@ -66,7 +66,9 @@ def run(args) -> int:
     from mmctl.report.figures import estimates_figure, excitation_figure
     from mmctl.report.runfiles import write_figure
 
-    with output_folder(args) as folder:
+    from mmctl import progress
+
+    with output_folder(args) as folder, console.task("pe"):
         if args.timeseries:
             ts = _read_timeseries(args.timeseries)
             console.status(f"timeseries {args.timeseries} ({len(ts)} rows)")
@@ -83,6 +85,7 @@ def run(args) -> int:
         window = window if window is not None else default_window(scenario)
         threshold = threshold if threshold is not None else DEFAULT_THRESHOLD
         console.status(f"pe         Gram matrices over windows of {window:g} s ...")
+        progress.report("Gram matrices of the windows")
         analysis = persistence_of_excitation(ts, window=window, threshold=threshold, stride=stride)
         folder.write_csv("pe.csv", analysis.frame, float_format="%.12g")
         est = true_parameters(scenario, ts)

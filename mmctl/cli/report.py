@@ -14,6 +14,7 @@ review can gate CI), 2 on bad input (one line on stderr, from :mod:`mmctl.cli._c
 from __future__ import annotations
 
 import shlex
+import sys
 
 from mmctl.cli._common import Console, add_out_options, add_subcommand, output_folder, parse_float
 from mmctl.errors import MmctlInputError
@@ -70,7 +71,10 @@ def run(args) -> int:
         parts += ["--set", item]
     parts += ["--out", str(args.out), "--orbit", args.orbit, "--orbit-timeout", f"{orbit_timeout:g}"]
     command = " ".join(shlex.quote(p) for p in parts)
-    with output_folder(args) as folder:
+    with output_folder(args) as folder, console.task("report") as bar:
+        if echo is not None and console.show_progress:
+            def echo(line):
+                bar.write(line, file=sys.stderr)
         rv = review(scenario, options=options, echo=echo, command=command)
         path = write_report(rv, folder)
         folder.write_provenance(scenario=scenario)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import sys
+
 from mmctl.cli._common import Console, add_out_options, add_subcommand, parse_int
 from mmctl.errors import MmctlInputError
 
@@ -34,8 +36,22 @@ def run(args) -> int:
     jobs = parse_int(args.jobs, "--jobs", ge=1)
     if jobs > MAX_JOBS:
         raise MmctlInputError("--jobs", f"must be <= {MAX_JOBS}, got {jobs}")
-    summary = reproduce(args.out, jobs=jobs, echo=console.result, force=args.force,
-                        command=getattr(args, "command_line", None))
+    with console.progress(total=None, desc="reproduce", unit="run") as bar:
+        def progress(done, total, name):
+            bar.total = total
+            bar.set_postfix_str(name, refresh=False)
+            bar.update(1)
+
+        def echo(line):
+            if console.json:
+                return
+            if console.show_progress:
+                bar.write(line, file=sys.stdout)
+            else:
+                console.result(line)
+
+        summary = reproduce(args.out, jobs=jobs, echo=echo, force=args.force,
+                            command=getattr(args, "command_line", None), progress=progress)
     console.result(summary)
     console.emit_json({"out": str(args.out), "summary": summary.splitlines()})
     return 0

@@ -56,7 +56,7 @@ def run(args) -> int:
     console = Console(args)
     scenario = load_scenario(args.scenario, args.set or ())
     console.status(f"simulating {scenario.name} to t = {scenario.sim.t_final:g} s ...")
-    with output_folder(args) as folder:
+    with output_folder(args) as folder, console.task("simulate"):
         loop, result = run_scenario(scenario)
         write_run(folder, scenario, loop, result)
         folder.write_provenance(scenario=scenario)

@@ -57,7 +57,7 @@ def run(args) -> int:
         raise MmctlInputError("--arm-lengths", f"arm lengths must be positive, got {args.arm_lengths!r}")
     console = Console(args)
     console.status(f"zero-dynamics {scenario.name}: simulating, Z and Z*, the internal return map ...")
-    with output_folder(args) as folder:
+    with output_folder(args) as folder, console.task("zero-dynamics"):
         lines, known = _write(folder, scenario, lam0, section, arms)
     console.result("\n".join(lines))
     files = console.wrote_folder(folder)
@@ -73,9 +73,12 @@ def _write(folder, scenario, lam0, section, arms) -> tuple[list[str], bool]:
     from mmctl.analysis.zerodynamics import domain_along_run, internal_exponent_sweep, internal_return_map, zero_dynamics
     from mmctl.assemble import run_scenario
     from mmctl.report.figures import domain_figure, internal_map_figure
+    from mmctl import progress
     from mmctl.report.runfiles import write_figure
 
+    progress.report("simulate")
     loop, result = run_scenario(scenario)
+    progress.report("Z and Z* (Lemma 3.2.1)")
     fmt = "%.12g"
     lines = [f"scenario   {scenario.name}"]
     try:
@@ -88,6 +91,7 @@ def _write(folder, scenario, lam0, section, arms) -> tuple[list[str], bool]:
         folder.write_csv("zstar.csv", zd.points, float_format=fmt)
         folder.write_csv("spectrum.csv", zd.spectrum, float_format=fmt)
         lines += ["Lemma 3.2.1 (Z, Z*):"] + [f"  {f}" for f in zd.findings]
+    progress.report("domain along the run")
     dom = domain_along_run(loop, result)
     folder.write_csv("domain.csv", dom.timeseries, float_format=fmt)
     write_figure(domain_figure(dom.timeseries), folder, "domain")
@@ -96,6 +100,7 @@ def _write(folder, scenario, lam0, section, arms) -> tuple[list[str], bool]:
         if not known:
             raise MmctlInputError("controller.kind", "the internal return map is for PF1/PF2 on a known path")
         OrbitSpace.from_loop(loop, loop.initial_state(scenario.initial.q, scenario.initial.v))  # supported timing laws
+        progress.report("internal return map")
         imap = internal_return_map(loop.controller, section=section)
     except (MmctlInputError, RuntimeError, np.linalg.LinAlgError) as exc:
         lines.append(f"internal return map: not available ({exc})")
@@ -108,6 +113,7 @@ def _write(folder, scenario, lam0, section, arms) -> tuple[list[str], bool]:
         lines += ["zero dynamics moving along the path (Remarks 3.2.1, 3.2.2):",
                   f"  L = l1 + l2 = {imap.arm_length:g} m: {imap.classification}; {imap.explanation}"]
     if arms is not None:
+        progress.report("internal exponent vs arm length", 0, len(arms), "lengths")
         sweep = internal_exponent_sweep(scenario, arms, section=section)
         folder.write_csv("internal_sweep.csv", sweep, float_format=fmt)
         lines.append("internal exponent vs total arm length (ratio l1/l2 kept; only L matters on the path):")

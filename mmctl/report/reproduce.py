@@ -105,7 +105,7 @@ def _run_one(name: str, out_dir: str, report: bool = False, force: bool = False,
 
 
 def reproduce(out_dir, *, jobs: int = 2, echo=None, names=None, reports: bool = True, force: bool = False,
-              command: str | None = None) -> str:
+              command: str | None = None, progress=None) -> str:
     """Run the thesis scenarios and write their files, ``table_3_1.csv`` and ``index.html`` under ``out_dir``.
 
     Each figure scenario (:data:`CHAPTER3_FIGURES`, :data:`CHAPTER4_FIGURES`) gets a
@@ -125,7 +125,7 @@ def reproduce(out_dir, *, jobs: int = 2, echo=None, names=None, reports: bool = 
     jobs : int
         Worker processes (the runs are independent), >= 1.
     echo : callable, optional
-        Called with a progress line per finished run.
+        Called with a result line per finished run, in the order the runs complete.
     names : sequence of str, optional
         Restrict to these scenarios (default: all figures and Table 3.1 runs).
     reports : bool
@@ -134,6 +134,8 @@ def reproduce(out_dir, *, jobs: int = 2, echo=None, names=None, reports: bool = 
         Write into a non-empty folder that holds no mmctl manifest (``--force``).
     command : str, optional
         The command line recorded in the manifests.
+    progress : callable, optional
+        Called as ``progress(done, total, name)`` after each run completes (a progress bar).
 
     Returns
     -------
@@ -164,12 +166,17 @@ def reproduce(out_dir, *, jobs: int = 2, echo=None, names=None, reports: bool = 
             if echo:
                 echo(f"  {res['name']:36s} {res['status']:9s} e_pf = {res['e_pf']:.6g}  ({res['wall_time']:.1f} s)"
                      + (f"  report: {res['verdict']}" if "verdict" in res else ""))
+            if progress:
+                progress(len(results), len(order), res["name"])
 
         if jobs > 1 and len(names) > 1:
-            n = len(order)
+            from concurrent.futures import as_completed
+
             with worker_pool(jobs) as pool:
-                for res in pool.map(_run_one, order, [str(out_dir)] * n, flags, [force] * n, [command] * n):
-                    done(res)
+                # each result as it completes (the long Chapter 4 reports are submitted first)
+                futures = [pool.submit(_run_one, name, str(out_dir), flag, force, command) for name, flag in zip(order, flags)]
+                for future in as_completed(futures):
+                    done(future.result())
         else:
             for name, flag in zip(order, flags):
                 done(_run_one(name, str(out_dir), flag, force, command))
