@@ -191,11 +191,16 @@ def test_spec_out_dir(capsys, tmp_path):
     gains = Gains(**table)
     assert gains.tangential_subsystem == "tangential-velocity"
     df = pd.read_csv(out_csv)
-    assert list(df.columns[:11]) == ["subsystem", "method", "gains", "poles", "damping", "wn", "settling_time",
-                                     "gm", "pm", "delay_margin", "disk_margin"]
+    # numeric columns, one per vector entry
+    assert list(df.columns[:5]) == ["subsystem", "method", "gains", "F_t_0", "F_t_1"]
+    assert all(pd.api.types.is_float_dtype(df[c]) for c in df.columns if c not in ("subsystem", "method", "gains"))
     assert list(df["method"]) == ["poles", "lqr", "lmi"]
     assert df.loc[0, "gains"] == "F_t = [-81  -18]"
-    assert f"wrote      {out_dir}/gains.toml, gains.csv" in out
+    assert df.loc[0, ["F_t_0", "F_t_1"]].tolist() == [-81.0, -18.0] and df.loc[1, "F_k_0"] == pytest.approx(-28.0)
+    assert df.loc[0, ["pole_0_real", "pole_1_real"]].tolist() == pytest.approx([-9.0, -9.0])
+    np.testing.assert_allclose(df.loc[2, [f"F_zeta_{i}_{j}" for i in range(2) for j in range(4)]].to_numpy(dtype=float),
+                               zeta_gain_matrix(table["F_zeta"]).reshape(-1), rtol=1e-10)
+    assert f"wrote      {out_dir}/gains.toml, gains.csv, columns.csv, provenance.json, manifest.json" in out
     # The table plugs into a scenario.
     from mmctl import scenario
     sc = scenario.load_scenario("fig-3.7-ellipse-pf2", [f"gains.{k}={v}" for k, v in table.items()])

@@ -47,5 +47,29 @@ def test_output_folder_holds_figures_scenario_and_provenance(command, tmp_path, 
     wrote = [line for line in stdout.splitlines() if line.startswith("wrote ")][-1]
     listed = {f.strip() for f in wrote.split(f"{out}/", 1)[1].split(",")}
     assert listed == {p.name for p in out.iterdir()}, "the wrote line is not the folder's contents"
-    for name in sorted(p.name for p in out.iterdir()):
-        assert name in wrote, f"{command}: {name} written but not on the wrote line"
+    _check_columns(out)
+
+
+def _check_columns(out):
+    """columns.csv lists every column of every CSV in the folder, each with a registered unit."""
+    import csv
+
+    from mmctl.columns import UNKNOWN
+
+    documented = {(r["file"], r["column"]): r for r in csv.DictReader((out / "columns.csv").open())}
+    for path in sorted(out.glob("*.csv")):
+        if path.name == "columns.csv":
+            continue
+        header = next(csv.reader(path.open()))
+        for column in header:
+            row = documented.get((path.name, column))
+            assert row is not None, f"{path.name}: column {column!r} missing from columns.csv"
+            assert row["unit"] and row["unit"] != UNKNOWN, f"{path.name}: column {column!r} has no unit"
+            assert row["meaning"], f"{path.name}: column {column!r} has no meaning"
+
+
+def test_gains_folder_documents_its_columns(tmp_path, capsys):
+    out = tmp_path / "gains"
+    assert main(["gains", "--subsystem", "zeta", "--method", "poles", "--zeta-wn", "0.9,6", "--out", str(out)]) == 0
+    _check_columns(out)
+    assert json.loads((out / "provenance.json").read_text())["command"].startswith("mmctl gains ")

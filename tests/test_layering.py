@@ -24,7 +24,8 @@ LAYERS = {
     "mmctl": 0,  # the package itself (__version__)
     "mmctl.errors": 0,
     "mmctl.interrupt": 0,
-    "mmctl.progress": 0,  # progress events for a listener (a CLI bar); imports nothing
+    "mmctl.progress": 0,
+    "mmctl.columns": 0,  # units of every CSV column (plain data)  # progress events for a listener (a CLI bar); imports nothing
     "mmctl.workers": 1,  # the process pool of reproduce (interrupt-aware)
     "mmctl.outdir": 1,  # output folders: errors, interrupt and (lazily) the scenario writer
     "mmctl.scenario": 1,  # plain data: schema, validation, overrides, io

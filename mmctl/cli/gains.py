@@ -12,7 +12,8 @@
 Values starting with a minus sign may follow the option (``--poles -5,-5``) or be attached
 with ``=`` (``--poles=-5,-5``, the portable form).  ``--out DIR`` writes ``DIR/gains.toml``
 (a ``[gains]`` table for a scenario) and ``DIR/gains.csv`` (the table of
-:func:`mmctl.synthesis.designs_to_dataframe`), as every other command's ``--out`` is a
+:func:`mmctl.synthesis.designs_to_numeric_frame`: one numeric column per entry) and
+``DIR/columns.csv`` (units, :mod:`mmctl.columns`), as every other command's ``--out`` is a
 directory; the old ``--out FILE`` / ``--csv FILE`` forms are refused with a message saying so.
 A solver's warning (cvxpy's "Solution may be inaccurate") becomes a stated caveat in the
 output (``-v`` also shows the warning as raised).  Bad input is one line on stderr,
@@ -309,11 +310,13 @@ def run(args) -> int:
             sys.stdout.write(text)
         files = []
         if out is not None:
+            from mmctl.columns import write_columns
             from mmctl.outdir import MANIFEST, OutputFolder
 
             with OutputFolder(out, force=getattr(args, "force", False), command=getattr(args, "command_line", None)) as folder:
                 folder.write_text("gains.toml", text)
-                folder.write_csv("gains.csv", synthesis.designs_to_dataframe(designs), index=False)
+                folder.write_csv("gains.csv", synthesis.designs_to_numeric_frame(designs), index=False)
+                write_columns(folder)
                 folder.write_provenance()
             files = [*folder.files, MANIFEST]
             console.wrote(out, files)

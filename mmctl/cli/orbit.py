@@ -88,6 +88,8 @@ def run(args) -> int:
     )
     import pandas as pd
 
+    from mmctl.columns import write_columns
+
     console = Console(args)
     console.status(f"orbit      {scenario.name}: transient, shooting, Floquet ...")
     with output_folder(args) as folder:
@@ -121,6 +123,7 @@ def run(args) -> int:
         _figures(folder, scenario, result, orbit_frame)
         lines = result.report_lines()
         folder.write_text("report.txt", "\n".join(lines) + "\n")
+        write_columns(folder)
         folder.write_provenance(scenario=scenario)
     console.result("\n".join(lines))
     if not result.has_orbit:

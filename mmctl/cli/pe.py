@@ -67,6 +67,7 @@ def run(args) -> int:
     from mmctl.report.runfiles import write_figure
 
     from mmctl import progress
+    from mmctl.columns import write_columns
 
     with output_folder(args) as folder, console.task("pe"):
         if args.timeseries:
@@ -95,6 +96,7 @@ def run(args) -> int:
             write_figure(estimates_figure(est), folder, "estimates")
         if args.timeseries:
             folder.write_scenario(scenario)
+        write_columns(folder)
         folder.write_provenance(scenario=scenario)
     console.result(analysis.summary())
     if "r_err" in est:

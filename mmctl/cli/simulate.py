@@ -50,6 +50,7 @@ def summary(scenario, result) -> str:
 def run(args) -> int:
     """Simulate the scenario and write the run's files."""
     from mmctl.assemble import run_scenario
+    from mmctl.columns import write_columns
     from mmctl.report.runfiles import write_run
     from mmctl.scenario import load_scenario
 
@@ -59,6 +60,7 @@ def run(args) -> int:
     with output_folder(args) as folder, console.task("simulate"):
         loop, result = run_scenario(scenario)
         write_run(folder, scenario, loop, result)
+        write_columns(folder)
         folder.write_provenance(scenario=scenario)
     console.result(summary(scenario, result))
     files = console.wrote_folder(folder)

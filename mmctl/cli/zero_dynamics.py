@@ -74,6 +74,7 @@ def _write(folder, scenario, lam0, section, arms) -> tuple[list[str], bool]:
     from mmctl.assemble import run_scenario
     from mmctl.report.figures import domain_figure, internal_map_figure
     from mmctl import progress
+    from mmctl.columns import write_columns
     from mmctl.report.runfiles import write_figure
 
     progress.report("simulate")
@@ -122,6 +123,7 @@ def _write(folder, scenario, lam0, section, arms) -> tuple[list[str], bool]:
             lines.append(f"  {r['L']:6.3f}   {r['classification']:<14s}   {r['stable_exponent']:+14.9f}   "
                          f"{r['unstable_exponent']:+12.6f}   {r['relative_rotation']:+12.6f}   {r['closed_form_stable']:+.9f}")
     folder.write_text("report.txt", "\n".join(lines) + "\n")
+    write_columns(folder)
     folder.write_scenario(scenario)
     folder.write_provenance(scenario=scenario)
     return lines, known

@@ -49,7 +49,8 @@ Modules
 """
 
 from mmctl.synthesis.design import Design, analyze_gain
-from mmctl.synthesis.gains_files import DATAFRAME_COLUMNS, designs_to_dataframe, gains_to_toml, thesis_layout
+from mmctl.synthesis.gains_files import (DATAFRAME_COLUMNS, designs_to_dataframe, designs_to_numeric_frame, gains_to_toml,
+                                         thesis_layout)
 from mmctl.synthesis.lmi import lmi_design
 from mmctl.synthesis.lqr import lqr_design
 from mmctl.synthesis.margins import loop_margins, loop_transfer
@@ -73,6 +74,7 @@ __all__ = [
     "check_gains",
     "thesis_layout",
     "designs_to_dataframe",
+    "designs_to_numeric_frame",
     "gains_to_toml",
     "DATAFRAME_COLUMNS",
     "SETTLING_FRACTION",

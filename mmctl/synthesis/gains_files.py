@@ -12,7 +12,18 @@ from mmctl.errors import MmctlInputError
 from mmctl.synthesis.design import Design
 from mmctl.synthesis.subsystems import _ZETA_TO_PAIRS
 
-__all__ = ["DATAFRAME_COLUMNS", "thesis_layout", "designs_to_dataframe", "gains_to_toml"]
+__all__ = ["DATAFRAME_COLUMNS", "thesis_layout", "designs_to_dataframe", "designs_to_numeric_frame", "gains_to_toml"]
+
+#: The gain entries of :func:`designs_to_numeric_frame`, per subsystem (F_zeta row-major on
+#: (y3, y4, y3_dot, y4_dot), as the 2x4 matrix of Eq. (3.22c)).
+_GAIN_COLUMNS = {
+    "xi": ("F_t", ("F_t_0", "F_t_1")),
+    "tangential": ("F_k", ("F_k_0", "F_k_1")),
+    "tangential-velocity": ("F_k", ("F_k_0",)),
+    "zeta": ("F_zeta", tuple(f"F_zeta_{i}_{j}" for i in range(2) for j in range(4))),
+}
+#: Most closed-loop poles of one subsystem (zeta: 4).
+_MAX_POLES = 4
 
 
 #: Columns of :func:`designs_to_dataframe` (and of the CSV written by ``mmctl gains``).
@@ -145,3 +156,41 @@ def gains_to_toml(designs) -> str:
     if unstable:
         lines.append("allow_unstable = true")
     return "\n".join(lines) + "\n"
+
+
+def designs_to_numeric_frame(designs) -> pd.DataFrame:
+    """One row per design, every vector entry in its own numeric column (``gains.csv``).
+
+    Columns: ``subsystem, method, gains`` (the thesis layout, a label), the gain entries
+    ``F_t_0, F_t_1, F_k_0, F_k_1, F_zeta_0_0 .. F_zeta_1_3`` (empty where a row's subsystem
+    has no such entry), ``pole_{i}_real, pole_{i}_imag, damping_{i}, wn_{i}`` for
+    ``i < 4``, then ``settling_time, gm, pm, delay_margin, disk_margin, peak_input, wc``.
+    Units: :mod:`mmctl.columns`.
+
+    Examples
+    --------
+    >>> from mmctl.synthesis import place_poles
+    >>> df = designs_to_numeric_frame([place_poles("xi", [-5, -5])])
+    >>> df[["F_t_0", "F_t_1", "pole_0_real", "pole_1_real"]].iloc[0].tolist()
+    [-25.0, -10.0, -5.0, -5.0]
+    """
+    gain_cols = list(dict.fromkeys(c for _, cols in _GAIN_COLUMNS.values() for c in cols))
+    pole_cols = [f"{k}_{i}" if k in ("damping", "wn") else f"pole_{i}_{k}" for i in range(_MAX_POLES)
+                 for k in ("real", "imag", "damping", "wn")]
+    scalars = ["settling_time", "gm", "pm", "delay_margin", "disk_margin", "peak_input", "wc"]
+    rows = []
+    for d in designs:
+        row = {"subsystem": d.subsystem, "method": d.method, "gains": thesis_layout(d)}
+        entries = np.asarray(d.K, dtype=float).reshape(-1)
+        for col, value in zip(_GAIN_COLUMNS[d.subsystem][1], entries):
+            row[col] = float(value)
+        poles = np.asarray(d.poles, dtype=complex).reshape(-1)
+        damping = np.asarray(d.damping, dtype=float).reshape(-1)
+        wn = np.asarray(d.wn, dtype=float).reshape(-1)
+        for i in range(min(len(poles), _MAX_POLES)):
+            row[f"pole_{i}_real"], row[f"pole_{i}_imag"] = float(poles[i].real), float(poles[i].imag)
+            row[f"damping_{i}"], row[f"wn_{i}"] = float(damping[i]), float(wn[i])
+        for k in scalars:
+            row[k] = float(getattr(d, k))
+        rows.append(row)
+    return pd.DataFrame(rows, columns=["subsystem", "method", "gains", *gain_cols, *pole_cols, *scalars])
