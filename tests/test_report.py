@@ -321,8 +321,20 @@ def test_html_table_values_are_the_csv_text():
     rows = list(csv.reader(csv_text(frame).splitlines()))[1:]
     for (i, cells), row in zip(table.rows, rows):
         assert [c.value for c in cells] == row
-    assert [c.text for c in table.rows[0][1]] == ["0.3", "<b>", "1", "true"]
+    # one format per column: 0.3 beside 1e-300 spans 300 decades, so both are scientific (6 significant digits)
+    assert [c.text for c in table.rows[0][1]] == ["3.00000e-01", "<b>", "1", "true"]
     assert table.rows[1][1][0].text == "n/a" and table.rows[2][1][0].text == "inf"
+    assert table.rows[3][1][0].text == "1.00000e-300"
+
+
+def test_html_table_numbers_read_evenly_per_column():
+    frame = pd.DataFrame({"e_pf": [0.5, 0.682512, 7.5958], "n": [1.0, 2.0, 30.0], "name": ["a", "b", "c"]})
+    table = html_table(frame, "t.csv", id="t", caption="c")
+    assert [cells[0].text for _, cells in table.rows] == ["0.500000", "0.682512", "7.595800"]
+    assert [cells[1].text for _, cells in table.rows] == ["1", "2", "30"]
+    assert all("num" in cells[0].cls.split() for _, cells in table.rows) and cells[2].cls == ""
+    # units from mmctl.columns in the header of a column that has one
+    assert dict(table.columns) == {"e_pf": "e_pf [m s]", "n": "n", "name": "name"}
 
 
 def test_check_report_catches_a_wrong_number(pf_report, tmp_path):

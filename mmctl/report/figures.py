@@ -1,4 +1,4 @@
-"""Figures in the thesis's style, rendered to SVG strings with matplotlib (Agg backend).
+"""Figures in the thesis's style, rendered to SVG strings with matplotlib (Agg backend unless pyplot was already imported).
 
 Every figure is drawn from a DataFrame that a report also writes as CSV (the timeseries,
 ``path.csv``, ``estimates.csv``, ``pe.csv``, ``floquet.csv``, ``domain.csv``), so what a
@@ -17,10 +17,14 @@ from __future__ import annotations
 
 import io
 import re
+import sys
 
 import matplotlib
 
-matplotlib.use("Agg")
+if "matplotlib.pyplot" not in sys.modules:
+    # headless by default (the CLI, the workers); a notebook that already chose its backend
+    # (``%matplotlib inline``) keeps it, so these figures show there
+    matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
@@ -37,6 +41,7 @@ __all__ = [
     "internal_map_figure",
     "INPUT_UNITS",
     "domain_figure",
+    "table_3_1_figure",
     "path_points",
     "inline_svg",
 ]
@@ -317,6 +322,33 @@ def internal_map_figure(internal_map, *, title: str = ""):
     if title:
         axes[0].set_title(title, fontsize=10)
     return _finish(fig, axes)
+
+
+def table_3_1_figure(table):
+    """Table 3.1 at a glance: thesis / (scale x ours) per initial condition and controller.
+
+    ``table`` has columns ``ic, controller, e_pf, e_pf_thesis, scale, ratio``
+    (``table_3_1.csv`` of :mod:`mmctl.report.reproduce`).  A ratio of 1 is a row that agrees
+    with the thesis after the controller's one common scale (ERRATA 10); the legend gives the scale.
+    """
+    fig, ax = plt.subplots(figsize=(_WIDTH, 3.4))
+    controllers = list(dict.fromkeys(table["controller"]))
+    width = 0.8 / max(len(controllers), 1)
+    markers = ("o", "s", "^", "D")
+    for k, ctrl in enumerate(controllers):
+        part = table[table["controller"] == ctrl]
+        x = np.asarray(part["ic"], dtype=float) + (k - (len(controllers) - 1) / 2) * width
+        ax.plot(x, part["ratio"], markers[k % len(markers)], color=f"C{k}", ms=6,
+                label=f"{ctrl} (scale {float(part['scale'].iloc[0]):.4g})")
+    ax.axhline(1.0, color="0.3", lw=0.9)
+    ax.axhspan(0.95, 1.05, color="0.85", alpha=0.5, lw=0, label="±5 %")
+    ax.set_xticks(sorted(set(int(i) for i in table["ic"])))
+    ax.set_xlabel("initial condition (Table 3.1 row)")
+    ax.set_ylabel("thesis / (scale × ours) [1]")
+    ax.grid(True, axis="y", alpha=0.3)
+    ax.legend(loc="best", fontsize=7)
+    fig.tight_layout()
+    return fig
 
 
 def domain_figure(domain, *, threshold: float | None = None):

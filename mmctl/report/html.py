@@ -71,6 +71,41 @@ def _display(value) -> str:
     return str(value)
 
 
+def _with_unit(column: str) -> str:
+    """A column's header: its name, and its unit from :mod:`mmctl.columns` when it has one."""
+    from mmctl.columns import describe
+
+    unit = describe(column)[0]
+    return column if unit in ("text", "bool", "count", "1", "?", "mixed") else f"{column} [{unit}]"
+
+
+def _column_format(values):
+    """One number format for a whole column, so its cells read evenly (None: not a float column).
+
+    Integral columns print as integers; otherwise fixed decimals giving the column's smallest
+    magnitude 6 significant digits, or scientific notation with 6 significant digits when
+    the column spans more than 6 decades or holds magnitudes below 1e-3 or above 1e6.
+    """
+    if not pd.api.types.is_float_dtype(values):
+        return None
+    x = np.asarray(values, dtype=float)
+    finite = np.abs(x[np.isfinite(x)])
+
+    def special(v):
+        return _display(v) if not math.isfinite(float(v)) else None
+
+    if finite.size == 0:
+        return None
+    if np.all(finite == np.round(finite)) and finite.max() < 1e15:
+        return lambda v: special(v) or f"{float(v):.0f}"
+    nonzero = finite[finite > 0]
+    lo, hi = float(nonzero.min()), float(nonzero.max())
+    if hi >= 1e6 or lo < 1e-3 or hi / lo >= 1e6:
+        return lambda v: special(v) or (f"{float(v):.5e}" if float(v) != 0 else "0")
+    decimals = int(min(max(5 - math.floor(math.log10(lo)), 0), 9))
+    return lambda v: special(v) or f"{float(v):.{decimals}f}"
+
+
 @dataclass(frozen=True)
 class Cell:
     """One table cell: visible ``text``, the CSV's exact ``value``, its ``column`` and a CSS class."""
@@ -122,17 +157,23 @@ def html_table(frame: pd.DataFrame, csv_name: str, *, id: str, caption: str, col
     header, body = parsed[0], parsed[1:]
     cols = []
     for c in (columns if columns is not None else list(frame.columns)):
-        key, label = (c, c) if isinstance(c, str) else c
+        key, label = (c, _with_unit(c)) if isinstance(c, str) else c
         if key not in header:
             raise KeyError(f"{csv_name} has no column {key!r}")
         cols.append((key, label))
+    shown = list(rows if rows is not None else range(len(frame)))
+    formats = {key: _column_format(frame[key].iloc[shown]) for key, _ in cols}
     out_rows = []
-    for i in (rows if rows is not None else range(len(frame))):
+    for i in shown:
         cells = []
         for key, _ in cols:
             raw = frame[key].iloc[i]
             text = body[i][header.index(key)]
-            cells.append(Cell(text=_display(raw), value=text, column=key, cls=classes(key, raw) if classes else ""))
+            fmt = formats[key]
+            cls = classes(key, raw) if classes else ""
+            if fmt is not None:
+                cls = f"{cls} num".strip()
+            cells.append(Cell(text=fmt(raw) if fmt is not None else _display(raw), value=text, column=key, cls=cls))
         out_rows.append((int(i), cells))
     return Table(id=id, caption=caption, csv=csv_name, columns=cols, rows=out_rows, note=note)
 
@@ -489,10 +530,10 @@ class IndexEntry:
 
 
 def render_index(*, entries, table: Table | None, table_note: str, runs: Table | None, differences, provenance: Table,
-                 title: str = "mmctl: reproduction of the thesis") -> str:
+                 title: str = "mmctl: reproduction of the thesis", ratio_figure=None) -> str:
     """The reproduction's ``index.html``: the per-figure reports, Table 3.1 side by side, where we differ."""
     env = _environment()
     return env.get_template("index.html.j2").render(
         css=_css(), title=title, entries=entries, table=table, table_note=table_note, runs=runs,
-        differences=differences, provenance=provenance,
+        differences=differences, provenance=provenance, ratio_figure=ratio_figure,
     )

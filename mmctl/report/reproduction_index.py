@@ -21,6 +21,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from markupsafe import Markup
+
 from mmctl.report.html import IndexEntry, csv_text, html_table, render_index
 
 __all__ = ["figure_report", "side_by_side", "differences", "write_index", "DIFFERENCE_COLUMNS"]
@@ -297,6 +299,7 @@ def _write_index(folder, *, runs, table, figure_names, table_names) -> Path:
     folder.write_text("figures.csv", csv_text(figures))
     sbs = side_by_side(table) if len(table) else pd.DataFrame()
     table_html = None
+    ratio_svg = None
     note = ""
     if len(sbs):
         folder.write_text("table_3_1_side_by_side.csv", csv_text(sbs))
@@ -309,6 +312,12 @@ def _write_index(folder, *, runs, table, figure_names, table_names) -> Path:
         labels = [("ic", "IC")] + [(c, f"{names[c.rsplit('_', 1)[0]]}: {parts[c.rsplit('_', 1)[1]]}") for c in sbs.columns if c != "ic"]
         table_html = html_table(sbs, "table_3_1_side_by_side.csv", id="table-3-1", caption="Table 3.1: e_PF, the thesis beside ours",
                                 columns=labels)
+        from mmctl.report.figures import figure_to_svg, inline_svg, table_3_1_figure
+        from mmctl.report.runfiles import write_figure
+
+        svg = figure_to_svg(table_3_1_figure(table))
+        ratio_svg = Markup(inline_svg(svg, "fig-table-3-1"))  # noqa: S704 - inline_svg made it inert
+        write_figure(table_3_1_figure(table), folder, "table_3_1")
     diffs = differences(out_dir, table)
     folder.write_text("differences.csv", csv_text(diffs))
     runs_html = None
@@ -328,7 +337,7 @@ def _write_index(folder, *, runs, table, figure_names, table_names) -> Path:
     prov_frame = _key_value_frame(provenance)
     folder.write_text("provenance.csv", csv_text(prov_frame))
     html = render_index(
-        entries=entries, table=table_html, table_note=note, runs=runs_html,
+        entries=entries, table=table_html, table_note=note, runs=runs_html, ratio_figure=ratio_svg,
         differences=html_table(diffs, "differences.csv", id="table-differences", caption="Where our findings differ from the thesis's text, and why"),
         provenance=html_table(prov_frame, "provenance.csv", id="table-provenance", caption="Provenance"),
     )
