@@ -332,7 +332,7 @@ def test_html_table_numbers_read_evenly_per_column():
     table = html_table(frame, "t.csv", id="t", caption="c")
     assert [cells[0].text for _, cells in table.rows] == ["0.500000", "0.682512", "7.595800"]
     assert [cells[1].text for _, cells in table.rows] == ["1", "2", "30"]
-    assert all("num" in cells[0].cls.split() for _, cells in table.rows) and cells[2].cls == ""
+    assert all("num" in cells[0].cls.split() for _, cells in table.rows) and table.rows[0][1][2].cls == ""
     # units from mmctl.columns in the header of a column that has one
     assert dict(table.columns) == {"e_pf": "e_pf [m s]", "n": "n", "name": "name"}
 

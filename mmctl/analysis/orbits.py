@@ -104,7 +104,7 @@ class OrbitOptions:
         Relative tolerance of the Poincaré returns after the transient (evidence and start).
     match_tol : float
         Attribution tolerance: a cluster of designed poles is matched when the mean of
-        its exponents is within ``match_tol`` (relative to max(1, |p|)).
+        its exponents is within ``match_tol`` (relative to :math:`\\max(1, |p|)`).
     newton_magnus_steps : int
         Magnus steps of the monodromy used by the Newton iteration (a chord method).
     use_internal_map : bool
