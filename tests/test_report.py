@@ -394,3 +394,11 @@ def test_a_run_that_leaves_the_domain_fails_completed(tmp_path):
     assert check_report(out / "index.html") == []
     prov = pd.read_csv(out / "provenance.csv").set_index("key")["value"]
     assert prov["command"].startswith("mmctl report fig-3.4-known-ellipse-pf1 --set")
+
+
+def test_report_writes_its_figures_as_files(adaptive_report):
+    out, rc, _ = adaptive_report
+    for fig_id in ADAPTIVE_FIGURES:
+        svg = (out / f"{fig_id}.svg").read_text()
+        assert "<svg" in svg and len(svg) > 2000, fig_id
+        assert (out / f"{fig_id}.png").read_bytes().startswith(b"\x89PNG"), fig_id

@@ -182,10 +182,23 @@ def html_table(frame: pd.DataFrame, csv_name: str, *, id: str, caption: str, col
 
 
 def _svg(fig, prefix: str) -> Markup:
+    return _render(fig, prefix, None)
+
+
+def _render(fig, prefix: str, files: dict | None) -> Markup:
+    """The figure inlined as SVG markup; with ``files``, also its SVG text and PNG bytes."""
     from mmctl.report.figures import figure_to_svg, inline_svg
 
+    png = None
+    if files is not None:
+        buf = io.BytesIO()
+        fig.savefig(buf, format="png", dpi=150, metadata={"Software": None})
+        png = buf.getvalue()
+    svg = figure_to_svg(fig)
+    if files is not None:
+        files[prefix] = (svg, png)
     # inline_svg removed comments, prolog and metadata and refuses scripts: the markup is inert
-    return Markup(inline_svg(figure_to_svg(fig), prefix))  # noqa: S704
+    return Markup(inline_svg(svg, prefix))  # noqa: S704
 
 
 def _designed_poles(loop) -> list:
@@ -195,8 +208,14 @@ def _designed_poles(loop) -> list:
         return []
 
 
-def build_figures(rv) -> list[Figure]:
-    """The report's figures, each from the CSVs it names (a figure that does not apply says why)."""
+def build_figures(rv, *, files: dict | None = None) -> list[Figure]:
+    """The report's figures, each from the CSVs it names (a figure that does not apply says why).
+
+    ``files``, when given, receives ``{id: (svg text, png bytes)}`` of every figure drawn, so
+    that :func:`write_report` can write them beside the CSVs (``fig-trajectory.svg`` ...).
+    """
+    def _svg(fig, prefix):
+        return _render(fig, prefix, files)
     from mmctl.report import figures as F
 
     f = rv.frames
@@ -493,7 +512,8 @@ def render_report(rv, *, figures=None) -> str:
 
 
 def write_report(rv, out_dir) -> Path:
-    """Write ``index.html``, every CSV it was built from and ``scenario.toml``; returns the HTML's path.
+    """Write ``index.html``, every CSV it was built from, its figures (``fig-*.svg``, ``fig-*.png``) and
+    ``scenario.toml``; returns the HTML's path.
 
     ``out_dir`` is an open :class:`mmctl.outdir.OutputFolder` (atomic files, listed in its
     manifest) or a folder path (then written as its own output folder).  The HTML is
@@ -503,11 +523,16 @@ def write_report(rv, out_dir) -> Path:
 
     from mmctl.outdir import OutputFolder
 
-    html = render_report(rv)
+    figure_files: dict = {}
+    html = render_report(rv, figures=build_figures(rv, files=figure_files))
     opened = isinstance(out_dir, OutputFolder)
     with (nullcontext(out_dir) if opened else OutputFolder(out_dir, command=getattr(rv, "command", None))) as folder:
         for name, frame in rv.frames.items():
             folder.write_text(name, csv_text(frame))
+        # the figures as files too (SVG and PNG), to drop into a paper
+        for prefix, (svg, png) in figure_files.items():
+            folder.write_text(f"{prefix}.svg", svg)
+            folder.write_bytes(f"{prefix}.png", png)
         folder.write_scenario(rv.scenario)
         path = folder.write_text("index.html", html)
     return path
