@@ -51,16 +51,15 @@ def register(subparsers) -> None:
     p.set_defaults(func=run)
 
 
-def _figures(folder, scenario, result, orbit_frame) -> list[str]:
+def _figures(folder, scenario, loop, result, orbit_frame) -> list[str]:
     """floquet.svg/.png (the exponents per mode), orbit.svg/.png (one period), internal_map.svg/.png."""
-    from mmctl.assemble import build_path
     from mmctl.report import figures
     from mmctl.report.runfiles import write_figure
 
     files = []
     if result.has_orbit:
         files += write_figure(figures.floquet_figure(result.modes), folder, "floquet")
-        fig = figures.trajectory_figure(orbit_frame, build_path(scenario.path),
+        fig = figures.trajectory_figure(orbit_frame, loop.curve,
                                         title=f"{scenario.name}: periodic orbit, T = {result.period:.6g} s")
         files += write_figure(fig, folder, "orbit")
     if result.internal_map is not None:
@@ -72,6 +71,7 @@ def _figures(folder, scenario, result, orbit_frame) -> list[str]:
 def run(args) -> int:
     """Run ``mmctl orbit``: find the orbit, write its CSVs and print the report."""
     from mmctl.analysis.orbits import FLOQUET_COLUMNS, OrbitOptions, analyze_orbit
+    from mmctl.assemble import build_closed_loop, initial_state, sim_options
     from mmctl.scenario import load_scenario
     from mmctl.simulate import TIMESERIES_COLUMNS
 
@@ -94,7 +94,9 @@ def run(args) -> int:
     console.status(f"orbit      {scenario.name}: transient, shooting, Floquet ...")
     with output_folder(args) as folder:
         with console.task("orbit"):
-            result = analyze_orbit(scenario, options=options)
+            loop = build_closed_loop(scenario)
+            result = analyze_orbit(loop, initial_state(scenario, loop), sim_options=sim_options(scenario), options=options,
+                                   name=scenario.name)
         folder.write_scenario(scenario)
         fmt = "%.12g"
         orbit_frame = None
@@ -102,14 +104,7 @@ def run(args) -> int:
             folder.write_csv("floquet.csv", result.modes, float_format=fmt)
             orbit_frame = result.orbit_frame(scenario.sim.dt_output)
             folder.write_csv("orbit.csv", orbit_frame, float_format=fmt)
-            rows = []
-            for im in result.internal_modes:
-                row = {"mode": im.index, "exponent_real": im.exponent.real, "exponent_imag": im.exponent.imag,
-                       "multiplier_abs": im.multiplier_abs, "words": im.words}
-                row.update({f"d_{k}": v for k, v in im.eigenvector.items()})
-                row.update({f"reading_{k}": v for k, v in im.reading.items()})
-                rows.append(row)
-            folder.write_csv("internal_modes.csv", pd.DataFrame(rows), float_format=fmt)
+            folder.write_csv("internal_modes.csv", result.internal_modes_frame(), float_format=fmt)
             B = result.floquet.transverse_monodromy()
             folder.write_csv("transverse_monodromy.csv", pd.DataFrame(B, columns=[f"c{i}" for i in range(B.shape[1])]),
                              float_format="%.17g")
@@ -120,7 +115,7 @@ def run(args) -> int:
             folder.write_csv("returns.csv", result.returns, float_format=fmt)
         if result.internal_map is not None:
             folder.write_csv("internal_map.csv", result.internal_map.frame(), float_format=fmt)
-        _figures(folder, scenario, result, orbit_frame)
+        _figures(folder, scenario, loop, result, orbit_frame)
         lines = result.report_lines()
         folder.write_text("report.txt", "\n".join(lines) + "\n")
         write_columns(folder)

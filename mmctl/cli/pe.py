@@ -11,8 +11,6 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from pathlib import Path
-
 from mmctl.cli._common import Console, add_out_options, add_subcommand, one_line, output_folder, parse_float
 from mmctl.errors import MmctlInputError
 
@@ -37,7 +35,8 @@ def register(subparsers) -> None:
                    help="window length [s] (default: one turn, 2 pi / eta2_ref, for the circle; 40 s for a curve)")
     p.add_argument("--threshold", default=None, metavar="DELTA",
                    help="relative threshold of the verdict (default 1e-4, see docs/adaptive.md)")
-    p.add_argument("--stride", default=None, help="spacing of the window ends [s], > 0 (default: every sample)")
+    p.add_argument("--stride", default=None, help="spacing of the window ends [s], > 0 (default 0.5 s, "
+                   "mmctl.analysis.excitation.DEFAULT_STRIDE)")
     p.add_argument("--timeseries", default=None, metavar="CSV", help="analyse this timeseries.csv instead of simulating")
     p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a scenario field")
     add_out_options(p)
@@ -48,9 +47,8 @@ def run(args) -> int:
     """Run ``mmctl pe``."""
     import dataclasses
 
-    import pandas as pd
-
-    from mmctl.analysis.excitation import DEFAULT_THRESHOLD, default_window, persistence_of_excitation, true_parameters
+    from mmctl.analysis.excitation import DEFAULT_STRIDE, DEFAULT_THRESHOLD, default_window, excitation_tables
+    from mmctl.assemble import build_closed_loop
     from mmctl.scenario import ADAPTIVE_CONTROLLER_KINDS, load_scenario
 
     console = Console(args)
@@ -60,36 +58,37 @@ def run(args) -> int:
         raise MmctlInputError("--threshold", f"must be in (0, 1), got {threshold:g}")
     stride = None if args.stride is None else _positive(args.stride, "--stride")
     scenario = load_scenario(args.scenario, args.set or ())
-    if scenario.controller.kind not in ADAPTIVE_CONTROLLER_KINDS:
+    loop = build_closed_loop(scenario)
+    if not loop.adaptive:
         raise MmctlInputError("controller.kind", f"mmctl pe analyses an adaptive controller ({', '.join(ADAPTIVE_CONTROLLER_KINDS)}); "
                               f"{scenario.name} has {scenario.controller.kind!r}")
-    from mmctl.report.figures import estimates_figure, excitation_figure
-    from mmctl.report.runfiles import write_figure
-
     from mmctl import progress
     from mmctl.columns import write_columns
+    from mmctl.report.figures import estimates_figure, excitation_figure
+    from mmctl.report.runfiles import write_figure
 
     with output_folder(args) as folder, console.task("pe"):
         if args.timeseries:
             ts = _read_timeseries(args.timeseries)
             console.status(f"timeseries {args.timeseries} ({len(ts)} rows)")
         else:
-            from mmctl.assemble import run_scenario
             from mmctl.report.runfiles import write_run
+            from mmctl.run import run_scenario
 
             console.status(f"simulating {scenario.name} to t = {scenario.sim.t_final:g} s ...")
-            loop, result = run_scenario(scenario)
-            write_run(folder, scenario, loop, result)
+            run = run_scenario(scenario, loop=loop)
+            result = run.result
+            write_run(folder, run)
             ts = result.timeseries
             console.result(f"simulated  {scenario.name}: {result.status}{' (' + result.reason + ')' if result.reason else ''}, "
                            f"t_end = {result.metrics['t_end']:g} s, final dist = {result.metrics['final_dist']:.3e} m")
-        window = window if window is not None else default_window(scenario)
+        window = window if window is not None else default_window(loop)
         threshold = threshold if threshold is not None else DEFAULT_THRESHOLD
+        stride = stride if stride is not None else DEFAULT_STRIDE
         console.status(f"pe         Gram matrices over windows of {window:g} s ...")
         progress.report("Gram matrices of the windows")
-        analysis = persistence_of_excitation(ts, window=window, threshold=threshold, stride=stride)
+        analysis, est = excitation_tables(loop, ts, window=window, threshold=threshold, stride=stride)
         folder.write_csv("pe.csv", analysis.frame, float_format="%.12g")
-        est = true_parameters(scenario, ts)
         folder.write_csv("estimates.csv", est, float_format="%.12g")
         write_figure(excitation_figure(analysis.frame, threshold=threshold), folder, "pe")
         if {"r_hat", "r_true"} <= set(est.columns):

@@ -49,17 +49,18 @@ def summary(scenario, result) -> str:
 
 def run(args) -> int:
     """Simulate the scenario and write the run's files."""
-    from mmctl.assemble import run_scenario
     from mmctl.columns import write_columns
     from mmctl.report.runfiles import write_run
+    from mmctl.run import run_scenario
     from mmctl.scenario import load_scenario
 
     console = Console(args)
     scenario = load_scenario(args.scenario, args.set or ())
     console.status(f"simulating {scenario.name} to t = {scenario.sim.t_final:g} s ...")
     with output_folder(args) as folder, console.task("simulate"):
-        loop, result = run_scenario(scenario)
-        write_run(folder, scenario, loop, result)
+        run = run_scenario(scenario)
+        result = run.result
+        write_run(folder, run)
         write_columns(folder)
         folder.write_provenance(scenario=scenario)
     console.result(summary(scenario, result))

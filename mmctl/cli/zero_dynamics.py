@@ -69,16 +69,17 @@ def _write(folder, scenario, lam0, section, arms) -> tuple[list[str], bool]:
     """Compute and write the zero-dynamics files and figures into the open output folder; (report lines, Z* known)."""
     import numpy as np
 
+    from mmctl import progress
     from mmctl.analysis.orbits import OrbitSpace
     from mmctl.analysis.zerodynamics import domain_along_run, internal_exponent_sweep, internal_return_map, zero_dynamics
-    from mmctl.assemble import run_scenario
-    from mmctl.report.figures import domain_figure, internal_map_figure
-    from mmctl import progress
     from mmctl.columns import write_columns
+    from mmctl.report.figures import domain_figure, internal_map_figure
     from mmctl.report.runfiles import write_figure
+    from mmctl.run import run_scenario
 
     progress.report("simulate")
-    loop, result = run_scenario(scenario)
+    run = run_scenario(scenario)
+    loop, result = run.loop, run.result
     progress.report("Z and Z* (Lemma 3.2.1)")
     fmt = "%.12g"
     lines = [f"scenario   {scenario.name}"]
@@ -100,9 +101,9 @@ def _write(folder, scenario, lam0, section, arms) -> tuple[list[str], bool]:
     try:
         if not known:
             raise MmctlInputError("controller.kind", "the internal return map is for PF1/PF2 on a known path")
-        OrbitSpace.from_loop(loop, loop.initial_state(scenario.initial.q, scenario.initial.v))  # supported timing laws
+        OrbitSpace.from_loop(loop, run.x0)  # supported timing laws
         progress.report("internal return map")
-        imap = internal_return_map(loop.controller, section=section)
+        imap = internal_return_map(loop, section=section)
     except (MmctlInputError, RuntimeError, np.linalg.LinAlgError) as exc:
         lines.append(f"internal return map: not available ({exc})")
         if arms is not None:
@@ -115,7 +116,7 @@ def _write(folder, scenario, lam0, section, arms) -> tuple[list[str], bool]:
                   f"  L = l1 + l2 = {imap.arm_length:g} m: {imap.classification}; {imap.explanation}"]
     if arms is not None:
         progress.report("internal exponent vs arm length", 0, len(arms), "lengths")
-        sweep = internal_exponent_sweep(scenario, arms, section=section)
+        sweep = internal_exponent_sweep(loop, arms, section=section)
         folder.write_csv("internal_sweep.csv", sweep, float_format=fmt)
         lines.append("internal exponent vs total arm length (ratio l1/l2 kept; only L matters on the path):")
         lines.append("  L [m]    classification   stable exp [1/s]   unstable exp   rel. rotation [turns/lap]   closed form")

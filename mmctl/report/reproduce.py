@@ -83,23 +83,24 @@ def _run_one(name: str, out_dir: str, report: bool = False, force: bool = False,
         from mmctl.report.reproduction_index import figure_report
 
         return figure_report(name, out_dir, force=force, command=command)
-    from mmctl.assemble import run_scenario
     from mmctl.outdir import OutputFolder
     from mmctl.report.runfiles import write_run
+    from mmctl.run import run_scenario
     from mmctl.scenario import load_scenario
 
     scenario = load_scenario(name)
     with OutputFolder(Path(out_dir) / name, force=force, command=command or f"mmctl reproduce ({name})") as folder:
-        loop, result = run_scenario(scenario)
-        write_run(folder, scenario, loop, result)
+        run = run_scenario(scenario)
+        result = run.result
+        write_run(folder, run)
         extra = {}
-        if scenario.estimator is not None:
+        if run.loop.adaptive:
             # Chapter 4: persistence of excitation of the estimator's regressor
-            from mmctl.analysis.excitation import default_window, persistence_of_excitation, true_parameters
+            from mmctl.analysis.excitation import excitation_tables
 
-            pe = persistence_of_excitation(result.timeseries, window=default_window(scenario), stride=0.5)
+            pe, estimates = excitation_tables(run.loop, result.timeseries)
             folder.write_csv("pe.csv", pe.frame, float_format="%.12g")
-            folder.write_csv("estimates.csv", true_parameters(scenario, result.timeseries), float_format="%.12g")
+            folder.write_csv("estimates.csv", estimates, float_format="%.12g")
             extra = {f"pe_{p}": v.excited for p, v in pe.verdicts.items()}
     return {"name": name, **result.metrics, "wall_time": result.wall_time, **extra}
 

@@ -37,7 +37,7 @@ def write_figure(fig, folder, stem: str) -> list[str]:
     return names
 
 
-def write_run(out, scenario, loop, result, *, force: bool = False, command: str | None = None) -> list[str]:
+def write_run(out, run, *, force: bool = False, command: str | None = None) -> list[str]:
     """Write ``scenario.toml``, ``timeseries.csv``, ``metrics.csv`` and ``trajectory.svg``/``.png`` of a run.
 
     Parameters
@@ -45,23 +45,21 @@ def write_run(out, scenario, loop, result, *, force: bool = False, command: str 
     out : mmctl.outdir.OutputFolder or path-like
         An open output folder, or a folder path (then written as its own
         :class:`~mmctl.outdir.OutputFolder`, with ``force`` and ``command``).
-    scenario : mmctl.scenario.Scenario
-    loop : mmctl.closedloop.ClosedLoop
-    result : mmctl.simulate.SimulationResult
+    run : mmctl.run.Run
 
     Returns
     -------
     list of str
         The names of the files written.
     """
-    from mmctl.assemble import build_path
     from mmctl.outdir import OutputFolder
     from mmctl.report.figures import trajectory_figure
 
+    result = run.result
     opened = isinstance(out, OutputFolder)
     with (nullcontext(out) if opened else OutputFolder(out, force=force, command=command)) as folder:
-        folder.write_scenario(scenario)
+        folder.write_scenario(run.scenario)
         folder.write_csv("timeseries.csv", result.timeseries, float_format="%.12g")
         folder.write_csv("metrics.csv", result.metrics_frame(), float_format="%.12g")
-        fig = trajectory_figure(result.timeseries, build_path(scenario.path), title=scenario.name)
+        fig = trajectory_figure(result.timeseries, run.loop.curve, title=run.name)
         return ["scenario.toml", "timeseries.csv", "metrics.csv", *write_figure(fig, folder, "trajectory")]
