@@ -318,20 +318,85 @@ class ClosedLoop:
         return out
 
     # -- python-control export ----------------------------------------------------
-    def to_nlsys(self, name: str = "mmctl_closed_loop"):
-        """Export as a python-control ``NonlinearIOSystem`` (``ct.nlsys``).
+    def to_nlsys(self, name: str = "mmctl_closed_loop", *, params: dict | None = None):
+        """Export as a python-control ``NonlinearIOSystem`` (``ct.nlsys``), with robot parameters.
 
         Inputs ``ud1..ud4``: generalized-force disturbance :math:`u_d` (zero reproduces the
         nominal closed loop).  Outputs: ``y1..y4`` (2.29), ``xi1``, ``eta1`` and ``dist``.
         States: :attr:`state_names`.
+
+        Parameters
+        ----------
+        name : str
+        params : dict, optional
+            Default values of the system's parameters, python-control style (they can be
+            changed per simulation: ``ct.input_output_response(sys, T, U, x0, params={"mb": 7.0})``).
+            The parameters are the robot's, :class:`mmctl.model.RobotParams` field names:
+            ``l1, l2, mb, m1, m2, Iz`` are the PLANT's (the controller keeps its nominal
+            model: a robustness sweep), ``nominal_l1 .. nominal_Iz`` the controller's model
+            (sweep both for a matched loop).  Default: this loop's values.
+
+        Returns
+        -------
+        control.NonlinearIOSystem
+            Its ``params`` hold every parameter's default.
+
+        Raises
+        ------
+        MmctlInputError
+            For an unknown parameter name or a non-positive / non-finite value (field ``params``).
+
+        Examples
+        --------
+        A parameter sweep of the base mass (the controller's model fixed)::
+
+            sys = loop.to_nlsys()
+            for mb in (4.0, 5.0, 7.0):
+                resp = ct.input_output_response(sys, T, 0, x0, params={"mb": mb})
         """
+        import dataclasses
+        import math
+
         import control as ct
 
+        fields = [f.name for f in dataclasses.fields(model.RobotParams)]
+        names = fields + [f"nominal_{k}" for k in fields]
+        defaults = {k: float(getattr(self.plant, k)) for k in fields}
+        defaults.update({f"nominal_{k}": float(getattr(self.controller.params, k)) for k in fields})
+
+        def checked(values) -> dict:
+            values = dict(values or {})
+            unknown = sorted(set(values) - set(names))
+            if unknown:
+                raise MmctlInputError("params", f"unknown parameter(s) {', '.join(map(repr, unknown))}; expected {', '.join(names)}")
+            for k, v in values.items():
+                if not isinstance(v, (int, float, np.floating, np.integer)) or isinstance(v, bool) or not math.isfinite(v) or v <= 0:
+                    raise MmctlInputError("params", f"{k} must be a positive finite number, got {v!r}")
+            return {k: float(v) for k, v in values.items()}
+
+        defaults.update(checked(params))
+        loops: dict = {}
+
+        def loop_for(values):
+            # python-control hands the merged parameters to every call: build each variant once
+            merged = {**defaults, **checked(values)} if values else defaults
+            key = tuple(merged[k] for k in names)
+            loop = loops.get(key)
+            if loop is None:
+                if all(merged[k] == defaults[k] for k in names) and not params:
+                    loop = self
+                else:
+                    plant = dataclasses.replace(self.plant, **{k: merged[k] for k in fields})
+                    nominal = dataclasses.replace(self.controller.params, **{k: merged[f"nominal_{k}"] for k in fields})
+                    loop = dataclasses.replace(self, plant=plant, controller=dataclasses.replace(self.controller, params=nominal))
+                loops[key] = loop
+            return loop
+
         def updfcn(t, x, u, params):
-            return self._rhs(t, np.asarray(x, dtype=float), np.asarray(u, dtype=float))
+            return loop_for(params)._rhs(t, np.asarray(x, dtype=float), np.asarray(u, dtype=float))
 
         def outfcn(t, x, u, params):
-            sig = self.controller_signals(np.asarray(x, dtype=float))
+            sig = loop_for(params).controller_signals(np.asarray(x, dtype=float))
             return np.concatenate([sig.y, [sig.xi[0], sig.eta[0], sig.distance]])
 
         return ct.nlsys(
@@ -341,4 +406,5 @@ class ClosedLoop:
             outputs=["y1", "y2", "y3", "y4", "xi1", "eta1", "dist"],
             states=list(self.state_names),
             name=name,
+            params=dict(defaults),
         )

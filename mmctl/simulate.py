@@ -172,7 +172,10 @@ class SimulationResult:
     reason : str
         Why the run stopped early ("" when completed).
     states : ndarray, shape (T, n)
-        The closed-loop states on the output grid.
+        The closed-loop states on the output grid, TIME-MAJOR (batch-first, as every mmctl
+        array: ``states[k]`` is the state at ``timeseries["t"][k]``).  python-control's
+        ``TimeResponseData.states`` is state-major, shape (n, T): use :attr:`states_by_state`
+        (a transposed view, no copy) to compare or to hand it to python-control code.
     wall_time : float
         Seconds spent integrating.
     stop_reason : StopReason
@@ -186,6 +189,24 @@ class SimulationResult:
     states: np.ndarray
     wall_time: float = field(default=0.0)
     stop_reason: StopReason = StopReason.COMPLETED
+
+    @property
+    def t(self) -> np.ndarray:
+        """The output times, shape (T,) (``timeseries["t"]``)."""
+        return self.timeseries["t"].to_numpy()
+
+    @property
+    def states_by_state(self) -> np.ndarray:
+        """The states STATE-MAJOR, shape (n, T), python-control's layout: a view of :attr:`states`.
+
+        Examples
+        --------
+        >>> import numpy as np, pandas as pd
+        >>> r = SimulationResult(pd.DataFrame({"t": [0.0, 1.0]}), {}, "completed", "", np.arange(6.0).reshape(2, 3))
+        >>> r.states.shape, r.states_by_state.shape, r.states_by_state[2, 1] == r.states[1, 2]
+        ((2, 3), (3, 2), True)
+        """
+        return self.states.T
 
     def metrics_frame(self) -> pd.DataFrame:
         """The metrics as a one-row DataFrame."""
