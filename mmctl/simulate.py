@@ -29,6 +29,7 @@ import numpy as np
 import pandas as pd
 from scipy import integrate, optimize
 
+from mmctl import progress
 from mmctl.closedloop import ClosedLoop
 from mmctl.errors import MmctlInputError
 
@@ -314,6 +315,7 @@ def simulate(loop: ClosedLoop, x0, *, options: SimOptions | None = None) -> Simu
     gi = 1
     try:
         solver = solver_cls(rhs, 0.0, x0, options.t_final, rtol=options.rtol, atol=options.atol, max_step=options.max_step)
+        listening = progress.active()  # one lookup: a CLI bar listens (mmctl.progress), else no cost
         ev_prev = ev0
         while solver.status == "running":
             msg = solver.step()
@@ -334,6 +336,8 @@ def simulate(loop: ClosedLoop, x0, *, options: SimOptions | None = None) -> Simu
                     if t_cut is None or root < t_cut:
                         t_cut, cut_name = root, name
             t_end = t_new if t_cut is None else t_cut
+            if listening:
+                progress.report("simulate", t_end, options.t_final, "s")
             while gi < len(grid) and grid[gi] <= t_end + 1e-12:
                 samples_t.append(grid[gi])
                 samples_x.append(dense(grid[gi]))
@@ -410,8 +414,11 @@ def simulate_sampled(loop, x0, *, options=None):
     n_rhs = 0
     start = time.perf_counter()
     plant = loop.plant
+    listening = progress.active()
     for k in range(n_int):
         t0, t1 = k * h, min((k + 1) * h, options.t_final)
+        if listening:
+            progress.report("simulate (sampled)", t0, options.t_final, "s")
         q, v = x[:5], x[5:9]
         table.values.append(sensor.sample(t0, model.end_effector(q, plant), model.end_effector_velocity(q, v, plant)))
         last = k == n_int - 1

@@ -42,7 +42,7 @@ import numpy as np
 import pandas as pd
 from scipy import integrate
 
-from mmctl import model, paths
+from mmctl import model, paths, progress
 from mmctl.analysis.attribution import attribute_eigenvalues, designed_poles
 from mmctl.analysis.floquet import FloquetOptions, FloquetResult, central_difference_jacobian, floquet_analysis, integrate_orbit, monodromy_factors
 from mmctl.analysis.zerodynamics import (
@@ -839,12 +839,13 @@ def _internal_map_evidence(loop, x0, returns, options, use_map, evidence, timing
 
 
 class _Timer:
-    """Wall-clock seconds per step, into a dict (``timings``)."""
+    """Wall-clock seconds per step, into a dict (``timings``); each step is announced to :mod:`mmctl.progress`."""
 
     def __init__(self, timings, key):
         self.timings, self.key = timings, key
 
     def __enter__(self):
+        progress.report(self.key.replace("_", " "))  # the stage, to a CLI bar if one listens
         self.start = time.perf_counter()
         return self
 

@@ -42,7 +42,7 @@ import numpy as np
 import pandas as pd
 from scipy import integrate, interpolate
 
-from mmctl import model
+from mmctl import model, progress
 from mmctl.analysis.attribution import attribute_eigenvalues, designed_poles
 from mmctl.analysis.domain import DomainReport, domain_along_run, singular_set_distance
 from mmctl.analysis.floquet import central_difference_jacobian
@@ -519,7 +519,9 @@ def internal_exponent_sweep(loop, arm_lengths, *, section: float = 0.0, n_grid: 
     rows = []
     nominal = loop.controller.params
     ratio = nominal.l1 / (nominal.l1 + nominal.l2)
-    for L in arm_lengths:
+    arm_lengths = list(arm_lengths)
+    for i, L in enumerate(arm_lengths):
+        progress.report("internal exponent vs arm length", i, len(arm_lengths), "lengths")
         L = float(L)
         if not (L > 0 and math.isfinite(L)):
             raise MmctlInputError("arm_lengths", f"arm lengths must be positive, got {L!r}")

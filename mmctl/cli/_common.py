@@ -193,6 +193,7 @@ class Console:
         if not self.show_progress:
             yield _NoProgress()
             return
+        import os
         import threading
 
         from tqdm import tqdm
@@ -202,8 +203,13 @@ class Console:
         bar = tqdm(total=1000, desc=desc, file=sys.stderr, leave=False, **_bar_width(),
                    bar_format="{desc}: {percentage:3.0f}%|{bar}| {postfix} [{elapsed}]")
         lock = threading.Lock()
+        owner = os.getpid()
 
         def listen(event):
+            if os.getpid() != owner:
+                # a forked worker (the report's bounded orbit step): its copy of the bar and of
+                # the lock belong to the parent; never touch them (the lock may be held forever)
+                return
             with lock:
                 bar.set_description_str(f"{desc}: {event.stage}", refresh=False)
                 unit = f" {event.unit}" if event.unit else ""

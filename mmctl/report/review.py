@@ -40,6 +40,7 @@ from typing import Any, Callable
 import numpy as np
 import pandas as pd
 
+from mmctl import progress
 from mmctl.analysis.excitation import DEFAULT_STRIDE
 from mmctl.errors import MmctlInputError
 from mmctl.report.requirements import Measurements, evaluate_requirements, failed_requirements
@@ -377,6 +378,8 @@ def _orbit(run: Run, options: ReviewOptions):
                        "the periodic-orbit / Floquet analysis (mmctl.analysis.orbits) is not part of this mmctl version")
     from mmctl.report import orbit_adapter
 
+    # the child process's own progress events stay in the child: announce the step here
+    progress.report(f"orbit (shooting, Floquet; at most {options.orbit_timeout:g} s)")
     outcome = run_bounded(lambda: orbit_adapter.analyse(run), options.orbit_timeout)
     return Section("orbit", "ok", outcome.verdict, outcome)
 
