@@ -133,6 +133,9 @@ def test_metrics_and_requirements_are_the_run(pf_report):
     from mmctl.scenario import scenario_hash
 
     assert prov["mmctl_version"] == __version__
+    from mmctl.outdir import git_commit
+
+    assert prov["git_commit"] == (git_commit() or "not a git checkout")
     assert prov["scenario_hash"] == scenario_hash(load_scenario("fig-3.2-known-circle", ORBIT_OVERRIDES))
     assert prov["integrator"] == "DOP853" and float(prov["rtol"]) == 1e-9 and prov["date_utc"].endswith("+00:00")
 
@@ -402,3 +405,13 @@ def test_report_writes_its_figures_as_files(adaptive_report):
         svg = (out / f"{fig_id}.svg").read_text()
         assert "<svg" in svg and len(svg) > 2000, fig_id
         assert (out / f"{fig_id}.png").read_bytes().startswith(b"\x89PNG"), fig_id
+
+
+def test_report_documents_the_units_of_its_columns(pf_report):
+    from mmctl.columns import UNKNOWN
+
+    out, rc, _ = pf_report
+    rows = pd.read_csv(out / "columns.csv", keep_default_na=False)
+    files = {p.name for p in out.glob("*.csv")} - {"columns.csv"}
+    assert set(rows["file"]) == files
+    assert not rows.loc[rows["unit"] == UNKNOWN, ["file", "column"]].values.tolist()

@@ -1,6 +1,6 @@
 """Zero dynamics of the path-following output (Lemma 3.2.1, Appendix B) and the internal mode.
 
-Three things, all numerical:
+Two things, all numerical:
 
 1. :func:`zero_dynamics` -- the output-zeroing set :math:`Z = \\{y_{PF} = 0\\}` (3.12) and
    the zero-dynamics manifold :math:`Z^*` (3.13), its largest controlled-invariant
@@ -28,6 +28,7 @@ Three things, all numerical:
    on the path and :math:`L` only; the exponent is its logarithm over the lap time.
    (For ovals of area at least :math:`\\pi L^2` the map is hyperbolic: Menzin's
    conjecture, proved by Levi & Tabachnikov, Experiment. Math. 18 (2009).)
+
 The domain along a run (:func:`~mmctl.analysis.domain.domain_along_run`) and the attribution
 of eigenvalues to the designed poles (:mod:`mmctl.analysis.attribution`) live in modules of
 their own; they are re-exported here.

@@ -54,6 +54,7 @@ def register(subparsers) -> None:
 
 def run(args) -> int:
     """Run ``mmctl report``; returns 0 (all pass) or 3 (a requirement fails)."""
+    from mmctl.columns import write_columns
     from mmctl.report.html import write_report
     from mmctl.report.review import ReviewOptions, review
     from mmctl.scenario import load_scenario
@@ -77,6 +78,7 @@ def run(args) -> int:
                 bar.write(line, file=sys.stderr)
         rv = review(scenario, options=options, echo=echo, command=command)
         path = write_report(rv, folder)
+        write_columns(folder)
         folder.write_provenance(scenario=scenario)
     req = rv.requirements
     for _, row in req.iterrows():

@@ -275,6 +275,7 @@ def write_index(out_dir, *, runs: pd.DataFrame, table: pd.DataFrame, figure_name
 
 def _write_index(folder, *, runs, table, figure_names, table_names) -> Path:
     from mmctl import __version__
+    from mmctl.outdir import git_commit
     from mmctl.report.review import _key_value_frame
 
     out_dir = folder.root
@@ -328,6 +329,7 @@ def _write_index(folder, *, runs, table, figure_names, table_names) -> Path:
                                "metrics.csv, trajectory.svg)", columns=cols, rows=rows)
     provenance = {
         "mmctl_version": __version__,
+        "git_commit": git_commit() or "not a git checkout",
         "date_utc": _dt.datetime.now(_dt.timezone.utc).replace(microsecond=0).isoformat(),
         "figures": len(entries),
         "reports_failing": sum(1 for e in entries if e.verdict == "fail"),

@@ -189,6 +189,13 @@ def _child(conn, fn):
         conn.close()
 
 
+def _git_commit() -> str:
+    """The code's git commit (``+dirty`` when modified), or a note when mmctl is not a git checkout."""
+    from mmctl.outdir import git_commit
+
+    return git_commit() or "not a git checkout"
+
+
 def run_bounded(fn: Callable[[], Any], timeout: float):
     """``fn()`` in a forked child process, stopped after ``timeout`` seconds.
 
@@ -536,6 +543,7 @@ def review(run: Run | Scenario, *, options: ReviewOptions | None = None, echo: C
     s = scenario.sim
     provenance = {
         "mmctl_version": _versions()["mmctl"],
+        "git_commit": _git_commit(),
         "scenario": scenario.name,
         "scenario_hash": scenario_hash(scenario),
         "scenario_source": scenario.source,
