@@ -190,8 +190,9 @@ def test_failing_requirement_exits_3_and_says_which(failing_report, capsys):
     rep = parse_report(out / "index.html")
     rows = {cells[0][1]: {c: text for c, _, text in cells} for _, cells in rep.tables["table-requirements"].rows}
     assert rows["max_abs_u3"]["status"] == "fail" and rows["max_abs_u1"]["status"] == "pass"
-    assert rows["max_abs_u3"]["threshold"] == "≤ 50"
-    assert float(rows["max_abs_u3"]["measured"]) == pytest.approx(pd.read_csv(out / "metrics.csv")["max_abs_u3"].iloc[0], rel=1e-5)
+    assert rows["max_abs_u3"]["threshold"] == "≤ 50 N"  # u3 is the base's forward force
+    assert rows["max_abs_u3"]["measured"].endswith(" N") and rows["max_abs_u1"]["measured"].endswith(" N m")
+    assert float(rows["max_abs_u3"]["measured"].split()[0]) == pytest.approx(pd.read_csv(out / "metrics.csv")["max_abs_u3"].iloc[0], rel=1e-5)
     html = (out / "index.html").read_text()
     assert 'data-verdict="fail"' in html and "max_abs_u3" in html.split('id="verdict-banner"')[1].split("</p>")[0]
 

@@ -141,15 +141,19 @@ def evaluate_requirements(requirements: RequirementsSection | None, m: Measureme
         note="" if math.isfinite(ts) else f"final |dist| = {abs(float(m.dist[-1])) if len(m.dist) else math.nan:.3g} m is outside the band",
     ))
     # max |u_i|
+    # u = (tau1, tau2, a, alpha): joint torques [N m], the base's forward force [N], its turning torque [N m]
+    units = ("N m", "N m", "N", "N m")
     if req.max_abs_u is None:
         peak = float(max(m.max_abs_u))
-        rows.append(_row("max_abs_u", "max |u_i| over the run and the inputs", False, "—", _fmt(peak), None, value=peak,
+        which = int(max(range(len(m.max_abs_u)), key=lambda i: m.max_abs_u[i]))
+        rows.append(_row("max_abs_u", "max |u_i| over the run and the inputs", False, "—",
+                         f"{_fmt(peak, units[which])} (u{which + 1})", None, value=peak, unit=units[which],
                          note="set [requirements] max_abs_u to require a bound"))
     else:
         bounds = req.max_abs_u * 4 if len(req.max_abs_u) == 1 else req.max_abs_u
         for i, (bound, peak) in enumerate(zip(bounds, m.max_abs_u)):
-            rows.append(_row(f"max_abs_u{i + 1}", f"max |u{i + 1}| over the run", True, f"≤ {bound:g}", _fmt(peak),
-                             bool(peak <= bound), limit=bound, value=peak))
+            rows.append(_row(f"max_abs_u{i + 1}", f"max |u{i + 1}| over the run", True, f"≤ {bound:g} {units[i]}",
+                             _fmt(peak, units[i]), bool(peak <= bound), limit=bound, value=peak, unit=units[i]))
     # decoupling singularity (ERRATA 4)
     dsing = m.min_singular_distance
     rows.append(_row(
