@@ -11,6 +11,7 @@ subcommand's ``func``)::
     scenario       print a scenario's full TOML          (mmctl.cli.scenario)
     scenarios      list the bundled scenarios            (mmctl.cli.scenarios)
     simulate       simulate and write the run's files    (mmctl.cli.simulate)
+    sweep          sweeps and Monte Carlo                (mmctl.cli.sweep)
     verify         check an output folder's manifest     (mmctl.cli.verify)
     zero-dynamics  Z, Z*, the internal return map        (mmctl.cli.zero_dynamics)
 
@@ -30,15 +31,25 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 
-from mmctl.errors import MmctlInputError
+# Small-matrix linear algebra (4x4 solves, the batched 9x9 expm of the Floquet factors) is fastest
+# on ONE BLAS thread: multithreaded OpenBLAS on the shared 2-core machine made that expm 60-90x
+# slower and `mmctl orbit` erratic (issue 10).  Set before numpy loads (the console script imports
+# this module first); threadpoolctl in main() covers a numpy loaded earlier.  MMCTL_BLAS_THREADS
+# overrides the limit; an explicit OPENBLAS/OMP/MKL_NUM_THREADS is kept.
+BLAS_THREADS = max(1, int(os.environ.get("MMCTL_BLAS_THREADS", "1") or 1))
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, str(BLAS_THREADS))
+
+from mmctl.errors import MmctlInputError  # noqa: E402
 
 __all__ = ["main", "build_parser"]
 
 #: The subcommand modules; ``mmctl --help`` lists the commands sorted by name.
-SUBCOMMAND_MODULES = ("gains", "orbit", "pe", "report", "reproduce", "scenario", "scenarios", "simulate", "verify",
-                      "zero_dynamics")
+SUBCOMMAND_MODULES = ("gains", "orbit", "pe", "report", "reproduce", "scenario", "scenarios", "simulate", "sweep",
+                      "verify", "zero_dynamics")
 
 _EPILOG = """examples:
   mmctl scenarios                                   list the bundled scenarios
@@ -46,6 +57,7 @@ _EPILOG = """examples:
   mmctl orbit orbit-circle-l0.7 --out runs/orbit
   mmctl report table-3.1-ic5-pf2 --out reports/ic5
   mmctl reproduce --out reports/thesis
+  mmctl sweep mass-mismatch-mc --out runs/mc --workers 2
   mmctl verify runs/circle
 
 'mmctl COMMAND --help' describes a command and its options."""
@@ -88,11 +100,12 @@ def main(argv=None) -> int:
             return EXIT_BAD_INPUT
         command = f"mmctl {args.command}"
         args.command_line = " ".join(shlex.quote(a) for a in ["mmctl", *argv])
-        try:
-            return int(args.func(args) or 0)
-        except BrokenPipeError:  # e.g. `mmctl scenarios | head`: the reader left; not an error of ours
-            import os
+        from threadpoolctl import threadpool_limits
 
+        try:
+            with threadpool_limits(limits=BLAS_THREADS):
+                return int(args.func(args) or 0)
+        except BrokenPipeError:  # e.g. `mmctl scenarios | head`: the reader left; not an error of ours
             os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
             return 0
         except (MmctlInputError, OSError) as exc:
