@@ -17,7 +17,7 @@ import math
 import numpy as np
 
 from mmctl import model, paths
-from mmctl.assemble import run_scenario
+from mmctl.run import run_scenario
 from mmctl.closedloop import ClosedLoop
 from mmctl.control.linear import Gains
 from mmctl.control.pathfollowing import PathFollowingController
@@ -32,8 +32,7 @@ def gradient_rates():
     print(f"{'Gamma':>6s} {'measured [1/s]':>15s} {'closed form':>12s} {'difference':>11s}")
     for gamma in (2.0, 20.0, 100.0):
         sc = load_scenario("fig-4.2-unknown-circle", [f"estimator.gamma={gamma}", "sim.t_final=60"])
-        run = run_scenario(sc)
-        result = run[1] if isinstance(run, tuple) else run.result
+        result = run_scenario(sc).result
         ts = result.timeseries
         err = np.hypot(ts["c1_hat"] - 1.0, ts["c2_hat"] - 1.0).to_numpy()
         t = ts["t"].to_numpy()
