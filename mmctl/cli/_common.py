@@ -27,14 +27,30 @@ class Parser(argparse.ArgumentParser):
         self.exit(EXIT_BAD_INPUT, f"{self.prog}: error: {one_line(message)}\n")
 
 
-def parse_float(text: str, field: str) -> float:
-    """One finite number from an option's text; :class:`MmctlInputError` naming ``field`` otherwise."""
+#: Largest magnitude of a number given as an option (as for a scenario's numbers).
+MAX_MAGNITUDE = 1e6
+
+
+def parse_float(text: str, field: str, *, gt: float | None = None, ge: float | None = None,
+                lt: float | None = None, le: float | None = None, bound: float = MAX_MAGNITUDE) -> float:
+    """One finite number from an option's text, ``|x| <= bound`` and within the given limits;
+    :class:`MmctlInputError` naming ``field`` otherwise."""
     try:
         value = float(text)
-    except ValueError:
-        raise MmctlInputError(field, f"expected a number, got {text!r}") from None
+    except (ValueError, TypeError):
+        raise MmctlInputError(field, f"expected a number, got {one_line(repr(text))}") from None
     if not math.isfinite(value):
-        raise MmctlInputError(field, f"must be finite, got {text!r}")
+        raise MmctlInputError(field, f"must be finite, got {one_line(repr(text))}")
+    if abs(value) > bound:
+        raise MmctlInputError(field, f"magnitude must be <= {bound:g}, got {value:g}")
+    if gt is not None and not value > gt:
+        raise MmctlInputError(field, f"must be > {gt:g}, got {value:g}")
+    if ge is not None and not value >= ge:
+        raise MmctlInputError(field, f"must be >= {ge:g}, got {value:g}")
+    if lt is not None and not value < lt:
+        raise MmctlInputError(field, f"must be < {lt:g}, got {value:g}")
+    if le is not None and not value <= le:
+        raise MmctlInputError(field, f"must be <= {le:g}, got {value:g}")
     return value
 
 
@@ -151,8 +167,17 @@ class Console:
         self.json = bool(getattr(args, "json", False))
 
     def result(self, text: str = "") -> None:
-        """A result line on stdout (suppressed with ``--json``: the JSON summary replaces it)."""
-        if not self.json:
+        """A result line on stdout (suppressed with ``--json``: the JSON summary replaces it).
+
+        While a progress bar is drawn the line goes through it (the bar is cleared, the line
+        printed, the bar redrawn), so results and the bar never share a terminal line.
+        """
+        if self.json:
+            return
+        bar = getattr(self, "_bar", None)
+        if bar is not None:
+            bar.write(text, file=sys.stdout)
+        else:
             print(text, file=sys.stdout, flush=True)
 
     def status(self, text: str) -> None:
@@ -229,10 +254,12 @@ class Console:
 
         ticker = threading.Thread(target=tick, name="mmctl-progress", daemon=True)
         ticker.start()
+        self._bar = bar
         try:
             with progress.listening(listen):
                 yield bar
         finally:
+            self._bar = None
             stop.set()
             ticker.join()
             bar.close()

@@ -20,7 +20,10 @@ from __future__ import annotations
 from mmctl.cli._common import Console, add_out_options, add_subcommand, output_folder, parse_float
 from mmctl.errors import MmctlInputError
 
-__all__ = ["register", "run"]
+__all__ = ["register", "run", "MAX_LAPS"]
+
+#: Most Poincare returns ``--laps`` may ask for.
+MAX_LAPS = 1000
 
 
 def register(subparsers) -> None:
@@ -76,14 +79,14 @@ def run(args) -> int:
     from mmctl.simulate import TIMESERIES_COLUMNS
 
     scenario = load_scenario(args.scenario, args.set or ())
-    laps = parse_float(args.laps, "--laps")
-    if laps != int(laps) or laps < 1:
+    laps = parse_float(args.laps, "--laps", ge=1, le=MAX_LAPS)
+    if laps != int(laps):
         raise MmctlInputError("--laps", f"must be a positive integer, got {args.laps!r}")
     options = OrbitOptions(
         section=parse_float(args.section, "--section"),
-        t_transient=None if args.transient is None else parse_float(args.transient, "--transient"),
+        t_transient=None if args.transient is None else parse_float(args.transient, "--transient", ge=0.0),
         laps=int(laps),
-        tol=parse_float(args.tol, "--tol"),
+        tol=parse_float(args.tol, "--tol", gt=0.0, lt=1.0),
         use_internal_map=not args.always_shoot,
     )
     import pandas as pd
@@ -91,10 +94,10 @@ def run(args) -> int:
     from mmctl.columns import write_columns
 
     console = Console(args)
+    loop = build_closed_loop(scenario)  # bad input stops here, before the output folder exists
     console.status(f"orbit      {scenario.name}: transient, shooting, Floquet ...")
     with output_folder(args) as folder:
         with console.task("orbit"):
-            loop = build_closed_loop(scenario)
             result = analyze_orbit(loop, initial_state(scenario, loop), sim_options=sim_options(scenario), options=options,
                                    name=scenario.name)
         folder.write_scenario(scenario)

@@ -75,8 +75,11 @@ def run(args) -> int:
             from mmctl.report.runfiles import write_run
             from mmctl.run import run_scenario
 
+            from mmctl import interrupt
+
             console.status(f"simulating {scenario.name} to t = {scenario.sim.t_final:g} s ...")
-            run = run_scenario(scenario, loop=loop)
+            with interrupt.polling():  # a signal stops the run with its data; raised after the files
+                run = run_scenario(scenario, loop=loop)
             result = run.result
             write_run(folder, run)
             ts = result.timeseries
@@ -97,6 +100,8 @@ def run(args) -> int:
             folder.write_scenario(scenario)
         write_columns(folder)
         folder.write_provenance(scenario=scenario)
+        if not args.timeseries:
+            interrupt.raise_pending()
     console.result(analysis.summary())
     if "r_err" in est:
         last = est.iloc[-1]
@@ -112,7 +117,7 @@ def run(args) -> int:
 
 
 #: Largest window or stride [s] accepted (far beyond any run; keeps the window arithmetic exact).
-MAX_SECONDS = 1e9
+MAX_SECONDS = 1e6
 
 
 def _positive(text: str, field: str) -> float:

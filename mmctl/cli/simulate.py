@@ -6,6 +6,7 @@ Writes ``timeseries.csv``, ``metrics.csv`` and the trajectory figure
 
 from __future__ import annotations
 
+from mmctl import interrupt
 from mmctl.cli._common import Console, add_out_options, add_subcommand, output_folder
 
 __all__ = ["register", "run", "summary"]
@@ -57,13 +58,15 @@ def run(args) -> int:
     console = Console(args)
     scenario = load_scenario(args.scenario, args.set or ())
     console.status(f"simulating {scenario.name} to t = {scenario.sim.t_final:g} s ...")
-    with output_folder(args) as folder, console.task("simulate"):
-        run = run_scenario(scenario)
+    with output_folder(args) as folder:
+        with console.task("simulate"), interrupt.polling():  # SIGINT/SIGTERM: the run stops with its data
+            run = run_scenario(scenario)
         result = run.result
         write_run(folder, run)
         write_columns(folder)
         folder.write_provenance(scenario=scenario)
-    console.result(summary(scenario, result))
+        console.result(summary(scenario, result))
+        interrupt.raise_pending()  # then the command ends as interrupted (manifest status, exit 130/143)
     files = console.wrote_folder(folder)
     console.emit_json({"scenario": scenario.name, "metrics": dict(result.metrics), "wall_time_s": result.wall_time,
                        "out": str(folder.root), "files": files})

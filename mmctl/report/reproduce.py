@@ -170,6 +170,8 @@ def reproduce(out_dir, *, jobs: int = 2, echo=None, names=None, reports: bool = 
             if progress:
                 progress(len(results), len(order), res["name"])
 
+        for name in order:
+            folder.expect_subfolder(name)
         if jobs > 1 and len(names) > 1:
             from concurrent.futures import as_completed
 
