@@ -277,6 +277,8 @@ def _caveats(designs, caught) -> list[str]:
 
 def _out_dir(path: str) -> Path:
     """``--out`` as a directory; the old ``--out FILE`` form is refused with a message saying so."""
+    if not str(path).strip():
+        raise MmctlInputError("--out", "a folder name is required, got an empty path")
     out = Path(path)
     if out.is_file() or out.suffix.lower() in (".toml", ".csv"):
         raise MmctlInputError("--out", f"is a directory now (it receives gains.toml and gains.csv), got the file name "
