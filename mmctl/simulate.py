@@ -41,7 +41,7 @@ import numpy as np
 import pandas as pd
 from scipy import integrate, optimize
 
-from mmctl import interrupt
+from mmctl import interrupt, progress
 from mmctl.closedloop import ClosedLoop
 from mmctl.errors import MmctlInputError
 # default budgets (sim.max_rhs_evals, sim.max_wall_time): owned by the scenario schema
@@ -232,7 +232,10 @@ class SimulationResult:
     reason : str
         Why the run stopped early ("" when completed).
     states : ndarray, shape (T, n)
-        The closed-loop states on the output grid.
+        The closed-loop states on the output grid, TIME-MAJOR (batch-first, as every mmctl
+        array: ``states[k]`` is the state at ``timeseries["t"][k]``).  python-control's
+        ``TimeResponseData.states`` is state-major, shape (n, T): use :attr:`states_by_state`
+        (a transposed view, no copy) to compare or to hand it to python-control code.
     wall_time : float
         Seconds spent integrating.
     stop_reason : StopReason
@@ -246,6 +249,24 @@ class SimulationResult:
     states: np.ndarray
     wall_time: float = field(default=0.0)
     stop_reason: StopReason = StopReason.COMPLETED
+
+    @property
+    def t(self) -> np.ndarray:
+        """The output times, shape (T,) (``timeseries["t"]``)."""
+        return self.timeseries["t"].to_numpy()
+
+    @property
+    def states_by_state(self) -> np.ndarray:
+        """The states STATE-MAJOR, shape (n, T), python-control's layout: a view of :attr:`states`.
+
+        Examples
+        --------
+        >>> import numpy as np, pandas as pd
+        >>> r = SimulationResult(pd.DataFrame({"t": [0.0, 1.0]}), {}, "completed", "", np.arange(6.0).reshape(2, 3))
+        >>> r.states.shape, r.states_by_state.shape, r.states_by_state[2, 1] == r.states[1, 2]
+        ((2, 3), (3, 2), True)
+        """
+        return self.states.T
 
     def metrics_frame(self) -> pd.DataFrame:
         """The metrics as a one-row DataFrame."""
@@ -423,6 +444,7 @@ def simulate(loop: ClosedLoop, x0, *, options: SimOptions | None = None, engine:
 
     try:
         solver = solver_cls(rhs, 0.0, x0, options.t_final, rtol=options.rtol, atol=options.atol, max_step=options.max_step)
+        listening = progress.active()  # one lookup: a CLI bar listens (mmctl.progress), else no cost
         ev_prev = ev0
         while solver.status == "running":
             msg = solver.step()
@@ -444,6 +466,8 @@ def simulate(loop: ClosedLoop, x0, *, options: SimOptions | None = None, engine:
                     if t_cut is None or root < t_cut:
                         t_cut, cut_name = root, name
             t_end = t_new if t_cut is None else t_cut
+            if listening:
+                progress.report("simulate", t_end, options.t_final, "s")
             while gi < len(grid) and grid[gi] <= t_end + 1e-12:
                 samples_t.append(grid[gi])
                 samples_x.append(dense(grid[gi]))
@@ -534,8 +558,11 @@ def simulate_sampled(loop, x0, *, options=None):
     n_rhs = 0
     start = time.perf_counter()
     plant = loop.plant
+    listening = progress.active()
     for k in range(n_int):
         t0, t1 = k * h, min((k + 1) * h, options.t_final)
+        if listening:
+            progress.report("simulate (sampled)", t0, options.t_final, "s")
         q, v = x[:5], x[5:9]
         table.values.append(sensor.sample(t0, model.end_effector(q, plant), model.end_effector_velocity(q, v, plant)))
         last = k == n_int - 1

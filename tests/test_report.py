@@ -133,6 +133,9 @@ def test_metrics_and_requirements_are_the_run(pf_report):
     from mmctl.scenario import scenario_hash
 
     assert prov["mmctl_version"] == __version__
+    from mmctl.outdir import git_commit
+
+    assert prov["git_commit"] == (git_commit() or "not a git checkout")
     assert prov["scenario_hash"] == scenario_hash(load_scenario("fig-3.2-known-circle", ORBIT_OVERRIDES))
     assert prov["integrator"] == "DOP853" and float(prov["rtol"]) == 1e-9 and prov["date_utc"].endswith("+00:00")
 
@@ -187,8 +190,9 @@ def test_failing_requirement_exits_3_and_says_which(failing_report, capsys):
     rep = parse_report(out / "index.html")
     rows = {cells[0][1]: {c: text for c, _, text in cells} for _, cells in rep.tables["table-requirements"].rows}
     assert rows["max_abs_u3"]["status"] == "fail" and rows["max_abs_u1"]["status"] == "pass"
-    assert rows["max_abs_u3"]["threshold"] == "≤ 50"
-    assert float(rows["max_abs_u3"]["measured"]) == pytest.approx(pd.read_csv(out / "metrics.csv")["max_abs_u3"].iloc[0], rel=1e-5)
+    assert rows["max_abs_u3"]["threshold"] == "≤ 50 N"  # u3 is the base's forward force
+    assert rows["max_abs_u3"]["measured"].endswith(" N") and rows["max_abs_u1"]["measured"].endswith(" N m")
+    assert float(rows["max_abs_u3"]["measured"].split()[0]) == pytest.approx(pd.read_csv(out / "metrics.csv")["max_abs_u3"].iloc[0], rel=1e-5)
     html = (out / "index.html").read_text()
     assert 'data-verdict="fail"' in html and "max_abs_u3" in html.split('id="verdict-banner"')[1].split("</p>")[0]
 
@@ -321,8 +325,20 @@ def test_html_table_values_are_the_csv_text():
     rows = list(csv.reader(csv_text(frame).splitlines()))[1:]
     for (i, cells), row in zip(table.rows, rows):
         assert [c.value for c in cells] == row
-    assert [c.text for c in table.rows[0][1]] == ["0.3", "<b>", "1", "true"]
+    # one format per column: 0.3 beside 1e-300 spans 300 decades, so both are scientific (6 significant digits)
+    assert [c.text for c in table.rows[0][1]] == ["3.00000e-01", "<b>", "1", "true"]
     assert table.rows[1][1][0].text == "n/a" and table.rows[2][1][0].text == "inf"
+    assert table.rows[3][1][0].text == "1.00000e-300"
+
+
+def test_html_table_numbers_read_evenly_per_column():
+    frame = pd.DataFrame({"e_pf": [0.5, 0.682512, 7.5958], "n": [1.0, 2.0, 30.0], "name": ["a", "b", "c"]})
+    table = html_table(frame, "t.csv", id="t", caption="c")
+    assert [cells[0].text for _, cells in table.rows] == ["0.500000", "0.682512", "7.595800"]
+    assert [cells[1].text for _, cells in table.rows] == ["1", "2", "30"]
+    assert all("num" in cells[0].cls.split() for _, cells in table.rows) and table.rows[0][1][2].cls == ""
+    # units from mmctl.columns in the header of a column that has one
+    assert dict(table.columns) == {"e_pf": "e_pf [m s]", "n": "n", "name": "name"}
 
 
 def test_check_report_catches_a_wrong_number(pf_report, tmp_path):
@@ -382,3 +398,21 @@ def test_a_run_that_leaves_the_domain_fails_completed(tmp_path):
     assert check_report(out / "index.html") == []
     prov = pd.read_csv(out / "provenance.csv").set_index("key")["value"]
     assert prov["command"].startswith("mmctl report fig-3.4-known-ellipse-pf1 --set")
+
+
+def test_report_writes_its_figures_as_files(adaptive_report):
+    out, rc, _ = adaptive_report
+    for fig_id in ADAPTIVE_FIGURES:
+        svg = (out / f"{fig_id}.svg").read_text()
+        assert "<svg" in svg and len(svg) > 2000, fig_id
+        assert (out / f"{fig_id}.png").read_bytes().startswith(b"\x89PNG"), fig_id
+
+
+def test_report_documents_the_units_of_its_columns(pf_report):
+    from mmctl.columns import UNKNOWN
+
+    out, rc, _ = pf_report
+    rows = pd.read_csv(out / "columns.csv", keep_default_na=False)
+    files = {p.name for p in out.glob("*.csv")} - {"columns.csv"}
+    assert set(rows["file"]) == files
+    assert not rows.loc[rows["unit"] == UNKNOWN, ["file", "column"]].values.tolist()

@@ -15,8 +15,9 @@ review can gate CI), 2 on bad input (one line on stderr, from :mod:`mmctl.cli._c
 from __future__ import annotations
 
 import shlex
+import sys
 
-from mmctl.cli._common import add_out_options, output_folder, parse_float
+from mmctl.cli._common import Console, add_out_options, add_subcommand, output_folder, parse_float
 from mmctl.errors import MmctlInputError
 
 __all__ = ["register", "run", "EXIT_FAILED_REQUIREMENT"]
@@ -29,12 +30,16 @@ MAX_ORBIT_TIMEOUT = 86400.0
 
 def register(subparsers) -> None:
     """Add the ``report`` subcommand (its ``func`` is :func:`run`)."""
-    p = subparsers.add_parser(
+    p = add_subcommand(
+        subparsers,
         "report",
         help="design-review report of a scenario: index.html + CSVs; exit 3 when a requirement fails",
         description="Simulate a scenario, run the analyses that apply, check its [requirements] and write a "
                     "self-contained DIR/index.html with every CSV it was built from. Exit 0: all required checks "
                     "pass; 3: one fails; 2: bad input.",
+        examples=("mmctl report fig-3.2-known-circle --out reports/circle",
+                  "mmctl report table-3.1-ic5-pf2 --set requirements.max_abs_u=50 --out reports/ic5",
+                  "mmctl report orbit-circle-l0.7 --orbit on --orbit-timeout 300 --out reports/orbit -q"),
     )
     p.add_argument("scenario", help="bundled name or path to a TOML file")
     p.add_argument("--set", action="append", metavar="KEY=VALUE",
@@ -45,7 +50,6 @@ def register(subparsers) -> None:
                         "[requirements] orbit_stable asks), on, off")
     p.add_argument("--orbit-timeout", dest="orbit_timeout", default="120", metavar="S",
                    help="wall-clock limit of the orbit analysis in seconds (default 120)")
-    p.add_argument("--quiet", action="store_true", help="print only the verdict and where the report is")
     p.set_defaults(func=run)
 
 
@@ -57,6 +61,7 @@ def run(args) -> int:
         from mmctl.cli.sweep import run_report
 
         return run_report(args)
+    from mmctl.columns import write_columns
     from mmctl.report.html import write_report
     from mmctl.report.review import ReviewOptions, review
     from mmctl.scenario import load_scenario
@@ -65,27 +70,34 @@ def run(args) -> int:
     if not 0 < orbit_timeout <= MAX_ORBIT_TIMEOUT:
         raise MmctlInputError("--orbit-timeout", f"must be > 0 and <= {MAX_ORBIT_TIMEOUT:g} s, got {orbit_timeout:g}")
     options = ReviewOptions(orbit=args.orbit, orbit_timeout=orbit_timeout)
+    console = Console(args)
     scenario = load_scenario(args.scenario, args.set or ())
-    echo = None if args.quiet else print
-    if echo:
-        echo(f"report     {scenario.name}")
+    echo = None if console.quiet else console.status
+    console.status(f"report     {scenario.name}")
     parts = ["mmctl", "report", args.scenario]
     for item in args.set or ():
         parts += ["--set", item]
     parts += ["--out", str(args.out), "--orbit", args.orbit, "--orbit-timeout", f"{orbit_timeout:g}"]
     command = " ".join(shlex.quote(p) for p in parts)
-    with output_folder(args) as folder:
+    with output_folder(args) as folder, console.task("report") as bar:
+        if echo is not None and console.show_progress:
+            def echo(line):
+                bar.write(line, file=sys.stderr)
         rv = review(scenario, options=options, echo=echo, command=command)
         path = write_report(rv, folder)
+        write_columns(folder)
         folder.write_provenance(scenario=scenario)
     req = rv.requirements
     for _, row in req.iterrows():
-        if args.quiet and row["status"] != "fail":
+        if console.quiet and row["status"] != "fail":
             continue
-        print(f"  {row['status'].upper():12s} {row['requirement']:28s} {row['threshold']:34s} measured {row['measured']}")
+        console.result(f"  {row['status'].upper():12s} {row['requirement']:28s} {row['threshold']:34s} measured {row['measured']}")
     if rv.failed:
-        print(f"verdict    FAIL: {', '.join(rv.failed)}")
+        console.result(f"verdict    FAIL: {', '.join(rv.failed)}")
     else:
-        print(f"verdict    PASS ({int(req['required'].sum())} required checks)")
-    print(f"wrote      {path} (and {len(rv.frames)} CSV files beside it)")
+        console.result(f"verdict    PASS ({int(req['required'].sum())} required checks)")
+    console.result(f"report     {path}")
+    files = console.wrote_folder(folder)
+    console.emit_json({"scenario": scenario.name, "passed": not rv.failed, "failed": list(rv.failed),
+                       "requirements": req.to_dict(orient="records"), "out": str(folder.root), "files": files})
     return EXIT_FAILED_REQUIREMENT if rv.failed else 0

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from mmctl.cli._common import Console, add_subcommand
 from mmctl.errors import MmctlInputError
 
 __all__ = ["register", "run", "EXIT_PROBLEMS"]
@@ -21,12 +22,14 @@ EXIT_PROBLEMS = 1
 
 def register(subparsers) -> None:
     """Add the ``verify`` subcommand."""
-    p = subparsers.add_parser(
+    p = add_subcommand(
+        subparsers,
         "verify",
         help="check an output folder against its manifest.json (exit 0: complete and intact; 1: one line per problem)",
         description="Check that DIR's manifest.json is complete and that every file it lists is present with its "
                     "size and SHA-256, and that the folder holds nothing else (subfolders with their own manifest "
                     "are checked the same way).",
+        examples=("mmctl verify runs/circle", "mmctl verify reports/thesis", "mmctl verify reports/ic5 --report"),
     )
     p.add_argument("folder", metavar="DIR", help="an output folder of mmctl")
     p.add_argument("--report", action="store_true",
@@ -49,10 +52,13 @@ def run(args) -> int:
         from mmctl.report.verify import check_report
 
         problems += [f"{folder / 'index.html'}: {p}" for p in check_report(folder / "index.html")]
+    console = Console(args)
     for line in problems:
-        print(one_line(line))
+        console.result(one_line(line))
     if problems:
+        console.emit_json({"folder": str(folder), "ok": False, "problems": problems})
         return EXIT_PROBLEMS
     manifest = read_manifest(folder)
-    print(f"ok         {folder}: {len(manifest['files'])} files match manifest.json (status complete)")
+    console.result(f"ok         {folder}: {len(manifest['files'])} files match manifest.json (status complete)")
+    console.emit_json({"folder": str(folder), "ok": True, "problems": [], "files": len(manifest["files"])})
     return 0

@@ -13,7 +13,7 @@ W along the scenario's run), ``internal_map.csv``, optionally ``internal_sweep.c
 
 from __future__ import annotations
 
-from mmctl.cli._common import add_out_options, output_folder, parse_float, parse_floats
+from mmctl.cli._common import Console, add_out_options, add_subcommand, output_folder, parse_float, parse_floats
 from mmctl.errors import MmctlInputError
 
 __all__ = ["register", "run", "MAX_ARM_LENGTH"]
@@ -24,7 +24,8 @@ MAX_ARM_LENGTH = 1e3
 
 def register(subparsers) -> None:
     """Add the ``zero-dynamics`` subcommand."""
-    p = subparsers.add_parser(
+    p = add_subcommand(
+        subparsers,
         "zero-dynamics",
         help="Z, Z* (Lemma 3.2.1), the internal return map, and the decoupling determinant along the run",
         description=(
@@ -33,6 +34,9 @@ def register(subparsers) -> None:
             "path (one lap as a circle map of the base heading); and, along the scenario's run, the decoupling "
             "determinant (ERRATA 4), the distance to its singular set and whether the run stayed in W (Prop. 3.2.1)."
         ),
+        examples=("mmctl zero-dynamics orbit-circle-l0.7 --out runs/zd",
+                  "mmctl zero-dynamics orbit-circle-l0.7 --arm-lengths 1.0,1.2,1.4,1.6,2.0 --out runs/zd-sweep",
+                  "mmctl zero-dynamics fig-3.2-known-circle --lam0 1.57 --out runs/zd-fig32"),
     )
     p.add_argument("scenario", help="bundled name or path to a TOML file")
     p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a field, e.g. robot.l1=0.7")
@@ -56,24 +60,32 @@ def run(args) -> int:
         raise MmctlInputError("--arm-lengths", f"arm lengths must be in (0, {MAX_ARM_LENGTH:g}] m, got {args.arm_lengths!r}")
     if arms is not None and len(arms) > 100:
         raise MmctlInputError("--arm-lengths", f"at most 100 arm lengths, got {len(arms)}")
-    with output_folder(args) as folder:
+    console = Console(args)
+    console.status(f"zero-dynamics {scenario.name}: simulating, Z and Z*, the internal return map ...")
+    with output_folder(args) as folder, console.task("zero-dynamics"):
         lines, known = _write(folder, scenario, lam0, section, arms)
-    out = folder.root
-    print("\n".join(lines))
-    print(f"wrote      {out}/" + ("zstar.csv, spectrum.csv, " if known else "") + "domain.csv, report.txt")
+    console.result("\n".join(lines))
+    files = console.wrote_folder(folder)
+    console.emit_json({"scenario": scenario.name, "report": lines, "out": str(folder.root), "files": files})
     return 0
 
 
 def _write(folder, scenario, lam0, section, arms) -> tuple[list[str], bool]:
-    """Compute and write the zero-dynamics files into the open output folder; (report lines, Z* known)."""
+    """Compute and write the zero-dynamics files and figures into the open output folder; (report lines, Z* known)."""
     import numpy as np
 
+    from mmctl import progress
     from mmctl.analysis.orbits import OrbitSpace
     from mmctl.analysis.zerodynamics import domain_along_run, internal_exponent_sweep, internal_return_map, zero_dynamics
+    from mmctl.columns import write_columns
+    from mmctl.report.figures import domain_figure, internal_map_figure
+    from mmctl.report.runfiles import write_figure
     from mmctl.run import run_scenario
 
+    progress.report("simulate")
     run = run_scenario(scenario)
     loop, result = run.loop, run.result
+    progress.report("Z and Z* (Lemma 3.2.1)")
     fmt = "%.12g"
     lines = [f"scenario   {scenario.name}"]
     try:
@@ -86,13 +98,16 @@ def _write(folder, scenario, lam0, section, arms) -> tuple[list[str], bool]:
         folder.write_csv("zstar.csv", zd.points, float_format=fmt)
         folder.write_csv("spectrum.csv", zd.spectrum, float_format=fmt)
         lines += ["Lemma 3.2.1 (Z, Z*):"] + [f"  {f}" for f in zd.findings]
+    progress.report("domain along the run")
     dom = domain_along_run(loop, result)
     folder.write_csv("domain.csv", dom.timeseries, float_format=fmt)
+    write_figure(domain_figure(dom.timeseries), folder, "domain")
     lines += ["along the run (ERRATA 4, Prop. 3.2.1):"] + [f"  {x}" for x in dom.lines()]
     try:
         if not known:
             raise MmctlInputError("controller.kind", "the internal return map is for PF1/PF2 on a known path")
         OrbitSpace.from_loop(loop, run.x0)  # supported timing laws
+        progress.report("internal return map")
         imap = internal_return_map(loop, section=section)
     except (MmctlInputError, RuntimeError, np.linalg.LinAlgError) as exc:
         lines.append(f"internal return map: not available ({exc})")
@@ -101,9 +116,11 @@ def _write(folder, scenario, lam0, section, arms) -> tuple[list[str], bool]:
             arms = None
     else:
         folder.write_csv("internal_map.csv", imap.frame(), float_format=fmt)
+        write_figure(internal_map_figure(imap.frame(), title=f"{scenario.name}: zero dynamics, one lap"), folder, "internal_map")
         lines += ["zero dynamics moving along the path (Remarks 3.2.1, 3.2.2):",
                   f"  L = l1 + l2 = {imap.arm_length:g} m: {imap.classification}; {imap.explanation}"]
     if arms is not None:
+        progress.report("internal exponent vs arm length", 0, len(arms), "lengths")
         sweep = internal_exponent_sweep(loop, arms, section=section)
         folder.write_csv("internal_sweep.csv", sweep, float_format=fmt)
         lines.append("internal exponent vs total arm length (ratio l1/l2 kept; only L matters on the path):")
@@ -112,6 +129,7 @@ def _write(folder, scenario, lam0, section, arms) -> tuple[list[str], bool]:
             lines.append(f"  {r['L']:6.3f}   {r['classification']:<14s}   {r['stable_exponent']:+14.9f}   "
                          f"{r['unstable_exponent']:+12.6f}   {r['relative_rotation']:+12.6f}   {r['closed_form_stable']:+.9f}")
     folder.write_text("report.txt", "\n".join(lines) + "\n")
+    write_columns(folder)
     folder.write_scenario(scenario)
     folder.write_provenance(scenario=scenario)
     return lines, known

@@ -72,6 +72,41 @@ def _display(value) -> str:
     return str(value)
 
 
+def _with_unit(column: str) -> str:
+    """A column's header: its name, and its unit from :mod:`mmctl.columns` when it has one."""
+    from mmctl.columns import describe
+
+    unit = describe(column)[0]
+    return column if unit in ("text", "bool", "count", "1", "?", "mixed") else f"{column} [{unit}]"
+
+
+def _column_format(values):
+    """One number format for a whole column, so its cells read evenly (None: not a float column).
+
+    Integral columns print as integers; otherwise fixed decimals giving the column's smallest
+    magnitude 6 significant digits, or scientific notation with 6 significant digits when
+    the column spans more than 6 decades or holds magnitudes below 1e-3 or above 1e6.
+    """
+    if not pd.api.types.is_float_dtype(values):
+        return None
+    x = np.asarray(values, dtype=float)
+    finite = np.abs(x[np.isfinite(x)])
+
+    def special(v):
+        return _display(v) if not math.isfinite(float(v)) else None
+
+    if finite.size == 0:
+        return None
+    if np.all(finite == np.round(finite)) and finite.max() < 1e15:
+        return lambda v: special(v) or f"{float(v):.0f}"
+    nonzero = finite[finite > 0]
+    lo, hi = float(nonzero.min()), float(nonzero.max())
+    if hi >= 1e6 or lo < 1e-3 or hi / lo >= 1e6:
+        return lambda v: special(v) or (f"{float(v):.5e}" if float(v) != 0 else "0")
+    decimals = int(min(max(5 - math.floor(math.log10(lo)), 0), 9))
+    return lambda v: special(v) or f"{float(v):.{decimals}f}"
+
+
 @dataclass(frozen=True)
 class Cell:
     """One table cell: visible ``text``, the CSV's exact ``value``, its ``column`` and a CSS class."""
@@ -123,17 +158,23 @@ def html_table(frame: pd.DataFrame, csv_name: str, *, id: str, caption: str, col
     header, body = parsed[0], parsed[1:]
     cols = []
     for c in (columns if columns is not None else list(frame.columns)):
-        key, label = (c, c) if isinstance(c, str) else c
+        key, label = (c, _with_unit(c)) if isinstance(c, str) else c
         if key not in header:
             raise KeyError(f"{csv_name} has no column {key!r}")
         cols.append((key, label))
+    shown = list(rows if rows is not None else range(len(frame)))
+    formats = {key: _column_format(frame[key].iloc[shown]) for key, _ in cols}
     out_rows = []
-    for i in (rows if rows is not None else range(len(frame))):
+    for i in shown:
         cells = []
         for key, _ in cols:
             raw = frame[key].iloc[i]
             text = body[i][header.index(key)]
-            cells.append(Cell(text=_display(raw), value=text, column=key, cls=classes(key, raw) if classes else ""))
+            fmt = formats[key]
+            cls = classes(key, raw) if classes else ""
+            if fmt is not None:
+                cls = f"{cls} num".strip()
+            cells.append(Cell(text=fmt(raw) if fmt is not None else _display(raw), value=text, column=key, cls=cls))
         out_rows.append((int(i), cells))
     return Table(id=id, caption=caption, csv=csv_name, columns=cols, rows=out_rows, note=note)
 
@@ -142,10 +183,23 @@ def html_table(frame: pd.DataFrame, csv_name: str, *, id: str, caption: str, col
 
 
 def _svg(fig, prefix: str) -> Markup:
+    return _render(fig, prefix, None)
+
+
+def _render(fig, prefix: str, files: dict | None) -> Markup:
+    """The figure inlined as SVG markup; with ``files``, also its SVG text and PNG bytes."""
     from mmctl.report.figures import figure_to_svg, inline_svg
 
+    png = None
+    if files is not None:
+        buf = io.BytesIO()
+        fig.savefig(buf, format="png", dpi=150, metadata={"Software": None})
+        png = buf.getvalue()
+    svg = figure_to_svg(fig)
+    if files is not None:
+        files[prefix] = (svg, png)
     # inline_svg removed comments, prolog and metadata and refuses scripts: the markup is inert
-    return Markup(inline_svg(figure_to_svg(fig), prefix))  # noqa: S704
+    return Markup(inline_svg(svg, prefix))  # noqa: S704
 
 
 def _designed_poles(loop) -> list:
@@ -155,8 +209,14 @@ def _designed_poles(loop) -> list:
         return []
 
 
-def build_figures(rv) -> list[Figure]:
-    """The report's figures, each from the CSVs it names (a figure that does not apply says why)."""
+def build_figures(rv, *, files: dict | None = None) -> list[Figure]:
+    """The report's figures, each from the CSVs it names (a figure that does not apply says why).
+
+    ``files``, when given, receives ``{id: (svg text, png bytes)}`` of every figure drawn, so
+    that :func:`write_report` can write them beside the CSVs (``fig-trajectory.svg`` ...).
+    """
+    def _svg(fig, prefix):
+        return _render(fig, prefix, files)
     from mmctl.report import figures as F
 
     f = rv.frames
@@ -393,7 +453,8 @@ def render_report(rv, *, figures=None) -> str:
 
 
 def write_report(rv, out_dir) -> Path:
-    """Write ``index.html``, every CSV it was built from and ``scenario.toml``; returns the HTML's path.
+    """Write ``index.html``, every CSV it was built from, its figures (``fig-*.svg``, ``fig-*.png``) and
+    ``scenario.toml``; returns the HTML's path.
 
     ``out_dir`` is an open :class:`mmctl.outdir.OutputFolder` (atomic files, listed in its
     manifest) or a folder path (then written as its own output folder).  The HTML is
@@ -403,11 +464,16 @@ def write_report(rv, out_dir) -> Path:
 
     from mmctl.outdir import OutputFolder
 
-    html = render_report(rv)
+    figure_files: dict = {}
+    html = render_report(rv, figures=build_figures(rv, files=figure_files))
     opened = isinstance(out_dir, OutputFolder)
     with (nullcontext(out_dir) if opened else OutputFolder(out_dir, command=getattr(rv, "command", None))) as folder:
         for name, frame in rv.frames.items():
             folder.write_text(name, csv_text(frame))
+        # the figures as files too (SVG and PNG), to drop into a paper
+        for prefix, (svg, png) in figure_files.items():
+            folder.write_text(f"{prefix}.svg", svg)
+            folder.write_bytes(f"{prefix}.png", png)
         folder.write_scenario(rv.scenario)
         path = folder.write_text("index.html", html)
     return path
@@ -430,10 +496,10 @@ class IndexEntry:
 
 
 def render_index(*, entries, table: Table | None, table_note: str, runs: Table | None, differences, provenance: Table,
-                 title: str = "mmctl: reproduction of the thesis") -> str:
+                 title: str = "mmctl: reproduction of the thesis", ratio_figure=None) -> str:
     """The reproduction's ``index.html``: the per-figure reports, Table 3.1 side by side, where we differ."""
     env = _environment()
     return env.get_template("index.html.j2").render(
         css=_css(), title=title, entries=entries, table=table, table_note=table_note, runs=runs,
-        differences=differences, provenance=provenance,
+        differences=differences, provenance=provenance, ratio_figure=ratio_figure,
     )

@@ -40,6 +40,7 @@ from typing import Any, Callable
 import numpy as np
 import pandas as pd
 
+from mmctl import progress
 from mmctl.analysis.excitation import DEFAULT_STRIDE
 from mmctl.errors import MmctlInputError
 from mmctl.report.requirements import Measurements, evaluate_requirements, failed_requirements
@@ -191,6 +192,13 @@ def _child(conn, fn):
         conn.send(("error", f"{type(exc).__name__}: {exc}", isinstance(exc, MmctlInputError)))
     finally:
         conn.close()
+
+
+def _git_commit() -> str:
+    """The code's git commit (``+dirty`` when modified), or a note when mmctl is not a git checkout."""
+    from mmctl.outdir import git_commit
+
+    return git_commit() or "not a git checkout"
 
 
 def run_bounded(fn: Callable[[], Any], timeout: float):
@@ -382,6 +390,8 @@ def _orbit(run: Run, options: ReviewOptions):
                        "the periodic-orbit / Floquet analysis (mmctl.analysis.orbits) is not part of this mmctl version")
     from mmctl.report import orbit_adapter
 
+    # the child process's own progress events stay in the child: announce the step here
+    progress.report(f"orbit (shooting, Floquet; at most {options.orbit_timeout:g} s)")
     outcome = run_bounded(lambda: orbit_adapter.analyse(run), options.orbit_timeout)
     return Section("orbit", "ok", outcome.verdict, outcome)
 
@@ -538,6 +548,7 @@ def review(run: Run | Scenario, *, options: ReviewOptions | None = None, echo: C
     s = scenario.sim
     provenance = {
         "mmctl_version": _versions()["mmctl"],
+        "git_commit": _git_commit(),
         "scenario": scenario.name,
         "scenario_hash": scenario_hash(scenario),
         "scenario_source": scenario.source,
