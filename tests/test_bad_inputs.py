@@ -92,7 +92,7 @@ def test_corpus_is_large_and_covers_every_subcommand():
     assert len(ids) == len(set(ids)) and len(ids) >= 100
     commands = {c["args"][0] for c in CASES}
     for module in SUBCOMMAND_MODULES:
-        assert module.replace("_", "-") in commands, module
+        assert module.rstrip("_").replace("_", "-") in commands, module
 
 
 @pytest.mark.parametrize("case", CASES, ids=[c["id"] for c in CASES])

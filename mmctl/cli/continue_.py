@@ -19,9 +19,7 @@ orbit at ``--from``).
 
 from __future__ import annotations
 
-from pathlib import Path
-
-from mmctl.cli._common import parse_float
+from mmctl.cli._common import Console, add_out_options, add_subcommand, output_folder, parse_float
 from mmctl.errors import MmctlInputError
 
 __all__ = ["register", "run"]
@@ -29,20 +27,24 @@ __all__ = ["register", "run"]
 
 def register(subparsers) -> None:
     """Add the ``continue`` subcommand."""
-    p = subparsers.add_parser(
+    p = add_subcommand(
+        subparsers,
         "continue",
         help="continue the periodic orbit in a parameter; find where it is lost",
         description=(
             "Follow the closed loop's periodic orbit from --from to --to in the tied scenario fields of --param "
             "(pseudo-arclength continuation of the shooting problem), with the Floquet exponents, attribution and "
-            "accuracy gates at every point; localise where the orbit stops being stable or stops existing."
+            "accuracy gates at every point; localise where the orbit stops being stable or stops existing "
+            "(fold of cycles, period doubling, torus, leaving the domain) by bracketing."
         ),
+        examples=("mmctl continue orbit-circle-l0.5 --param robot.l1,robot.l2 --from 0.5 --to 1.0 --out runs/cont",
+                  "mmctl continue orbit-ellipse-l0.5 --param robot.l1,robot.l2 --from 0.5 --to 0.8 --step 0.02 --out runs/ell"),
     )
     p.add_argument("scenario", help="bundled name or path to a TOML file")
     p.add_argument("--param", required=True, help="comma-separated numeric fields tied to the parameter, e.g. robot.l1,robot.l2")
     p.add_argument("--from", dest="p_from", required=True, help="start value (an orbit must exist there)")
     p.add_argument("--to", dest="p_to", required=True, help="end value")
-    p.add_argument("--out", required=True, help="output directory")
+    add_out_options(p)
     p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a field first, e.g. path.radius=2.0")
     p.add_argument("--section", default="0", help="lambda* of the Poincare section (default 0)")
     p.add_argument("--step", default="0.05", help="first continuation step (default 0.05)")
@@ -56,16 +58,19 @@ def run(args) -> int:
     """Run ``mmctl continue``."""
     from mmctl.analysis.continuation import ContinuationOptions, continue_orbit, loop_family_orbits
     from mmctl.analysis.orbits import OrbitOptions
+    from mmctl.columns import write_columns
     from mmctl.families import ScenarioFamily, parse_fields
     from mmctl.report.figures import stability_chart
+    from mmctl.report.runfiles import write_figure
 
+    console = Console(args)
     fields = parse_fields(args.param)
     p_from, p_to = parse_float(args.p_from, "--from"), parse_float(args.p_to, "--to")
     if p_from == p_to:
         raise MmctlInputError("--to", f"must differ from --from ({p_from:g})")
     max_points = parse_float(args.max_points, "--max-points")
-    if max_points != int(max_points) or max_points < 2:
-        raise MmctlInputError("--max-points", f"must be an integer >= 2, got {args.max_points!r}")
+    if max_points != int(max_points) or not 2 <= max_points <= 10_000:
+        raise MmctlInputError("--max-points", f"must be an integer in [2, 10000], got {args.max_points!r}")
     step, step_max = parse_float(args.step, "--step"), parse_float(args.step_max, "--step-max")
     if not (step > 0 and step_max >= step):
         raise MmctlInputError("--step", f"need 0 < --step <= --step-max, got {step:g}, {step_max:g}")
@@ -73,38 +78,37 @@ def run(args) -> int:
                                   max_points=int(max_points))
     family = ScenarioFamily(args.scenario, fields, tuple(args.set or ()))
     family.scenario(p_to)  # the end value must be a valid scenario too (one line naming the field if not)
+    start_scenario = family.scenario(p_from)
     section = parse_float(args.section, "--section")
-    try:
-        problem_of, start, beyond = loop_family_orbits(
-            family.loop, p_from, family.initial_state(p_from), sim_options=family.sim_options(p_from),
-            orbit_options=OrbitOptions(section=section), parameter_name=family.name)
-    except MmctlInputError as exc:
-        if exc.field == "continuation.start":
-            raise MmctlInputError("--from", exc.message) from None
-        raise
+    with output_folder(args) as folder:
+        try:
+            problem_of, start, beyond = loop_family_orbits(
+                family.loop, p_from, family.initial_state(p_from), sim_options=family.sim_options(p_from),
+                orbit_options=OrbitOptions(section=section), parameter_name=family.name)
+        except MmctlInputError as exc:
+            if exc.field == "continuation.start":
+                raise MmctlInputError("--from", exc.message) from None
+            raise
 
-    def progress(pt):
-        print(f"point      {family.name} = {pt.parameter:.9g}: T = {pt.period:.9g} s, {pt.stability}, largest transverse "
-              f"exponent {pt.max_transverse_real:+.6e} 1/s, gates {'hold' if pt.gates.hold else 'FAILED'}", flush=True)
+        def progress(pt):
+            console.status(f"point      {family.name} = {pt.parameter:.9g}: T = {pt.period:.9g} s, {pt.stability}, largest "
+                           f"transverse exponent {pt.max_transverse_real:+.6e} 1/s, gates {'hold' if pt.gates.hold else 'FAILED'}")
 
-    result = continue_orbit(problem_of, start.x0, start.period, p_from, p_to, parameter_name=family.name, options=options,
-                            beyond_evidence=beyond, progress=progress)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    fmt = "%.12g"
-    frame = result.frame()
-    bframe = result.boundaries_frame()
-    frame.to_csv(out / "continuation.csv", index=False, float_format=fmt)
-    bframe.to_csv(out / "boundaries.csv", index=False, float_format=fmt)
-    fig = stability_chart(frame, bframe, parameter_name=family.name)
-    fig.savefig(out / "stability.svg", format="svg", metadata={"Date": None})
-    fig.savefig(out / "stability.png", format="png", dpi=120)
-    import matplotlib.pyplot as plt
-
-    plt.close(fig)
-    lines = result.report_lines()
-    (out / "report.txt").write_text("\n".join(lines) + "\n", encoding="utf-8")
-    for line in lines:
-        print(line)
-    print(f"wrote      {out}/continuation.csv, boundaries.csv, stability.svg, stability.png, report.txt")
+        result = continue_orbit(problem_of, start.x0, start.period, p_from, p_to, parameter_name=family.name,
+                                options=options, beyond_evidence=beyond, progress=progress)
+        fmt = "%.12g"
+        frame = result.frame()
+        bframe = result.boundaries_frame()
+        folder.write_csv("continuation.csv", frame, index=False, float_format=fmt)
+        folder.write_csv("boundaries.csv", bframe, index=False, float_format=fmt)
+        write_figure(stability_chart(frame, bframe, parameter_name=family.name), folder, "stability")
+        lines = result.report_lines()
+        folder.write_text("report.txt", "\n".join(lines) + "\n")
+        folder.write_scenario(start_scenario)
+        write_columns(folder)
+        folder.write_provenance(scenario=start_scenario, extra={"parameter": family.name, "from": p_from, "to": p_to})
+    console.result("\n".join(lines))
+    files = console.wrote_folder(folder)
+    console.emit_json({"scenario": start_scenario.name, "parameter": family.name, "from": p_from, "to": p_to,
+                       "points": len(frame), "boundaries": bframe.to_dict("records"), "out": str(folder.root), "files": files})
     return 0
