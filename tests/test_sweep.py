@@ -426,9 +426,18 @@ def test_kill_9_then_resume_equals_the_uninterrupted_sweep(tmp_path, warm_engine
     assert list(resumed["member"]) == list(range(24))  # none lost, none twice
 
 
-def test_progress_on_stderr_and_only_the_summary_on_stdout(tmp_path, capsys, warm_engine):
+def test_progress_on_stderr_and_only_the_summary_on_stdout(tmp_path, capsys, monkeypatch, warm_engine):
+    import mmctl.cli._common as common
+
     path = write_toml(tmp_path / "p.toml", "base = 'fig-3.2-known-circle'\n[set]\nsim.t_final = 0.3\n"
                       "[[axis]]\nfield = 'robot.l1'\nvalues = [0.9, 1.0, 1.1]\n")
+    # stderr not a terminal (piped): no bar, stdout the summary only
+    assert main(["sweep", str(path), "--workers", "1", "--out", str(tmp_path / "p")]) == 0
+    piped = capsys.readouterr()
+    assert "%|" not in piped.err and "%|" not in piped.out
+    assert piped.out.startswith("members    3: 3 completed\n")
+    # on a terminal: the bar (members done, members/s, failures) and the route note on stderr
+    monkeypatch.setattr(common, "_isatty", lambda stream: True)
     assert main(["sweep", str(path), "--workers", "1", "--out", str(tmp_path / "a")]) == 0
     loud = capsys.readouterr()
     assert "3/3" in loud.err and "member/s" in loud.err and "failures=0" in loud.err
@@ -437,7 +446,7 @@ def test_progress_on_stderr_and_only_the_summary_on_stdout(tmp_path, capsys, war
     assert main(["sweep", str(path), "--workers", "1", "--out", str(tmp_path / "b"), "--quiet"]) == 0
     quiet = capsys.readouterr()
     assert quiet.err == ""
-    assert quiet.out.splitlines()[0] == loud.out.splitlines()[0]
+    assert quiet.out.splitlines()[0] == loud.out.splitlines()[0] == piped.out.splitlines()[0]
 
 
 def test_orbit_adapter_hands_the_members_run_to_analyze_orbit():
@@ -500,3 +509,19 @@ def test_mmctl_report_of_a_sweep_writes_its_review_page(tmp_path, capsys, warm_e
     assert "Verdict: FAIL" in (tmp_path / "r" / "index.html").read_text(encoding="utf-8")
     assert main(["report", str(path), "--out", str(tmp_path / "r2"), "--set", "robot.l1=1.0"]) == 2
     assert capsys.readouterr().err.startswith("mmctl report: error: --set")
+
+
+def test_gains_analysis_gives_each_members_linear_margins():
+    """analyses = ["gains"]: the margins of each member's linear subsystems; the velocity-tracking
+    tangential loop v = F_k e is k/s (crossover |F_k|, phase margin 90 deg): delay margin pi / (2 |F_k|)."""
+    spec = {"base": "fig-3.4-known-ellipse-pf1", "set": {"sim.t_final": 0.3}, "analyses": ["gains"],
+            "axis": [{"field": "gains.F_k[0]", "values": [-28.0, -10.0, -4.0]}]}
+    rows = run_sweep(spec, workers=1, progress=False)
+    k = rows["gains.F_k[0]"].to_numpy()
+    assert list(k) == [-28.0, -10.0, -4.0]
+    assert np.allclose(rows["gains_tangential_max_pole_real"], k, rtol=1e-12)
+    assert np.allclose(rows["gains_tangential_phase_margin"], 90.0, rtol=1e-9)
+    assert np.allclose(rows["gains_tangential_delay_margin"], np.pi / (2 * np.abs(k)), rtol=1e-6)
+    # xi and zeta are untouched by the axis: the thesis gains' margins on every row (gains --check)
+    assert np.allclose(rows["gains_xi_delay_margin"], 0.1294823, rtol=1e-5)
+    assert (rows["status"] == "completed").all()

@@ -29,11 +29,18 @@ from mmctl.paths import Circle
 from mmctl.sweep.members import Member
 
 __all__ = ["ChunkJob", "evaluate_chunk", "ensemble_route", "resolve_route", "orbit_columns", "stop_code",
-           "ORBIT_COLUMNS", "ADAPTIVE_COLUMNS", "STATUS_COLUMNS"]
+           "gains_columns", "ORBIT_COLUMNS", "GAINS_COLUMNS", "ADAPTIVE_COLUMNS", "STATUS_COLUMNS"]
 
 #: Columns added by the orbit analysis (``analyses = ["orbit"]``).
 ORBIT_COLUMNS = ("orbit_status", "orbit_stable", "orbit_period", "orbit_max_transverse_real",
                  "orbit_internal_exponent", "orbit_verdict")
+#: The linear subsystems whose gains the ``gains`` analysis checks (the tangential one is the
+#: scenario's: position (3.22b) or velocity (3.23) tracking).
+GAIN_SUBSYSTEMS = ("xi", "tangential", "zeta")
+#: Columns added by the gains analysis (``analyses = ["gains"]``): per subsystem the largest
+#: real part of its closed-loop poles [1/s], phase margin [deg], delay margin [s], disk margin.
+GAINS_COLUMNS = tuple(f"gains_{sub}_{m}" for sub in GAIN_SUBSYSTEMS
+                      for m in ("max_pole_real", "phase_margin", "delay_margin", "disk_margin"))
 #: Columns added for the adaptive circle (Sec. 4.2): final estimate errors and the decay rate of |c_hat - c|.
 ADAPTIVE_COLUMNS = ("r_hat_error", "c_hat_error", "c_hat_rate")
 #: Status columns (besides metrics.csv's ``status`` and ``reason``).
@@ -220,6 +227,23 @@ def orbit_columns(scenario, loop, result) -> dict:
     }
 
 
+def gains_columns(loop) -> dict:
+    """The :data:`GAINS_COLUMNS` of one member: :func:`mmctl.synthesis.check_gains` of its controller's gains.
+
+    These are the margins of the linear subsystems under exact cancellation (what ``mmctl gains
+    --check`` reports), not of the nonlinear loop (``mmctl margins``).
+    """
+    from mmctl.synthesis import check_gains
+
+    out = {}
+    for label, design in zip(GAIN_SUBSYSTEMS, check_gains(loop.controller.gains)):
+        out[f"gains_{label}_max_pole_real"] = float(np.max(np.real(design.poles)))
+        out[f"gains_{label}_phase_margin"] = float(design.pm)
+        out[f"gains_{label}_delay_margin"] = float(design.delay_margin)
+        out[f"gains_{label}_disk_margin"] = float(design.disk_margin)
+    return out
+
+
 def adaptive_columns(loop, result) -> dict:
     """Final errors of the adaptive circle's estimates (Sec. 4.2) and the decay rate of :math:`|\\hat c - c|`.
 
@@ -249,6 +273,8 @@ def _member_row(job: ChunkJob, scenario, loop, result, metrics: dict) -> dict:
         row.update(adaptive_columns(loop, result))
     if "orbit" in job.analyses and row["status"] != "invalid":
         row.update(orbit_columns(scenario, loop, result))
+    if "gains" in job.analyses:
+        row.update(gains_columns(loop))
     return row
 
 

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from mmctl.sweep.evaluate import ADAPTIVE_COLUMNS, ORBIT_COLUMNS
+from mmctl.sweep.evaluate import ADAPTIVE_COLUMNS, GAINS_COLUMNS, ORBIT_COLUMNS
 from mmctl.sweep.store import atomic_write_bytes
 
 __all__ = ["members_frame", "summary_frame", "write_tables", "SUMMARY_COLUMNS", "QUANTILES"]
@@ -41,6 +41,8 @@ def members_frame(rows: list[dict], spec) -> pd.DataFrame:
     order = ["member", *(a.name for a in spec.axes), *(m for m in METRIC_COLUMNS if m in metrics), "stop_code"]
     if "orbit" in spec.analyses:
         order += list(ORBIT_COLUMNS)
+    if "gains" in spec.analyses:
+        order += list(GAINS_COLUMNS)
     present = set().union(*(r.keys() for r in rows)) if rows else set()
     order += [c for c in ADAPTIVE_COLUMNS if c in present]
     frame = pd.DataFrame(rows, columns=order).sort_values("member", kind="stable").reset_index(drop=True)

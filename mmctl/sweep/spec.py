@@ -7,7 +7,8 @@ Schema (defaults in parentheses; ``*`` = required)::
     mode ("grid")       "grid" (Cartesian product of the axes) | "random" | "lhs" (Latin hypercube)
     n                   number of members ("random", "lhs"; required there, refused for "grid")
     seed (0)            seed of the sampled modes (integer >= 0)
-    analyses (["simulate"])   per-member analyses: "simulate" (always) and "orbit" (Floquet exponents, verdict)
+    analyses (["simulate"])   per-member analyses: "simulate" (always), "orbit" (Floquet exponents, verdict) and
+                        "gains" (poles and margins of the member's linear subsystems, as mmctl gains --check)
     metrics (all)       which metrics of metrics.csv to keep (status and reason are always kept)
     chunk_size (auto)   members per chunk (auto: enough members for >= 0.1 s of work)
     route ("auto")      "auto": the compiled ensemble integrator (mmctl.engine) for the members it covers,
@@ -55,7 +56,7 @@ __all__ = ["Axis", "SweepSpec", "SweepRequirements", "REQUIREMENT_METRICS", "loa
 
 MODES = ("grid", "random", "lhs")
 ROUTES = ("auto", "single")
-ANALYSES = ("simulate", "orbit")
+ANALYSES = ("simulate", "orbit", "gains")
 #: Distributions and their parameters, in order.
 DISTRIBUTIONS = {
     "uniform": ("low", "high"),
