@@ -42,7 +42,7 @@ import numpy as np
 import pandas as pd
 from scipy import integrate
 
-from mmctl import model, paths
+from mmctl import model, paths, progress
 from mmctl.analysis.attribution import attribute_eigenvalues, designed_poles
 from mmctl.analysis.floquet import FloquetOptions, FloquetResult, central_difference_jacobian, floquet_analysis, integrate_orbit, monodromy_factors
 from mmctl.analysis.zerodynamics import (
@@ -101,7 +101,7 @@ class OrbitOptions:
         Relative tolerance of the Poincaré returns after the transient (evidence and start).
     match_tol : float
         Attribution tolerance: a cluster of designed poles is matched when the mean of
-        its exponents is within ``match_tol`` (relative to max(1, |p|)).
+        its exponents is within ``match_tol`` (relative to :math:`\\max(1, |p|)`).
     newton_magnus_steps : int
         Magnus steps of the monodromy used by the Newton iteration (a chord method).
     use_internal_map : bool
@@ -861,12 +861,13 @@ def _internal_map_evidence(loop, x0, returns, options, use_map, evidence, timing
 
 
 class _Timer:
-    """Wall-clock seconds per step, into a dict (``timings``)."""
+    """Wall-clock seconds per step, into a dict (``timings``); each step is announced to :mod:`mmctl.progress`."""
 
     def __init__(self, timings, key):
         self.timings, self.key = timings, key
 
     def __enter__(self):
+        progress.report(self.key.replace("_", " "))  # the stage, to a CLI bar if one listens
         self.start = time.perf_counter()
         return self
 

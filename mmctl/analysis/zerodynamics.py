@@ -1,6 +1,6 @@
 """Zero dynamics of the path-following output (Lemma 3.2.1, Appendix B) and the internal mode.
 
-Three things, all numerical:
+Two things, all numerical:
 
 1. :func:`zero_dynamics` -- the output-zeroing set :math:`Z = \\{y_{PF} = 0\\}` (3.12) and
    the zero-dynamics manifold :math:`Z^*` (3.13), its largest controlled-invariant
@@ -28,6 +28,7 @@ Three things, all numerical:
    on the path and :math:`L` only; the exponent is its logarithm over the lap time.
    (For ovals of area at least :math:`\\pi L^2` the map is hyperbolic: Menzin's
    conjecture, proved by Levi & Tabachnikov, Experiment. Math. 18 (2009).)
+
 The domain along a run (:func:`~mmctl.analysis.domain.domain_along_run`) and the attribution
 of eigenvalues to the designed poles (:mod:`mmctl.analysis.attribution`) live in modules of
 their own; they are re-exported here.
@@ -42,7 +43,7 @@ import numpy as np
 import pandas as pd
 from scipy import integrate, interpolate
 
-from mmctl import model
+from mmctl import model, progress
 from mmctl.analysis.attribution import attribute_eigenvalues, designed_poles
 from mmctl.analysis.domain import DomainReport, domain_along_run, singular_set_distance
 from mmctl.analysis.floquet import central_difference_jacobian
@@ -519,7 +520,9 @@ def internal_exponent_sweep(loop, arm_lengths, *, section: float = 0.0, n_grid: 
     rows = []
     nominal = loop.controller.params
     ratio = nominal.l1 / (nominal.l1 + nominal.l2)
-    for L in arm_lengths:
+    arm_lengths = list(arm_lengths)
+    for i, L in enumerate(arm_lengths):
+        progress.report("internal exponent vs arm length", i, len(arm_lengths), "lengths")
         L = float(L)
         if not (L > 0 and math.isfinite(L)):
             raise MmctlInputError("arm_lengths", f"arm lengths must be positive, got {L!r}")

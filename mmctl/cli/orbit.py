@@ -17,9 +17,7 @@ self-checks.  Without a periodic orbit the verdict says why; ``floquet.csv`` and
 
 from __future__ import annotations
 
-import pandas as pd
-
-from mmctl.cli._common import add_out_options, output_folder, parse_float
+from mmctl.cli._common import Console, add_out_options, add_subcommand, output_folder, parse_float
 from mmctl.errors import MmctlInputError
 
 __all__ = ["register", "run", "MAX_LAPS"]
@@ -30,7 +28,8 @@ MAX_LAPS = 1000
 
 def register(subparsers) -> None:
     """Add the ``orbit`` subcommand."""
-    p = subparsers.add_parser(
+    p = add_subcommand(
+        subparsers,
         "orbit",
         help="find the periodic orbit, its Floquet exponents and what each mode is",
         description=(
@@ -39,6 +38,9 @@ def register(subparsers) -> None:
             "self-checks (trivial multiplier, Liouville), the attribution of each exponent to the designed "
             "poles, and the internal (zero-dynamics) mode. Without an orbit, a verdict with the evidence."
         ),
+        examples=("mmctl orbit orbit-circle-l0.7 --out runs/orbit",
+                  "mmctl orbit orbit-circle-l0.5 --set robot.l1=0.6 --set robot.l2=0.6 --out runs/orbit-short-arm",
+                  "mmctl orbit orbit-ellipse-l0.7 --section 1.57 --laps 5 --out runs/ellipse --json"),
     )
     p.add_argument("scenario", help="bundled name or path to a TOML file")
     p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a field, e.g. robot.l1=0.7")
@@ -50,6 +52,23 @@ def register(subparsers) -> None:
     p.add_argument("--always-shoot", action="store_true",
                    help="attempt the shooting even when the zero dynamics prove there is no orbit")
     p.set_defaults(func=run)
+
+
+def _figures(folder, scenario, loop, result, orbit_frame) -> list[str]:
+    """floquet.svg/.png (the exponents per mode), orbit.svg/.png (one period), internal_map.svg/.png."""
+    from mmctl.report import figures
+    from mmctl.report.runfiles import write_figure
+
+    files = []
+    if result.has_orbit:
+        files += write_figure(figures.floquet_figure(result.modes), folder, "floquet")
+        fig = figures.trajectory_figure(orbit_frame, loop.curve,
+                                        title=f"{scenario.name}: periodic orbit, T = {result.period:.6g} s")
+        files += write_figure(fig, folder, "orbit")
+    if result.internal_map is not None:
+        fig = figures.internal_map_figure(result.internal_map.frame(), title=f"{scenario.name}: zero dynamics, one lap")
+        files += write_figure(fig, folder, "internal_map")
+    return files
 
 
 def run(args) -> int:
@@ -70,15 +89,24 @@ def run(args) -> int:
         tol=parse_float(args.tol, "--tol", gt=0.0, lt=1.0),
         use_internal_map=not args.always_shoot,
     )
-    loop = build_closed_loop(scenario)
+    import pandas as pd
+
+    from mmctl.columns import write_columns
+
+    console = Console(args)
+    loop = build_closed_loop(scenario)  # bad input stops here, before the output folder exists
+    console.status(f"orbit      {scenario.name}: transient, shooting, Floquet ...")
     with output_folder(args) as folder:
-        result = analyze_orbit(loop, initial_state(scenario, loop), sim_options=sim_options(scenario), options=options,
-                               name=scenario.name)
+        with console.task("orbit"):
+            result = analyze_orbit(loop, initial_state(scenario, loop), sim_options=sim_options(scenario), options=options,
+                                   name=scenario.name)
         folder.write_scenario(scenario)
         fmt = "%.12g"
+        orbit_frame = None
         if result.has_orbit:
             folder.write_csv("floquet.csv", result.modes, float_format=fmt)
-            folder.write_csv("orbit.csv", result.orbit_frame(scenario.sim.dt_output), float_format=fmt)
+            orbit_frame = result.orbit_frame(scenario.sim.dt_output)
+            folder.write_csv("orbit.csv", orbit_frame, float_format=fmt)
             folder.write_csv("internal_modes.csv", result.internal_modes_frame(), float_format=fmt)
             B = result.floquet.transverse_monodromy()
             folder.write_csv("transverse_monodromy.csv", pd.DataFrame(B, columns=[f"c{i}" for i in range(B.shape[1])]),
@@ -90,11 +118,17 @@ def run(args) -> int:
             folder.write_csv("returns.csv", result.returns, float_format=fmt)
         if result.internal_map is not None:
             folder.write_csv("internal_map.csv", result.internal_map.frame(), float_format=fmt)
+        _figures(folder, scenario, loop, result, orbit_frame)
         lines = result.report_lines()
         folder.write_text("report.txt", "\n".join(lines) + "\n")
+        write_columns(folder)
         folder.write_provenance(scenario=scenario)
-    out = folder.root
-    print("\n".join(lines))
-    written = "floquet.csv, orbit.csv" + ("" if result.has_orbit else " (header only: no orbit)")
-    print(f"wrote      {out}/{written}, report.txt")
+    console.result("\n".join(lines))
+    if not result.has_orbit:
+        console.result("note       floquet.csv and orbit.csv hold the header only (no orbit)")
+    files = console.wrote_folder(folder)
+    console.emit_json({"scenario": scenario.name, "status": result.status, "verdict": result.verdict,
+                       "explanation": list(result.explanation), "period_s": result.period,
+                       "modes": [] if result.modes is None else result.modes.to_dict(orient="records"),
+                       "checks": dict(result.checks), "out": str(folder.root), "files": files})
     return 0

@@ -11,9 +11,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import pandas as pd
-
-from mmctl.cli._common import add_out_options, one_line, output_folder, parse_float
+from mmctl.cli._common import Console, add_out_options, add_subcommand, one_line, output_folder, parse_float
 from mmctl.errors import MmctlInputError
 
 __all__ = ["register", "run"]
@@ -21,14 +19,24 @@ __all__ = ["register", "run"]
 
 def register(subparsers) -> None:
     """Add the ``pe`` subcommand."""
-    p = subparsers.add_parser("pe", help="persistence of excitation of an adaptive scenario's regressor (Ch. 4)")
+    p = add_subcommand(
+        subparsers, "pe", help="persistence of excitation of an adaptive scenario's regressor (Ch. 4)",
+        description="Simulate an adaptive scenario (Ch. 4: the circle's radius and centre estimated on line), or read "
+                    "a timeseries.csv of 'mmctl simulate', and test whether the regressor is persistently exciting: "
+                    "the smallest eigenvalue of its Gram matrix over every window of length T0, against a relative "
+                    "threshold (docs/adaptive.md). Writes DIR/pe.csv (the eigenvalues per window end) and "
+                    "DIR/estimates.csv (the estimates beside the true circle), and prints the verdicts.",
+        examples=("mmctl pe fig-4.2-unknown-circle --out runs/pe",
+                  "mmctl pe fig-4.2-unknown-circle --window 10 --threshold 1e-3 --out runs/pe-10s",
+                  "mmctl pe fig-4.2-unknown-circle --timeseries runs/adaptive/timeseries.csv --out runs/pe"),
+    )
     p.add_argument("scenario", help="bundled name or path to a TOML file (an adaptive controller)")
     p.add_argument("--window", default=None, metavar="T0",
                    help="window length [s] (default: one turn, 2 pi / eta2_ref, for the circle; 40 s for a curve)")
     p.add_argument("--threshold", default=None, metavar="DELTA",
                    help="relative threshold of the verdict (default 1e-4, see docs/adaptive.md)")
-    p.add_argument("--stride", default=None,
-                   help="spacing of the window ends [s], > 0 (default 0.5 s, mmctl.analysis.excitation.DEFAULT_STRIDE)")
+    p.add_argument("--stride", default=None, help="spacing of the window ends [s], > 0 (default 0.5 s, "
+                   "mmctl.analysis.excitation.DEFAULT_STRIDE)")
     p.add_argument("--timeseries", default=None, metavar="CSV", help="analyse this timeseries.csv instead of simulating")
     p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a scenario field")
     add_out_options(p)
@@ -37,10 +45,13 @@ def register(subparsers) -> None:
 
 def run(args) -> int:
     """Run ``mmctl pe``."""
-    from mmctl.analysis.excitation import DEFAULT_STRIDE, DEFAULT_THRESHOLD, excitation_tables
+    import dataclasses
+
+    from mmctl.analysis.excitation import DEFAULT_STRIDE, DEFAULT_THRESHOLD, default_window, excitation_tables
     from mmctl.assemble import build_closed_loop
     from mmctl.scenario import ADAPTIVE_CONTROLLER_KINDS, load_scenario
 
+    console = Console(args)
     window = None if args.window is None else _positive(args.window, "--window")
     threshold = None if args.threshold is None else parse_float(args.threshold, "--threshold")
     if threshold is not None and not 0 < threshold < 1:
@@ -51,41 +62,57 @@ def run(args) -> int:
     if not loop.adaptive:
         raise MmctlInputError("controller.kind", f"mmctl pe analyses an adaptive controller ({', '.join(ADAPTIVE_CONTROLLER_KINDS)}); "
                               f"{scenario.name} has {scenario.controller.kind!r}")
-    with output_folder(args) as folder:
+    from mmctl import progress
+    from mmctl.columns import write_columns
+    from mmctl.report.figures import estimates_figure, excitation_figure
+    from mmctl.report.runfiles import write_figure
+
+    with output_folder(args) as folder, console.task("pe"):
         if args.timeseries:
             ts = _read_timeseries(args.timeseries)
-            print(f"timeseries {args.timeseries} ({len(ts)} rows)")
+            console.status(f"timeseries {args.timeseries} ({len(ts)} rows)")
         else:
             from mmctl.report.runfiles import write_run
             from mmctl.run import run_scenario
 
             from mmctl import interrupt
 
+            console.status(f"simulating {scenario.name} to t = {scenario.sim.t_final:g} s ...")
             with interrupt.polling():  # a signal stops the run with its data; raised after the files
                 run = run_scenario(scenario, loop=loop)
             result = run.result
             write_run(folder, run)
             ts = result.timeseries
-            print(f"simulated  {scenario.name}: {result.status}{' (' + result.reason + ')' if result.reason else ''}, "
-                  f"t_end = {result.metrics['t_end']:g} s, final dist = {result.metrics['final_dist']:.3e} m")
+            console.result(f"simulated  {scenario.name}: {result.status}{' (' + result.reason + ')' if result.reason else ''}, "
+                           f"t_end = {result.metrics['t_end']:g} s, final dist = {result.metrics['final_dist']:.3e} m")
+        window = window if window is not None else default_window(loop)
         threshold = threshold if threshold is not None else DEFAULT_THRESHOLD
         stride = stride if stride is not None else DEFAULT_STRIDE
+        console.status(f"pe         Gram matrices over windows of {window:g} s ...")
+        progress.report("Gram matrices of the windows")
         analysis, est = excitation_tables(loop, ts, window=window, threshold=threshold, stride=stride)
         folder.write_csv("pe.csv", analysis.frame, float_format="%.12g")
         folder.write_csv("estimates.csv", est, float_format="%.12g")
+        write_figure(excitation_figure(analysis.frame, threshold=threshold), folder, "pe")
+        if {"r_hat", "r_true"} <= set(est.columns):
+            write_figure(estimates_figure(est), folder, "estimates")
         if args.timeseries:
             folder.write_scenario(scenario)
+        write_columns(folder)
         folder.write_provenance(scenario=scenario)
         if not args.timeseries:
             interrupt.raise_pending()
-    out = folder.root
-    print(analysis.summary())
+    console.result(analysis.summary())
     if "r_err" in est:
         last = est.iloc[-1]
-        print(f"estimates at t = {last['t']:g} s: r_hat = {last['r_hat']:.6g} (true {last['r_true']:.6g}), "
+        console.result(f"estimates at t = {last['t']:g} s: r_hat = {last['r_hat']:.6g} (true {last['r_true']:.6g}), "
               f"c_hat = ({last['c1_hat']:.6g}, {last['c2_hat']:.6g}) (true ({last['c1_true']:.6g}, {last['c2_true']:.6g})), "
               f"|c_hat - c| = {last['c_err']:.3e}")
-    print(f"wrote      {out}/pe.csv, estimates.csv" + ("" if args.timeseries else ", timeseries.csv, metrics.csv, trajectory.svg"))
+    files = console.wrote_folder(folder)
+    console.emit_json({"scenario": scenario.name, "window_s": window, "threshold": threshold,
+                       "verdicts": {k: dataclasses.asdict(v) for k, v in analysis.verdicts.items()},
+                       "final_estimates": est.iloc[-1].to_dict() if len(est) else {}, "out": str(folder.root),
+                       "files": files})
     return 0
 
 
@@ -100,9 +127,10 @@ def _positive(text: str, field: str) -> float:
     return value
 
 
-def _read_timeseries(name: str) -> pd.DataFrame:
+def _read_timeseries(name: str):
     """A ``timeseries.csv`` of ``mmctl simulate``, checked: readable, numeric, finite ``t`` increasing, >= 2 rows."""
     import numpy as np
+    import pandas as pd
 
     path = Path(name)
     if not str(name).strip() or not path.is_file():

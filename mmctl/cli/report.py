@@ -16,8 +16,9 @@ review can gate CI), 2 on bad input (one line on stderr, from :mod:`mmctl.cli._c
 from __future__ import annotations
 
 import shlex
+import sys
 
-from mmctl.cli._common import add_out_options, output_folder, parse_float
+from mmctl.cli._common import Console, add_out_options, add_subcommand, output_folder, parse_float
 from mmctl.errors import MmctlInputError
 
 __all__ = ["register", "run", "EXIT_FAILED_REQUIREMENT"]
@@ -32,12 +33,16 @@ MAX_ROBUSTNESS_TIMEOUT = 86400.0
 
 def register(subparsers) -> None:
     """Add the ``report`` subcommand (its ``func`` is :func:`run`)."""
-    p = subparsers.add_parser(
+    p = add_subcommand(
+        subparsers,
         "report",
         help="design-review report of a scenario: index.html + CSVs; exit 3 when a requirement fails",
         description="Simulate a scenario, run the analyses that apply, check its [requirements] and write a "
                     "self-contained DIR/index.html with every CSV it was built from. Exit 0: all required checks "
                     "pass; 3: one fails; 2: bad input.",
+        examples=("mmctl report fig-3.2-known-circle --out reports/circle",
+                  "mmctl report table-3.1-ic5-pf2 --set requirements.max_abs_u=50 --out reports/ic5",
+                  "mmctl report orbit-circle-l0.7 --orbit on --orbit-timeout 300 --out reports/orbit -q"),
     )
     p.add_argument("scenario", help="bundled name or path to a TOML file")
     p.add_argument("--set", action="append", metavar="KEY=VALUE",
@@ -56,7 +61,6 @@ def register(subparsers) -> None:
                         "(controller's model fixed; 0.5-3 min each)")
     p.add_argument("--robustness-timeout", dest="robustness_timeout", default="1800", metavar="S",
                    help="wall-clock limit of the Robustness section in seconds (default 1800)")
-    p.add_argument("--quiet", action="store_true", help="print only the verdict and where the report is")
     p.set_defaults(func=run)
 
 
@@ -68,6 +72,7 @@ def run(args) -> int:
         from mmctl.cli.sweep import run_report
 
         return run_report(args)
+    from mmctl.columns import write_columns
     from mmctl.report.html import write_report
     from mmctl.report.review import ReviewOptions, review
     from mmctl.scenario import load_scenario
@@ -82,10 +87,10 @@ def run(args) -> int:
     mismatch = tuple(x.strip() for x in str(args.robustness_mismatch).split(",") if x.strip())
     options = ReviewOptions(orbit=args.orbit, orbit_timeout=orbit_timeout, robustness=args.robustness,
                             robustness_mismatch=mismatch, robustness_timeout=robustness_timeout)
+    console = Console(args)
     scenario = load_scenario(args.scenario, args.set or ())
-    echo = None if args.quiet else print
-    if echo:
-        echo(f"report     {scenario.name}")
+    echo = None if console.quiet else console.status
+    console.status(f"report     {scenario.name}")
     parts = ["mmctl", "report", args.scenario]
     for item in args.set or ():
         parts += ["--set", item]
@@ -93,18 +98,25 @@ def run(args) -> int:
     if args.robustness != "auto" or mismatch:
         parts += ["--robustness", args.robustness] + (["--robustness-mismatch", ",".join(mismatch)] if mismatch else [])
     command = " ".join(shlex.quote(p) for p in parts)
-    with output_folder(args) as folder:
+    with output_folder(args) as folder, console.task("report") as bar:
+        if echo is not None and console.show_progress:
+            def echo(line):
+                bar.write(line, file=sys.stderr)
         rv = review(scenario, options=options, echo=echo, command=command)
         path = write_report(rv, folder)
+        write_columns(folder)
         folder.write_provenance(scenario=scenario)
     req = rv.requirements
     for _, row in req.iterrows():
-        if args.quiet and row["status"] != "fail":
+        if console.quiet and row["status"] != "fail":
             continue
-        print(f"  {row['status'].upper():12s} {row['requirement']:28s} {row['threshold']:34s} measured {row['measured']}")
+        console.result(f"  {row['status'].upper():12s} {row['requirement']:28s} {row['threshold']:34s} measured {row['measured']}")
     if rv.failed:
-        print(f"verdict    FAIL: {', '.join(rv.failed)}")
+        console.result(f"verdict    FAIL: {', '.join(rv.failed)}")
     else:
-        print(f"verdict    PASS ({int(req['required'].sum())} required checks)")
-    print(f"wrote      {path} (and {len(rv.frames)} CSV files beside it)")
+        console.result(f"verdict    PASS ({int(req['required'].sum())} required checks)")
+    console.result(f"report     {path}")
+    files = console.wrote_folder(folder)
+    console.emit_json({"scenario": scenario.name, "passed": not rv.failed, "failed": list(rv.failed),
+                       "requirements": req.to_dict(orient="records"), "out": str(folder.root), "files": files})
     return EXIT_FAILED_REQUIREMENT if rv.failed else 0

@@ -1,17 +1,31 @@
-"""``mmctl simulate SCENARIO --out DIR``: simulate and write timeseries.csv, metrics.csv, trajectory.svg."""
+"""``mmctl simulate SCENARIO --out DIR``: simulate and write the run's files.
+
+Writes ``timeseries.csv``, ``metrics.csv`` and the trajectory figure
+(:func:`mmctl.report.runfiles.write_run`), and prints the run's metrics.
+"""
 
 from __future__ import annotations
 
 from mmctl import interrupt
-from mmctl.cli._common import add_out_options, output_folder
-from mmctl.report.runfiles import write_run
+from mmctl.cli._common import Console, add_out_options, add_subcommand, output_folder
 
 __all__ = ["register", "run", "summary"]
 
 
 def register(subparsers) -> None:
     """Add the ``simulate`` subcommand."""
-    p = subparsers.add_parser("simulate", help="simulate a scenario and write timeseries.csv, metrics.csv, trajectory.svg")
+    p = add_subcommand(
+        subparsers, "simulate", help="simulate a scenario and write its timeseries, metrics and trajectory figure",
+        description="Simulate the closed loop of a scenario (robot, path, controller, timing law, initial state) "
+                    "and write DIR/timeseries.csv (states, outputs, inputs on the output grid), DIR/metrics.csv "
+                    "(e_pf of Eq. (3.42), final distance, max |u|, winding, min |det|, stop status) and the "
+                    "trajectory figure (SVG and PNG), with scenario.toml (the resolved scenario, every --set applied), "
+                    "provenance.json and manifest.json. A run that leaves the controller's domain stops with a stated reason "
+                    "and keeps what it computed.",
+        examples=("mmctl simulate fig-3.2-known-circle --out runs/circle",
+                  "mmctl simulate fig-3.2-known-circle --set robot.l1=0.7 --set sim.t_final=20 --out runs/l1",
+                  "mmctl simulate mine.toml --out runs/mine --json"),
+    )
     p.add_argument("scenario", help="bundled name or path to a TOML file")
     p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a field with a TOML value, e.g. robot.l1=0.7")
     add_out_options(p)
@@ -27,7 +41,7 @@ def summary(scenario, result) -> str:
         f"t_end      {m['t_end']:.6g} s   ({m['n_rhs']} vector-field evaluations, {result.wall_time:.2f} s)",
         f"e_pf       {m['e_pf']:.6g} m s   (Eq. (3.42))",
         f"final dist {m['final_dist']:.3e} m",
-        f"max |u|    {m['max_abs_u']:.6g}",
+        f"max |u|    {m['max_abs_u']:.6g}   (largest of |u1|, |u2|, |u4| [N m] and |u3| [N])",
         f"winding    {m['winding']:.4f} turns   laps of lambda* {m['laps']:.4f}",
         f"min |det|  {m['min_abs_det']:.6g}",
     ]
@@ -36,16 +50,24 @@ def summary(scenario, result) -> str:
 
 def run(args) -> int:
     """Simulate the scenario and write the run's files."""
+    from mmctl.columns import write_columns
+    from mmctl.report.runfiles import write_run
     from mmctl.run import run_scenario
     from mmctl.scenario import load_scenario
 
+    console = Console(args)
     scenario = load_scenario(args.scenario, args.set or ())
+    console.status(f"simulating {scenario.name} to t = {scenario.sim.t_final:g} s ...")
     with output_folder(args) as folder:
-        with interrupt.polling():  # SIGINT/SIGTERM: the run stops with its data, written below
+        with console.task("simulate"), interrupt.polling():  # SIGINT/SIGTERM: the run stops with its data
             run = run_scenario(scenario)
+        result = run.result
         write_run(folder, run)
+        write_columns(folder)
         folder.write_provenance(scenario=scenario)
-        print(summary(scenario, run.result))
+        console.result(summary(scenario, result))
         interrupt.raise_pending()  # then the command ends as interrupted (manifest status, exit 130/143)
-    print(f"wrote      {folder.root}/timeseries.csv, metrics.csv, trajectory.svg, scenario.toml, provenance.json, manifest.json")
+    files = console.wrote_folder(folder)
+    console.emit_json({"scenario": scenario.name, "metrics": dict(result.metrics), "wall_time_s": result.wall_time,
+                       "out": str(folder.root), "files": files})
     return 0

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import sys
 
+from mmctl.cli._common import Console, add_subcommand
 from mmctl.errors import MmctlInputError
 
 __all__ = ["register", "run", "run_report"]
@@ -25,7 +26,8 @@ __all__ = ["register", "run", "run_report"]
 
 def register(subparsers) -> None:
     """Add the ``sweep`` subcommand."""
-    p = subparsers.add_parser(
+    p = add_subcommand(
+        subparsers,
         "sweep",
         help="sweep or Monte Carlo over scenario fields: members.parquet/csv, summary.csv, charts",
         description=(
@@ -33,14 +35,17 @@ def register(subparsers) -> None:
             "random or Latin hypercube) in chunks on this machine's processes or a Dask cluster, keep each finished "
             "chunk (resumable), and write one row per member, a summary per metric and charts."
         ),
+        examples=("mmctl sweep mass-mismatch-mc --out runs/mc --workers 2",
+                  "mmctl sweep my-sweep.toml --out runs/sweep --executor dask --scheduler tcp://10.0.0.5:8786",
+                  "mmctl sweep mass-mismatch-mc --out runs/mc --resume",
+                  "mmctl report mass-mismatch-mc --out runs/mc-review"),
     )
     p.add_argument("spec", help="sweep file (TOML) or bundled sweep name")
-    p.add_argument("--out", required=True, help="output directory")
+    p.add_argument("--out", required=True, metavar="DIR", help="output directory")
     p.add_argument("--executor", default="local", help="local (processes on this machine, default) or dask")
     p.add_argument("--workers", default=None, help="worker processes (local: default the CPUs; dask LocalCluster: default 2)")
     p.add_argument("--scheduler", default=None, metavar="ADDR", help="Dask scheduler address (default: a LocalCluster)")
     p.add_argument("--resume", action="store_true", help="keep the finished chunks in --out and compute the rest")
-    p.add_argument("--quiet", action="store_true", help="no progress bar or notes on stderr")
     p.set_defaults(func=run)
 
 
@@ -50,6 +55,7 @@ def run(args) -> int:
     from mmctl.sweep import run_sweep, summary_text
 
     check_out_path(args.out, inside=True)  # not empty, not a symlink, no symlink inside (issue 13)
+    console = Console(args)
     workers = None
     if args.workers is not None:
         try:
@@ -60,12 +66,15 @@ def run(args) -> int:
             raise MmctlInputError("--workers", f"must be a positive integer, got {args.workers!r}")
     try:
         frame = run_sweep(args.spec, out=args.out, executor=args.executor, workers=workers, scheduler=args.scheduler,
-                          resume=args.resume, progress=not args.quiet)
+                          resume=args.resume, progress=console.show_progress)
     except KeyboardInterrupt:
         print(f"mmctl sweep: interrupted; the finished chunks are kept: continue with --resume --out {args.out}", file=sys.stderr)
         return 130
-    print(summary_text(frame))
-    print(f"wrote      {args.out}/" + ", ".join(frame.attrs["files"]))
+    text = summary_text(frame)
+    console.result(text)
+    console.wrote(args.out, frame.attrs["files"])
+    console.emit_json({"spec": args.spec, "members": len(frame), "passed": frame.attrs.get("passed"),
+                       "summary": text.splitlines(), "out": str(args.out), "files": list(frame.attrs["files"])})
     return 3 if frame.attrs.get("passed") is False else 0
 
 
@@ -78,4 +87,5 @@ def run_report(args) -> int:
     if args.orbit != "auto":
         raise MmctlInputError("--orbit", 'a sweep asks for the orbit analysis in its file: analyses = ["orbit"]')
     return run(argparse.Namespace(spec=args.scenario, out=args.out, executor="local", workers=None, scheduler=None,
-                                  resume=False, quiet=args.quiet))
+                                  resume=False, quiet=args.quiet, verbose=getattr(args, "verbose", 0),
+                                  json=getattr(args, "json", False)))
