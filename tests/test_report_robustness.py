@@ -58,9 +58,9 @@ def test_min_gain_margin_rule():
 
 def test_gain_margin_measurement_reads_the_all_channel_row():
     frame = pd.DataFrame([
-        {"margin": "input gain", "channel": "u1", "lower": 0.5, "upper": 2.0, "lower_bounded": True, "upper_bounded": True,
+        {"quantity": "input gain", "channel": "u1", "lower": 0.5, "upper": 2.0, "lower_bounded": True, "upper_bounded": True,
          "verified": True, "lower_type": "fold", "upper_type": "fold"},
-        {"margin": "input gain", "channel": "all", "lower": 0.25, "upper": 5.0, "lower_bounded": True,
+        {"quantity": "input gain", "channel": "all", "lower": 0.25, "upper": 5.0, "lower_bounded": True,
          "upper_bounded": False, "verified": True, "lower_type": "torus", "upper_type": "none in range"},
     ])
     gm = gain_margin_measurement(frame)
@@ -95,7 +95,7 @@ def test_report_robustness_section(tmp_path, capsys):
     margins = pd.read_csv(out / "robustness_margins.csv")
     verification = pd.read_csv(out / "robustness_verification.csv")
     req = pd.read_csv(out / "requirements.csv").set_index("requirement")
-    (gm,) = margins[(margins["margin"] == "input gain") & (margins["channel"] == "all")].itertuples()
+    (gm,) = margins[(margins["quantity"] == "input gain") & (margins["channel"] == "all")].itertuples()
     # the requirement is evaluated from the margins table, by the documented rule
     g = min(gm.upper, 1.0 / gm.lower)
     assert req.loc["min_gain_margin", "value"] == pytest.approx(g, rel=1e-9)

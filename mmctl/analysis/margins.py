@@ -40,11 +40,11 @@ __all__ = ["MarginOptions", "Verification", "Margin", "gain_margins", "mismatch_
            "VERIFICATION_COLUMNS"]
 
 #: Columns of ``margins.csv``.
-MARGIN_COLUMNS = ("margin", "channel", "nominal", "lower", "lower_type", "lower_bounded", "upper", "upper_type",
+MARGIN_COLUMNS = ("quantity", "channel", "nominal", "lower", "lower_type", "lower_bounded", "upper", "upper_type",
                   "upper_bounded", "residual_distance_nominal", "residual_distance_max", "verified", "evidence")
 #: Columns of ``verification.csv``.
-VERIFICATION_COLUMNS = ("margin", "channel", "bound", "value", "factor", "side", "expected", "converged", "agrees",
-                        "ratio", "first_return_distance", "last_return_distance", "laps", "evidence")
+VERIFICATION_COLUMNS = ("quantity", "channel", "bound", "value", "factor", "side", "expected", "converged", "agrees",
+                        "ratio", "first_return_distance", "last_return_distance", "laps_watched", "evidence")
 
 #: Plant parameters with a mismatch margin (:class:`mmctl.model.RobotParams`).
 MISMATCH_PARAMETERS = ("mb", "m1", "m2", "Iz", "l1", "l2")
@@ -123,8 +123,10 @@ class Verification:
         return self.converged == self.expected
 
     def row(self) -> dict:
-        d = {k: getattr(self, k) for k in VERIFICATION_COLUMNS if k != "agrees"}
+        d = {k: getattr(self, k) for k in VERIFICATION_COLUMNS if k not in ("agrees", "quantity", "laps_watched")}
         d["agrees"] = self.agrees
+        d["quantity"] = self.margin
+        d["laps_watched"] = self.laps
         return {k: d[k] for k in VERIFICATION_COLUMNS}
 
 
@@ -176,7 +178,7 @@ class Margin:
     def row(self) -> dict:
         ev = "; ".join(f"{v.bound} {v.side} at {v.value:.6g}: {'converges' if v.converged else 'does not converge'}"
                        f" (ratio {v.ratio:.4g})" for v in self.verification)
-        return {"margin": self.margin, "channel": self.channel, "nominal": self.nominal, "lower": self.lower,
+        return {"quantity": self.margin, "channel": self.channel, "nominal": self.nominal, "lower": self.lower,
                 "lower_type": self.lower_type, "lower_bounded": self.lower_bounded, "upper": self.upper,
                 "upper_type": self.upper_type, "upper_bounded": self.upper_bounded,
                 "residual_distance_nominal": self.residual_distance_nominal,

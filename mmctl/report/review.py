@@ -464,7 +464,7 @@ def _robustness(run: Run, options: ReviewOptions):
 
 def gain_margin_measurement(margins: pd.DataFrame) -> dict | None:
     """The all-channel input gain margin row of a margins frame as the requirements read it (None without one)."""
-    rows = margins[(margins["margin"] == "input gain") & (margins["channel"] == "all")]
+    rows = margins[(margins["quantity"] == "input gain") & (margins["channel"] == "all")]
     if not len(rows):
         return None
     r = rows.iloc[0]
