@@ -9,7 +9,7 @@ from __future__ import annotations
 from dataclasses import asdict
 
 from mmctl import paths
-from mmctl.closedloop import ClosedLoop
+from mmctl.closedloop import Actuator, ClosedLoop
 from mmctl.control.linear import Gains
 from mmctl.control.pathfollowing import PathFollowingController
 from mmctl.control.timing import PositionTiming, VelocityTiming
@@ -128,8 +128,11 @@ def build_sensor(scenario, curve=None):
 
 
 def build_closed_loop(scenario) -> ClosedLoop:
-    """The closed loop of a scenario: plant ``[robot]`` + controller (nominal ``[controller_robot]``) [+ sensor]."""
-    return ClosedLoop(plant=_robot(scenario.robot, "robot"), controller=build_controller(scenario), sensor=build_sensor(scenario))
+    """The closed loop of a scenario: plant ``[robot]`` + controller (nominal ``[controller_robot]``) [+ sensor]
+    [+ the ``[actuators]`` saturation, :class:`mmctl.closedloop.Actuator`]."""
+    actuator = Actuator() if getattr(scenario, "actuators", None) is None else Actuator(u_max=scenario.actuators.u_max)
+    return ClosedLoop(plant=_robot(scenario.robot, "robot"), controller=build_controller(scenario), sensor=build_sensor(scenario),
+                      actuator=actuator)
 
 
 def sim_options(scenario) -> SimOptions:

@@ -33,6 +33,8 @@ Schema (defaults in parentheses; ``*`` = required)::
                         least-squares: p0 (100.0), forgetting (0.1), p_max (1e4)
     [sensor]            adaptive controllers only (always filled in there): noise_std (0.0)
                         rate_noise_std (0.0) hold (0.0) noise_dt (0.01) seed (0)
+    [actuators]         PF1/PF2 only; absent = ideal actuator: u_max (inf: a number or 4 entries,
+                        the saturation |u_i| <= u_max_i of the force the plant receives)
     [requirements]      what a design review checks (``mmctl report``); changes no simulation:
                         completed (true) settling_time (none: within the run) distance_band (0.01)
                         max_abs_u (none; a number or 4 entries) min_singular_distance (0.05)
@@ -103,6 +105,7 @@ from mmctl.scenario.schema import (
     RobotSection,
     Scenario,
     SensorSection,
+    ActuatorsSection,
     SimSection,
     TimingSection,
 )
@@ -118,6 +121,7 @@ __all__ = [
     "SimSection",
     "EstimatorSection",
     "SensorSection",
+    "ActuatorsSection",
     "RequirementsSection",
     "PE_PARAMETERS",
     "Scenario",

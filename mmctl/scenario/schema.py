@@ -9,6 +9,7 @@ import math
 from dataclasses import dataclass
 
 __all__ = [
+    "ActuatorsSection",
     "RobotSection",
     "PathSection",
     "ControllerSection",
@@ -311,6 +312,22 @@ PE_PARAMETERS = ("r", "c1", "c2")
 
 
 @dataclass(frozen=True)
+class ActuatorsSection:
+    """What stands between the preliminary feedback's force :math:`u` (2.27) and the plant.
+
+    Parameters
+    ----------
+    u_max : tuple of float, shape (4,)
+        Per-input saturation :math:`|u_i| \\le u_{max,i}` (a number in the TOML applies to all
+        four inputs): the plant receives :math:`\\operatorname{sat}(u)`
+        (:class:`mmctl.closedloop.Actuator`).  The controller's model does not know it, so the
+        loop is no longer exactly linearized where it saturates.
+    """
+
+    u_max: tuple[float, ...] = (math.inf, math.inf, math.inf, math.inf)
+
+
+@dataclass(frozen=True)
 class RequirementsSection:
     """Pass/fail requirements of a design review (``mmctl report``); they change no simulation.
 
@@ -376,5 +393,6 @@ class Scenario:
     estimator: EstimatorSection | None = None
     sensor: SensorSection | None = None
     requirements: RequirementsSection | None = None
+    actuators: ActuatorsSection | None = None
     notes: str = ""
     source: str = "<dict>"

@@ -34,6 +34,7 @@ from mmctl.scenario.schema import (
     RobotSection,
     Scenario,
     SensorSection,
+    ActuatorsSection,
     SimSection,
     TimingSection,
     DEFAULT_MAX_RHS_EVALS,
@@ -792,6 +793,28 @@ def _parse_requirements(raw: Any, field: str, ctx: dict) -> RequirementsSection 
     return None if req == RequirementsSection() else req
 
 
+def _u_max(value: Any, field: str) -> tuple[float, ...]:
+    """A positive bound for every input (4 entries), from a number or 4 entries."""
+    values = _max_abs_u(value, field)
+    return values * 4 if len(values) == 1 else values
+
+
+_ACTUATOR_KEYS = {
+    "u_max": _Key(_u_max, (math.inf,) * 4),
+}
+
+
+def _parse_actuators(raw: Any, field: str, ctx: dict) -> ActuatorsSection | None:
+    if raw is None:
+        return None
+    act = ActuatorsSection(**_table(raw, field, _ACTUATOR_KEYS))
+    controller: ControllerSection = ctx["controller"]
+    if controller.kind in ADAPTIVE_CONTROLLER_KINDS:
+        raise MmctlInputError(field, f"[actuators] is only for PF1/PF2 loops; controller.kind is {controller.kind!r}")
+    # no limit on any input means the same as no table: store None (hash unchanged)
+    return None if act == ActuatorsSection() else act
+
+
 @dataclass(frozen=True)
 class _Section:
     """A table of the scenario: its parser and the keys it may hold (for overrides)."""
@@ -813,6 +836,7 @@ _SECTIONS: dict[str, _Section] = {
     "estimator": _Section(_parse_estimator, tuple(_ESTIMATOR_KEYS)),
     "sensor": _Section(_parse_sensor, tuple(_SENSOR_KEYS)),
     "requirements": _Section(_parse_requirements, tuple(_REQUIREMENT_KEYS)),
+    "actuators": _Section(_parse_actuators, tuple(_ACTUATOR_KEYS)),
 }
 
 #: Top-level scalar keys: check and default.
