@@ -272,6 +272,11 @@ COLUMNS: dict[str, tuple[str, str]] = {
     "ratio": ("1", "geometric-mean ratio per lap of the distance between consecutive Poincare returns"),
     "first_return_distance": ("mixed", "max-norm distance between the first two returns (state units)"),
     "last_return_distance": ("mixed", "max-norm distance between the last two returns (state units)"),
+    "input": ("text", "plant input u1..u4 (generalized force)"),
+    "max_abs_u_on_orbit": ("N or N m", "largest force the controller asks of the input on the orbit (before saturation)"),
+    "u_max": ("N or N m", "the input's saturation limit ([actuators] u_max; inf: none)"),
+    "saturation_margin": ("1", "u_max / max |u| on the orbit (> 1: the orbit never saturates)"),
+    "saturates": ("bool", "the orbit reaches the saturation limit (margin <= 1)"),
     "laps_watched": ("count", "periods a verification run is watched for (Poincare returns)"),
 }
 

@@ -169,3 +169,22 @@ def test_cli_mismatch_bad_input(tmp_path, capsys, argv, field):
     assert main(["margins", "orbit-circle-l0.5", "--out", str(tmp_path), "--channels", "none"] + argv) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and field in err[0]
+
+
+def test_saturation_margin_of_the_orbit_matches_a_simulation():
+    # the peak force on the orbit (shooting solution) against the settled tail of a plain simulation
+    from mmctl.analysis.margins import orbit_input_peaks, saturation_frame
+
+    run = run_scenario(load_scenario("orbit-circle-l0.5", ["sim.t_final=40"]))
+    nominal = analyze_orbit(run.loop, run.x0, transient=run.result, sim_options=run.options)
+    peaks = orbit_input_peaks(run.loop, nominal, samples=2000)
+    ts = run.result.timeseries
+    tail = ts[ts["t"] >= ts["t"].iloc[-1] - nominal.period]
+    sim_peaks = np.array([np.abs(tail[f"u{i}"]).max() for i in range(1, 5)])
+    np.testing.assert_allclose(sim_peaks, peaks, rtol=2e-3, atol=1e-6)
+    frame = saturation_frame(run.loop, nominal)
+    assert np.isinf(frame["saturation_margin"]).all() and not frame["saturates"].any()  # no [actuators]: no limit
+    limited = replace(run.loop, actuator=Actuator(u_max=tuple(2.0 * p if p > 0 else 1.0 for p in peaks[:3]) + (0.5 * peaks[3],)))
+    frame = saturation_frame(limited, nominal, samples=2000)
+    np.testing.assert_allclose(frame["saturation_margin"].to_numpy()[:3], 2.0, rtol=1e-3)
+    assert list(frame["saturates"]) == [False, False, False, True]

@@ -35,7 +35,7 @@ from scipy import integrate
 from mmctl.analysis.continuation import ContinuationOptions, ContinuationResult, continue_orbit, loop_family_orbits
 from mmctl.errors import MmctlInputError
 
-__all__ = ["MarginOptions", "Verification", "Margin", "gain_margins", "mismatch_margins", "orbit_residual_distance",
+__all__ = ["orbit_input_peaks", "saturation_frame", "SATURATION_COLUMNS", "MarginOptions", "Verification", "Margin", "gain_margins", "mismatch_margins", "orbit_residual_distance",
            "MISMATCH_PARAMETERS", "verify_orbit_convergence", "MARGIN_COLUMNS",
            "VERIFICATION_COLUMNS"]
 
@@ -45,6 +45,9 @@ MARGIN_COLUMNS = ("quantity", "channel", "nominal", "lower", "lower_type", "lowe
 #: Columns of ``verification.csv``.
 VERIFICATION_COLUMNS = ("quantity", "channel", "bound", "value", "factor", "side", "expected", "converged", "agrees",
                         "ratio", "first_return_distance", "last_return_distance", "laps_watched", "evidence")
+
+#: Columns of ``saturation.csv``.
+SATURATION_COLUMNS = ("input", "max_abs_u_on_orbit", "u_max", "saturation_margin", "saturates")
 
 #: Plant parameters with a mismatch margin (:class:`mmctl.model.RobotParams`).
 MISMATCH_PARAMETERS = ("mb", "m1", "m2", "Iz", "l1", "l2")
@@ -422,6 +425,40 @@ def mismatch_margins(loop, x0_full, parameters=MISMATCH_PARAMETERS, *, sim_optio
                                            margin="plant mismatch", label=name, x0_full=x0_full, sim_options=sim_options,
                                            options=options, start=start, progress=progress, residual=True))
     return out
+
+
+def orbit_input_peaks(loop, orbit_analysis, *, samples: int = 512) -> np.ndarray:
+    """Largest force each input is asked for on the orbit: :math:`\\max_t |k_i u_i(t)|`, shape (4,).
+
+    ``u`` is the preliminary feedback's force (2.27) before the saturation (what the
+    controller demands), times the actuator's gain; ``orbit_analysis`` an
+    :class:`~mmctl.analysis.orbits.OrbitAnalysis` with an orbit.
+    """
+    from mmctl import model
+
+    space = orbit_analysis.space
+    t = np.linspace(0.0, orbit_analysis.period, samples, endpoint=False)
+    X = space.full(np.asarray(orbit_analysis.shooting.orbit(t)).T)
+    q, v, _ = loop.split(X)
+    sig = loop.controller_signals(X)
+    u = model.preliminary_feedback(q, v, sig.tau, loop.controller.params) * np.asarray(loop.actuator.gain)
+    return np.max(np.abs(u), axis=0)
+
+
+def saturation_frame(loop, orbit_analysis, *, samples: int = 512) -> pd.DataFrame:
+    """``saturation.csv``: per input the peak force on the orbit, the limit and the margin ``u_max / peak``.
+
+    A margin above 1: the orbit never reaches the limit (the saturated loop has the same
+    orbit); at or below 1 the orbit saturates (``saturates``) and the nominal orbit is not the
+    saturated loop's.  ``u_max = inf`` (no ``[actuators]`` limit): margin ``inf``.
+    """
+    peaks = orbit_input_peaks(loop, orbit_analysis, samples=samples)
+    rows = []
+    for i, (peak, lim) in enumerate(zip(peaks, loop.actuator.u_max)):
+        margin = float(lim / peak) if peak > 0 else math.inf
+        rows.append({"input": f"u{i + 1}", "max_abs_u_on_orbit": float(peak), "u_max": float(lim),
+                     "saturation_margin": margin, "saturates": bool(margin <= 1.0)})
+    return pd.DataFrame(rows, columns=list(SATURATION_COLUMNS))
 
 
 def margins_frame(margins) -> pd.DataFrame:

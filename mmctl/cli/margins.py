@@ -15,7 +15,8 @@ and the residual distance of the true end effector to the path on the orbit is r
 and the largest over the stable interval).  Writes
 ``margins.csv`` (one row per margin: the interval, the boundary types, verified), ``verification.csv``
 (every verification run with its evidence), ``nominal_floquet.csv`` (the exponents at k = 1:
-those of ``mmctl orbit``), ``continuation_<channel>_<lower|upper>.csv`` (``continuation_mismatch_<parameter>_...`` for the mismatch) and ``report.txt``.
+those of ``mmctl orbit``), ``saturation.csv`` (per input the peak force on the orbit, the
+``[actuators]`` limit and the margin u_max / peak), ``continuation_<channel>_<lower|upper>.csv`` (``continuation_mismatch_<parameter>_...`` for the mismatch) and ``report.txt``.
 Exit code 0 whatever was found; 2 on bad input (including no orbit at the nominal loop).
 """
 
@@ -112,6 +113,10 @@ def run(args) -> int:
     out.mkdir(parents=True, exist_ok=True)
     fmt = "%.12g"
     start.modes.to_csv(out / "nominal_floquet.csv", index=False, float_format=fmt)
+    from mmctl.analysis.margins import saturation_frame
+
+    saturation = saturation_frame(run_.loop, start)
+    saturation.to_csv(out / "saturation.csv", index=False, float_format=fmt)
     margins = gain_margins(run_.loop, run_.x0, sim_options=run_.options, options=options, start=start,
                            progress=lambda text: print(f"progress   {text}", flush=True))
     margins += mismatch_margins(run_.loop, run_.x0, mismatch, sim_options=run_.options, options=options, start=start,
@@ -119,6 +124,9 @@ def run(args) -> int:
     margins_frame(margins).to_csv(out / "margins.csv", index=False, float_format=fmt)
     verification_frame(margins).to_csv(out / "verification.csv", index=False, float_format=fmt)
     lines = [f"scenario   {scenario.name}", f"orbit      {start.verdict}"]
+    for r in saturation.itertuples():
+        lines.append(f"saturation {r.input}: max |u| on the orbit {r.max_abs_u_on_orbit:.6g}, u_max {r.u_max:g}, "
+                     f"margin {r.saturation_margin:.4g}" + (" (the orbit saturates)" if r.saturates else ""))
     for m in margins:
         for res, bound in zip(m.continuation, ("lower", "upper")):
             stem = m.channel if m.margin == "input gain" else f"mismatch_{m.channel}"
@@ -136,5 +144,5 @@ def run(args) -> int:
     (out / "report.txt").write_text("\n".join(lines) + "\n", encoding="utf-8")
     for line in lines:
         print(line)
-    print(f"wrote      {out}/margins.csv, verification.csv, nominal_floquet.csv, continuation_*.csv, report.txt")
+    print(f"wrote      {out}/margins.csv, verification.csv, nominal_floquet.csv, saturation.csv, continuation_*.csv, report.txt")
     return 0
