@@ -22,9 +22,7 @@ Exit code 0 whatever was found; 2 on bad input (including no orbit at the nomina
 
 from __future__ import annotations
 
-from pathlib import Path
-
-from mmctl.cli._common import parse_floats
+from mmctl.cli._common import Console, add_out_options, add_subcommand, output_folder, parse_floats
 from mmctl.errors import MmctlInputError
 
 __all__ = ["register", "run"]
@@ -32,21 +30,25 @@ __all__ = ["register", "run"]
 
 def register(subparsers) -> None:
     """Add the ``margins`` subcommand."""
-    p = subparsers.add_parser(
+    p = add_subcommand(
+        subparsers,
         "margins",
         help="nonlinear margins of the periodic orbit (input gain, plant-parameter mismatch), verified by simulation",
         description=("Continue the closed loop's periodic orbit in the input gain (all channels, each channel) and, with "
                      "--mismatch, in plant parameters with the controller's model fixed, to where it is lost, and verify "
-                     "each margin by simulation at 0.95x and 1.05x."),
+                     "each margin by simulation at 0.95x and 1.05x; the orbit's margin to the [actuators] saturation. "
+                     "Minutes: each margin is two continuations."),
+        examples=("mmctl margins orbit-circle-l0.5 --out runs/margins",
+                  "mmctl margins orbit-circle-l0.5 --channels none --mismatch l1,l2 --out runs/mismatch"),
     )
     p.add_argument("scenario", help="bundled name or path to a TOML file")
-    p.add_argument("--out", required=True, help="output directory")
+    add_out_options(p)
     p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a field, e.g. robot.l1=0.7")
     p.add_argument("--channels", default="all", help="'all' and/or input channels 1..4, e.g. all,1,2, or 'none' (default all; each channel is one more pair of continuations, minutes each)")
     p.add_argument("--gain-range", default="0.05,5", help="gains searched below and above 1 (default 0.05,5)")
     p.add_argument("--mismatch", default="none",
                    help="plant parameters varied with the controller's model fixed: a list of mb,m1,m2,Iz,l1,l2, 'all' or "
-                        "'none' (default none; each parameter is one more pair of continuations, about 2-3 min on the "
+                        "'none' (default none; each parameter is one more pair of continuations, about 0.5-3 min on the "
                         "bundled circle)")
     p.add_argument("--mismatch-range", default="0.2,5",
                    help="plant-parameter values searched relative to the nominal value, LOW,HIGH (default 0.2,5)")
@@ -109,40 +111,46 @@ def run(args) -> int:
     start = analyze_orbit(run_.loop, run_.x0, transient=run_.result, sim_options=run_.options, name=run_.name)
     if not start.has_orbit:
         raise MmctlInputError("scenario", f"no periodic orbit of the nominal loop to take margins about: {start.verdict}")
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    console = Console(args)
     fmt = "%.12g"
-    start.modes.to_csv(out / "nominal_floquet.csv", index=False, float_format=fmt)
     from mmctl.analysis.margins import saturation_frame
+    from mmctl.columns import write_columns
 
-    saturation = saturation_frame(run_.loop, start)
-    saturation.to_csv(out / "saturation.csv", index=False, float_format=fmt)
-    margins = gain_margins(run_.loop, run_.x0, sim_options=run_.options, options=options, start=start,
-                           progress=lambda text: print(f"progress   {text}", flush=True))
-    margins += mismatch_margins(run_.loop, run_.x0, mismatch, sim_options=run_.options, options=options, start=start,
-                                progress=lambda text: print(f"progress   {text}", flush=True))
-    margins_frame(margins).to_csv(out / "margins.csv", index=False, float_format=fmt)
-    verification_frame(margins).to_csv(out / "verification.csv", index=False, float_format=fmt)
-    lines = [f"scenario   {scenario.name}", f"orbit      {start.verdict}"]
-    for r in saturation.itertuples():
-        lines.append(f"saturation {r.input}: max |u| on the orbit {r.max_abs_u_on_orbit:.6g}, u_max {r.u_max:g}, "
-                     f"margin {r.saturation_margin:.4g}" + (" (the orbit saturates)" if r.saturates else ""))
-    for m in margins:
-        for res, bound in zip(m.continuation, ("lower", "upper")):
-            stem = m.channel if m.margin == "input gain" else f"mismatch_{m.channel}"
-            res.frame().to_csv(out / f"continuation_{stem}_{bound}.csv", index=False, float_format=fmt)
-        lo = f"{m.lower:.6g} ({m.lower_type})" if m.lower_bounded else f"< {m.lower:g} (none in range)"
-        up = f"{m.upper:.6g} ({m.upper_type})" if m.upper_bounded else f"> {m.upper:g} (none in range)"
-        what = "k" if m.margin == "input gain" else f"{m.channel} (nominal {m.nominal:g})"
-        residual = (f"; residual distance on the orbit {m.residual_distance_nominal:.3g} m at nominal, up to "
-                    f"{m.residual_distance_max:.3g} m inside" if m.margin != "input gain" else "")
-        lines.append(f"margin     {m.margin} [{m.channel}]: stable orbit for {what} in ({lo}, {up}){residual}; "
-                     + ("verified by simulation" if m.verified else ("NOT verified" if m.verification else "no bound to verify")))
-        for v in m.verification:
-            lines.append(f"  verify   {'k' if m.margin == 'input gain' else m.channel} = {v.value:.6g} ({v.factor:g} x the {v.bound} margin, {v.side}): "
-                         f"{'converges' if v.converged else 'does not converge'} ({'agrees' if v.agrees else 'DISAGREES'}): {v.evidence}")
-    (out / "report.txt").write_text("\n".join(lines) + "\n", encoding="utf-8")
-    for line in lines:
-        print(line)
-    print(f"wrote      {out}/margins.csv, verification.csv, nominal_floquet.csv, saturation.csv, continuation_*.csv, report.txt")
+    with output_folder(args) as folder:
+        folder.write_csv("nominal_floquet.csv", start.modes, index=False, float_format=fmt)
+        saturation = saturation_frame(run_.loop, start)
+        folder.write_csv("saturation.csv", saturation, index=False, float_format=fmt)
+        margins = gain_margins(run_.loop, run_.x0, sim_options=run_.options, options=options, start=start,
+                               progress=lambda text: console.status(f"progress   {text}"))
+        margins += mismatch_margins(run_.loop, run_.x0, mismatch, sim_options=run_.options, options=options, start=start,
+                                    progress=lambda text: console.status(f"progress   {text}"))
+        folder.write_csv("margins.csv", margins_frame(margins), index=False, float_format=fmt)
+        folder.write_csv("verification.csv", verification_frame(margins), index=False, float_format=fmt)
+        lines = [f"scenario   {scenario.name}", f"orbit      {start.verdict}"]
+        for r in saturation.itertuples():
+            lines.append(f"saturation {r.input}: max |u| on the orbit {r.max_abs_u_on_orbit:.6g}, u_max {r.u_max:g}, "
+                         f"margin {r.saturation_margin:.4g}" + (" (the orbit saturates)" if r.saturates else ""))
+        for m in margins:
+            for res, bound in zip(m.continuation, ("lower", "upper")):
+                stem = m.channel if m.margin == "input gain" else f"mismatch_{m.channel}"
+                folder.write_csv(f"continuation_{stem}_{bound}.csv", res.frame(), index=False, float_format=fmt)
+            lo = f"{m.lower:.6g} ({m.lower_type})" if m.lower_bounded else f"< {m.lower:g} (none in range)"
+            up = f"{m.upper:.6g} ({m.upper_type})" if m.upper_bounded else f"> {m.upper:g} (none in range)"
+            what = "k" if m.margin == "input gain" else f"{m.channel} (nominal {m.nominal:g})"
+            residual = (f"; residual distance on the orbit {m.residual_distance_nominal:.3g} m at nominal, up to "
+                        f"{m.residual_distance_max:.3g} m inside" if m.margin != "input gain" else "")
+            lines.append(f"margin     {m.margin} [{m.channel}]: stable orbit for {what} in ({lo}, {up}){residual}; "
+                         + ("verified by simulation" if m.verified else ("NOT verified" if m.verification else "no bound to verify")))
+            for v in m.verification:
+                lines.append(f"  verify   {'k' if m.margin == 'input gain' else m.channel} = {v.value:.6g} ({v.factor:g} x the "
+                             f"{v.bound} margin, {v.side}): {'converges' if v.converged else 'does not converge'} "
+                             f"({'agrees' if v.agrees else 'DISAGREES'}): {v.evidence}")
+        folder.write_text("report.txt", "\n".join(lines) + "\n")
+        folder.write_scenario(scenario)
+        write_columns(folder)
+        folder.write_provenance(scenario=scenario)
+    console.result("\n".join(lines))
+    files = console.wrote_folder(folder)
+    console.emit_json({"scenario": scenario.name, "margins": margins_frame(margins).to_dict("records"),
+                       "saturation": saturation.to_dict("records"), "out": str(folder.root), "files": files})
     return 0
