@@ -133,8 +133,13 @@ class ClosedLoop:
             raise MmctlInputError("controller", f"expected a mmctl.control.protocol.Controller, got {type(self.controller).__name__}")
         if not isinstance(self.actuator, Actuator):
             raise MmctlInputError("actuator", f"expected a mmctl.closedloop.Actuator, got {type(self.actuator).__name__}")
+        if self.actuator.delay != 0.0 or not all(math.isinf(v) for v in self.actuator.rate_max):
+            # not silently ignored: the vector field has no history and no actuator state
+            raise MmctlInputError("actuator", "an input delay or a rate limit is not modelled by the closed-loop "
+                                  "vector field (gain and saturation are)")
         # exactly linearized: the model is the plant and the actuator applies what (2.27) asks
-        object.__setattr__(self, "_matched", self.plant == self.controller.params and self.actuator.static_identity)
+        object.__setattr__(self, "_actuated", not self.actuator.static_identity)
+        object.__setattr__(self, "_matched", self.plant == self.controller.params and not self._actuated)
         sensed = isinstance(self.controller, SensedController)
         if sensed and self.sensor is None:
             raise MmctlInputError("sensor", f"controller {self.controller.name!r} needs a path sensor (Assumption 4.1/4.2)")
@@ -278,7 +283,7 @@ class ClosedLoop:
             # (2.27) with exact knowledge turns the plant into vdot = tau (2.28)
             return tau
         u = model.preliminary_feedback(q, v, tau, self.controller.params)
-        if not self.actuator.static_identity:
+        if self._actuated:
             u = self.actuator.apply(u)
         if u_d is not None:
             u = u + u_d
@@ -362,7 +367,7 @@ class ClosedLoop:
         q, v, _ = self.split(x)
         sig = self.controller_signals(x, t)
         u = model.preliminary_feedback(q, v, sig.tau, self.controller.params)
-        if not self.actuator.static_identity:
+        if self._actuated:
             u = self.actuator.apply(u)  # the force the plant receives
         out = {"t": np.broadcast_to(np.asarray(t, dtype=float), x.shape[:-1])}
         for i, name in enumerate(self.state_names):

@@ -64,6 +64,13 @@ def test_actuator_bad_input(kwargs, field):
         Actuator(**kwargs)
 
 
+@pytest.mark.parametrize("kwargs", [dict(delay=0.05), dict(rate_max=(10.0, 10.0, 10.0, 10.0))])
+def test_a_loop_refuses_actuator_dynamics_its_field_does_not_model(kwargs):
+    loop = build_closed_loop(load_scenario("orbit-circle-l0.5"))
+    with pytest.raises(MmctlInputError, match="not modelled"):
+        replace(loop, actuator=Actuator(**kwargs))
+
+
 def test_margin_options_bad_input():
     with pytest.raises(MmctlInputError, match="margins.gain_range"):
         MarginOptions(gain_range=(1.2, 5.0))
