@@ -86,20 +86,13 @@ def stop_code(status: str, reason: str) -> str:
 
 
 def structure_key(loop, scenario) -> tuple:
-    """What must agree for members to share one compiled ensemble call: the compiled loop's
-    structure (:attr:`mmctl.engine.compile.CompiledLoop.structure`) and the integrator settings
-    (one :class:`~mmctl.simulate.SimOptions` per call).  A loop without a compiled kernel is a
-    group of its own (``None`` in the first entry)."""
+    """Which members may share one compiled ensemble call: those the engine compiles
+    (:func:`mmctl.engine.compile.supports`) with the same integrator settings (one
+    :class:`~mmctl.simulate.SimOptions` per call).  :func:`mmctl.engine.ensemble.simulate_ensemble`
+    itself groups its members by compiled structure.  A loop without a compiled kernel is a group
+    of its own (``False`` in the first entry)."""
     engine = _engine()
-    structure = None
-    if engine is not None and engine[0](loop):
-        from mmctl.engine.compile import compile_loop
-
-        try:
-            structure = compile_loop(loop, horizon=scenario.sim.t_final).structure
-        except MmctlInputError:
-            structure = None
-    return (structure, scenario.sim)
+    return (engine is not None and engine[0](loop), scenario.sim)
 
 
 def _engine():
@@ -319,7 +312,7 @@ def evaluate_chunk(job: ChunkJob) -> dict:
     groups: dict[tuple, list[int]] = {}
     for mid, s in scenarios.items():
         key = structure_key(loops[mid], s)
-        groups.setdefault(key if key[0] is not None else ("single", mid), []).append(mid)
+        groups.setdefault(key if key[0] else ("single", mid), []).append(mid)
     routes = []
     for ids in groups.values():
         batched, _ = ensemble_route([loops[i] for i in ids], [scenarios[i] for i in ids], route=job.route)
