@@ -251,24 +251,29 @@ COLUMNS: dict[str, tuple[str, str]] = {
     "beyond_verdict": ("text", "the analysis' verdict beyond the boundary (no orbit / domain)"),
     "evidence": ("text", "the evidence of a boundary or margin, in words"),
     # margins.csv / verification.csv (mmctl margins, the report's robustness_*.csv; mmctl.analysis.margins)
-    "quantity": ("text", "what the margin varies: input gain (the plant input scaled by k) or plant mismatch"),
+    "quantity": ("text", "what the margin varies: input gain (the plant input scaled by k), plant mismatch, or an initial offset "
+                         "(initial distance, initial heading: offset_margins.csv)"),
     "channel": ("text", "input channel (all, u1..u4) of a gain margin, or the plant parameter of a mismatch margin"),
     "nominal": ("param", "nominal value of the varied quantity (k = 1, or the plant parameter's value)"),
-    "lower": ("param", "lower end of the interval with a stable orbit (the searched range's end when not bounded)"),
-    "lower_type": ("text", "what happens at the lower end: fold, torus, period doubling, domain, lost, or none in range"),
+    "lower": ("param", "lower end of the interval with a stable orbit, or of the initial offsets that reach the path (the "
+                       "searched range's end when not bounded)"),
+    "lower_type": ("text", "what happens at the lower end: fold, torus, period doubling, domain, lost, or none in range; for an "
+                           "offset, the outcome of the run just beyond it (stopped: <reason>, not settled, ...) or not lost within [..]"),
     "lower_bounded": ("bool", "a loss was found at the lower end (False: the margin is beyond the searched range)"),
-    "upper": ("param", "upper end of the interval with a stable orbit (the searched range's end when not bounded)"),
-    "upper_type": ("text", "what happens at the upper end: fold, torus, period doubling, domain, lost, or none in range"),
+    "upper": ("param", "upper end of the interval with a stable orbit, or of the initial offsets that reach the path (the "
+                       "searched range's end when not bounded)"),
+    "upper_type": ("text", "what happens at the upper end: fold, torus, period doubling, domain, lost, or none in range; for an "
+                           "offset, the outcome of the run just beyond it (stopped: <reason>, not settled, ...) or not lost within [..]"),
     "upper_bounded": ("bool", "a loss was found at the upper end (False: the margin is beyond the searched range)"),
     "residual_distance_nominal": ("m", "max |distance| of the true end effector to the path on the orbit at the nominal value"),
     "residual_distance_max": ("m", "largest max |distance| to the path over the stable orbits inside the interval"),
     "verified": ("bool", "every verification run agrees with the margin (and there is at least one)"),
     "bound": ("text", "which end of the margin a verification run checks (lower or upper)"),
     "factor": ("1", "the verification run's value relative to the margin (0.95 or 1.05)"),
-    "side": ("text", "inside or outside the interval with a stable orbit"),
-    "expected": ("bool", "the run should converge (it is inside the margin)"),
+    "side": ("text", "inside or outside the margin's interval (a stable orbit; an offset that reaches the path)"),
+    "expected": ("bool", "the run should converge / reach the path (it is inside the margin); empty for a search run"),
     "converged": ("bool", "the Poincare returns contract towards the orbit and the run stays in the domain"),
-    "agrees": ("bool", "converged equals expected"),
+    "agrees": ("bool", "converged (reaches, for an offset run) equals expected"),
     "ratio": ("1", "geometric-mean ratio per lap of the distance between consecutive Poincare returns"),
     "first_return_distance": ("mixed", "max-norm distance between the first two returns (state units)"),
     "last_return_distance": ("mixed", "max-norm distance between the last two returns (state units)"),
@@ -278,6 +283,19 @@ COLUMNS: dict[str, tuple[str, str]] = {
     "saturation_margin": ("1", "u_max / max |u| on the orbit (> 1: the orbit never saturates)"),
     "saturates": ("bool", "the orbit reaches the saturation limit (margin <= 1)"),
     "laps_watched": ("count", "periods a verification run is watched for (Poincare returns)"),
+    # offset_margins.csv / offset_runs.csv (mmctl margins --offsets; mmctl.analysis.margins.offset_margins)
+    "searched_low": ("m or rad", "most negative initial offset searched"),
+    "searched_high": ("m or rad", "most positive initial offset searched"),
+    "tolerance": ("m", "a run reaches the path when the true end effector's |distance| stays at or below this over the tail"),
+    "horizon": ("s", "length of each offset run"),
+    "tail": ("s", "final window of the horizon over which the distance must stay below the tolerance"),
+    "runs": ("count", "simulations the offset search made (reference, scan, bisection, verification)"),
+    "reference_start": ("text", "the start the offsets are applied to (the scenario's start moved onto the path)"),
+    "role": ("text", "what the offset run is: reference (offset 0), scan (grid), bisection, verification (0.95x / 1.05x)"),
+    "reaches": ("bool", "the run completed and the true end effector's |distance| stayed <= tolerance over the tail"),
+    "initial_distance": ("m", "signed distance of the true end effector to the path at the start (positive outside)"),
+    "tail_max_distance": ("m", "max |distance| of the true end effector over the tail (at the last sample when the run stopped)"),
+    "outcome": ("text", "reaches, not settled (completed, distance above tolerance), stopped: <StopReason>, or outside the domain at the start"),
 }
 
 #: ``(regex, unit, meaning)`` for families of columns (``{0}`` in the meaning is the match's group).

@@ -469,3 +469,414 @@ def margins_frame(margins) -> pd.DataFrame:
 def verification_frame(margins) -> pd.DataFrame:
     """``verification.csv`` (:data:`VERIFICATION_COLUMNS`)."""
     return pd.DataFrame([v.row() for m in margins for v in m.verification], columns=list(VERIFICATION_COLUMNS))
+
+
+# ----------------------------------------------------------------------------- initial-offset margins (saturation)
+
+__all__ += ["OffsetOptions", "OffsetRun", "OffsetMargin", "offset_margins", "offset_reference_state", "offset_state",
+            "offset_margins_frame", "offset_runs_frame", "OFFSET_MARGIN_COLUMNS", "OFFSET_RUN_COLUMNS", "OFFSET_QUANTITIES"]
+
+#: Columns of ``offset_margins.csv``.
+OFFSET_MARGIN_COLUMNS = ("quantity", "unit", "lower", "lower_type", "lower_bounded", "upper", "upper_type", "upper_bounded",
+                         "searched_low", "searched_high", "tolerance", "horizon", "tail", "u_max", "runs", "verified",
+                         "reference_start", "evidence")
+#: Columns of ``offset_runs.csv`` (every simulation of the search; ``role`` says which).
+OFFSET_RUN_COLUMNS = ("quantity", "role", "bound", "value", "factor", "side", "expected", "reaches", "agrees",
+                      "initial_distance", "tail_max_distance", "e_pf", "t_end", "outcome", "evidence")
+
+#: The offsets searched: the end effector's signed distance to the path, the robot's heading error.
+OFFSET_QUANTITIES = ("distance", "heading")
+
+# a loss closer to the reference start than this fraction of the searched range is reported as a margin 0
+_OFFSET_FLOOR = 1e-4
+
+
+@dataclass(frozen=True)
+class OffsetOptions:
+    """Options of :func:`offset_margins` (keyword-only, all with defaults).
+
+    Parameters
+    ----------
+    quantities : tuple of str
+        Among :data:`OFFSET_QUANTITIES`.
+    distance_max : float
+        Largest offset distance searched on each side [m] (the search covers
+        ``[-distance_max, distance_max]``).
+    heading_max : float
+        Largest heading error searched on each side [rad], in (0, pi].
+    tolerance : float
+        "Reaches the path": the TRUE end effector's distance to the path stays below this [m]
+        over the last ``tail`` seconds of the horizon.
+    horizon : float, optional
+        Length of each run [s]; default the scenario's ``sim.t_final``.
+    tail : float, optional
+        The final window watched [s]; default a quarter of the horizon.
+    scan : int
+        Grid points on each side (the first loss on the grid ``max * k / scan``, k = 1..scan,
+        is then bisected).
+    rel_tol : float
+        The bisection stops when the bracket is shorter than ``rel_tol`` times its upper end
+        (below the verification factors' spacing: the 0.95x / 1.05x runs fall outside it).
+    verify_factors : (float, float)
+        The verification runs' offsets relative to the margin (inside, outside).
+    """
+
+    quantities: tuple = OFFSET_QUANTITIES
+    distance_max: float = 1.0
+    heading_max: float = math.pi
+    tolerance: float = 1e-3
+    horizon: float | None = None
+    tail: float | None = None
+    scan: int = 8
+    rel_tol: float = 5e-3
+    verify_factors: tuple = (0.95, 1.05)
+
+    def __post_init__(self):
+        for q in self.quantities:
+            if q not in OFFSET_QUANTITIES:
+                raise MmctlInputError("offsets.quantities", f"expected some of {', '.join(OFFSET_QUANTITIES)}, got {q!r}")
+
+        def positive(name, value, upper=math.inf):
+            ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value) and 0 < value <= upper
+            if not ok:
+                bound = f" and <= {upper:g}" if math.isfinite(upper) else ""
+                raise MmctlInputError(f"offsets.{name}", f"must be a finite number > 0{bound}, got {value!r}")
+
+        positive("distance_max", self.distance_max)
+        positive("heading_max", self.heading_max, math.pi)
+        positive("tolerance", self.tolerance)
+        if self.horizon is not None:
+            positive("horizon", self.horizon)
+        if self.tail is not None:
+            positive("tail", self.tail)
+            if self.horizon is not None and not self.tail < self.horizon:
+                raise MmctlInputError("offsets.tail", f"must be shorter than the horizon {self.horizon:g} s, got {self.tail!r}")
+        if not (isinstance(self.scan, int) and not isinstance(self.scan, bool) and 1 <= self.scan <= 100):
+            raise MmctlInputError("offsets.scan", f"must be an integer in 1..100, got {self.scan!r}")
+        inside, outside = self.verify_factors
+        if not (0 < inside < 1 < outside and math.isfinite(outside)):
+            raise MmctlInputError("offsets.verify_factors", f"need 0 < inside < 1 < outside, got {self.verify_factors!r}")
+        if not (isinstance(self.rel_tol, float) and 0 < self.rel_tol < min(1 - inside, outside - 1)):
+            raise MmctlInputError("offsets.rel_tol", f"must be in (0, {min(1 - inside, outside - 1):g}) (inside the verification "
+                                  f"factors' spacing), got {self.rel_tol!r}")
+
+
+@dataclass(frozen=True)
+class OffsetRun:
+    """One simulation from an offset start: does the loop reach the path?
+
+    ``reaches``: the run completed its horizon (no domain event, no guard) and the TRUE end
+    effector's distance to the path stayed at or below the tolerance over the final window.
+    ``outcome``: ``"reaches"``, ``"not settled"`` (completed, the distance above the tolerance),
+    ``"stopped: <StopReason value>"`` or ``"outside the domain at the start"``.
+    """
+
+    quantity: str
+    role: str
+    bound: str
+    value: float
+    factor: float
+    side: str
+    expected: bool | None
+    reaches: bool
+    initial_distance: float
+    tail_max_distance: float
+    e_pf: float
+    t_end: float
+    outcome: str
+    evidence: str
+
+    @property
+    def agrees(self) -> bool | None:
+        """A verification run: it did what the margin says (reaches inside, not outside); None for search runs."""
+        return None if self.expected is None else self.reaches == self.expected
+
+    def row(self) -> dict:
+        d = {k: getattr(self, k) for k in OFFSET_RUN_COLUMNS}
+        return d
+
+
+@dataclass(frozen=True)
+class OffsetMargin:
+    """The interval of an initial offset around 0 from which the saturated loop reaches the path.
+
+    Attributes
+    ----------
+    quantity : str
+        ``"distance"`` (the end effector moved along the path normal: negative inside the curve,
+        positive outside) or ``"heading"`` (the robot turned rigidly about its end effector:
+        positive counter-clockwise).
+    unit : str
+        ``"m"`` or ``"rad"``.
+    lower, upper : float
+        The margins on both sides (``lower <= 0 <= upper``); the searched range's end when no
+        loss was found (``*_bounded = False``).
+    lower_type, upper_type : str
+        What the run just beyond the margin does (an :attr:`OffsetRun.outcome`), or
+        ``"not lost within [..]"``.
+    lower_bounded, upper_bounded : bool
+    search : (float, float)
+        The range searched.
+    runs : tuple of OffsetRun
+        Every simulation (search and verification).
+    """
+
+    quantity: str
+    unit: str
+    lower: float
+    lower_type: str
+    lower_bounded: bool
+    upper: float
+    upper_type: str
+    upper_bounded: bool
+    search: tuple
+    tolerance: float
+    horizon: float
+    tail: float
+    u_max: tuple
+    reference: str
+    runs: tuple = ()
+
+    @property
+    def verification(self) -> tuple:
+        """The verification runs (0.95x / 1.05x of each bounded margin)."""
+        return tuple(r for r in self.runs if r.role == "verification")
+
+    @property
+    def verified(self) -> bool:
+        """Every verification run agrees (and there is at least one)."""
+        return bool(self.verification) and all(v.agrees for v in self.verification)
+
+    def row(self) -> dict:
+        ev = "; ".join(f"{v.bound} at {v.value:.6g} {self.unit}: {v.outcome} (tail max distance {v.tail_max_distance:.3g} m)"
+                       for v in self.verification)
+        if not self.verification:
+            ev = "; ".join(f"{r.role} at {r.value:.6g} {self.unit}: {r.outcome}" for r in self.runs if r.role == "reference")
+        return {"quantity": f"initial {self.quantity}", "unit": self.unit, "lower": self.lower, "lower_type": self.lower_type,
+                "lower_bounded": self.lower_bounded, "upper": self.upper, "upper_type": self.upper_type,
+                "upper_bounded": self.upper_bounded, "searched_low": self.search[0], "searched_high": self.search[1],
+                "tolerance": self.tolerance, "horizon": self.horizon, "tail": self.tail,
+                "u_max": ",".join(f"{u:g}" for u in self.u_max), "runs": len(self.runs), "verified": self.verified,
+                "reference_start": self.reference, "evidence": ev}
+
+
+def offset_reference_state(loop, x0_full) -> tuple:
+    """The reference start: ``x0_full`` with the robot translated so that its end effector is ON the path.
+
+    The end effector :math:`p(q_0)` (Eq. (2.29), plant kinematics) is projected on the path
+    (Eq. (3.7)): :math:`\\lambda_0 = \\varpi(p)`; the base is moved by :math:`-d_0 n(\\lambda_0)`
+    (:math:`d_0` the signed distance, :math:`n` the outward normal); arm angles, heading,
+    velocities and the controller's state are kept.
+
+    Returns
+    -------
+    x_ref : ndarray, shape (n,)
+    lam0 : float
+        :math:`\\lambda_0`.
+    d0 : float
+        The signed distance the scenario's start had [m].
+    """
+    from mmctl import model
+
+    x = np.asarray(x0_full, dtype=float).copy()
+    p = model.end_effector(x[:5], loop.plant)
+    proj = loop.curve.project(p)
+    lam0, d0 = float(proj.lam), float(proj.distance)
+    n = np.asarray(loop.curve.outward_normal(lam0), dtype=float)
+    x[2:4] -= d0 * n
+    return x, lam0, d0
+
+
+def offset_state(loop, x_ref, lam0, quantity: str, value: float) -> np.ndarray:
+    """The reference start with an initial offset, shape (n,).
+
+    * ``"distance"``: the whole robot translated by ``value`` along the outward normal
+      :math:`n(\\lambda_0)`: the end effector starts at :math:`\\sigma(\\lambda_0) + d\\, n`, at the
+      signed distance :math:`d` = ``value`` from the path (negative: inside the closed curve;
+      exact while :math:`|d|` is below the radius of curvature on the inside).
+    * ``"heading"``: the whole robot turned rigidly by ``value`` [rad] (counter-clockwise
+      positive) about its end effector: :math:`\\theta_1, \\theta_h \\mathrel{+}= \\delta` (both are
+      inertial angles), the base rotated about :math:`p`, :math:`\\theta_2` and the
+      pseudo-velocities kept: the end effector stays on the path, the robot's heading relative
+      to the path tangent changes by :math:`\\delta`.
+    """
+    from mmctl import model
+
+    x = np.asarray(x_ref, dtype=float).copy()
+    if quantity == "distance":
+        x[2:4] += float(value) * np.asarray(loop.curve.outward_normal(lam0), dtype=float)
+    elif quantity == "heading":
+        p = model.end_effector(x[:5], loop.plant)
+        c, s = math.cos(value), math.sin(value)
+        rel = x[2:4] - p
+        x[2:4] = p + np.array([c * rel[0] - s * rel[1], s * rel[0] + c * rel[1]])
+        x[0] += value
+        x[4] += value
+    else:
+        raise MmctlInputError("offsets.quantities", f"expected one of {', '.join(OFFSET_QUANTITIES)}, got {quantity!r}")
+    return x
+
+
+def _true_distance(loop, states) -> np.ndarray:
+    """Signed distance of the TRUE end effector (plant kinematics) to the path, shape (...,)."""
+    from mmctl import model
+
+    return np.asarray(loop.curve.project(model.end_effector(np.asarray(states)[..., :5], loop.plant)).distance, dtype=float)
+
+
+def _offset_run(loop, x, sim, *, horizon, tail, tolerance, quantity, role, bound, value, factor=float("nan"), side="",
+                expected=None) -> OffsetRun:
+    """Simulate from ``x`` and decide whether the loop reaches the path (:class:`OffsetRun`)."""
+    from mmctl.simulate import simulate
+
+    d_init = float(_true_distance(loop, x))
+    common = dict(quantity=quantity, role=role, bound=bound, value=float(value), factor=float(factor), side=side,
+                  expected=expected, initial_distance=d_init)
+    try:
+        res = simulate(loop, x, options=sim)
+    except MmctlInputError as exc:
+        if exc.field != "initial":
+            raise
+        return OffsetRun(reaches=False, tail_max_distance=float("nan"), e_pf=float("nan"), t_end=0.0,
+                         outcome="outside the domain at the start", evidence=exc.message, **common)
+    t = res.t
+    e_pf = float(res.metrics["e_pf"])
+    t_end = float(res.metrics["t_end"]) if len(t) else 0.0
+    if not res.stop_reason.completed:
+        tail_d = float(np.max(np.abs(_true_distance(loop, res.states[-1:])))) if len(t) else float("nan")
+        return OffsetRun(reaches=False, tail_max_distance=tail_d, e_pf=e_pf, t_end=t_end,
+                         outcome=f"stopped: {res.stop_reason.value}", evidence=res.reason, **common)
+    keep = t >= horizon - tail - 1e-12
+    dmax = float(np.max(np.abs(_true_distance(loop, res.states[keep]))))
+    reaches = bool(dmax <= tolerance)
+    return OffsetRun(reaches=reaches, tail_max_distance=dmax, e_pf=e_pf, t_end=t_end,
+                     outcome="reaches" if reaches else "not settled",
+                     evidence=(f"completed {horizon:g} s; max |distance| over the last {tail:g} s {dmax:.3e} m "
+                               f"({'<=' if reaches else '>'} {tolerance:g} m); e_PF {e_pf:.4g} m s"), **common)
+
+
+def offset_margins(loop, x0_full, *, sim_options=None, options: OffsetOptions | None = None,
+                   progress: Callable | None = None) -> list:
+    """Largest initial offsets (distance, heading) from which the loop, saturation included, reaches the path.
+
+    The loop is taken as it is (its :class:`~mmctl.closedloop.Actuator`'s saturation ``u_max``,
+    Sec. "actuator saturation" of issue 12).  From the reference start
+    (:func:`offset_reference_state`: the scenario's start with the end effector moved onto the
+    path) the offset of :func:`offset_state` is applied, on each side (negative and positive),
+    and each start is simulated for ``horizon`` seconds.  A start REACHES the path when the run
+    completes (no domain event, no guard stopped it) and the true end effector's distance to the
+    path stays at or below ``tolerance`` over the last ``tail`` seconds.
+
+    Search, on each side: the reference start (offset 0) first (when it does not reach, the
+    margin is 0 on both sides); then the grid ``max * k / scan``, k = 1..scan, up to its first
+    start that does not reach; between it and the last start that does, bisection until the
+    bracket is shorter than ``rel_tol`` times its upper end.  The margin is the bracket's
+    lower end (a start that reached).  It is VERIFIED by two runs, at ``verify_factors`` (0.95x
+    and 1.05x) of the margin: the first must reach, the second must not.  When no start of the
+    grid fails the margin is "not lost within [0, max]" (``*_bounded = False``; no number beyond
+    the range is claimed).  The reached set need not be an interval: the grid finds the FIRST
+    loss at its resolution, a disagreeing verification run says where it is not monotone.
+
+    Parameters
+    ----------
+    loop : ClosedLoop
+    x0_full : array_like, shape (n,)
+        The scenario's initial state (its own offset is removed: see :func:`offset_reference_state`).
+    sim_options : SimOptions, optional
+        The scenario's integration settings; ``t_final`` is replaced by ``options.horizon``
+        when given.
+    options : OffsetOptions, optional
+    progress : callable, optional
+        ``progress(text)``.
+
+    Returns
+    -------
+    list of OffsetMargin
+        One per quantity of ``options.quantities``.
+    """
+    from mmctl.simulate import SimOptions
+
+    options = options or OffsetOptions()
+    sim = sim_options or SimOptions()
+    horizon = float(options.horizon if options.horizon is not None else sim.t_final)
+    tail = float(options.tail if options.tail is not None else 0.25 * horizon)
+    if not tail < horizon:
+        raise MmctlInputError("offsets.tail", f"must be shorter than the horizon {horizon:g} s, got {tail!r}")
+    sim = replace(sim, t_final=horizon)
+    x_ref, lam0, d0 = offset_reference_state(loop, x0_full)
+    reference = (f"the scenario's start moved {-d0:+.6g} m along the path normal at lambda = {lam0:.6g} rad onto the path "
+                 f"(distance 0); heading, arm, velocities as the scenario's")
+    run_kw = dict(horizon=horizon, tail=tail, tolerance=options.tolerance)
+    ref_runs = {}
+    out = []
+    for quantity in options.quantities:
+        unit, vmax = ("m", options.distance_max) if quantity == "distance" else ("rad", options.heading_max)
+        runs = []
+        if "ref" not in ref_runs:
+            ref_runs["ref"] = _offset_run(loop, x_ref, sim, quantity=quantity, role="reference", bound="", value=0.0, **run_kw)
+        ref = replace(ref_runs["ref"], quantity=quantity)
+        runs.append(ref)
+        ends = {}
+        if not ref.reaches:
+            ends = {"lower": (0.0, f"the reference start does not reach the path ({ref.outcome})", True, None),
+                    "upper": (0.0, f"the reference start does not reach the path ({ref.outcome})", True, None)}
+        for bound, sign in (("lower", -1.0), ("upper", 1.0)):
+            if bound in ends:
+                continue
+
+            def run_at(a, role, sign=sign, bound=bound, **kw):
+                r = _offset_run(loop, offset_state(loop, x_ref, lam0, quantity, sign * a), sim, quantity=quantity, role=role,
+                                bound=bound, value=sign * a, **run_kw, **kw)
+                runs.append(r)
+                return r
+
+            lo, hi, hi_run = 0.0, None, None
+            for k in range(1, options.scan + 1):
+                a = vmax * k / options.scan
+                r = run_at(a, "scan")
+                if not r.reaches:
+                    hi, hi_run = a, r
+                    break
+                lo = a
+            if hi is None:
+                ends[bound] = (sign * vmax, f"not lost within [0, {vmax:g}] {unit}", False, None)
+            else:
+                while hi - lo > options.rel_tol * hi and hi > _OFFSET_FLOOR * vmax:
+                    mid = 0.5 * (lo + hi)
+                    r = run_at(mid, "bisection")
+                    if r.reaches:
+                        lo = mid
+                    else:
+                        hi, hi_run = mid, r
+                ends[bound] = (sign * lo, hi_run.outcome, True, (lo, hi))
+            if progress:
+                value, typ, bounded, _ = ends[bound]
+                progress(f"initial {quantity} {bound}: " + (f"{value:.6g} {unit} ({typ})" if bounded else typ))
+        for bound, sign in (("lower", -1.0), ("upper", 1.0)):
+            value, typ, bounded, bracket = ends[bound]
+            if bracket is None or bracket[0] == 0.0:
+                continue  # nothing to verify: no loss in range, or lost just beyond the reference start
+            margin = bracket[0]
+            for factor in options.verify_factors:
+                inside = factor < 1.0
+                a = margin * factor
+                r = _offset_run(loop, offset_state(loop, x_ref, lam0, quantity, sign * a), sim, quantity=quantity,
+                                role="verification", bound=bound, value=sign * a, factor=factor,
+                                side="inside" if inside else "outside", expected=inside, **run_kw)
+                runs.append(r)
+        lo_, up_ = ends["lower"], ends["upper"]
+        out.append(OffsetMargin(quantity=quantity, unit=unit, lower=float(lo_[0]), lower_type=lo_[1], lower_bounded=lo_[2],
+                                upper=float(up_[0]), upper_type=up_[1], upper_bounded=up_[2], search=(-vmax, vmax),
+                                tolerance=options.tolerance, horizon=horizon, tail=tail, u_max=tuple(loop.actuator.u_max),
+                                reference=reference, runs=tuple(runs)))
+    return out
+
+
+def offset_margins_frame(margins) -> pd.DataFrame:
+    """``offset_margins.csv`` (:data:`OFFSET_MARGIN_COLUMNS`)."""
+    return pd.DataFrame([m.row() for m in margins], columns=list(OFFSET_MARGIN_COLUMNS))
+
+
+def offset_runs_frame(margins) -> pd.DataFrame:
+    """``offset_runs.csv`` (:data:`OFFSET_RUN_COLUMNS`): every simulation of the search and the verification."""
+    return pd.DataFrame([r.row() for m in margins for r in m.runs], columns=list(OFFSET_RUN_COLUMNS))

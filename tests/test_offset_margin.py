@@ -1,0 +1,145 @@
+"""Largest initial offset under actuator saturation (mmctl.analysis.margins.offset_margins, issue 12)."""
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from mmctl import model
+from mmctl.analysis.margins import (OFFSET_MARGIN_COLUMNS, OFFSET_RUN_COLUMNS, OffsetOptions, offset_margins,
+                                    offset_margins_frame, offset_reference_state, offset_runs_frame, offset_state)
+from mmctl.assemble import build_closed_loop, initial_state, sim_options
+from mmctl.closedloop import Actuator
+from mmctl.errors import MmctlInputError
+from mmctl.run import run_scenario
+from mmctl.scenario import load_scenario
+
+
+@pytest.fixture(scope="module")
+def saturated():
+    sc = load_scenario("orbit-circle-l0.5", ["actuators.u_max=20"])
+    loop = build_closed_loop(sc)
+    return sc, loop, initial_state(sc, loop), sim_options(sc)
+
+
+def _circle_distance(loop, x):
+    # closed form on the circle: |p - c| - r, independent of the projection engine
+    p = model.end_effector(x[:5], loop.plant)
+    return float(np.hypot(*(p - np.asarray(loop.curve.center))) - loop.curve.radius)
+
+
+def test_reference_and_offset_states_geometry(saturated):
+    _, loop, x0, _ = saturated
+    assert _circle_distance(loop, x0) > 1.0  # the scenario starts far outside the circle
+    x_ref, lam0, d0 = offset_reference_state(loop, x0)
+    assert d0 == pytest.approx(_circle_distance(loop, x0), rel=1e-12)
+    assert abs(_circle_distance(loop, x_ref)) < 1e-12
+    # only the base moved, along the normal (the radial direction on a circle)
+    np.testing.assert_array_equal(np.delete(x_ref, [2, 3]), np.delete(x0, [2, 3]))
+    shift = x_ref[2:4] - x0[2:4]
+    p_ref = model.end_effector(x_ref[:5], loop.plant)
+    radial = p_ref / np.linalg.norm(p_ref)
+    assert abs(shift[0] * radial[1] - shift[1] * radial[0]) < 1e-12
+    for d in (-0.7, 0.3, 1.0):
+        x = offset_state(loop, x_ref, lam0, "distance", d)
+        assert _circle_distance(loop, x) == pytest.approx(d, abs=1e-12)
+    for delta in (-2.0, 0.5, math.pi):
+        x = offset_state(loop, x_ref, lam0, "heading", delta)
+        # the end effector stays on the path, the robot is turned rigidly about it
+        np.testing.assert_allclose(model.end_effector(x[:5], loop.plant), p_ref, atol=1e-12)
+        assert x[4] - x_ref[4] == pytest.approx(delta) and x[0] - x_ref[0] == pytest.approx(delta)
+        assert x[1] == x_ref[1]
+        assert np.linalg.norm(x[2:4] - p_ref) == pytest.approx(np.linalg.norm(x_ref[2:4] - p_ref), rel=1e-12)
+        np.testing.assert_array_equal(x[5:], x_ref[5:])
+
+
+@pytest.mark.parametrize("kwargs, field", [
+    (dict(distance_max=-1.0), "offsets.distance_max"),
+    (dict(distance_max=float("nan")), "offsets.distance_max"),
+    (dict(distance_max=math.inf), "offsets.distance_max"),
+    (dict(heading_max=4.0), "offsets.heading_max"),
+    (dict(heading_max=0.0), "offsets.heading_max"),
+    (dict(tolerance=float("nan")), "offsets.tolerance"),
+    (dict(horizon=-5.0), "offsets.horizon"),
+    (dict(horizon=5.0, tail=5.0), "offsets.tail"),
+    (dict(scan=0), "offsets.scan"),
+    (dict(rel_tol=0.1), "offsets.rel_tol"),
+    (dict(verify_factors=(1.05, 0.95)), "offsets.verify_factors"),
+    (dict(quantities=("speed",)), "offsets.quantities"),
+])
+def test_offset_options_bad_input(kwargs, field):
+    with pytest.raises(MmctlInputError, match=field):
+        OffsetOptions(**kwargs)
+
+
+def test_tail_longer_than_the_scenario_horizon_is_refused(saturated):
+    _, loop, x0, sim = saturated
+    with pytest.raises(MmctlInputError, match="offsets.tail"):
+        offset_margins(loop, x0, sim_options=replace(sim, t_final=2.0), options=OffsetOptions(tail=3.0))
+
+
+def test_distance_margin_under_saturation_verified_both_sides(saturated):
+    # u_max = 20 on every input (the orbit needs at most 2.4): outward starts beyond ~0.9 m lose
+    # the decoupling (the saturated transient turns the arm until det dh_q G vanishes)
+    sc, loop, x0, sim = saturated
+    opts = OffsetOptions(quantities=("distance",), distance_max=1.0, scan=1, horizon=10.0, tail=2.5)
+    (m,) = offset_margins(loop, x0, sim_options=sim, options=opts)
+    assert m.quantity == "distance" and m.unit == "m"
+    # inward: not lost within the searched range: the range's end, no number invented
+    assert not m.lower_bounded and m.lower == -1.0 and m.lower_type == "not lost within [0, 1] m"
+    # outward: a loss, localised, verified at 0.95x (reaches) and 1.05x (does not)
+    assert m.upper_bounded and 0.5 < m.upper < 1.0
+    assert m.upper_type.startswith("stopped: ")
+    sides = {(v.bound, v.side): v for v in m.verification}
+    assert set(sides) == {("upper", "inside"), ("upper", "outside")}
+    assert sides["upper", "inside"].value == pytest.approx(0.95 * m.upper)
+    assert sides["upper", "inside"].reaches and not sides["upper", "outside"].reaches
+    assert m.verified
+    # the bracket: the search ran on both sides of the margin within rel_tol
+    search = [r for r in m.runs if r.bound == "upper" and r.role in ("scan", "bisection")]
+    reached = max(r.value for r in search if r.reaches)
+    lost = min(r.value for r in search if not r.reaches)
+    assert reached == m.upper and lost - reached <= opts.rel_tol * lost
+    # every reaching run has the TRUE end effector within tolerance over the tail; each initial distance is the offset
+    for r in m.runs:
+        assert r.initial_distance == pytest.approx(r.value, abs=1e-9)
+        if r.reaches:
+            assert r.tail_max_distance <= opts.tolerance and r.t_end == pytest.approx(10.0)
+    # frames
+    f = offset_margins_frame([m])
+    assert list(f.columns) == list(OFFSET_MARGIN_COLUMNS) and f["verified"].iloc[0] and f["upper"].iloc[0] == m.upper
+    runs = offset_runs_frame([m])
+    assert list(runs.columns) == list(OFFSET_RUN_COLUMNS) and len(runs) == len(m.runs)
+    # independent route: the 0.95x / 1.05x starts written as a scenario's initial state, run by run_scenario
+    x_ref, lam0, _ = offset_reference_state(loop, x0)
+    for factor, reaches in ((0.95, True), (1.05, False)):
+        x = offset_state(loop, x_ref, lam0, "distance", factor * m.upper)
+        q = "[" + ", ".join(repr(float(c)) for c in x[:5]) + "]"
+        run = run_scenario(load_scenario("orbit-circle-l0.5", ["actuators.u_max=20", "sim.t_final=10", f"initial.q={q}"]))
+        ts = run.result.timeseries
+        tail_dist = np.abs(ts.loc[ts["t"] >= 7.5, "dist"]).max()
+        assert bool(run.result.status == "completed" and tail_dist <= 1e-3) is reaches, (factor, run.result.reason)
+
+
+def test_without_saturation_the_offset_is_not_lost(saturated):
+    # the ideal actuator: the exactly linearized loop converges from the same outward start
+    sc, loop, x0, sim = saturated
+    ideal = replace(loop, actuator=Actuator())
+    (m,) = offset_margins(ideal, x0, sim_options=sim,
+                          options=OffsetOptions(quantities=("distance",), distance_max=1.0, scan=1, horizon=8.0, tail=2.0))
+    assert not m.lower_bounded and not m.upper_bounded and m.upper == 1.0 and m.lower == -1.0
+    assert m.verification == () and not m.verified
+    assert all(r.reaches for r in m.runs)
+
+
+def test_a_reference_start_that_does_not_reach_gives_no_margin(saturated):
+    # u_max below what the orbit needs (2.4 N m on u1): even the start on the path does not stay on it
+    sc, loop, x0, sim = saturated
+    weak = replace(loop, actuator=Actuator(u_max=(0.5, 0.5, 0.5, 0.5)))
+    (m,) = offset_margins(weak, x0, sim_options=sim,
+                          options=OffsetOptions(quantities=("heading",), scan=1, horizon=8.0, tail=2.0))
+    (ref,) = [r for r in m.runs if r.role == "reference"]
+    assert not ref.reaches and len(m.runs) == 1
+    assert m.lower == 0.0 and m.upper == 0.0 and m.lower_bounded and m.upper_bounded
+    assert m.upper_type.startswith("the reference start does not reach the path") and not m.verified
