@@ -87,7 +87,7 @@ def test_distance_margin_under_saturation_verified_both_sides(saturated):
     (m,) = offset_margins(loop, x0, sim_options=sim, options=opts)
     assert m.quantity == "distance" and m.unit == "m"
     # inward: not lost within the searched range: the range's end, no number invented
-    assert not m.lower_bounded and m.lower == -1.0 and m.lower_type == "not lost within [0, 1] m"
+    assert not m.lower_bounded and m.lower == -1.0 and m.lower_type == "not lost within [-1, 0] m"
     # outward: a loss, localised, verified at 0.95x (reaches) and 1.05x (does not)
     assert m.upper_bounded and 0.5 < m.upper < 1.0
     assert m.upper_type.startswith("stopped: ")
@@ -143,3 +143,38 @@ def test_a_reference_start_that_does_not_reach_gives_no_margin(saturated):
     assert not ref.reaches and len(m.runs) == 1
     assert m.lower == 0.0 and m.upper == 0.0 and m.lower_bounded and m.upper_bounded
     assert m.upper_type.startswith("the reference start does not reach the path") and not m.verified
+
+
+@pytest.mark.slow
+def test_cli_margins_writes_the_offset_margins(tmp_path, capsys):
+    import pandas as pd
+
+    from mmctl.cli import main
+
+    out = tmp_path / "o"
+    # the scenario's own start (1.9 m outside) is lost under u_max = 20: no orbit, the offsets still run ('auto')
+    assert main(["margins", "orbit-circle-l0.5", "--set", "actuators.u_max=20", "--set", "sim.t_final=8",
+                 "--channels", "none", "--offset-heading", "0.5", "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "offset     initial distance" in text and "offset     initial heading" in text
+    f = pd.read_csv(out / "offset_margins.csv")
+    dist = f[f["quantity"] == "initial distance"].iloc[0]
+    assert bool(dist["upper_bounded"]) and 0.5 < dist["upper"] < 1.0 and bool(dist["verified"])
+    head = f[f["quantity"] == "initial heading"].iloc[0]
+    assert not head["lower_bounded"] and head["lower"] == -0.5 and head["upper_type"] == "not lost within [0, 0.5] rad"
+    runs = pd.read_csv(out / "offset_runs.csv")
+    assert len(runs) == f["runs"].sum()
+    ver = runs[runs["role"] == "verification"]
+    assert len(ver) == 2 and ver["agrees"].astype(bool).all()
+    cols = pd.read_csv(out / "columns.csv")
+    mine = cols[cols["file"].isin(["offset_margins.csv", "offset_runs.csv"])]
+    assert len(mine) == len(OFFSET_MARGIN_COLUMNS) + len(OFFSET_RUN_COLUMNS) and (mine["unit"] != "?").all()
+
+
+def test_cli_offsets_off_without_an_orbit_is_bad_input(tmp_path, capsys):
+    from mmctl.cli import main
+
+    assert main(["margins", "orbit-circle-l0.5", "--set", "actuators.u_max=20", "--set", "sim.t_final=3", "--channels", "none",
+                 "--offsets", "off", "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "no periodic orbit" in err[0]

@@ -839,7 +839,8 @@ def offset_margins(loop, x0_full, *, sim_options=None, options: OffsetOptions | 
                     break
                 lo = a
             if hi is None:
-                ends[bound] = (sign * vmax, f"not lost within [0, {vmax:g}] {unit}", False, None)
+                span = f"[{-vmax:g}, 0]" if sign < 0 else f"[0, {vmax:g}]"
+                ends[bound] = (sign * vmax, f"not lost within {span} {unit}", False, None)
             else:
                 while hi - lo > options.rel_tol * hi and hi > _OFFSET_FLOOR * vmax:
                     mid = 0.5 * (lo + hi)

@@ -4,6 +4,7 @@
 
     mmctl margins SCENARIO --out DIR [--set KEY=VALUE] [--channels all] [--gain-range 0.05,5]
                   [--mismatch mb,m1,m2,Iz,l1,l2|all|none] [--mismatch-range 0.2,5]
+                  [--offsets auto|on|off] [--offset-distance 1] [--offset-heading 3.14159] [--offset-tolerance 1e-3]
 
 For each input-gain margin (the plant input scaled by k: all channels together, and each
 channel alone) the orbit is continued from k = 1 down and up to the first place where it stops
@@ -17,15 +18,50 @@ and the largest over the stable interval).  Writes
 (every verification run with its evidence), ``nominal_floquet.csv`` (the exponents at k = 1:
 those of ``mmctl orbit``), ``saturation.csv`` (per input the peak force on the orbit, the
 ``[actuators]`` limit and the margin u_max / peak), ``continuation_<channel>_<lower|upper>.csv`` (``continuation_mismatch_<parameter>_...`` for the mismatch) and ``report.txt``.
-Exit code 0 whatever was found; 2 on bad input (including no orbit at the nominal loop).
+With ``--offsets on`` (``auto``, the default: when the scenario's ``[actuators] u_max`` is finite)
+the largest initial offsets from which the loop, saturation included, reaches the path
+(:func:`mmctl.analysis.margins.offset_margins`: the end effector moved along the path normal,
+both sides, up to ``--offset-distance`` m; the robot turned about its end effector, both ways,
+up to ``--offset-heading`` rad), each verified at 0.95x / 1.05x: ``offset_margins.csv`` and
+``offset_runs.csv`` (every simulation of the search).  A run reaches the path when it completes
+``sim.t_final`` and the true end effector's distance stays <= ``--offset-tolerance`` m over the
+last quarter of it.
+Exit code 0 whatever was found; 2 on bad input (including no orbit at the nominal loop when a
+gain or mismatch margin is asked for).  An error in an option names the option (``--gain-range``).
 """
 
 from __future__ import annotations
 
-from mmctl.cli._common import Console, add_out_options, add_subcommand, output_folder, parse_floats
+import math
+
+from mmctl.cli._common import Console, add_out_options, add_subcommand, output_folder, parse_float, parse_floats
 from mmctl.errors import MmctlInputError
 
-__all__ = ["register", "run"]
+__all__ = ["register", "run", "OFFSET_MODES"]
+
+#: ``--offsets``: ``auto`` runs the offset margins when the scenario's ``[actuators] u_max`` is finite.
+OFFSET_MODES = ("auto", "on", "off")
+
+#: The option the user typed for each options field (a bad value names the option, not the field).
+_OPTION_FLAGS = {
+    "margins.gain_range": "--gain-range",
+    "margins.mismatch_range": "--mismatch-range",
+    "margins.channels": "--channels",
+    "offsets.distance_max": "--offset-distance",
+    "offsets.heading_max": "--offset-heading",
+    "offsets.tolerance": "--offset-tolerance",
+}
+
+
+def _build(cls, **kwargs):
+    """``cls(**kwargs)``, its :class:`MmctlInputError` re-raised naming the CLI option (``--gain-range``)."""
+    try:
+        return cls(**kwargs)
+    except MmctlInputError as exc:
+        flag = _OPTION_FLAGS.get(exc.field)
+        if flag is None:
+            raise
+        raise MmctlInputError(flag, exc.message) from None
 
 
 def register(subparsers) -> None:
@@ -36,10 +72,12 @@ def register(subparsers) -> None:
         help="nonlinear margins of the periodic orbit (input gain, plant-parameter mismatch), verified by simulation",
         description=("Continue the closed loop's periodic orbit in the input gain (all channels, each channel) and, with "
                      "--mismatch, in plant parameters with the controller's model fixed, to where it is lost, and verify "
-                     "each margin by simulation at 0.95x and 1.05x; the orbit's margin to the [actuators] saturation. "
+                     "each margin by simulation at 0.95x and 1.05x; the orbit's margin to the [actuators] saturation, and "
+                     "the largest initial offsets (distance, heading) from which the saturated loop reaches the path. "
                      "Minutes: each margin is two continuations."),
         examples=("mmctl margins orbit-circle-l0.5 --out runs/margins",
-                  "mmctl margins orbit-circle-l0.5 --channels none --mismatch l1,l2 --out runs/mismatch"),
+                  "mmctl margins orbit-circle-l0.5 --channels none --mismatch l1,l2 --out runs/mismatch",
+                  "mmctl margins orbit-circle-l0.5 --set actuators.u_max=20 --channels none --out runs/offsets"),
     )
     p.add_argument("scenario", help="bundled name or path to a TOML file")
     add_out_options(p)
@@ -52,6 +90,15 @@ def register(subparsers) -> None:
                         "bundled circle)")
     p.add_argument("--mismatch-range", default="0.2,5",
                    help="plant-parameter values searched relative to the nominal value, LOW,HIGH (default 0.2,5)")
+    p.add_argument("--offsets", default="auto",
+                   help="the largest initial offsets (distance, heading) from which the saturated loop reaches the path: "
+                        "auto (default: when [actuators] u_max is finite), on, off; about a minute")
+    p.add_argument("--offset-distance", default="1", metavar="M",
+                   help="largest offset of the end effector from the path searched, each side [m] (default 1)")
+    p.add_argument("--offset-heading", default=repr(math.pi), metavar="RAD",
+                   help="largest heading error searched, each way [rad], at most pi (default pi)")
+    p.add_argument("--offset-tolerance", default="1e-3", metavar="M",
+                   help="reaches the path: |distance| <= this over the last quarter of sim.t_final [m] (default 1e-3)")
     p.set_defaults(func=run)
 
 
@@ -90,9 +137,27 @@ def _channels(text):
     return tuple(out)
 
 
+def offset_lines(offsets) -> list[str]:
+    """The ``report.txt`` lines of the offset margins (:class:`mmctl.analysis.margins.OffsetMargin`)."""
+    lines = []
+    for m in offsets:
+        def end(value, typ, bounded):
+            return f"{value:.6g} {m.unit} (beyond: {typ})" if bounded else typ
+
+        lines.append(f"offset     initial {m.quantity} [u_max {','.join(f'{u:g}' for u in m.u_max)}]: reaches the path down to "
+                     f"{end(m.lower, m.lower_type, m.lower_bounded)}, up to {end(m.upper, m.upper_type, m.upper_bounded)}; "
+                     + ("verified by simulation" if m.verified else ("NOT verified" if m.verification else "no bound to verify"))
+                     + f" ({len(m.runs)} runs of {m.horizon:g} s, tolerance {m.tolerance:g} m over the last {m.tail:g} s)")
+        for v in m.verification:
+            lines.append(f"  verify   {m.quantity} = {v.value:.6g} {m.unit} ({v.factor:g} x the {v.bound} margin, {v.side}): "
+                         f"{v.outcome} ({'agrees' if v.agrees else 'DISAGREES'}): {v.evidence}")
+    return lines
+
+
 def run(args) -> int:
     """Run ``mmctl margins``."""
-    from mmctl.analysis.margins import MarginOptions, gain_margins, margins_frame, mismatch_margins, verification_frame
+    from mmctl.analysis.margins import (MarginOptions, OffsetOptions, gain_margins, margins_frame, mismatch_margins,
+                                        offset_margins, offset_margins_frame, offset_runs_frame, verification_frame)
     from mmctl.analysis.orbits import analyze_orbit
     from mmctl.run import run_scenario
     from mmctl.scenario import load_scenario
@@ -105,11 +170,19 @@ def run(args) -> int:
     mrng = parse_floats(args.mismatch_range, "--mismatch-range")
     if len(mrng) != 2:
         raise MmctlInputError("--mismatch-range", f"expected two numbers LOW,HIGH, got {args.mismatch_range!r}")
-    options = MarginOptions(gain_range=(rng[0], rng[1]), channels=channels, mismatch_range=(mrng[0], mrng[1]))
+    options = _build(MarginOptions, gain_range=(rng[0], rng[1]), channels=channels, mismatch_range=(mrng[0], mrng[1]))
+    if args.offsets not in OFFSET_MODES:
+        raise MmctlInputError("--offsets", f"expected one of {', '.join(OFFSET_MODES)}, got {args.offsets!r}")
+    offset_options = _build(OffsetOptions, distance_max=parse_float(args.offset_distance, "--offset-distance"),
+                            heading_max=parse_float(args.offset_heading, "--offset-heading"),
+                            tolerance=parse_float(args.offset_tolerance, "--offset-tolerance"))
     scenario = load_scenario(args.scenario, args.set or ())
     run_ = run_scenario(scenario)
+    saturated = any(math.isfinite(u) for u in run_.loop.actuator.u_max)
+    want_offsets = args.offsets == "on" or (args.offsets == "auto" and saturated)
+    want_orbit = bool(channels or mismatch) or not want_offsets
     start = analyze_orbit(run_.loop, run_.x0, transient=run_.result, sim_options=run_.options, name=run_.name)
-    if not start.has_orbit:
+    if not start.has_orbit and want_orbit:
         raise MmctlInputError("scenario", f"no periodic orbit of the nominal loop to take margins about: {start.verdict}")
     console = Console(args)
     fmt = "%.12g"
@@ -117,19 +190,30 @@ def run(args) -> int:
     from mmctl.columns import write_columns
 
     with output_folder(args) as folder:
-        folder.write_csv("nominal_floquet.csv", start.modes, index=False, float_format=fmt)
-        saturation = saturation_frame(run_.loop, start)
-        folder.write_csv("saturation.csv", saturation, index=False, float_format=fmt)
-        margins = gain_margins(run_.loop, run_.x0, sim_options=run_.options, options=options, start=start,
-                               progress=lambda text: console.status(f"progress   {text}"))
-        margins += mismatch_margins(run_.loop, run_.x0, mismatch, sim_options=run_.options, options=options, start=start,
-                                    progress=lambda text: console.status(f"progress   {text}"))
+        lines = [f"scenario   {scenario.name}", f"orbit      {start.verdict}"]
+        saturation = None
+        if start.has_orbit:
+            folder.write_csv("nominal_floquet.csv", start.modes, index=False, float_format=fmt)
+            saturation = saturation_frame(run_.loop, start)
+            folder.write_csv("saturation.csv", saturation, index=False, float_format=fmt)
+            for r in saturation.itertuples():
+                lines.append(f"saturation {r.input}: max |u| on the orbit {r.max_abs_u_on_orbit:.6g}, u_max {r.u_max:g}, "
+                             f"margin {r.saturation_margin:.4g}" + (" (the orbit saturates)" if r.saturates else ""))
+        offsets = []
+        if want_offsets:
+            offsets = offset_margins(run_.loop, run_.x0, sim_options=run_.options, options=offset_options,
+                                     progress=lambda text: console.status(f"progress   {text}"))
+            folder.write_csv("offset_margins.csv", offset_margins_frame(offsets), index=False, float_format=fmt)
+            folder.write_csv("offset_runs.csv", offset_runs_frame(offsets), index=False, float_format=fmt)
+            lines += offset_lines(offsets)
+        margins = []
+        if start.has_orbit:
+            margins = gain_margins(run_.loop, run_.x0, sim_options=run_.options, options=options, start=start,
+                                   progress=lambda text: console.status(f"progress   {text}"))
+            margins += mismatch_margins(run_.loop, run_.x0, mismatch, sim_options=run_.options, options=options, start=start,
+                                        progress=lambda text: console.status(f"progress   {text}"))
         folder.write_csv("margins.csv", margins_frame(margins), index=False, float_format=fmt)
         folder.write_csv("verification.csv", verification_frame(margins), index=False, float_format=fmt)
-        lines = [f"scenario   {scenario.name}", f"orbit      {start.verdict}"]
-        for r in saturation.itertuples():
-            lines.append(f"saturation {r.input}: max |u| on the orbit {r.max_abs_u_on_orbit:.6g}, u_max {r.u_max:g}, "
-                         f"margin {r.saturation_margin:.4g}" + (" (the orbit saturates)" if r.saturates else ""))
         for m in margins:
             for res, bound in zip(m.continuation, ("lower", "upper")):
                 stem = m.channel if m.margin == "input gain" else f"mismatch_{m.channel}"
@@ -152,5 +236,7 @@ def run(args) -> int:
     console.result("\n".join(lines))
     files = console.wrote_folder(folder)
     console.emit_json({"scenario": scenario.name, "margins": margins_frame(margins).to_dict("records"),
-                       "saturation": saturation.to_dict("records"), "out": str(folder.root), "files": files})
+                       "saturation": saturation.to_dict("records") if saturation is not None else [],
+                       "offset_margins": offset_margins_frame(offsets).to_dict("records"),
+                       "out": str(folder.root), "files": files})
     return 0
