@@ -178,3 +178,32 @@ def test_cli_offsets_off_without_an_orbit_is_bad_input(tmp_path, capsys):
                  "--offsets", "off", "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "no periodic orbit" in err[0]
+
+
+@pytest.mark.slow
+def test_report_robustness_section_has_the_offset_margins(tmp_path):
+    import pandas as pd
+
+    from mmctl.cli import main
+
+    out = tmp_path / "r"
+    rc = main(["report", "orbit-circle-l0.5", "--out", str(out), "--quiet", "--robustness", "on", "--orbit", "off",
+               "--set", "actuators.u_max=20", "--set", "sim.t_final=8"])
+    assert rc in (0, 3)
+    f = pd.read_csv(out / "robustness_offsets.csv")
+    assert list(f["quantity"]) == ["initial distance", "initial heading"]
+    dist = f.iloc[0]
+    assert bool(dist["upper_bounded"]) and 0.5 < dist["upper"] < 1.0 and bool(dist["verified"])
+    runs = pd.read_csv(out / "robustness_offset_runs.csv")
+    assert len(runs) == f["runs"].sum()
+    html = (out / "index.html").read_text(encoding="utf-8")
+    assert 'id="table-robustness-offsets"' in html and 'id="table-robustness-offset-verification"' in html
+
+
+def test_report_offsets_not_applicable_without_saturation():
+    from mmctl.report.review import ReviewOptions, review
+
+    s = load_scenario("orbit-circle-l0.5", ["sim.t_final=2"])
+    rv = review(s, options=ReviewOptions(orbit="off", zero_dynamics=False, robustness="off"))
+    assert rv.sections["robustness_offsets"].status == "not applicable"
+    assert "robustness_offsets.csv" not in rv.frames

@@ -403,8 +403,29 @@ def _tables(rv) -> list[Table]:
 def _robustness_tables(rv) -> list[Table]:
     """The Robustness section's tables (empty when it did not run)."""
     f = rv.frames
+    offsets = []
+    if "robustness_offsets.csv" in f:
+        ocols = [c for c in ("quantity", "unit", "lower", "lower_type", "upper", "upper_type", "u_max", "tolerance", "horizon",
+                             "runs", "verified") if c in f["robustness_offsets.csv"]]
+        runs = f["robustness_offset_runs.csv"]
+        rcols = [c for c in ("quantity", "bound", "value", "factor", "side", "reaches", "agrees", "tail_max_distance", "outcome",
+                             "evidence") if c in runs]
+        ver = [i for i, role in enumerate(runs["role"]) if role == "verification"] if "role" in runs else None
+        offsets.append(
+            html_table(f["robustness_offsets.csv"], "robustness_offsets.csv", id="table-robustness-offsets",
+                       caption="Largest initial offsets from which the saturated loop reaches the path (mmctl.analysis.margins.offset_margins)",
+                       columns=ocols,
+                       note="From the scenario's start moved onto the path: the end effector moved along the path normal (distance, "
+                            "negative inside the curve) or the robot turned about its end effector (heading). Reaches: the run "
+                            "completes and the true end effector's |distance| stays <= tolerance over the last quarter of the "
+                            "horizon. A type 'not lost within [..]' is the searched range's end (no loss found there)."))
+        if ver:
+            offsets.append(html_table(
+                runs, "robustness_offset_runs.csv", id="table-robustness-offset-verification",
+                caption="Verification runs of the offset margins: 0.95x (must reach) and 1.05x (must not)", columns=rcols,
+                rows=ver, note="robustness_offset_runs.csv holds every simulation of the search (reference, scan, bisection)."))
     if "robustness_margins.csv" not in f:
-        return []
+        return offsets
     mcols = [c for c in ("quantity", "channel", "nominal", "lower", "lower_type", "upper", "upper_type",
                          "residual_distance_nominal", "residual_distance_max", "verified") if c in f["robustness_margins.csv"]]
     vcols = [c for c in ("quantity", "channel", "bound", "value", "factor", "side", "converged", "agrees", "ratio", "evidence")
@@ -421,14 +442,15 @@ def _robustness_tables(rv) -> list[Table]:
                    columns=vcols,
                    note="converged: the Poincaré returns contract (geometric ratio per lap < 1); agrees: converged inside "
                         "the margin and not outside."),
-    ]
+    ] + offsets
 
 
 def _unavailable(rv) -> list[tuple[str, str, str]]:
     """Analyses that did not run: (name, status, why)."""
     labels = {"gains": "Poles and margins", "domain": "Domain along the run", "zero_dynamics": "Zero dynamics (Z, Z*)",
               "internal_map": "Internal return map", "orbit": "Periodic orbit and Floquet exponents",
-              "excitation": "Persistence of excitation", "robustness": "Robustness (nonlinear margins of the orbit)"}
+              "excitation": "Persistence of excitation", "robustness": "Robustness (nonlinear margins of the orbit)",
+              "robustness_offsets": "Robustness (initial offsets under saturation)"}
     return [(labels.get(k, k), sec.status, sec.message) for k, sec in rv.sections.items() if not sec.ok]
 
 

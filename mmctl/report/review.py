@@ -156,7 +156,8 @@ class Review:
         The scenario, its loop and its one simulation (also as ``scenario``, ``loop``,
         ``result``; ``curve`` is ``loop.curve``, the true path).
     sections : dict of str -> Section
-        ``simulation, gains, domain, zero_dynamics, internal_map, orbit, excitation, robustness``.
+        ``simulation, gains, domain, zero_dynamics, internal_map, orbit, excitation, robustness,
+        robustness_offsets``.
     frames : dict of str -> DataFrame
         Keyed by CSV file name (``metrics.csv``, ``requirements.csv``, ...).
     requirements : DataFrame
@@ -462,6 +463,28 @@ def _robustness(run: Run, options: ReviewOptions):
     return run_bounded(compute, options.robustness_timeout)
 
 
+def _robustness_offsets(run: Run, options: ReviewOptions):
+    """The largest initial offsets from which the saturated loop reaches the path (:func:`mmctl.analysis.margins.offset_margins`).
+
+    Runs with the robustness section (``robustness="on"``, or ``"auto"`` with ``[requirements]
+    min_gain_margin``) when the scenario's ``[actuators] u_max`` is finite; returns
+    ``(offset margins frame, offset runs frame)``, bounded by ``options.robustness_timeout``.
+    """
+    requirements = run.scenario.requirements
+    wanted = requirements is not None and requirements.min_gain_margin is not None
+    if options.robustness == "off" or (options.robustness == "auto" and not wanted):
+        return Section("robustness_offsets", "not applicable", "switched off (with the robustness section)")
+    if not any(math.isfinite(u) for u in run.loop.actuator.u_max):
+        return Section("robustness_offsets", "not applicable", "no saturation: the scenario has no finite [actuators] u_max")
+    from mmctl.analysis.margins import offset_margins, offset_margins_frame, offset_runs_frame
+
+    def compute():
+        ms = offset_margins(run.loop, run.x0, sim_options=run.options)
+        return offset_margins_frame(ms), offset_runs_frame(ms)
+
+    return run_bounded(compute, options.robustness_timeout)
+
+
 def gain_margin_measurement(margins: pd.DataFrame) -> dict | None:
     """The all-channel input gain margin row of a margins frame as the requirements read it (None without one)."""
     rows = margins[(margins["quantity"] == "input gain") & (margins["channel"] == "all")]
@@ -578,6 +601,9 @@ def review(run: Run | Scenario, *, options: ReviewOptions | None = None, echo: C
     sec = add("robustness", lambda: _robustness(run, options))
     if sec.ok:
         frames["robustness_margins.csv"], frames["robustness_verification.csv"] = sec.data
+    sec = add("robustness_offsets", lambda: _robustness_offsets(run, options))
+    if sec.ok:
+        frames["robustness_offsets.csv"], frames["robustness_offset_runs.csv"] = sec.data
 
     # requirements
     why = {}
