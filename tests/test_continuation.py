@@ -16,7 +16,8 @@ import math
 import numpy as np
 import pytest
 
-from mmctl.analysis.continuation import ContinuationOptions, PeriodicProblem, classify_crossing, continue_orbit
+from mmctl.analysis.continuation import (BoundaryType, ContinuationOptions, ContinuationStatus, PeriodicProblem,
+                                        classify_crossing, continue_orbit)
 from mmctl.errors import MmctlInputError
 
 TWO_PI = 2.0 * math.pi
@@ -72,11 +73,11 @@ def bautin_branch():
 
 def test_bautin_fold_of_cycles(bautin_branch):
     res = bautin_branch
-    folds = [b for b in res.boundaries if b.type == "fold"]
+    folds = [b for b in res.boundaries if b.type is BoundaryType.FOLD]
     assert len(folds) == 1, res.report_lines()
     fold = folds[0]
     assert fold.parameter == pytest.approx(-1.0, abs=1e-6)
-    assert res.status == "fold"
+    assert res.status is ContinuationStatus.FOLD
     # evidence: stable before, unstable after, and no orbit past the fold
     assert fold.side_before.stability == "stable" and fold.side_after.stability == "unstable"
     assert fold.side_before.gates.hold and fold.side_after.gates.hold
@@ -110,8 +111,8 @@ def test_natural_parameter_cannot_pass_the_fold():
     rho = 1.0 + math.sqrt(1.0 + mu0)
     res = continue_orbit(bautin, [math.sqrt(rho), 0.0], TWO_PI / (1 + 0.2 * rho), mu0, -1.5, parameter_name="mu",
                          options=ContinuationOptions(method="natural", step=0.02, step_min=1e-3))
-    assert res.status == "lost"
-    (b,) = [b for b in res.boundaries if b.type == "lost"]
+    assert res.status is ContinuationStatus.LOST
+    (b,) = [b for b in res.boundaries if b.type is BoundaryType.LOST]
     # the last orbit found lies just before the fold (within the smallest step), none beyond
     assert -1.0 < b.parameter < -1.0 + 2e-3
     assert b.bracket[1] < -1.0 or b.beyond_verdict.startswith("no periodic orbit")
@@ -121,9 +122,9 @@ def test_natural_parameter_cannot_pass_the_fold():
 def test_period_doubling_3d():
     res = continue_orbit(lambda mu: transverse_turning(mu, "pd"), [1.0, 0.0, 0.0], TWO_PI, -0.3, 0.3, parameter_name="mu",
                          options=ContinuationOptions(step=0.1, step_max=0.3))
-    assert res.status == "reached"
+    assert res.status is ContinuationStatus.REACHED
     (b,) = res.boundaries
-    assert b.type == "period doubling"
+    assert b.type is BoundaryType.PERIOD_DOUBLING
     assert b.parameter == pytest.approx(0.0, abs=1e-6)
     assert b.side_before.stability == "stable" and b.side_after.stability == "unstable"
     for pt in res.points:
@@ -139,7 +140,7 @@ def test_torus_3d():
                          options=ContinuationOptions(step=0.1, step_max=0.3))
     assert res.status == "reached"
     (b,) = res.boundaries
-    assert b.type == "torus"
+    assert b.type is BoundaryType.TORUS
     assert b.parameter == pytest.approx(0.0, abs=1e-6)
     assert b.side_before.stability == "unstable" and b.side_after.stability == "stable"  # continued downwards
     assert abs(b.multiplier) == pytest.approx(1.0, abs=1e-5)
@@ -156,3 +157,23 @@ def test_bad_options():
         ContinuationOptions(method="pseudo")
     with pytest.raises(MmctlInputError, match="continuation.step"):
         ContinuationOptions(step=1.0, step_max=0.5)
+
+
+def test_boundary_types_are_str_enums_the_csvs_write_as_before(bautin_branch, tmp_path):
+    import pandas as pd
+
+    # the members ARE their strings: comparisons with the old text and the CSVs are unchanged
+    assert BoundaryType.FOLD == "fold" and str(BoundaryType.PERIOD_DOUBLING) == "period doubling"
+    assert f"{BoundaryType.NONE_IN_RANGE}" == "none in range" and ContinuationStatus.MAX_POINTS == "max-points"
+    assert BoundaryType("branch point") is BoundaryType.BRANCH_POINT
+    path = tmp_path / "b.csv"
+    bautin_branch.boundaries_frame().to_csv(path, index=False)
+    assert pd.read_csv(path)["type"].tolist() == ["fold"]
+    # a Boundary built with a plain string holds the member; an unknown type is refused
+    from dataclasses import replace
+
+    (fold,) = bautin_branch.boundaries
+    assert replace(fold, type="torus").type is BoundaryType.TORUS
+    with pytest.raises(ValueError):
+        replace(fold, type="cusp")
+    assert replace(bautin_branch, status="reached").status is ContinuationStatus.REACHED

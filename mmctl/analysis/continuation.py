@@ -57,6 +57,7 @@ Kernévez, Int. J. Bifurcation and Chaos 1 (1991) 493-520 (AUTO).
 
 from __future__ import annotations
 
+import enum
 import math
 import time
 from dataclasses import dataclass, field, replace
@@ -70,6 +71,8 @@ from mmctl.analysis.orbits import shoot_periodic_orbit
 from mmctl.errors import MmctlInputError
 
 __all__ = [
+    "BoundaryType",
+    "ContinuationStatus",
     "PeriodicProblem",
     "ContinuationOptions",
     "ContinuationPoint",
@@ -83,6 +86,46 @@ __all__ = [
 ]
 
 TWO_PI = 2.0 * math.pi
+
+class BoundaryType(enum.StrEnum):
+    """What happens at a :class:`Boundary`: compare values (``b.type is BoundaryType.FOLD``), not strings.
+
+    A ``str`` enum: each member IS its value (``BoundaryType.FOLD == "fold"``, ``str()`` and the
+    CSVs write ``fold``), so ``boundaries.csv`` and ``margins.csv`` keep the same text.
+    """
+
+    #: a real multiplier through +1 and the branch turns back (dp/ds = 0): a fold of cycles
+    FOLD = "fold"
+    #: a real multiplier through +1 without a fold (transcritical / pitchfork of cycles)
+    BRANCH_POINT = "branch point"
+    #: a real multiplier through -1
+    PERIOD_DOUBLING = "period doubling"
+    #: a complex pair through the unit circle (Neimark-Sacker)
+    TORUS = "torus"
+    #: the orbit leaves the domain (the problem's margin changes sign)
+    DOMAIN = "domain"
+    #: the corrector fails at the smallest step without a detected event
+    LOST = "lost"
+    #: the stability test changed sign, type not yet classified (internal: classified before it is returned)
+    STABILITY = "stability"
+    #: margins only (:mod:`mmctl.analysis.margins`): no loss in the searched range, the end is the range's end
+    NONE_IN_RANGE = "none in range"
+
+
+class ContinuationStatus(enum.StrEnum):
+    """How a continuation ended (:attr:`ContinuationResult.status`); a ``str`` enum like :class:`BoundaryType`."""
+
+    #: the end value was reached
+    REACHED = "reached"
+    #: stopped past a fold of cycles
+    FOLD = "fold"
+    #: the orbit left the domain
+    DOMAIN = "domain"
+    #: the corrector failed at the smallest step
+    LOST = "lost"
+    #: ``options.max_points`` points were computed
+    MAX_POINTS = "max-points"
+
 
 #: Columns of ``boundaries.csv``.
 BOUNDARY_COLUMNS = (
@@ -259,11 +302,11 @@ class Boundary:
 
     Attributes
     ----------
-    type : str
-        ``"fold"`` (real multiplier through +1, the branch turns back), ``"branch point"``
-        (real multiplier through +1 without a fold), ``"period doubling"`` (through -1),
-        ``"torus"`` (complex pair through the unit circle), ``"domain"``, ``"lost"``
-        (corrector failure without a detected event), ``"stability"`` (undecided type).
+    type : BoundaryType
+        ``FOLD`` (real multiplier through +1, the branch turns back), ``BRANCH_POINT``
+        (real multiplier through +1 without a fold), ``PERIOD_DOUBLING`` (through -1),
+        ``TORUS`` (complex pair through the unit circle), ``DOMAIN``, ``LOST``
+        (corrector failure without a detected event); a ``str`` enum (``"fold"``, ...).
     parameter : float
     bracket : (float, float)
         Parameter values of the final bracket's two points.
@@ -284,7 +327,7 @@ class Boundary:
     evidence : tuple of str
     """
 
-    type: str
+    type: BoundaryType
     parameter: float
     bracket: tuple
     before: ContinuationPoint = field(repr=False)
@@ -297,6 +340,9 @@ class Boundary:
     beyond_parameter: float = float("nan")
     beyond_verdict: str = ""
     evidence: tuple = ()
+
+    def __post_init__(self):
+        object.__setattr__(self, "type", BoundaryType(self.type))  # a plain string is accepted and becomes the member
 
     def row(self) -> dict:
         """One row of ``boundaries.csv`` (:data:`BOUNDARY_COLUMNS`)."""
@@ -325,9 +371,10 @@ class ContinuationResult:
     points : tuple of ContinuationPoint
         The branch in continuation order.
     boundaries : tuple of Boundary
-    status : str
-        ``"reached"`` (the end value), ``"fold"`` (stopped past a fold), ``"domain"``,
-        ``"lost"`` (corrector failure at the smallest step), ``"max-points"``.
+    status : ContinuationStatus
+        ``REACHED`` (the end value), ``FOLD`` (stopped past a fold), ``DOMAIN``,
+        ``LOST`` (corrector failure at the smallest step), ``MAX_POINTS``; a ``str`` enum
+        (``"reached"``, ...).
     message : str
     parameter_name : str
     rejected_steps : int
@@ -336,11 +383,14 @@ class ContinuationResult:
 
     points: tuple
     boundaries: tuple
-    status: str
+    status: ContinuationStatus
     message: str
     parameter_name: str = "p"
     rejected_steps: int = 0
     wall_time: float = 0.0
+
+    def __post_init__(self):
+        object.__setattr__(self, "status", ContinuationStatus(self.status))
 
     def frame(self) -> pd.DataFrame:
         """``continuation.csv``: one row per point; every exponent with its attribution; the gates."""
@@ -633,7 +683,7 @@ def continue_orbit(family, x0, period, p_start: float, p_end: float, *, paramete
     boundaries = []
     ds = options.step
     rejected = 0
-    status, message = "max-points", f"stopped after {options.max_points} points"
+    status, message = ContinuationStatus.MAX_POINTS, f"stopped after {options.max_points} points"
     y_prev = None
     past_fold = -1
     while len(points) < options.max_points:
@@ -683,10 +733,10 @@ def continue_orbit(family, x0, period, p_start: float, p_end: float, *, paramete
                 if beyond_evidence is not None:
                     verdict += "; " + str(beyond_evidence(p_try))
                 boundaries.append(Boundary(
-                    type="lost", parameter=last.parameter, bracket=(last.parameter, p_try), before=last, after=None,
+                    type=BoundaryType.LOST, parameter=last.parameter, bracket=(last.parameter, p_try), before=last, after=None,
                     beyond_parameter=p_try, beyond_verdict=verdict,
                     evidence=(f"the corrector fails for every step down to {options.step_min:g}: {msg}",)))
-                status, message = "lost", f"the orbit is lost after {parameter_name} = {last.parameter:.9g}: {msg}"
+                status, message = ContinuationStatus.LOST, f"the orbit is lost after {parameter_name} = {last.parameter:.9g}: {msg}"
                 break
             continue
         y_new, orbit, its, res, rows = out
@@ -709,19 +759,19 @@ def continue_orbit(family, x0, period, p_start: float, p_end: float, *, paramete
         # events between prev_pt and new
         found = _events(fam, prev_pt, new, options, bracket_opts, beyond_evidence, sense)
         boundaries.extend(found)
-        if any(b.type == "fold" for b in found):
+        if any(b.type is BoundaryType.FOLD for b in found):
             past_fold = 0
         elif past_fold >= 0:
             past_fold += 1
-        if any(b.type == "domain" for b in found):
-            status, message = "domain", f"the orbit leaves the domain at {parameter_name} = {found[-1].parameter:.9g}"
+        if any(b.type is BoundaryType.DOMAIN for b in found):
+            status, message = ContinuationStatus.DOMAIN, f"the orbit leaves the domain at {parameter_name} = {found[-1].parameter:.9g}"
             break
         if past_fold >= options.stop_after_fold or (past_fold >= 0 and options.stop_after_fold == 0):
-            fb = [b for b in boundaries if b.type == "fold"][-1]
-            status, message = "fold", f"the branch turns back at a fold of cycles, {parameter_name} = {fb.parameter:.9g}"
+            fb = [b for b in boundaries if b.type is BoundaryType.FOLD][-1]
+            status, message = ContinuationStatus.FOLD, f"the branch turns back at a fold of cycles, {parameter_name} = {fb.parameter:.9g}"
             break
         if will_end:
-            status, message = "reached", f"reached {parameter_name} = {p_end:g}"
+            status, message = ContinuationStatus.REACHED, f"reached {parameter_name} = {p_end:g}"
             break
     return ContinuationResult(points=tuple(points), boundaries=tuple(boundaries), status=status, message=message,
                               parameter_name=parameter_name, rejected_steps=rejected, wall_time=time.perf_counter() - t_start)
@@ -750,9 +800,9 @@ def _events(fam, a: ContinuationPoint, b: ContinuationPoint, options, bracket_op
     stab = (a.max_transverse_real < 0) != (b.max_transverse_real < 0)
     dom = np.isfinite(a.domain_margin) and np.isfinite(b.domain_margin) and (a.domain_margin > 0) != (b.domain_margin > 0)
     if dom:
-        out.append(_localise(fam, a, b, _g_domain, "domain", options, bracket_opts, beyond_evidence, sense))
+        out.append(_localise(fam, a, b, _g_domain, BoundaryType.DOMAIN, options, bracket_opts, beyond_evidence, sense))
     if fold:
-        bd = _localise(fam, a, b, _g_fold, "fold", options, bracket_opts, beyond_evidence, sense)
+        bd = _localise(fam, a, b, _g_fold, BoundaryType.FOLD, options, bracket_opts, beyond_evidence, sense)
         out.append(bd)
         lo, hi = bd.before, bd.after
         at_zero = hi is not None and max(abs(lo.max_transverse_real), abs(hi.max_transverse_real)) <= options.floquet.stability_tol
@@ -761,15 +811,15 @@ def _events(fam, a: ContinuationPoint, b: ContinuationPoint, options, bracket_op
             # multiplier +1 of the fold), no second localisation
             return out
     if stab:
-        bd = _localise(fam, a, b, _g_stability, "stability", options, bracket_opts, beyond_evidence, sense)
+        bd = _localise(fam, a, b, _g_stability, BoundaryType.STABILITY, options, bracket_opts, beyond_evidence, sense)
         crossing = classify_crossing(np.log(bd.multiplier)) if np.isfinite(bd.multiplier) and bd.multiplier != 0 else "+1"
         if crossing == "+1":
-            typ = "fold" if fold else "branch point"
+            typ = BoundaryType.FOLD if fold else BoundaryType.BRANCH_POINT
         elif crossing == "-1":
-            typ = "period doubling"
+            typ = BoundaryType.PERIOD_DOUBLING
         else:
-            typ = "torus"
-        if typ == "fold" and fold:
+            typ = BoundaryType.TORUS
+        if typ is BoundaryType.FOLD and fold:
             # the same event seen by two test functions: keep the fold's bracket, add the stability evidence
             fb = out.pop()
             bd = replace(fb, evidence=fb.evidence + bd.evidence, multiplier=bd.multiplier,
@@ -863,7 +913,7 @@ def _localise(fam, a, b, g, event, options, bracket_opts, beyond_evidence, sense
                             + f" (|mu_trivial - 1| {pt.gates.trivial_distance:.1e}, Liouville {pt.gates.liouville_relative:.1e}, "
                               f"doubling spread {pt.gates.doubling_spread:.1e})")
     beyond_p, beyond_txt = float("nan"), ""
-    if event == "fold":
+    if event is BoundaryType.FOLD:
         # past the fold: the side of p* away from where the branch lies
         side_sign = 1.0 if (a.parameter - p_star) < 0 else -1.0
         beyond_p = p_star + side_sign * options.beyond * max(1.0, abs(p_star))

@@ -32,7 +32,7 @@ import numpy as np
 import pandas as pd
 from scipy import integrate
 
-from mmctl.analysis.continuation import ContinuationOptions, ContinuationResult, continue_orbit, loop_family_orbits
+from mmctl.analysis.continuation import BoundaryType, ContinuationOptions, ContinuationResult, continue_orbit, loop_family_orbits
 from mmctl.errors import MmctlInputError
 
 __all__ = ["orbit_input_peaks", "saturation_frame", "SATURATION_COLUMNS", "MarginOptions", "Verification", "Margin", "gain_margins", "mismatch_margins", "orbit_residual_distance",
@@ -52,7 +52,9 @@ SATURATION_COLUMNS = ("input", "max_abs_u_on_orbit", "u_max", "saturation_margin
 #: Plant parameters with a mismatch margin (:class:`mmctl.model.RobotParams`).
 MISMATCH_PARAMETERS = ("mb", "m1", "m2", "Iz", "l1", "l2")
 
-_LOSS_TYPES = ("fold", "branch point", "period doubling", "torus", "domain", "lost", "stability")
+# the boundary types that end a margin's interval (every type a continuation reports)
+_LOSS_TYPES = frozenset({BoundaryType.FOLD, BoundaryType.BRANCH_POINT, BoundaryType.PERIOD_DOUBLING, BoundaryType.TORUS,
+                         BoundaryType.DOMAIN, BoundaryType.LOST, BoundaryType.STABILITY})
 
 
 @dataclass(frozen=True)
@@ -146,8 +148,8 @@ class Margin:
     nominal : float
     lower, upper : float
         The interval's ends (the searched range's end when no loss was found there: see ``*_bounded``).
-    lower_type, upper_type : str
-        Boundary type (fold, torus, ...) or ``"none in range"``.
+    lower_type, upper_type : BoundaryType
+        Boundary type (``FOLD``, ``TORUS``, ...) or ``NONE_IN_RANGE`` (str-valued: ``"fold"``, ``"none in range"``).
     lower_bounded, upper_bounded : bool
         True when a loss was found (the margin is the value), False when the margin is beyond the range.
     residual_distance_nominal : float
@@ -163,10 +165,10 @@ class Margin:
     channel: str
     nominal: float
     lower: float
-    lower_type: str
+    lower_type: BoundaryType
     lower_bounded: bool
     upper: float
-    upper_type: str
+    upper_type: BoundaryType
     upper_bounded: bool
     residual_distance_nominal: float = float("nan")
     residual_distance_max: float = float("nan")
@@ -259,7 +261,7 @@ def _gain_vector(k, channel):
 
 def _first_loss(result: ContinuationResult):
     for b in result.boundaries:
-        if b.type in _LOSS_TYPES and (b.side_before is None or b.side_before.stability == "stable" or b.type == "lost"):
+        if b.type in _LOSS_TYPES and (b.side_before is None or b.side_before.stability == "stable" or b.type is BoundaryType.LOST):
             return b
     return None
 
@@ -306,7 +308,7 @@ def _margin_by_continuation(loop_of, p0, low, high, *, margin, label, x0_full, s
                              options=options.continuation)
         results.append(res)
         b = _first_loss(res)
-        ends[bound] = (b.parameter, b.type, True, b) if b is not None else (target, "none in range", False, None)
+        ends[bound] = (b.parameter, b.type, True, b) if b is not None else (target, BoundaryType.NONE_IN_RANGE, False, None)
         if progress:
             progress(f"{margin} {label} {bound}: " + (f"{b.type} at {b.parameter:.6g}" if b else
                                                      f"none in [{min(p0, target):g}, {max(p0, target):g}]"))

@@ -218,8 +218,8 @@ def run(args) -> int:
             for res, bound in zip(m.continuation, ("lower", "upper")):
                 stem = m.channel if m.margin == "input gain" else f"mismatch_{m.channel}"
                 folder.write_csv(f"continuation_{stem}_{bound}.csv", res.frame(), index=False, float_format=fmt)
-            lo = f"{m.lower:.6g} ({m.lower_type})" if m.lower_bounded else f"< {m.lower:g} (none in range)"
-            up = f"{m.upper:.6g} ({m.upper_type})" if m.upper_bounded else f"> {m.upper:g} (none in range)"
+            lo = f"{m.lower:.6g} ({m.lower_type})" if m.lower_bounded else f"< {m.lower:g} ({m.lower_type})"
+            up = f"{m.upper:.6g} ({m.upper_type})" if m.upper_bounded else f"> {m.upper:g} ({m.upper_type})"
             what = "k" if m.margin == "input gain" else f"{m.channel} (nominal {m.nominal:g})"
             residual = (f"; residual distance on the orbit {m.residual_distance_nominal:.3g} m at nominal, up to "
                         f"{m.residual_distance_max:.3g} m inside" if m.margin != "input gain" else "")
