@@ -35,6 +35,7 @@ LAYERS = {
     "mmctl.control": 4,
     "mmctl.sensors": 4,
     "mmctl.closedloop": 5,
+    "mmctl.ratelimit": 5,  # the rate limit as actuator dynamics (a first-order actuator with clipped slew)
     "mmctl.simulate": 6,
     "mmctl.engine": 6,  # compiled kernels of the closed loop; simulate calls them
     "mmctl.assemble": 7,  # the builder: Scenario -> closed loop (and its run)
