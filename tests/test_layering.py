@@ -35,7 +35,9 @@ LAYERS = {
     "mmctl.control": 4,
     "mmctl.sensors": 4,
     "mmctl.closedloop": 5,
+    "mmctl.actuation": 5,  # actuator dynamics in the loop (a closed loop with actuator states)
     "mmctl.simulate": 6,
+    "mmctl.delay": 6,  # the loop with a pure input delay as a delay-differential equation (method of steps)
     "mmctl.engine": 6,  # compiled kernels of the closed loop; simulate calls them
     "mmctl.assemble": 7,  # the builder: Scenario -> closed loop (and its run)
     "mmctl.run": 7,

@@ -196,7 +196,9 @@ class OrbitSpace:
                     f"got {'velocity' if loop.velocity_tracking else 'position'} timing with S = {S.tolist()}",
                 )
             periods[9 + moving[0]] = TWO_PI / abs(Q[moving[0]])
-        dynamic = np.array(list(range(9)) + [9 + i for i in moving], dtype=int)
+        # actuator states (mmctl.actuation.ActuatedLoop) follow the plain loop's and are all dynamic
+        extra = list(range(9 + r, int(loop.n_states)))
+        dynamic = np.array(list(range(9)) + [9 + i for i in moving] + extra, dtype=int)
         names = tuple(loop.state_names[i] for i in dynamic)
         angle_period = np.array([periods.get(int(i), 0.0) for i in dynamic])
         return cls(loop=loop, dynamic=dynamic, template=np.asarray(x_full, dtype=float).copy(), angle_period=angle_period, names=names)
