@@ -6,6 +6,8 @@ This is the only place that knows how scenario sections map onto library objects
 
 from __future__ import annotations
 
+import math
+
 from dataclasses import asdict
 
 from mmctl import paths
@@ -129,10 +131,24 @@ def build_sensor(scenario, curve=None):
 
 def build_closed_loop(scenario) -> ClosedLoop:
     """The closed loop of a scenario: plant ``[robot]`` + controller (nominal ``[controller_robot]``) [+ sensor]
-    [+ the ``[actuators]`` saturation, :class:`mmctl.closedloop.Actuator`]."""
-    actuator = Actuator() if getattr(scenario, "actuators", None) is None else Actuator(u_max=scenario.actuators.u_max)
-    return ClosedLoop(plant=_robot(scenario.robot, "robot"), controller=build_controller(scenario), sensor=build_sensor(scenario),
+    [+ the ``[actuators]`` saturation, :class:`mmctl.closedloop.Actuator`].
+
+    With a finite ``[actuators] rate_max`` the loop is an :class:`mmctl.actuation.ActuatedLoop`: the
+    rate limit is modelled as a first-order actuator of bandwidth ``rate_bandwidth`` whose slew is
+    clipped, tracking the saturated command (:class:`mmctl.ratelimit.RateLimiter`, at the physical
+    input u (2.27)), followed by the saturation; its state holds the four delivered forces.
+    """
+    act = getattr(scenario, "actuators", None)
+    actuator = Actuator() if act is None else Actuator(u_max=act.u_max)
+    loop = ClosedLoop(plant=_robot(scenario.robot, "robot"), controller=build_controller(scenario), sensor=build_sensor(scenario),
                       actuator=actuator)
+    if act is not None and any(math.isfinite(r) for r in act.rate_max):
+        from mmctl.actuation import ActuatedLoop
+        from mmctl.ratelimit import RateLimiter
+
+        limiter = RateLimiter(rate_max=act.rate_max, bandwidth=act.rate_bandwidth, u_max=act.u_max)
+        return ActuatedLoop(loop, limiter, point="input")
+    return loop
 
 
 def sim_options(scenario) -> SimOptions:

@@ -282,6 +282,7 @@ COLUMNS: dict[str, tuple[str, str]] = {
     "u_max": ("N or N m", "the input's saturation limit ([actuators] u_max; inf: none)"),
     "saturation_margin": ("1", "u_max / max |u| on the orbit (> 1: the orbit never saturates)"),
     "saturates": ("bool", "the orbit reaches the saturation limit (margin <= 1)"),
+    "rate_max": ("N/s or N m/s", "the inputs' rate limits ([actuators] rate_max; inf: none)"),
     "laps_watched": ("count", "periods a verification run is watched for (Poincare returns)"),
     # offset_margins.csv / offset_runs.csv (mmctl margins --offsets; mmctl.analysis.margins.offset_margins)
     "searched_low": ("m or rad", "most negative initial offset searched"),

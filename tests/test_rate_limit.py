@@ -54,3 +54,25 @@ def test_step_response_matches_the_closed_form():
 def test_rate_limiter_bad_input(kwargs, field):
     with pytest.raises(MmctlInputError, match=field):
         RateLimiter(**kwargs)
+
+
+def test_the_limiter_tracks_the_saturated_command_no_windup():
+    # a command far beyond u_max: the state slews to the limit and stays there, and comes back at once
+    r, K, u_max = 100.0, 200.0, 5.0
+    rl = RateLimiter(rate_max=r, bandwidth=K, u_max=u_max)
+    np.testing.assert_array_equal(rl.steady_state(np.array([50.0, -50.0, 1.0, 0.0])), [5.0, -5.0, 1.0, 0.0])
+
+    def command(t):
+        return np.full(4, 500.0 if t < 0.5 else -1.0)
+
+    sol = solve_ivp(lambda t, z: rl.rate(z, command(t)), (0.0, 0.6), np.zeros(4), method="DOP853", rtol=1e-10,
+                    atol=1e-12, max_step=1e-3, dense_output=True)
+    z = sol.sol(np.linspace(0.0, 0.6, 601))[0]
+    assert z.max() <= u_max + 1e-9 and z[400:500].min() > u_max - 1e-6
+    # after the command drops to -1 at t = 0.5 the state leaves the limit immediately, at the slew rate
+    assert sol.sol(0.52)[0] == pytest.approx(u_max - r * 0.02, abs=1e-3)
+    # without u_max (the plain first-order law) the state winds up towards the command
+    plain = RateLimiter(rate_max=r, bandwidth=K)
+    wound = solve_ivp(lambda t, z: plain.rate(z, command(t)), (0.0, 0.5), np.zeros(4), method="DOP853", rtol=1e-10,
+                      atol=1e-12, max_step=1e-3).y[0, -1]
+    assert wound == pytest.approx(r * 0.5, rel=1e-6)

@@ -259,6 +259,18 @@ def _gain_vector(k, channel):
     return tuple(g)
 
 
+def _base(loop):
+    """The plain :class:`~mmctl.closedloop.ClosedLoop` of ``loop`` (an :class:`~mmctl.actuation.ActuatedLoop` wraps one)."""
+    return loop.loop if hasattr(loop, "dynamics") and hasattr(loop, "loop") else loop
+
+
+def _replace_base(loop, **changes):
+    """``loop`` with fields of its plain closed loop replaced (the actuator dynamics kept)."""
+    if _base(loop) is not loop:
+        return replace(loop, loop=replace(loop.loop, **changes))
+    return replace(loop, **changes)
+
+
 def _first_loss(result: ContinuationResult):
     for b in result.boundaries:
         if b.type in _LOSS_TYPES and (b.side_before is None or b.side_before.stability == "stable" or b.type is BoundaryType.LOST):
@@ -373,7 +385,7 @@ def gain_margins(loop, x0_full, *, sim_options=None, options: MarginOptions | No
         label = "all" if channel == "all" else f"u{int(channel) + 1}"
 
         def loop_of(k, channel=channel):
-            return replace(loop, actuator=replace(loop.actuator, gain=_gain_vector(k, channel)))
+            return _replace_base(loop, actuator=replace(_base(loop).actuator, gain=_gain_vector(k, channel)))
 
         out.append(_margin_by_continuation(loop_of, 1.0, options.gain_range[0], options.gain_range[1], margin="input gain",
                                            label=label, x0_full=x0_full, sim_options=sim_options, options=options,
@@ -421,7 +433,7 @@ def mismatch_margins(loop, x0_full, parameters=MISMATCH_PARAMETERS, *, sim_optio
         p0 = float(getattr(loop.plant, name))
 
         def loop_of(value, name=name):
-            return replace(loop, plant=replace(loop.plant, **{name: float(value)}))
+            return _replace_base(loop, plant=replace(loop.plant, **{name: float(value)}))
 
         out.append(_margin_by_continuation(loop_of, p0, options.mismatch_range[0] * p0, options.mismatch_range[1] * p0,
                                            margin="plant mismatch", label=name, x0_full=x0_full, sim_options=sim_options,
@@ -476,11 +488,12 @@ def verification_frame(margins) -> pd.DataFrame:
 # ----------------------------------------------------------------------------- initial-offset margins (saturation)
 
 __all__ += ["OffsetOptions", "OffsetRun", "OffsetMargin", "offset_margins", "offset_reference_state", "offset_state",
-            "offset_margins_frame", "offset_runs_frame", "OFFSET_MARGIN_COLUMNS", "OFFSET_RUN_COLUMNS", "OFFSET_QUANTITIES"]
+            "offset_margins_frame", "offset_runs_frame", "rate_limits", "OFFSET_MARGIN_COLUMNS", "OFFSET_RUN_COLUMNS",
+            "OFFSET_QUANTITIES"]
 
 #: Columns of ``offset_margins.csv``.
 OFFSET_MARGIN_COLUMNS = ("quantity", "unit", "lower", "lower_type", "lower_bounded", "upper", "upper_type", "upper_bounded",
-                         "searched_low", "searched_high", "tolerance", "horizon", "tail", "u_max", "runs", "verified",
+                         "searched_low", "searched_high", "tolerance", "horizon", "tail", "u_max", "rate_max", "runs", "verified",
                          "reference_start", "evidence")
 #: Columns of ``offset_runs.csv`` (every simulation of the search; ``role`` says which).
 OFFSET_RUN_COLUMNS = ("quantity", "role", "bound", "value", "factor", "side", "expected", "reaches", "agrees",
@@ -638,6 +651,7 @@ class OffsetMargin:
     u_max: tuple
     reference: str
     runs: tuple = ()
+    rate_max: tuple = (math.inf,) * 4
 
     @property
     def verification(self) -> tuple:
@@ -658,7 +672,8 @@ class OffsetMargin:
                 "lower_bounded": self.lower_bounded, "upper": self.upper, "upper_type": self.upper_type,
                 "upper_bounded": self.upper_bounded, "searched_low": self.search[0], "searched_high": self.search[1],
                 "tolerance": self.tolerance, "horizon": self.horizon, "tail": self.tail,
-                "u_max": ",".join(f"{u:g}" for u in self.u_max), "runs": len(self.runs), "verified": self.verified,
+                "u_max": ",".join(f"{u:g}" for u in self.u_max),
+                "rate_max": ",".join(f"{r:g}" for r in self.rate_max), "runs": len(self.runs), "verified": self.verified,
                 "reference_start": self.reference, "evidence": ev}
 
 
@@ -686,7 +701,16 @@ def offset_reference_state(loop, x0_full) -> tuple:
     lam0, d0 = float(proj.lam), float(proj.distance)
     n = np.asarray(loop.curve.outward_normal(lam0), dtype=float)
     x[2:4] -= d0 * n
-    return x, lam0, d0
+    return _at_rest(loop, x), lam0, d0
+
+
+def _at_rest(loop, x):
+    """``x`` with the actuator states (an :class:`~mmctl.actuation.ActuatedLoop`'s z, e.g. a rate
+    limiter's) at rest under the command at ``x``'s robot state; a plain loop's ``x`` unchanged."""
+    augment = getattr(loop, "augment", None)
+    if augment is None:
+        return x
+    return np.asarray(augment(x[: loop.n_base_states]), dtype=float)
 
 
 def offset_state(loop, x_ref, lam0, quantity: str, value: float) -> np.ndarray:
@@ -701,6 +725,10 @@ def offset_state(loop, x_ref, lam0, quantity: str, value: float) -> np.ndarray:
       inertial angles), the base rotated about :math:`p`, :math:`\\theta_2` and the
       pseudo-velocities kept: the end effector stays on the path, the robot's heading relative
       to the path tangent changes by :math:`\\delta`.
+
+    The controller's state is kept; actuator states (a rate limiter's delivered forces,
+    :class:`mmctl.actuation.ActuatedLoop`) start at rest under the offset start's command, as
+    :meth:`~mmctl.actuation.ActuatedLoop.initial_state` does for a scenario's start.
     """
     from mmctl import model
 
@@ -716,7 +744,7 @@ def offset_state(loop, x_ref, lam0, quantity: str, value: float) -> np.ndarray:
         x[4] += value
     else:
         raise MmctlInputError("offsets.quantities", f"expected one of {', '.join(OFFSET_QUANTITIES)}, got {quantity!r}")
-    return x
+    return _at_rest(loop, x)
 
 
 def _true_distance(loop, states) -> np.ndarray:
@@ -761,8 +789,11 @@ def offset_margins(loop, x0_full, *, sim_options=None, options: OffsetOptions | 
                    progress: Callable | None = None) -> list:
     """Largest initial offsets (distance, heading) from which the loop, saturation included, reaches the path.
 
-    The loop is taken as it is (its :class:`~mmctl.closedloop.Actuator`'s saturation ``u_max``,
-    Sec. "actuator saturation" of issue 12).  From the reference start
+    The loop is taken as it is: its :class:`~mmctl.closedloop.Actuator`'s saturation ``u_max``
+    (issue 12, actuator saturation) and, for an :class:`~mmctl.actuation.ActuatedLoop` built from
+    ``[actuators] rate_max``, the rate limit (:class:`~mmctl.ratelimit.RateLimiter`: a first-order
+    actuator of bandwidth K whose slew is clipped; its states start at rest under each start's
+    command).  From the reference start
     (:func:`offset_reference_state`: the scenario's start with the end effector moved onto the
     path) the offset of :func:`offset_state` is applied, on each side (negative and positive),
     and each start is simulated for ``horizon`` seconds.  A start REACHES the path when the run
@@ -871,8 +902,14 @@ def offset_margins(loop, x0_full, *, sim_options=None, options: OffsetOptions | 
         out.append(OffsetMargin(quantity=quantity, unit=unit, lower=float(lo_[0]), lower_type=lo_[1], lower_bounded=lo_[2],
                                 upper=float(up_[0]), upper_type=up_[1], upper_bounded=up_[2], search=(-vmax, vmax),
                                 tolerance=options.tolerance, horizon=horizon, tail=tail, u_max=tuple(loop.actuator.u_max),
-                                reference=reference, runs=tuple(runs)))
+                                rate_max=rate_limits(loop), reference=reference, runs=tuple(runs)))
     return out
+
+
+def rate_limits(loop) -> tuple:
+    """The loop's rate limits (a :class:`~mmctl.ratelimit.RateLimiter` in its actuator dynamics), inf: none."""
+    rates = getattr(getattr(loop, "dynamics", None), "rate_max", None)
+    return tuple(float(r) for r in rates) if rates is not None else (math.inf,) * 4
 
 
 def offset_margins_frame(margins) -> pd.DataFrame:

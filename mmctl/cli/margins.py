@@ -18,7 +18,7 @@ and the largest over the stable interval).  Writes
 (every verification run with its evidence), ``nominal_floquet.csv`` (the exponents at k = 1:
 those of ``mmctl orbit``), ``saturation.csv`` (per input the peak force on the orbit, the
 ``[actuators]`` limit and the margin u_max / peak), ``continuation_<channel>_<lower|upper>.csv`` (``continuation_mismatch_<parameter>_...`` for the mismatch) and ``report.txt``.
-With ``--offsets on`` (``auto``, the default: when the scenario's ``[actuators] u_max`` is finite)
+With ``--offsets on`` (``auto``, the default: when the scenario's ``[actuators] u_max`` or ``rate_max`` is finite)
 the largest initial offsets from which the loop, saturation included, reaches the path
 (:func:`mmctl.analysis.margins.offset_margins`: the end effector moved along the path normal,
 both sides, up to ``--offset-distance`` m; the robot turned about its end effector, both ways,
@@ -39,7 +39,7 @@ from mmctl.errors import MmctlInputError
 
 __all__ = ["register", "run", "OFFSET_MODES"]
 
-#: ``--offsets``: ``auto`` runs the offset margins when the scenario's ``[actuators] u_max`` is finite.
+#: ``--offsets``: ``auto`` runs the offset margins when the scenario's ``[actuators] u_max`` or ``rate_max`` is finite.
 OFFSET_MODES = ("auto", "on", "off")
 
 #: The option the user typed for each options field (a bad value names the option, not the field).
@@ -92,7 +92,7 @@ def register(subparsers) -> None:
                    help="plant-parameter values searched relative to the nominal value, LOW,HIGH (default 0.2,5)")
     p.add_argument("--offsets", default="auto",
                    help="the largest initial offsets (distance, heading) from which the saturated loop reaches the path: "
-                        "auto (default: when [actuators] u_max is finite), on, off; about a minute")
+                        "auto (default: when [actuators] u_max or rate_max is finite), on, off; a minute or more")
     p.add_argument("--offset-distance", default="1", metavar="M",
                    help="largest offset of the end effector from the path searched, each side [m] (default 1)")
     p.add_argument("--offset-heading", default=repr(math.pi), metavar="RAD",
@@ -144,7 +144,9 @@ def offset_lines(offsets) -> list[str]:
         def end(value, typ, bounded):
             return f"{value:.6g} {m.unit} (beyond: {typ})" if bounded else typ
 
-        lines.append(f"offset     initial {m.quantity} [u_max {','.join(f'{u:g}' for u in m.u_max)}]: reaches the path down to "
+        limits = f"u_max {','.join(f'{u:g}' for u in m.u_max)}" + (
+            f", rate_max {','.join(f'{r:g}' for r in m.rate_max)}" if any(math.isfinite(r) for r in m.rate_max) else "")
+        lines.append(f"offset     initial {m.quantity} [{limits}]: reaches the path down to "
                      f"{end(m.lower, m.lower_type, m.lower_bounded)}, up to {end(m.upper, m.upper_type, m.upper_bounded)}; "
                      + ("verified by simulation" if m.verified else ("NOT verified" if m.verification else "no bound to verify"))
                      + f" ({len(m.runs)} runs of {m.horizon:g} s, tolerance {m.tolerance:g} m over the last {m.tail:g} s)")
@@ -178,7 +180,9 @@ def run(args) -> int:
                             tolerance=parse_float(args.offset_tolerance, "--offset-tolerance"))
     scenario = load_scenario(args.scenario, args.set or ())
     run_ = run_scenario(scenario)
-    saturated = any(math.isfinite(u) for u in run_.loop.actuator.u_max)
+    from mmctl.analysis.margins import rate_limits
+
+    saturated = any(math.isfinite(u) for u in tuple(run_.loop.actuator.u_max) + rate_limits(run_.loop))
     want_offsets = args.offsets == "on" or (args.offsets == "auto" and saturated)
     want_orbit = bool(channels or mismatch) or not want_offsets
     start = analyze_orbit(run_.loop, run_.x0, transient=run_.result, sim_options=run_.options, name=run_.name)

@@ -467,16 +467,18 @@ def _robustness_offsets(run: Run, options: ReviewOptions):
     """The largest initial offsets from which the saturated loop reaches the path (:func:`mmctl.analysis.margins.offset_margins`).
 
     Runs with the robustness section (``robustness="on"``, or ``"auto"`` with ``[requirements]
-    min_gain_margin``) when the scenario's ``[actuators] u_max`` is finite; returns
+    min_gain_margin``) when the scenario's ``[actuators] u_max`` or ``rate_max`` is finite; returns
     ``(offset margins frame, offset runs frame)``, bounded by ``options.robustness_timeout``.
     """
     requirements = run.scenario.requirements
     wanted = requirements is not None and requirements.min_gain_margin is not None
     if options.robustness == "off" or (options.robustness == "auto" and not wanted):
         return Section("robustness_offsets", "not applicable", "switched off (with the robustness section)")
-    if not any(math.isfinite(u) for u in run.loop.actuator.u_max):
-        return Section("robustness_offsets", "not applicable", "no saturation: the scenario has no finite [actuators] u_max")
-    from mmctl.analysis.margins import offset_margins, offset_margins_frame, offset_runs_frame
+    from mmctl.analysis.margins import offset_margins, offset_margins_frame, offset_runs_frame, rate_limits
+
+    if not any(math.isfinite(u) for u in tuple(run.loop.actuator.u_max) + rate_limits(run.loop)):
+        return Section("robustness_offsets", "not applicable",
+                       "no actuator limit: the scenario has no finite [actuators] u_max or rate_max")
 
     def compute():
         ms = offset_margins(run.loop, run.x0, sim_options=run.options)

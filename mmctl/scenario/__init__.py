@@ -35,6 +35,8 @@ Schema (defaults in parentheses; ``*`` = required)::
                         rate_noise_std (0.0) hold (0.0) noise_dt (0.01) seed (0)
     [actuators]         PF1/PF2 only; absent = ideal actuator: u_max (inf: a number or 4 entries,
                         the saturation |u_i| <= u_max_i of the force the plant receives)
+                        rate_max (inf: a number or 4 entries [N/s]; a first-order actuator of
+                        bandwidth rate_bandwidth (200 1/s) whose slew is clipped to rate_max)
     [requirements]      what a design review checks (``mmctl report``); changes no simulation:
                         completed (true) settling_time (none: within the run) distance_band (0.01)
                         max_abs_u (none; a number or 4 entries) min_singular_distance (0.05)

@@ -322,9 +322,18 @@ class ActuatorsSection:
         four inputs): the plant receives :math:`\\operatorname{sat}(u)`
         (:class:`mmctl.closedloop.Actuator`).  The controller's model does not know it, so the
         loop is no longer exactly linearized where it saturates.
+    rate_max : tuple of float, shape (4,)
+        Per-input rate limit [N/s or N m/s] (inf: none), modelled as a first-order actuator of
+        bandwidth ``rate_bandwidth`` whose slew is clipped (:class:`mmctl.ratelimit.RateLimiter`:
+        :math:`\\dot z = \\operatorname{clip}(K (\\operatorname{sat}(u) - z), -r, r)`, the plant
+        receives :math:`\\operatorname{sat}(z)`; the state tracks the saturated command: no windup).
+    rate_bandwidth : float
+        :math:`K` [1/s] of that model (used only with a finite ``rate_max``).
     """
 
     u_max: tuple[float, ...] = (math.inf, math.inf, math.inf, math.inf)
+    rate_max: tuple[float, ...] = (math.inf, math.inf, math.inf, math.inf)
+    rate_bandwidth: float = 200.0
 
 
 @dataclass(frozen=True)

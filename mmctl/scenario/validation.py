@@ -793,14 +793,28 @@ def _parse_requirements(raw: Any, field: str, ctx: dict) -> RequirementsSection 
     return None if req == RequirementsSection() else req
 
 
-def _u_max(value: Any, field: str) -> tuple[float, ...]:
-    """A positive bound for every input (4 entries), from a number or 4 entries."""
-    values = _max_abs_u(value, field)
-    return values * 4 if len(values) == 1 else values
+def _actuator_limit(value: Any, field: str) -> tuple[float, ...]:
+    """A limit for every input (4 entries) from a number or 4 entries, each > 0; ``inf``: that input is not limited."""
+    items = value if isinstance(value, list) else [value]
+    if len(items) not in (1, 4):
+        raise MmctlInputError(field, f"expected a number or 4 entries (one per input u1..u4), got {len(items)} entries")
+    values = []
+    for i, x in enumerate(items):
+        where = f"entry {i}: " if isinstance(value, list) else ""
+        try:
+            v = _number(x, field, allow_inf=True)
+        except MmctlInputError as exc:
+            raise MmctlInputError(field, where + exc.message) from None
+        if not v > 0:
+            raise MmctlInputError(field, f"{where}limits must be > 0 (inf: none), got {x!r}")
+        values.append(v)
+    return tuple(values) * 4 if len(values) == 1 else tuple(values)
 
 
 _ACTUATOR_KEYS = {
-    "u_max": _Key(_u_max, (math.inf,) * 4),
+    "u_max": _Key(_actuator_limit, (math.inf,) * 4),
+    "rate_max": _Key(_actuator_limit, (math.inf,) * 4),
+    "rate_bandwidth": _Key(_POSITIVE, ActuatorsSection.rate_bandwidth),
 }
 
 
