@@ -68,9 +68,11 @@ def test_rate_limit_reaches_the_plant():
     r = run_scenario(s)
     assert isinstance(r.loop, ActuatedLoop) and isinstance(r.loop.dynamics, RateLimiter) and r.loop.point == "input"
     assert r.loop.dynamics.bandwidth == 200.0 and r.loop.actuator.u_max == (20.0,) * 4
-    # the initial actuator state: at rest under the initial command (it delivers it)
+    # the initial actuator state: at rest under the initial command, what it can deliver of it (sat to u_max)
     z0 = r.x0[r.loop.n_base_states:]
-    np.testing.assert_allclose(z0, r.loop.command(r.x0[:r.loop.n_base_states]), rtol=1e-12)
+    c0 = r.loop.command(r.x0[:r.loop.n_base_states])
+    assert np.abs(c0).max() > 20.0  # the start asks for more than the limit
+    np.testing.assert_allclose(z0, np.clip(c0, -20.0, 20.0), rtol=1e-12)
     ts = r.result.timeseries
     assert r.result.status == "completed", r.result.reason
     t = ts["t"].to_numpy()
