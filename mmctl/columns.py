@@ -321,6 +321,7 @@ PATTERNS: tuple[tuple[str, str, str], ...] = (
     (r"block_mean_(\d+)", "1/s", "mean real part of the block of repeated exponents holding exponent {0}"),
     (r"attribution_(\d+)", "text", "what exponent {0} is (designed pole, internal mode, trivial)"),
     (r"P_(\d)_(\d)", "mixed", "entry ({0}) of the estimator's covariance / the LMI certificate"),
+    (r"rate_z(\d)", "N or N m", "force input u{0}'s rate limiter delivers ([actuators] rate_max; before the saturation)"),
 )
 
 

@@ -207,3 +207,33 @@ def test_report_offsets_not_applicable_without_saturation():
     rv = review(s, options=ReviewOptions(orbit="off", zero_dynamics=False, robustness="off"))
     assert rv.sections["robustness_offsets"].status == "not applicable"
     assert "robustness_offsets.csv" not in rv.frames
+
+
+def test_offset_starts_of_a_rate_limited_loop_have_the_actuator_at_rest():
+    from mmctl.actuation import ActuatedLoop
+
+    sc = load_scenario("orbit-circle-l0.5", ["actuators.u_max=20", "actuators.rate_max=200"])
+    loop = build_closed_loop(sc)
+    assert isinstance(loop, ActuatedLoop)
+    x_ref, lam0, _ = offset_reference_state(loop, initial_state(sc, loop))
+    nb = loop.n_base_states
+    for quantity, value in (("distance", 0.4), ("heading", -1.0)):
+        x = offset_state(loop, x_ref, lam0, quantity, value)
+        assert x.shape == (loop.n_states,)
+        np.testing.assert_allclose(x[nb:], np.clip(loop.command(x[:nb]), -20.0, 20.0), rtol=1e-12)
+        if quantity == "distance":
+            assert _circle_distance(loop, x) == pytest.approx(value, abs=1e-12)
+
+
+@pytest.mark.slow
+def test_rate_limit_enters_the_offset_margin():
+    # the same outward search with and without a rate limit on top of u_max = 20
+    sc = load_scenario("orbit-circle-l0.5", ["actuators.u_max=20", "actuators.rate_max=200"])
+    loop = build_closed_loop(sc)
+    opts = OffsetOptions(quantities=("distance",), distance_max=1.0, scan=1, horizon=8.0, tail=2.0)
+    (limited,) = offset_margins(loop, initial_state(sc, loop), sim_options=sim_options(sc), options=opts)
+    assert limited.rate_max == (200.0,) * 4 and offset_margins_frame([limited])["rate_max"].iloc[0] == "200,200,200,200"
+    assert limited.upper_bounded and limited.verified, [v.evidence for v in limited.verification]
+    plain = build_closed_loop(load_scenario("orbit-circle-l0.5", ["actuators.u_max=20"]))
+    (sat_only,) = offset_margins(plain, initial_state(sc, plain), sim_options=sim_options(sc), options=opts)
+    assert sat_only.upper_bounded and limited.upper != pytest.approx(sat_only.upper, rel=0.05)
