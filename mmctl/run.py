@@ -15,7 +15,7 @@ import numpy as np
 
 from mmctl.assemble import build_closed_loop, initial_state, sim_options
 from mmctl.closedloop import ClosedLoop
-from mmctl.simulate import SimOptions, SimulationResult, simulate, simulate_sampled
+from mmctl.simulate import SimOptions, SimulationResult, simulate
 
 __all__ = ["Run", "run_scenario", "simulate_loop"]
 
@@ -51,11 +51,9 @@ class Run:
 
 
 def simulate_loop(loop: ClosedLoop, x0, options: SimOptions) -> SimulationResult:
-    """Simulate ``loop`` from ``x0``: the exact sampled-data simulation when its sensor holds
-    its samples (``sensor.hold > 0``, :func:`mmctl.simulate.simulate_sampled`), else
-    :func:`mmctl.simulate.simulate`."""
-    if loop.sensor is not None and loop.sensor.hold > 0:
-        return simulate_sampled(loop, x0, options=options)
+    """Simulate ``loop`` from ``x0`` by :func:`mmctl.simulate.simulate` (which takes a sample-and-hold
+    sensor, ``sensor.hold > 0``, as the exact sampled-data run: compiled, or
+    :func:`mmctl.simulate.simulate_sampled`)."""
     return simulate(loop, x0, options=options)
 
 

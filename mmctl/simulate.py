@@ -360,9 +360,10 @@ def simulate(loop: ClosedLoop, x0, *, options: SimOptions | None = None, engine:
     options : SimOptions, optional
     engine : {"auto", "compiled", "numpy"}
         ``"compiled"``: the compiled DOP853 with the domain events inside the step
-        (:func:`mmctl.engine.ensemble.integrate_compiled`; PF1/PF2 loops, method DOP853);
+        (:func:`mmctl.engine.ensemble.integrate_compiled`; method DOP853);
         ``"numpy"``: SciPy's solver driven step by step on ``ClosedLoop._rhs`` with the event
-        checks below; ``"auto"`` (default, or the environment's ``MMCTL_ENGINE``): compiled when
+        checks below (a sample-and-hold sensor, ``sensor.hold > 0``: :func:`simulate_sampled`,
+        which the compiled route reproduces interval by interval); ``"auto"`` (default, or the environment's ``MMCTL_ENGINE``): compiled when
         the loop has kernels, the method is DOP853 and numba's cache holds the kernels
         (:func:`mmctl.engine.field.engine_enabled`), else numpy.  Both give the same run within
         the integration tolerance (tests/test_engine.py).
@@ -380,14 +381,22 @@ def simulate(loop: ClosedLoop, x0, *, options: SimOptions | None = None, engine:
     from mmctl.engine.compile import supports
     from mmctl.engine.field import engine_enabled
 
+    sampled = loop.sensor is not None and loop.sensor.hold > 0
+    if sampled and loop.sensor.table is None:
+        raise MmctlInputError("sensor.hold", "a held sensor needs its SampleTable (mmctl.sensors.SampleTable(hold))")
     if options.method == "DOP853" and engine != "numpy" and supports(loop) and engine_enabled(engine):
         from mmctl.engine.ensemble import integrate_compiled
 
         run = integrate_compiled(loop, x0, options=options)
+        if sampled:
+            # the held samples of the run: the timeseries reads the measurement from the table
+            loop.sensor.table.values[:] = run.held
         return _result(loop, run.t, run.states, run.status, run.reason, run.n_rhs, run.wall_time, run.stop_reason)
     if engine == "compiled":
         why = "the compiled engine integrates with DOP853 only" if options.method != "DOP853" else "this loop has no compiled kernel"
         raise MmctlInputError("engine", f"engine 'compiled' unavailable: {why}")
+    if sampled:
+        return simulate_sampled(loop, x0, options=options)
     n_rhs = [0]
 
     def rhs(t, x):
@@ -525,8 +534,10 @@ def simulate_sampled(loop, x0, *, options=None):
     sensor's :class:`SampleTable`, and the (then smooth) field is integrated over
     :math:`[t_k, t_{k+1}]` with ``scipy.integrate.solve_ivp`` and the method and
     tolerances of ``options``.  After each interval the domain conditions of
-    :func:`simulate` (det, margin) are checked at the interval's end; a
-    violation stops the run there (located to the hold grid, not by root finding).
+    :func:`simulate` (det, margin, gap) are checked at the interval's end; a violation is
+    located on the interval's dense output (Brent's method) and the run is cut there, with
+    :func:`simulate`'s stop reason.  ``simulate(loop, x0)`` takes a held sensor itself: by the
+    compiled engine (the same interval-by-interval integration) or by this function.
 
     Parameters
     ----------
@@ -550,8 +561,14 @@ def simulate_sampled(loop, x0, *, options=None):
     table.values.clear()
     h = sensor.hold
     x = np.asarray(x0, dtype=float).copy()
+    for name, value in _event_values(loop, x, options).items():
+        if not value > 0:
+            thr = {"det": options.det_min, "margin": options.margin_min, "gap": options.gap_min}[name]
+            raise MmctlInputError("initial", "the initial state is outside the controller's domain: " + _EVENT_REASONS[name].format(thr=thr))
     grid = np.arange(0.0, options.t_final + 0.5 * options.dt_output, options.dt_output)
     grid = grid[grid <= options.t_final + 1e-12]
+    if grid[-1] < options.t_final - 1e-12:  # the same output grid as simulate
+        grid = np.append(grid, options.t_final)
     n_int = int(math.ceil(options.t_final / h - 1e-9))
     ts_t, ts_x = [], []
     status, reason, stop = "completed", "", StopReason.COMPLETED
@@ -575,14 +592,31 @@ def simulate_sampled(loop, x0, *, options=None):
         if not sol.success or not np.all(np.isfinite(sol.y)):
             status, reason, stop = "stopped", f"integrator failed in [{t0:.6g}, {t1:.6g}]: {sol.message}", StopReason.INTEGRATOR_FAILED
             break
-        for tg in grid[sel]:
-            ts_t.append(float(tg))
-            ts_x.append(sol.sol(tg))
         x = sol.y[:, -1].copy()
         ev = _event_values(loop, x, options)
-        bad = [name for name, value in ev.items() if not value > 0]
-        if bad:
-            status, reason, stop = "stopped", f"{bad[0]} at t = {t1:.6g} (sampled-data run; checked on the hold grid)", StopReason(bad[0])
+        t_cut, cut_name = None, None
+        for name, value in ev.items():
+            if not value > 0:
+                # the crossing located on the interval's dense output, as simulate does in its step
+                fn = lambda tt, name=name: _event_values(loop, sol.sol(tt), options)[name]
+                try:
+                    root = optimize.brentq(fn, t0, t1, xtol=1e-12)
+                except ValueError:
+                    root = t1
+                if t_cut is None or root < t_cut:
+                    t_cut, cut_name = root, name
+        t_end = t1 if t_cut is None else t_cut
+        for tg in grid[sel]:
+            if tg <= t_end + 1e-12:
+                ts_t.append(float(tg))
+                ts_x.append(sol.sol(tg))
+        if t_cut is not None:
+            if not ts_t or ts_t[-1] < t_cut - 1e-12:
+                ts_t.append(float(t_cut))
+                ts_x.append(sol.sol(t_cut))
+            thr = {"det": options.det_min, "margin": options.margin_min, "gap": options.gap_min}[cut_name]
+            status, stop = "stopped", StopReason(cut_name)
+            reason = f"{cut_name} at t = {t_cut:.6g}: " + _EVENT_REASONS[cut_name].format(thr=thr)
             break
         # the numerical guards, once per hold interval
         big = float(np.max(np.abs(x)))

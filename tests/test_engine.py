@@ -101,6 +101,52 @@ def test_compiled_vector_field_equals_checked(kind, plant):
         assert err <= 1e-12, f"{kind}: relative deviation {err:.2e}"
 
 
+@pytest.mark.parametrize("plant", [PARAMS, MISMATCHED], ids=["matched", "mismatched"])
+@pytest.mark.parametrize("kind", ["circle-closed-form-traverse", "ellipse-exact-implicit", "pf2-tilted", "spline-exact-distance",
+                                  "adaptive-ellipse"])
+def test_compiled_field_with_a_static_actuator_equals_checked(kind, plant):
+    """A non-unit actuator gain and an ACTIVE saturation (Actuator.apply after (2.27)): compiled ==
+    vector_field to 1e-12 relative; the run's u columns are the force the plant receives."""
+    from mmctl.closedloop import Actuator
+    from mmctl.engine.field import CompiledField, fast_field
+
+    if kind == "adaptive-ellipse":
+        base, x0 = ADAPTIVE["fig-4.6-unknown-ellipse"]
+        base = dataclasses.replace(base, plant=plant)
+        X = x0 + 0.1 * np.random.default_rng(3).standard_normal((60, x0.size))
+    else:
+        base = _loop(*KINDS[kind], plant)
+        X = _random_states(base, np.random.default_rng(8), 60)
+    q, v, w = base.split(X)
+    u = model.preliminary_feedback(q, v, base.controller_signals(X).tau, base.controller.params)
+    gain = (0.8, 1.3, 0.6, 1.1)
+    u_max = tuple(float(m) for m in np.median(np.abs(u * np.asarray(gain)), axis=0))  # half the states saturate
+    loop = dataclasses.replace(base, actuator=Actuator(gain=gain, u_max=u_max))
+    assert not loop.matched and compile_loop(loop, horizon=1.0).flags[K.F_ACTUATED] == 1
+    ref = loop.vector_field(0.3, X)
+    rows = np.all(np.isfinite(ref), axis=1)
+    assert rows.sum() >= 50
+    assert np.abs(ref - base.vector_field(0.3, X))[rows][:, 5:9].max() > 1e-3  # the actuator acts
+    c = compile_loop(loop, horizon=1.0)
+    got = K.rhs_batch(X, c.flags, c.params, np.full(len(X), np.nan), 0.3)
+    scale = np.max(np.abs(ref[rows]), axis=1, keepdims=True)
+    assert np.max(np.abs(got[rows] - ref[rows]) / scale) <= 1e-12
+    if not loop.adaptive:
+        assert isinstance(fast_field(loop, engine="compiled"), CompiledField)  # what the margin analyses call
+        # a compiled run: max |u| is that of the applied (saturated) force
+        opt = SimOptions(t_final=0.5)
+        dom = K.domain_batch(X, c.flags, c.params)
+        inside = (np.abs(dom[:, 0]) > 0.2) & (dom[:, 1] > 0.2) & (dom[:, 2] > 0.05)
+        x_start = X[np.argmax(inside)]  # a state well inside the domain
+        assert inside.any()
+        a = simulate(loop, x_start, options=opt, engine="compiled")
+        b = simulate(loop, x_start, options=opt, engine="numpy")
+        assert (a.status, a.stop_reason) == (b.status, b.stop_reason)
+        np.testing.assert_allclose(a.states[-1], b.states[-1], rtol=1e-6, atol=1e-6)
+        for i in range(4):
+            assert a.metrics[f"max_abs_u{i + 1}"] <= u_max[i] * (1 + 1e-12)
+
+
 @pytest.mark.parametrize("curve", [ELLIPSE, TILTED, FOURIER, WAVY, SPLINE], ids=["ellipse", "tilted", "fourier", "wavy", "spline"])
 def test_warm_projection_equals_global(curve):
     """Warm-started Newton + certificate returns the global closest point (ClosedCurve.project)."""
@@ -260,17 +306,141 @@ def test_ensemble_marks_an_initial_state_outside_the_domain():
     assert np.isnan(ens.metrics["e_pf"][1])
 
 
-def test_sampled_data_loop_is_refused_with_its_field():
+def test_noisy_sensor_needs_the_horizon_and_a_held_loop_has_no_field():
+    from mmctl.engine.field import CompiledField, fast_field
+
     sc = load_scenario("fig-4.2-unknown-circle")
     loop = build_closed_loop(sc)
-    held = dataclasses.replace(loop, sensor=dataclasses.replace(loop.sensor, hold=0.05))
-    with pytest.raises(MmctlInputError, match="sensor.hold"):
-        compile_loop(held)
-    with pytest.raises(MmctlInputError, match="sensor.hold"):
-        simulate_ensemble(held, initial_state(sc, loop)[None, :])
     noisy = dataclasses.replace(loop, sensor=dataclasses.replace(loop.sensor, noise_std=0.01))
     with pytest.raises(MmctlInputError, match="sim.t_final"):
         compile_loop(noisy)  # the noise is pre-drawn over the run's horizon
+    held = _held(loop, 0.05)
+    assert compile_loop(held).flags[K.F_HOLD] == 1
+    # a sampled-data loop has no f(t, x): the compiled field refuses it, fast_field falls back
+    with pytest.raises(MmctlInputError, match="sensor.hold"):
+        CompiledField(held)
+    assert fast_field(held, engine="compiled") == held._rhs
+
+
+def _held(loop, hold, **sensor):
+    """``loop`` with a sample-and-hold sensor of period ``hold`` (its own empty SampleTable)."""
+    from mmctl.sensors import SampleTable
+
+    return dataclasses.replace(loop, sensor=dataclasses.replace(loop.sensor, hold=hold, table=SampleTable(hold), **sensor))
+
+
+def test_compiled_held_field_equals_checked():
+    """With a hold the controller sees the table's sample of the interval: compiled == vector_field."""
+    loop = _held(build_closed_loop(load_scenario("fig-4.6-unknown-ellipse")), 0.1)
+    x0 = initial_state(load_scenario("fig-4.6-unknown-ellipse"), loop)
+    loop.sensor.table.values[:] = [(0.31, -0.2), (-0.05, 0.7), (0.12, 0.03)]
+    c = compile_loop(loop, horizon=1.0)
+    X = x0 + 0.1 * np.random.default_rng(5).standard_normal((30, x0.size))
+    for t, k in ((0.0, 0), (0.1712, 1), (0.25, 2)):
+        ref = loop.vector_field(t, X)
+        s, rate = loop.sensor.table.values[k]
+        got = K.rhs_batch(X, c.flags, c.params, np.full(len(X), np.nan), t, s, rate)
+        scale = np.max(np.abs(ref), axis=1, keepdims=True)
+        assert np.max(np.abs(got - ref) / scale) <= 1e-12
+
+
+#: Adaptive scenarios with a sample-and-hold sensor: (scenario, overrides, hold, t_final).
+HELD = {
+    "circle-0.05": ("fig-4.2-unknown-circle", [], 0.05, 6.0),
+    "circle-algebraic-0.02": ("fig-4.2-unknown-circle-algebraic", [], 0.02, 4.0),
+    "ellipse-0.005": ("fig-4.6-unknown-ellipse", [], 0.005, 1.5),
+    "circle-noisy-0.03": ("fig-4.2-unknown-circle", ["sensor.noise_std=0.01", "sensor.rate_noise_std=0.02", "sensor.seed=7"], 0.03, 4.0),
+    "circle-0.04-grid-off": ("fig-4.2-unknown-circle", ["sim.dt_output=0.03"], 0.04, 2.5),
+}
+
+
+def _held_scenario(key):
+    name, sets, hold, t_final = HELD[key]
+    sc = load_scenario(name, sets + [f"sensor.hold={hold}", f"sim.t_final={t_final}"])
+    loop = build_closed_loop(sc)
+    return loop, initial_state(sc, loop), sim_options(sc)
+
+
+@pytest.mark.parametrize("key", list(HELD))
+def test_compiled_held_run_equals_simulate_sampled(key):
+    """The compiled sampled-data run == simulate_sampled (the checked numpy route): final state and
+    e_PF to 1e-7 at the same tolerances, the same held samples, the same timeseries columns."""
+    from mmctl.simulate import simulate_sampled
+
+    loop, x0, opt = _held_scenario(key)
+    ref = simulate_sampled(loop, x0, options=opt)
+    ref_samples = np.array(loop.sensor.table.values)
+    run = simulate(loop, x0, options=opt, engine="compiled")
+    assert (run.status, run.stop_reason) == (ref.status, ref.stop_reason) == ("completed", StopReason.COMPLETED)
+    assert run.states.shape == ref.states.shape
+    np.testing.assert_array_equal(run.timeseries["t"], ref.timeseries["t"])
+    np.testing.assert_allclose(run.states[-1], ref.states[-1], rtol=1e-7, atol=1e-7)
+    assert run.metrics["e_pf"] == pytest.approx(ref.metrics["e_pf"], rel=1e-7)
+    got_samples = np.array(loop.sensor.table.values)  # the compiled run filled the table
+    assert got_samples.shape == ref_samples.shape == (int(np.ceil(opt.t_final / loop.sensor.hold - 1e-9)), 2)
+    np.testing.assert_allclose(got_samples, ref_samples, rtol=1e-7, atol=1e-7)
+    for col in ("s_meas", "dist", "u1", "u3", "r_hat", "c1_hat"):
+        np.testing.assert_allclose(run.timeseries[col], ref.timeseries[col], rtol=1e-6, atol=1e-6, err_msg=col)
+    for k in ("max_abs_u", "final_dist", "laps", "min_abs_det"):
+        assert run.metrics[k] == pytest.approx(ref.metrics[k], rel=1e-7, abs=1e-9), k
+    # the held measurement: constant on each interval, the sample of the true state at its start
+    t = run.timeseries["t"].to_numpy()
+    k = np.floor(t / loop.sensor.hold + 1e-9).astype(int).clip(max=len(got_samples) - 1)
+    np.testing.assert_array_equal(run.timeseries["s_meas"], got_samples[k, 0])
+    if not loop.sensor.noisy:
+        on_grid = np.abs(t - k * loop.sensor.hold) < 1e-12
+        np.testing.assert_allclose(run.timeseries["s_meas"][on_grid], run.timeseries["dist"][on_grid], atol=1e-12)
+    # simulate(engine="auto") and the scenario runner take the compiled route for a held sensor
+    auto = simulate(loop, x0, options=opt)
+    assert auto.metrics["n_rhs"] == run.metrics["n_rhs"] and auto.metrics["e_pf"] == run.metrics["e_pf"]
+
+
+def test_held_ensemble_member_equals_single_run_and_is_reproducible():
+    """Members with their own hold, seed and initial offset: member k == single run k (1e-9); a seeded
+    noise + hold run repeated is the same bit for bit, another seed is another run."""
+    loop, x0, _ = _held_scenario("circle-noisy-0.03")
+    opt = SimOptions(t_final=3.0)
+    rng = np.random.default_rng(1)
+    loops, x0s = [], []
+    for k, hold in enumerate((0.03, 0.03, 0.05, 0.02)):
+        loops.append(_held(loop, hold, seed=k))
+        x0s.append(x0 + np.concatenate([[0.0, 0.0], rng.uniform(-0.1, 0.1, 2), np.zeros(x0.size - 4)]))
+    x0s = np.array(x0s)
+    ens = simulate_ensemble(loops, x0s, options=opt, keep_states=True)
+    assert ens.stop == ("completed",) * 4
+    for k in range(4):
+        single = integrate_compiled(loops[k], x0s[k], options=opt)
+        np.testing.assert_allclose(ens.final_states[k], single.states[-1], rtol=1e-9, atol=1e-9)
+        assert ens.metrics["n_rhs"][k] == single.n_rhs
+        assert ens.held[k] == single.held and len(single.held) == int(np.ceil(3.0 / loops[k].sensor.hold - 1e-9))
+        ref = simulate(loops[k], x0s[k], options=opt)
+        for key in ("e_pf", "final_dist", "max_abs_u", "laps", "min_abs_det", "final_tracking_error"):
+            assert ens.metrics[key][k] == pytest.approx(ref.metrics[key], rel=1e-9, abs=1e-12), key
+    again = simulate_ensemble(loops, x0s, options=opt, keep_states=True)
+    np.testing.assert_array_equal(again.states, ens.states)
+    assert again.metrics.equals(ens.metrics)
+    a = simulate(loops[0], x0s[0], options=opt).timeseries
+    b = simulate(loops[0], x0s[0], options=opt).timeseries
+    assert a.equals(b)
+    other = simulate(_held(loop, 0.03, seed=99), x0s[0], options=opt).timeseries
+    assert np.max(np.abs(other["s_meas"] - a["s_meas"])) > 1e-3
+
+
+def test_held_run_that_leaves_the_domain_stops_like_simulate_sampled():
+    """Unstable zeta gains with a held sensor: the same stop reason and time on both routes."""
+    from mmctl.simulate import simulate_sampled
+
+    sc = load_scenario("fig-4.2-unknown-circle", ["sensor.hold=0.05", "sim.t_final=10", "gains.F_zeta=[1.0, 0.5]",
+                                                  "gains.allow_unstable=true"])
+    loop = build_closed_loop(sc)
+    x0, opt = initial_state(sc, loop), sim_options(sc)
+    ref = simulate_sampled(loop, x0, options=opt)
+    run = simulate(loop, x0, options=opt, engine="compiled")
+    assert ref.status == run.status == "stopped"
+    assert ref.stop_reason == run.stop_reason
+    assert ref.reason.split(" at ")[0] == run.reason.split(" at ")[0]
+    assert run.metrics["t_end"] == pytest.approx(ref.metrics["t_end"], rel=1e-7)
+    np.testing.assert_allclose(run.states[-1], ref.states[-1], rtol=1e-6, atol=1e-6)
 
 
 def _adaptive_variants():

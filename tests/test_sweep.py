@@ -311,9 +311,9 @@ def test_single_run_route_equals_the_engine_route(reference_rows):
 def test_members_the_engine_does_not_cover_fall_back_to_single_runs():
     from mmctl.sweep.evaluate import resolve_route
 
-    # a sampled-data sensor (sample-and-hold) has no compiled kernel
-    route, note = resolve_route("auto", load_scenario("fig-4.2-unknown-circle", ["sensor.hold=0.05"]))
-    assert route == "single" and note.startswith("falling back to single runs: sensor.hold")
+    # the compiled engine integrates with DOP853 only
+    route, note = resolve_route("auto", load_scenario("fig-4.2-unknown-circle", ["sim.method=\"RK45\""]))
+    assert route == "single" and note.startswith("falling back to single runs: sim.method")
     # single runs of the adaptive circle carry the estimates' columns (the true path is the loop's)
     spec = {"base": "fig-4.2-unknown-circle", "route": "single", "set": {"sim.t_final": 0.3},
             "axis": [{"field": "estimator.gamma", "values": [2.0, 20.0]}]}
@@ -323,6 +323,27 @@ def test_members_the_engine_does_not_cover_fall_back_to_single_runs():
     assert rows.iloc[1]["e_pf"] == result.metrics["e_pf"]
     c_err = math.hypot(result.timeseries["c1_hat"].iloc[-1] - 1.0, result.timeseries["c2_hat"].iloc[-1] - 1.0)
     assert rows.iloc[1]["c_hat_error"] == pytest.approx(c_err, rel=1e-12)  # true centre (1, 1) of Fig. 4.2
+
+
+def test_held_sensor_members_run_in_the_ensemble_with_their_estimate_columns(warm_engine, monkeypatch):
+    """Adaptive members with a sample-and-hold sensor share one compiled ensemble call; their rows (the
+    estimates' columns included) equal the numpy sampled-data runs (simulate_sampled) to 1e-7."""
+    from mmctl.simulate import METRIC_COLUMNS
+    from mmctl.sweep.evaluate import ChunkJob, evaluate_chunk
+
+    spec = {"base": "fig-4.2-unknown-circle", "set": {"sim.t_final": 2.0},
+            "axis": [{"field": "sensor.noise_std", "values": [0.0, 0.01]}, {"field": "sensor.hold", "values": [0.02, 0.05]}]}
+    members = build_members(parse_sweep(spec))
+    job = ChunkJob(chunk=0, base="fig-4.2-unknown-circle", members=tuple(members), analyses=(), metrics=METRIC_COLUMNS, route="engine")
+    out = evaluate_chunk(job)
+    assert out["route"] == "ensemble"
+    monkeypatch.setenv("MMCTL_ENGINE", "numpy")  # simulate -> simulate_sampled
+    for m, row in zip(members, out["rows"]):
+        assert row["status"] == "completed"
+        ref = evaluate_chunk(ChunkJob(chunk=1, base=job.base, members=(m,), analyses=(), metrics=METRIC_COLUMNS,
+                                      route="single"))["rows"][0]
+        for col in ("e_pf", "final_dist", "max_abs_u", "min_abs_det", "r_hat_error", "c_hat_error", "c_hat_rate"):
+            assert row[col] == pytest.approx(ref[col], rel=1e-7, abs=1e-9), col
 
 
 def test_a_member_that_leaves_the_domain_or_is_invalid_is_a_row(tmp_path, warm_engine):

@@ -56,16 +56,10 @@ _CURVES = (paths.Circle, paths.Ellipse, paths.FourierCurve, paths.SplineCurve)
 def _why_not(loop) -> tuple[str, str] | None:
     """``(field, reason)`` when ``loop`` has no compiled kernel, else None."""
     ctrl = loop.controller
-    actuator = getattr(loop, "actuator", None)
-    if actuator is not None and not actuator.static_identity:
-        # the kernels apply the preliminary feedback's force as is
-        return "actuator", "an actuator with a gain or saturation has no compiled kernel (numpy field)"
     if loop.adaptive:
         if not isinstance(ctrl, AdaptiveCircleController):
             return "controller.kind", f"controller {ctrl.name!r} has no compiled kernel"
         sensor = loop.sensor
-        if sensor.hold > 0:
-            return "sensor.hold", "a sensor with sample-and-hold (hold > 0) is a sampled-data run (mmctl.simulate.simulate_sampled)"
         if not isinstance(sensor.curve, _CURVES):
             return "path.kind", f"path {type(sensor.curve).__name__} has no compiled kernel (circle, ellipse, fourier, spline have)"
         return None
@@ -196,7 +190,8 @@ def compile_loop(loop, horizon: float | None = None) -> CompiledLoop:
         PF1 (circle closed form or any curve, both variants, both levels) or PF2, position
         or velocity timing, plant equal to or different from the controller's model; or an
         adaptive controller of Ch. 4 (circle / convex, gradient / projection / least-squares
-        law, estimated or algebraic radius) with a continuous sensor (noise-free or noisy).
+        law, estimated or algebraic radius) with a continuous or sample-and-hold sensor (noise-free
+        or noisy); a static actuator (gain, saturation) on any of them.
     horizon : float, optional
         End of the run [s]: a noisy sensor's samples are pre-drawn up to it (required then).
 
@@ -207,9 +202,8 @@ def compile_loop(loop, horizon: float | None = None) -> CompiledLoop:
     Raises
     ------
     MmctlInputError
-        Naming the field that has no compiled kernel (``sensor.hold`` for a sampled-data
-        sensor, ``controller.kind``, ``path.kind``), or ``sim.t_final`` for a noisy sensor
-        without ``horizon``.
+        Naming the field that has no compiled kernel (``controller.kind``, ``path.kind``), or
+        ``sim.t_final`` for a noisy sensor without ``horizon``.
     """
     why = _why_not(loop)
     if why is not None:
@@ -225,6 +219,15 @@ def compile_loop(loop, horizon: float | None = None) -> CompiledLoop:
     head[K.P_FK : K.P_FK + len(fk)] = fk
     head[K.P_FZ : K.P_FZ + 8] = np.asarray(ctrl.gains.F_zeta, dtype=float).ravel()
     head[K.P_CENTROID : K.P_CENTROID + 2] = loop.curve_centroid
+    actuator = loop.actuator
+    if not actuator.static_identity:
+        # Actuator.apply after (2.27); the loop is then not matched (ClosedLoop._matched)
+        flags[K.F_ACTUATED] = 1
+        head[K.P_ACT_GAIN : K.P_ACT_GAIN + 4] = actuator.gain
+        head[K.P_ACT_UMAX : K.P_ACT_UMAX + 4] = actuator.u_max
+    if loop.sensor is not None and loop.sensor.hold > 0:
+        flags[K.F_HOLD] = 1
+        head[K.P_HOLD] = loop.sensor.hold
     flags[K.F_TIMING] = K.TIMING_VELOCITY if loop.velocity_tracking else K.TIMING_POSITION
     flags[K.F_MATCHED] = 1 if loop.matched else 0
     r = timing.dim

@@ -10,6 +10,7 @@
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 
@@ -115,6 +116,9 @@ class CompiledRun:
         The stop reason (as :func:`mmctl.simulate.simulate` words it; "" when completed).
     n_rhs : int
     wall_time : float
+    held : list of (float, float) or None
+        The held sensor samples :math:`(s, \\dot s)` taken at :math:`t_k = k h`, k = 0, 1, ... (a
+        sampled-data loop, ``sensor.hold > 0``; what :class:`mmctl.sensors.SampleTable` holds), else None.
     """
 
     t: np.ndarray
@@ -125,6 +129,7 @@ class CompiledRun:
     reason: str
     n_rhs: int
     wall_time: float
+    held: list | None = None
 
 
 def integrate_compiled(loop, x0, *, options: SimOptions | None = None, compiled: CompiledLoop | None = None) -> CompiledRun:
@@ -162,11 +167,13 @@ def integrate_compiled(loop, x0, *, options: SimOptions | None = None, compiled:
     out_x = np.empty((1, grid.size + 1, x0.size))
     acc = np.zeros((1, _N_ACC))
     res = np.zeros((1, 5))
+    n_held = _n_hold_intervals(loop, options)
+    held = np.full((1, n_held, 2), np.nan)
     start = time.perf_counter()
     # the ensemble kernel with one member: one compiled entry point for single runs and ensembles
     K.integrate_ensemble(
         x0[None, :], compiled.flags, compiled.params[None, :], float(options.t_final), float(options.rtol),
-        float(options.atol), float(options.max_step), grid, _thresholds(options), True, out_t, out_x, acc, res,
+        float(options.atol), float(options.max_step), grid, _thresholds(options), True, out_t, out_x, acc, res, held,
     )
     wall = time.perf_counter() - start
     code, n_out, t_stop, n_rhs, t_fail = int(res[0, 0]), int(res[0, 1]), res[0, 2], int(res[0, 3]), res[0, 4]
@@ -174,10 +181,20 @@ def integrate_compiled(loop, x0, *, options: SimOptions | None = None, compiled:
         raise MmctlInputError("initial", _initial_reason(int(t_fail), options))
     out_t, out_x = out_t[0], out_x[0]
     status = "completed" if code == K.STOP_COMPLETED else "stopped"
+    samples = held[0][np.all(np.isfinite(held[0]), axis=1)]
     return CompiledRun(
         t=out_t[:n_out].copy(), states=out_x[:n_out].copy(), code=int(code), stop_reason=STOP_REASONS[code], status=status,
         reason=reason_text(code, t_stop, t_fail, options), n_rhs=int(n_rhs), wall_time=wall,
+        held=[(float(a), float(b)) for a, b in samples] if n_held else None,
     )
+
+
+def _n_hold_intervals(loop, options: SimOptions) -> int:
+    """Hold intervals of a sampled-data run (``sensor.hold > 0``) up to ``t_final``; 0 without a hold."""
+    sensor = getattr(loop, "sensor", None)
+    if sensor is None or not sensor.hold > 0:
+        return 0
+    return int(math.ceil(options.t_final / sensor.hold - 1e-9))
 
 
 @dataclass(frozen=True)
@@ -206,6 +223,9 @@ class EnsembleResult:
         Number of output samples of each member.
     wall_time : float
         Seconds in the compiled calls.
+    held : tuple of (list of (float, float) or None), shape (N,), or None
+        With ``keep_states=True``: each sampled-data member's held sensor samples (as
+        :attr:`CompiledRun.held`; None for the others).
     """
 
     final_states: np.ndarray
@@ -217,6 +237,7 @@ class EnsembleResult:
     states: np.ndarray | None
     n_out: np.ndarray
     wall_time: float
+    held: tuple | None = None
 
     @property
     def completed(self) -> np.ndarray:
@@ -249,14 +270,16 @@ def simulate_ensemble(loops, x0s, *, options: SimOptions | None = None, keep_sta
     ------
     MmctlInputError
         ``x0s`` of the wrong shape or not finite; the field without a compiled kernel when a
-        loop has none (``sensor.hold``: sampled-data runs go through
-        :func:`mmctl.simulate.simulate_sampled`).
+        loop has none.
 
     Notes
     -----
     A member whose initial state is outside the controller's domain is not integrated
     (``stop == "initial"``, NaN metrics); a member that leaves the domain stops with its
-    reason and keeps its samples and metrics up to the cut; the others go on.
+    reason and keeps its samples and metrics up to the cut; the others go on.  A member whose
+    sensor has a sample-and-hold (``sensor.hold > 0``) is integrated as
+    :func:`mmctl.simulate.simulate_sampled` defines it (hold interval by hold interval, the sample
+    of the TRUE end effector plus its seeded noise held in the kernel's state).
     """
     options = options or SimOptions()
     _check_options(options)
@@ -291,6 +314,8 @@ def simulate_ensemble(loops, x0s, *, options: SimOptions | None = None, keep_sta
     final = np.full((N, n), np.nan)
     out_t_all = np.full((N, T), np.nan) if keep_states else None
     out_x_all = np.full((N, T, n), np.nan) if keep_states else None
+    loops_of = list(loops) if isinstance(loops, (list, tuple)) else [loops] * N
+    held_all = [None] * N
     groups: dict = {}
     for i, c in enumerate(compiled):
         groups.setdefault(c.structure, []).append(i)
@@ -308,9 +333,12 @@ def simulate_ensemble(loops, x0s, *, options: SimOptions | None = None, keep_sta
             ox = np.empty((sel.size, 1, n))
         ag = np.zeros((sel.size, _N_ACC))
         rg = np.zeros((sel.size, 5))
+        # the held samples are kept with the states (the metrics are the kernel's)
+        n_held = max(_n_hold_intervals(loops_of[i], options) for i in idx) if keep_states else 0
+        held = np.full((sel.size, n_held, 2), np.nan)
         start = time.perf_counter()
         K.integrate_ensemble(Xg, flags, Pg, float(options.t_final), float(options.rtol), float(options.atol),
-                             float(options.max_step), grid, thr, keep_states, ot, ox, ag, rg)
+                             float(options.max_step), grid, thr, keep_states, ot, ox, ag, rg, held)
         wall += time.perf_counter() - start
         codes[sel] = rg[:, 0].astype(np.int64)
         acc[sel] = ag
@@ -323,6 +351,9 @@ def simulate_ensemble(loops, x0s, *, options: SimOptions | None = None, keep_sta
                     out_t_all[i, :m] = ot[k, :m]
                     out_x_all[i, :m] = ox[k, :m]
                     final[i] = ox[k, m - 1]
+                if n_held and _n_hold_intervals(loops_of[i], options):
+                    taken = held[k][np.all(np.isfinite(held[k]), axis=1)]
+                    held_all[i] = [(float(a), float(b)) for a, b in taken]
         else:
             final[sel[started]] = ox[started, 0, :]  # the kernel keeps the last sample there
     rows = []
@@ -342,4 +373,5 @@ def simulate_ensemble(loops, x0s, *, options: SimOptions | None = None, keep_sta
         final_states=final, codes=codes, stop=tuple(STOP_NAMES[int(c)] for c in codes),
         stop_reasons=tuple(STOP_REASONS[int(c)] for c in codes), metrics=metrics,
         t=out_t_all, states=out_x_all, n_out=res[:, 1].astype(np.int64), wall_time=wall,
+        held=tuple(held_all) if keep_states else None,
     )

@@ -57,9 +57,14 @@ class CompiledField:
     """
 
     def __init__(self, loop):
+        sensor = getattr(loop, "sensor", None)
+        if sensor is not None and sensor.hold > 0:
+            # the field of a sampled-data loop depends on the state at the last hold instant
+            raise MmctlInputError("sensor.hold", "a sample-and-hold sensor makes the loop a sampled-data system: it has "
+                                  "no vector field f(t, x) (simulate it with mmctl.simulate.simulate)")
         self.loop = loop
         self.compiled = compile_loop(loop)
-        self._ws = np.zeros(2)
+        self._ws = np.zeros(4)
 
     def __call__(self, t, x):
         x = np.asarray(x, dtype=float)
@@ -82,6 +87,6 @@ def fast_field(loop, engine: str = "auto"):
     if supports(loop) and engine_enabled(engine):
         try:
             return CompiledField(loop)
-        except MmctlInputError:  # e.g. a noisy sensor: its noise is pre-drawn over a run's horizon
+        except MmctlInputError:  # a noisy sensor (its noise is pre-drawn over a run's horizon), a held one
             pass
     return loop._rhs

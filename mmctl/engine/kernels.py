@@ -58,6 +58,8 @@ F_RADIUS = 18  # 0: r_hat of the law; 1: algebraic, |p - c_hat| - s (variant (c)
 F_NNOISE = 19  # number of sensor-noise samples (0: noise-free)
 F_OFF_EST = 20
 F_OFF_NOISE = 21
+F_HOLD = 22  # 1: sample-and-hold sensor (period prm[P_HOLD]); the held (s, sdot) is carried in ws[2:4]
+F_ACTUATED = 23  # 1: a static actuator (gain prm[P_ACT_GAIN:+4], saturation prm[P_ACT_UMAX:+4]) after (2.27)
 F_LEN = 24
 
 CTRL_KNOWN, CTRL_ADAPTIVE_CIRCLE, CTRL_ADAPTIVE_CONVEX = 0, 1, 2
@@ -78,8 +80,11 @@ P_REACH = 25  # a lower bound of the curve's reach (Federer): certificate radius
 P_GAPTOL = 26  # gap below which the closest point is not unique (1e-9 x size)
 P_SEP = 27  # separation of distinct candidates (1e-6 x size)
 P_CIRC_R = 30  # CircleOutput radius, centre (31, 32)
+P_HOLD = 28  # sample-and-hold period h of the sensor [s] (F_HOLD)
 P_CENTROID = 33  # area centroid of the true curve (winding number), 2 entries
-P_HEAD = 40
+P_ACT_GAIN = 40  # actuator gain k (4), Actuator.apply
+P_ACT_UMAX = 44  # actuator saturation u_max (4; inf: none)
+P_HEAD = 48
 
 # -- stop codes ----------------------------------------------------------------------
 STOP_COMPLETED = 0
@@ -497,6 +502,9 @@ def sensor_reading(t, x, ws, flags, prm, noisy):
     rate = (o * dy / speed) * pd0 + (-o * dx / speed) * pd1
     s_meas, r_meas = dist, rate
     nn = flags[F_NNOISE]
+    if noisy and flags[F_HOLD] == 1:
+        # sample-and-hold: the sample taken at the last hold instant (take_sample), noise included
+        return ws[2], ws[3], dist, lam, margin, gap
     if noisy and nn > 0:
         on = flags[F_OFF_NOISE]
         period = prm[on]
@@ -508,6 +516,25 @@ def sensor_reading(t, x, ws, flags, prm, noisy):
         s_meas += (1.0 - frac) * prm[on + 1 + 2 * k0] + frac * prm[on + 1 + 2 * k1]
         r_meas += (1.0 - frac) * prm[on + 2 + 2 * k0] + frac * prm[on + 2 + 2 * k1]
     return s_meas, r_meas, dist, lam, margin, gap
+
+
+@njit(cache=True)
+def take_sample(k, x, ws, flags, prm):
+    """The held sample of hold instant :math:`t_k = k h` into ``ws[2:4]`` (``PathSensor.sample``).
+
+    The noise-free :math:`(s, \\dot s)` of the TRUE end effector at ``x`` plus the pre-drawn noise
+    sample :math:`n_k` (noise-free sensors: none).  Returns ``(s_held, sdot_held)``.
+    """
+    s, r, _d, _lam, _m, _g = sensor_reading(0.0, x, ws, flags, prm, False)
+    nn = flags[F_NNOISE]
+    if nn > 0:
+        on = flags[F_OFF_NOISE]
+        kk = min(max(k, 0), nn - 1)
+        s += prm[on + 1 + 2 * kk]
+        r += prm[on + 2 + 2 * kk]
+    ws[2] = s
+    ws[3] = r
+    return s, r
 
 
 @njit(cache=True)
@@ -666,6 +693,20 @@ def preliminary_feedback(x, tau, prm, u, M, mb):
 
 
 @njit(cache=True)
+def apply_actuator(u, flags, prm):
+    """The static actuator :math:`\\operatorname{sat}_{u_{max}}(k \\odot u)` in place (``Actuator.apply``)."""
+    if flags[F_ACTUATED] == 1:
+        for i in range(4):
+            ua = u[i] * prm[P_ACT_GAIN + i]
+            lim = prm[P_ACT_UMAX + i]
+            if ua > lim:
+                ua = lim
+            elif ua < -lim:
+                ua = -lim
+            u[i] = ua
+
+
+@njit(cache=True)
 def _estimator_rate(x, p0, p1, pd0, pd1, s, sdot, flags, prm, out):
     """Adaptive laws of Ch. 4 into ``out[9 + r:]``: gradient (4.13), projection, least squares."""
     oz = 9 + flags[F_R]
@@ -715,7 +756,8 @@ def rhs(t, x, ws, flags, prm, out, scratch):
     """Closed-loop vector field at one state into ``out`` (``ClosedLoop._rhs``).
 
     :math:`\\dot q = G(q) v`; :math:`\\dot v = \\tau` (matched, (2.28)) or
-    :math:`M(q)^{-1}(\\hat m + \\hat M\\tau - m)` with the plant's :math:`M, m` (mismatch);
+    :math:`M(q)^{-1}(u_a - m)` with the plant's :math:`M, m` (mismatch or a static actuator),
+    :math:`u_a = \\operatorname{sat}_{u_{max}}(k \\odot (\\hat m + \\hat M\\tau))` (:func:`apply_actuator`);
     :math:`\\dot w = S w` (3.6a).  ``scratch``: float64 (32,).  Returns False when the
     plant's linear solve is singular.
     """
@@ -736,6 +778,7 @@ def rhs(t, x, ws, flags, prm, out, scratch):
         mv = scratch[24:28]
         tau[0], tau[1], tau[2], tau[3] = tau1, tau2, tau3, tau4
         preliminary_feedback(x, tau, prm, u, M, mv)
+        apply_actuator(u, flags, prm)
         _reduced_inertia(x, prm, P_PLANT, M)
         _reduced_bias(x, prm, P_PLANT, mv)
         for i in range(4):
@@ -806,11 +849,15 @@ def _event_values(x, ws, flags, prm, thr, ev):
 
 # ================================================================== python-callable wrappers (tests)
 @njit(cache=True)
-def rhs_batch(X, flags, prm, warm, t=0.0):
-    """Vector field at time ``t`` at each row of ``X`` (M, n); ``warm`` (M,) previous lambda* (NaN: cold)."""
+def rhs_batch(X, flags, prm, warm, t=0.0, held_s=0.0, held_rate=0.0):
+    """Vector field at time ``t`` at each row of ``X`` (M, n); ``warm`` (M,) previous lambda* (NaN: cold).
+
+    ``held_s, held_rate``: the held sensor sample of a sampled-data loop (``flags[F_HOLD] == 1``).
+    """
     M, n = X.shape
     out = np.empty((M, n))
-    ws = np.zeros(2)
+    ws = np.zeros(4)
+    ws[2], ws[3] = held_s, held_rate
     scratch = np.zeros(32)
     for i in range(M):
         ws[0] = warm[i]
@@ -826,7 +873,7 @@ def project_batch(P, warm, flags, prm):
     """``(lam, gap, dist, margin)`` for each point of ``P`` (M, 2); ``warm`` (M,) (NaN: cold)."""
     M = P.shape[0]
     res = np.empty((M, 4))
-    ws = np.zeros(2)
+    ws = np.zeros(4)
     for i in range(M):
         ws[0] = warm[i]
         ws[1] = 0.0 if math.isnan(warm[i]) else 1.0
@@ -841,7 +888,7 @@ def domain_batch(X, flags, prm):
     """``(det, margin, gap)`` at each row of ``X`` (cold projection)."""
     M = X.shape[0]
     res = np.empty((M, 3))
-    ws = np.zeros(2)
+    ws = np.zeros(4)
     for i in range(M):
         ws[1] = 0.0
         det, margin, gap = domain(X[i], ws, flags, prm)
@@ -968,6 +1015,7 @@ def _sample_metrics(x, t, ws, flags, prm, acc, first):
     mv = scratch[24:28]
     tau[0], tau[1], tau[2], tau[3] = tau1, tau2, tau3, tau4
     preliminary_feedback(x, tau, prm, u, M, mv)
+    apply_actuator(u, flags, prm)  # the force the plant receives (ClosedLoop.signals)
     if first:
         for i in range(13):
             acc[i] = 0.0
@@ -992,7 +1040,7 @@ def _sample_metrics(x, t, ws, flags, prm, acc, first):
 
 
 @njit(cache=True)
-def integrate(x0, flags, prm, t_final, rtol, atol, max_step, grid, thr, out_t, out_x, keep, acc):
+def integrate(x0, flags, prm, t_final, rtol, atol, max_step, grid, thr, out_t, out_x, keep, acc, held):
     """One closed-loop run: DOP853 (SciPy's error control and dense output) with domain events.
 
     Parameters
@@ -1006,6 +1054,8 @@ def integrate(x0, flags, prm, t_final, rtol, atol, max_step, grid, thr, out_t, o
     out_t, out_x : (T + 1,), (T + 1, n) output samples when ``keep``; else shape (1,), (1, n)
         holding the last sample.
     acc : (17,) metrics accumulated on the output samples (see :func:`_sample_metrics`).
+    held : (S, 2) the held sensor samples :math:`(s, \\dot s)` of the hold instants
+        :math:`t_k = k h` (written for ``k < S``; a sampled-data loop only, else unused).
 
     Returns
     -------
@@ -1020,6 +1070,13 @@ def integrate(x0, flags, prm, t_final, rtol, atol, max_step, grid, thr, out_t, o
     dense output by Brent's method (xtol 1e-12) and the run is cut at the earliest root.  The
     dense output (3 extra stages) is built only when an output sample or an event falls in
     the step.
+
+    A sample-and-hold sensor (``flags[F_HOLD] == 1``, period :math:`h` = ``prm[P_HOLD]``) makes
+    the loop a sampled-data system, integrated exactly as :func:`mmctl.simulate.simulate_sampled`
+    does: interval by interval, :math:`[t_k, \\min(t_{k+1}, t_{final})]`, each a fresh DOP853
+    run (initial step selection, ``max_step`` at most :math:`h`) with the sample taken at
+    :math:`t_k` on the TRUE state (:func:`take_sample`) held in the kernel's state; an output
+    time on :math:`t_{k+1}` belongs to the next interval (it sees the next sample).
     """
     n = x0.size
     Kst = np.empty((_N_EXT, n))
@@ -1032,7 +1089,7 @@ def integrate(x0, flags, prm, t_final, rtol, atol, max_step, grid, thr, out_t, o
     err5 = np.empty(n)
     err3 = np.empty(n)
     scratch = np.zeros(32)
-    ws = np.zeros(2)
+    ws = np.zeros(4)
     n_rhs = 0
     T = grid.size
     n_out = 0
@@ -1048,202 +1105,225 @@ def integrate(x0, flags, prm, t_final, rtol, atol, max_step, grid, thr, out_t, o
             for i in range(acc.size):
                 acc[i] = np.nan
             return STOP_INITIAL, 0, 0.0, 0, float(k)
+    sampled = flags[F_HOLD] == 1
+    hold = prm[P_HOLD]
+    n_seg = 1
+    h_max = max_step
+    if sampled:
+        n_seg = int(math.ceil(t_final / hold - 1e-9))
+        h_max = min(max_step, hold)
+        take_sample(0, y, ws, flags, prm)
+        if held.shape[0] > 0:
+            held[0, 0], held[0, 1] = ws[2], ws[3]
     _sample_metrics(x0, 0.0, ws, flags, prm, acc, True)
     n_out = 1
     gi = 1
-    ok = rhs(0.0, y, ws, flags, prm, f, scratch)
-    n_rhs += 1
-    if not ok or not _finite(f):
-        return STOP_NONFINITE_RHS, n_out, 0.0, n_rhs, 0.0
-    # select_initial_step (SciPy common.py), order 7
-    for i in range(n):
-        scale[i] = atol + abs(y[i]) * rtol
-    d0 = _rms(y, scale)
-    d1 = _rms(f, scale)
-    if d0 < 1e-5 or d1 < 1e-5:
-        h0 = 1e-6
-    else:
-        h0 = 0.01 * d0 / d1
-    h0 = min(h0, t_final)
-    for i in range(n):
-        tmp[i] = y[i] + h0 * f[i]
-    ok = rhs(h0, tmp, ws, flags, prm, err3, scratch)
-    n_rhs += 1
-    if not ok or not _finite(err3):
-        return STOP_NONFINITE_RHS, n_out, 0.0, n_rhs, h0
-    for i in range(n):
-        err5[i] = err3[i] - f[i]
-    d2 = _rms(err5, scale) / h0
-    if d1 <= 1e-15 and d2 <= 1e-15:
-        h1 = max(1e-6, h0 * 1e-3)
-    else:
-        h1 = (0.01 / max(d1, d2)) ** (1.0 / 8.0)
-    h_abs = min(100.0 * h0, h1, t_final, max_step)
-    n_short = 0
-    while t < t_final:
-        min_step = 10.0 * abs(np.nextafter(t, math.inf) - t)
-        if h_abs > max_step:
-            h_abs = max_step
-        elif h_abs < min_step:
-            h_abs = min_step
-        accepted = False
-        rejected = False
-        h = 0.0
-        t_new = t
-        while not accepted:
-            if h_abs < min_step:
-                return STOP_FAILED, n_out, t, n_rhs, t
-            h = h_abs
-            t_new = t + h
-            if t_new - t_final > 0.0:
-                t_new = t_final
-            h = t_new - t
-            h_abs = abs(h)
-            for j in range(n):
-                Kst[0, j] = f[j]
-            for s in range(1, _N_STAGES):
-                for j in range(n):
-                    acc_j = 0.0
-                    for m in range(s):
-                        acc_j += Kst[m, j] * _A[s, m]
-                    tmp[j] = y[j] + acc_j * h
-                ok = rhs(t + _C[s] * h, tmp, ws, flags, prm, Kst[s], scratch)
-                n_rhs += 1
-                if not ok or not _finite(Kst[s]):
-                    return STOP_NONFINITE_RHS, n_out, t, n_rhs, t + _C[s] * h
-            for j in range(n):
-                acc_j = 0.0
-                for m in range(_N_STAGES):
-                    acc_j += Kst[m, j] * _B[m]
-                y_new[j] = y[j] + h * acc_j
-            ok = rhs(t + h, y_new, ws, flags, prm, Kst[_N_STAGES], scratch)
-            n_rhs += 1
-            if not ok or not _finite(Kst[_N_STAGES]):
-                return STOP_NONFINITE_RHS, n_out, t, n_rhs, t + h
-            for j in range(n):
-                scale[j] = atol + max(abs(y[j]), abs(y_new[j])) * rtol
-                e5 = 0.0
-                e3 = 0.0
-                for m in range(_N_STAGES + 1):
-                    e5 += Kst[m, j] * _E5[m]
-                    e3 += Kst[m, j] * _E3[m]
-                err5[j] = e5 / scale[j]
-                err3[j] = e3 / scale[j]
-            n5 = 0.0
-            n3 = 0.0
-            for j in range(n):
-                n5 += err5[j] * err5[j]
-                n3 += err3[j] * err3[j]
-            if n5 == 0.0 and n3 == 0.0:
-                error_norm = 0.0
-            else:
-                error_norm = abs(h) * n5 / math.sqrt((n5 + 0.01 * n3) * n)
-            if error_norm < 1.0:
-                if error_norm == 0.0:
-                    factor = MAX_FACTOR
-                else:
-                    factor = min(MAX_FACTOR, SAFETY * error_norm**_ERR_EXP)
-                if rejected:
-                    factor = min(1.0, factor)
-                h_abs *= factor
-                accepted = True
-            else:
-                h_abs *= max(MIN_FACTOR, SAFETY * error_norm**_ERR_EXP)
-                rejected = True
-        t_old = t
-        # domain events at the step's end
-        need_dense = gi < T and grid[gi] <= t_new + 1e-12
-        crossing = False
-        _event_values(y_new, ws, flags, prm, thr, ev_new)
-        for k in range(3):
-            if not ev_new[k] > 0.0 and ev_prev[k] > 0.0:
-                crossing = True
-        t_cut = math.inf
-        cut = -1
-        if need_dense or crossing:
-            # extra stages of the dense output (SciPy's DOP853._dense_output_impl)
-            for s in range(_N_STAGES + 1, _N_EXT):
-                for j in range(n):
-                    acc_j = 0.0
-                    for m in range(s):
-                        acc_j += Kst[m, j] * _A[s, m]
-                    tmp[j] = y[j] + acc_j * h
-                ok = rhs(t_old + _C[s] * h, tmp, ws, flags, prm, Kst[s], scratch)
-                n_rhs += 1
-                if not ok or not _finite(Kst[s]):
-                    return STOP_NONFINITE_RHS, n_out, t, n_rhs, t_old + _C[s] * h
-            for j in range(n):
-                dlt = y_new[j] - y[j]
-                F[0, j] = dlt
-                F[1, j] = h * Kst[0, j] - dlt
-                F[2, j] = 2.0 * dlt - h * (Kst[_N_STAGES, j] + Kst[0, j])
-                for r_ in range(4):
-                    acc_j = 0.0
-                    for m in range(_N_EXT):
-                        acc_j += _D[r_, m] * Kst[m, j]
-                    F[3 + r_, j] = h * acc_j
-            if crossing:
-                for k in range(3):
-                    if not ev_new[k] > 0.0 and ev_prev[k] > 0.0:
-                        root = _brent_event(k, t_old, t_new, ev_prev[k], ev_new[k], F, y, t_old, h, ws, flags, prm, thr, tmp, 1e-12)
-                        if root < t_cut:
-                            t_cut = root
-                            cut = k
-        t_end = t_new if cut < 0 else t_cut
-        while gi < T and grid[gi] <= t_end + 1e-12:
-            _dense_eval(F, y, t_old, h, grid[gi], tmp)
-            wi = n_out if keep else 0
-            out_t[wi] = grid[gi]
-            out_x[wi, :] = tmp
-            _sample_metrics(tmp, grid[gi], ws, flags, prm, acc, False)
-            n_out += 1
-            gi += 1
-        if cut >= 0:
-            if acc[11] < t_cut - 1e-12:
-                _dense_eval(F, y, t_old, h, t_cut, tmp)
-                wi = n_out if keep else 0
-                out_t[wi] = t_cut
-                out_x[wi, :] = tmp
-                _sample_metrics(tmp, t_cut, ws, flags, prm, acc, False)
-                n_out += 1
-            return STOP_DET + cut, n_out, t_cut, n_rhs, t_cut
-        if not _finite(y_new):
-            return STOP_NONFINITE_STATE, n_out, t_new, n_rhs, t_new
-        # the numerical guards (issue 13), on the accepted step; the samples up to t_new are kept
-        big = 0.0
-        for j in range(n):
-            if abs(y_new[j]) > big:
-                big = abs(y_new[j])
-        if big > thr[3]:
-            return STOP_DIVERGED, n_out, t_new, n_rhs, big
-        if n_rhs >= thr[4]:
-            return STOP_RHS_BUDGET, n_out, t_new, n_rhs, float(n_rhs)
-        if h < thr[5] and t_new < t_final:
-            n_short += 1
-            if n_short >= STEP_FLOOR_COUNT:
-                return STOP_STEP_SIZE, n_out, t_new, n_rhs, h
+    for seg in range(n_seg):
+        t_bound = t_final
+        # an output time on the interval's end belongs to the next interval (not to the last one)
+        exclusive = False
+        if sampled:
+            t_bound = min((seg + 1) * hold, t_final)
+            exclusive = seg < n_seg - 1
+            if seg > 0:
+                take_sample(seg, y, ws, flags, prm)
+                if seg < held.shape[0]:
+                    held[seg, 0], held[seg, 1] = ws[2], ws[3]
+        ok = rhs(t, y, ws, flags, prm, f, scratch)
+        n_rhs += 1
+        if not ok or not _finite(f):
+            return STOP_NONFINITE_RHS, n_out, t, n_rhs, t
+        # select_initial_step (SciPy common.py), order 7, on [t, t_bound]
+        interval = t_bound - t
+        for i in range(n):
+            scale[i] = atol + abs(y[i]) * rtol
+        d0 = _rms(y, scale)
+        d1 = _rms(f, scale)
+        if d0 < 1e-5 or d1 < 1e-5:
+            h0 = 1e-6
         else:
-            n_short = 0
-        for j in range(n):
-            y[j] = y_new[j]
-            f[j] = Kst[_N_STAGES, j]
-        for k in range(3):
-            ev_prev[k] = ev_new[k]
-        t = t_new
+            h0 = 0.01 * d0 / d1
+        h0 = min(h0, interval)
+        for i in range(n):
+            tmp[i] = y[i] + h0 * f[i]
+        ok = rhs(t + h0, tmp, ws, flags, prm, err3, scratch)
+        n_rhs += 1
+        if not ok or not _finite(err3):
+            return STOP_NONFINITE_RHS, n_out, t, n_rhs, t + h0
+        for i in range(n):
+            err5[i] = err3[i] - f[i]
+        d2 = _rms(err5, scale) / h0
+        if d1 <= 1e-15 and d2 <= 1e-15:
+            h1 = max(1e-6, h0 * 1e-3)
+        else:
+            h1 = (0.01 / max(d1, d2)) ** (1.0 / 8.0)
+        h_abs = min(100.0 * h0, h1, interval, h_max)
+        n_short = 0
+        while t < t_bound:
+            min_step = 10.0 * abs(np.nextafter(t, math.inf) - t)
+            if h_abs > h_max:
+                h_abs = h_max
+            elif h_abs < min_step:
+                h_abs = min_step
+            accepted = False
+            rejected = False
+            h = 0.0
+            t_new = t
+            while not accepted:
+                if h_abs < min_step:
+                    return STOP_FAILED, n_out, t, n_rhs, t
+                h = h_abs
+                t_new = t + h
+                if t_new - t_bound > 0.0:
+                    t_new = t_bound
+                h = t_new - t
+                h_abs = abs(h)
+                for j in range(n):
+                    Kst[0, j] = f[j]
+                for s in range(1, _N_STAGES):
+                    for j in range(n):
+                        acc_j = 0.0
+                        for m in range(s):
+                            acc_j += Kst[m, j] * _A[s, m]
+                        tmp[j] = y[j] + acc_j * h
+                    ok = rhs(t + _C[s] * h, tmp, ws, flags, prm, Kst[s], scratch)
+                    n_rhs += 1
+                    if not ok or not _finite(Kst[s]):
+                        return STOP_NONFINITE_RHS, n_out, t, n_rhs, t + _C[s] * h
+                for j in range(n):
+                    acc_j = 0.0
+                    for m in range(_N_STAGES):
+                        acc_j += Kst[m, j] * _B[m]
+                    y_new[j] = y[j] + h * acc_j
+                ok = rhs(t + h, y_new, ws, flags, prm, Kst[_N_STAGES], scratch)
+                n_rhs += 1
+                if not ok or not _finite(Kst[_N_STAGES]):
+                    return STOP_NONFINITE_RHS, n_out, t, n_rhs, t + h
+                for j in range(n):
+                    scale[j] = atol + max(abs(y[j]), abs(y_new[j])) * rtol
+                    e5 = 0.0
+                    e3 = 0.0
+                    for m in range(_N_STAGES + 1):
+                        e5 += Kst[m, j] * _E5[m]
+                        e3 += Kst[m, j] * _E3[m]
+                    err5[j] = e5 / scale[j]
+                    err3[j] = e3 / scale[j]
+                n5 = 0.0
+                n3 = 0.0
+                for j in range(n):
+                    n5 += err5[j] * err5[j]
+                    n3 += err3[j] * err3[j]
+                if n5 == 0.0 and n3 == 0.0:
+                    error_norm = 0.0
+                else:
+                    error_norm = abs(h) * n5 / math.sqrt((n5 + 0.01 * n3) * n)
+                if error_norm < 1.0:
+                    if error_norm == 0.0:
+                        factor = MAX_FACTOR
+                    else:
+                        factor = min(MAX_FACTOR, SAFETY * error_norm**_ERR_EXP)
+                    if rejected:
+                        factor = min(1.0, factor)
+                    h_abs *= factor
+                    accepted = True
+                else:
+                    h_abs *= max(MIN_FACTOR, SAFETY * error_norm**_ERR_EXP)
+                    rejected = True
+            t_old = t
+            # domain events at the step's end
+            need_dense = gi < T and grid[gi] <= t_new + 1e-12 and not (exclusive and grid[gi] >= t_bound - 1e-12)
+            crossing = False
+            _event_values(y_new, ws, flags, prm, thr, ev_new)
+            for k in range(3):
+                if not ev_new[k] > 0.0 and ev_prev[k] > 0.0:
+                    crossing = True
+            t_cut = math.inf
+            cut = -1
+            if need_dense or crossing:
+                # extra stages of the dense output (SciPy's DOP853._dense_output_impl)
+                for s in range(_N_STAGES + 1, _N_EXT):
+                    for j in range(n):
+                        acc_j = 0.0
+                        for m in range(s):
+                            acc_j += Kst[m, j] * _A[s, m]
+                        tmp[j] = y[j] + acc_j * h
+                    ok = rhs(t_old + _C[s] * h, tmp, ws, flags, prm, Kst[s], scratch)
+                    n_rhs += 1
+                    if not ok or not _finite(Kst[s]):
+                        return STOP_NONFINITE_RHS, n_out, t, n_rhs, t_old + _C[s] * h
+                for j in range(n):
+                    dlt = y_new[j] - y[j]
+                    F[0, j] = dlt
+                    F[1, j] = h * Kst[0, j] - dlt
+                    F[2, j] = 2.0 * dlt - h * (Kst[_N_STAGES, j] + Kst[0, j])
+                    for r_ in range(4):
+                        acc_j = 0.0
+                        for m in range(_N_EXT):
+                            acc_j += _D[r_, m] * Kst[m, j]
+                        F[3 + r_, j] = h * acc_j
+                if crossing:
+                    for k in range(3):
+                        if not ev_new[k] > 0.0 and ev_prev[k] > 0.0:
+                            root = _brent_event(k, t_old, t_new, ev_prev[k], ev_new[k], F, y, t_old, h, ws, flags, prm, thr, tmp, 1e-12)
+                            if root < t_cut:
+                                t_cut = root
+                                cut = k
+            t_end = t_new if cut < 0 else t_cut
+            while gi < T and grid[gi] <= t_end + 1e-12 and not (exclusive and grid[gi] >= t_bound - 1e-12):
+                _dense_eval(F, y, t_old, h, grid[gi], tmp)
+                wi = n_out if keep else 0
+                out_t[wi] = grid[gi]
+                out_x[wi, :] = tmp
+                _sample_metrics(tmp, grid[gi], ws, flags, prm, acc, False)
+                n_out += 1
+                gi += 1
+            if cut >= 0:
+                if acc[11] < t_cut - 1e-12:
+                    _dense_eval(F, y, t_old, h, t_cut, tmp)
+                    wi = n_out if keep else 0
+                    out_t[wi] = t_cut
+                    out_x[wi, :] = tmp
+                    _sample_metrics(tmp, t_cut, ws, flags, prm, acc, False)
+                    n_out += 1
+                return STOP_DET + cut, n_out, t_cut, n_rhs, t_cut
+            if not _finite(y_new):
+                return STOP_NONFINITE_STATE, n_out, t_new, n_rhs, t_new
+            # the numerical guards (issue 13), on the accepted step; the samples up to t_new are kept
+            big = 0.0
+            for j in range(n):
+                if abs(y_new[j]) > big:
+                    big = abs(y_new[j])
+            if big > thr[3]:
+                return STOP_DIVERGED, n_out, t_new, n_rhs, big
+            if n_rhs >= thr[4]:
+                return STOP_RHS_BUDGET, n_out, t_new, n_rhs, float(n_rhs)
+            if h < thr[5] and t_new < t_bound:
+                n_short += 1
+                if n_short >= STEP_FLOOR_COUNT:
+                    return STOP_STEP_SIZE, n_out, t_new, n_rhs, h
+            else:
+                n_short = 0
+            for j in range(n):
+                y[j] = y_new[j]
+                f[j] = Kst[_N_STAGES, j]
+            for k in range(3):
+                ev_prev[k] = ev_new[k]
+            t = t_new
     return STOP_COMPLETED, n_out, t, n_rhs, t
 
 
 @njit(cache=True)
-def integrate_ensemble(X0, flags, P, t_final, rtol, atol, max_step, grid, thr, keep, out_t, out_x, acc, res):
+def integrate_ensemble(X0, flags, P, t_final, rtol, atol, max_step, grid, thr, keep, out_t, out_x, acc, res, held):
     """Members ``X0[i]``, ``P[i]`` integrated one after the other by :func:`integrate`.
 
     ``out_t`` (N, T + 1), ``out_x`` (N, T + 1, n) when ``keep`` (else shape (N, 1[, n]));
-    ``acc`` (N, 17) metrics; ``res`` (N, 5): code, n_out, t_stop, n_rhs, t_fail.
+    ``acc`` (N, 17) metrics; ``res`` (N, 5): code, n_out, t_stop, n_rhs, t_fail; ``held``
+    (N, S, 2) the held sensor samples of a sampled-data loop (S = 0: not kept).
     """
     N = X0.shape[0]
     for i in range(N):
         code, n_out, t_stop, n_rhs, t_fail = integrate(
-            X0[i], flags, P[i], t_final, rtol, atol, max_step, grid, thr, out_t[i], out_x[i], keep, acc[i]
+            X0[i], flags, P[i], t_final, rtol, atol, max_step, grid, thr, out_t[i], out_x[i], keep, acc[i], held[i]
         )
         res[i, 0] = code
         res[i, 1] = n_out
@@ -1254,7 +1334,7 @@ def integrate_ensemble(X0, flags, P, t_final, rtol, atol, max_step, grid, thr, k
 
 @njit(cache=True)
 def rhs_one(t, x, flags, prm, ws):
-    """Vector field at time ``t``, one state ``x`` (n,), warm start carried in ``ws`` (2,); returns ``(ok, xdot)``."""
+    """Vector field at time ``t``, one state ``x`` (n,), warm start carried in ``ws`` (4,: lambda*, warm flag, held sample); returns ``(ok, xdot)``."""
     out = np.empty(x.size)
     scratch = np.zeros(32)
     ok = rhs(t, x, ws, flags, prm, out, scratch)
@@ -1267,7 +1347,7 @@ def rhs_many(T, X, flags, prm):
     M, n = X.shape
     out = np.empty((M, n))
     ok = np.empty(M, dtype=np.bool_)
-    ws = np.zeros(2)
+    ws = np.zeros(4)
     scratch = np.zeros(32)
     for i in range(M):
         ws[1] = 0.0

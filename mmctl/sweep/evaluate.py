@@ -162,8 +162,11 @@ def ensemble_route(loops: Sequence, scenarios: Sequence, *, route: str = "engine
     Returns
     -------
     simulate : callable or None
-        ``simulate() -> list of metrics dicts`` (keys :data:`mmctl.simulate.METRIC_COLUMNS`),
-        one compiled :func:`mmctl.engine.ensemble.simulate_ensemble` call for the members' loops.
+        ``simulate() -> (list of metrics dicts, list of series)``: the metrics (keys
+        :data:`mmctl.simulate.METRIC_COLUMNS`) of one compiled
+        :func:`mmctl.engine.ensemble.simulate_ensemble` call for the members' loops, and per member
+        the run's timeseries where a column needs it (the adaptive circle's estimates,
+        :func:`adaptive_columns`; an object with ``.timeseries``), else None.
     why : str
         Why not, when ``simulate`` is None.
     """
@@ -179,18 +182,43 @@ def ensemble_route(loops: Sequence, scenarios: Sequence, *, route: str = "engine
         return None, why
     _, simulate_ensemble = _engine()
 
-    def simulate() -> list[dict]:
+    def simulate() -> tuple[list[dict], list]:
         x0s = np.stack([loop.initial_state(s.initial.q, s.initial.v) for loop, s in zip(loops, scenarios)])
-        result = simulate_ensemble(list(loops), x0s, options=options)
+        wants = [_wants_series(loop) for loop in loops]
+        result = simulate_ensemble(list(loops), x0s, options=options, keep_states=any(wants))
         rows = result.metrics.to_dict("records")
+        series = [None] * len(rows)
         for k, stop in enumerate(result.stop):
             if stop == "initial":  # as the single route: an initial state outside the domain is bad input, no metrics
                 reason = rows[k]["reason"]
                 rows[k] = {m: math.nan for m in rows[k]}
                 rows[k].update(status="invalid", reason=f"initial: {reason}")
-        return rows
+            elif wants[k]:
+                series[k] = _series(loops[k], result, k)
+        return rows, series
 
     return simulate, ""
+
+
+def _wants_series(loop) -> bool:
+    """True when a member's row needs its timeseries (the adaptive circle: :func:`adaptive_columns`)."""
+    return bool(loop.adaptive and isinstance(loop.curve, Circle))
+
+
+@dataclass(frozen=True)
+class _Series:
+    timeseries: object
+
+
+def _series(loop, result, k: int) -> _Series:
+    """Member ``k``'s timeseries (:meth:`ClosedLoop.signals`) from an ensemble's kept samples."""
+    import pandas as pd
+
+    m = int(result.n_out[k])
+    if result.held is not None and result.held[k] is not None:
+        loop.sensor.table.values[:] = result.held[k]  # a held sensor reads its samples from its table
+    sig = loop.signals(result.t[k, :m], result.states[k, :m])
+    return _Series(pd.DataFrame({key: np.asarray(sig[key], dtype=float) for key in ("t", "r_hat", "c1_hat", "c2_hat")}))
 
 
 def orbit_columns(scenario, loop, result) -> dict:
@@ -259,11 +287,16 @@ def _failed_row(job: ChunkJob, status: str, reason: str) -> dict:
     return row
 
 
-def _member_row(job: ChunkJob, scenario, loop, result, metrics: dict) -> dict:
-    """The row of one member from its metrics; adaptive columns and the orbit analysis where they apply."""
+def _member_row(job: ChunkJob, scenario, loop, result, metrics: dict, series=None) -> dict:
+    """The row of one member from its metrics; adaptive columns and the orbit analysis where they apply.
+
+    ``result``: the member's single run (None on the ensemble route); ``series``: its timeseries
+    from the ensemble's samples (:func:`_series`) when ``result`` is None.
+    """
     row = {k: metrics[k] for k in job.metrics}
-    if result is not None and loop.adaptive and isinstance(loop.curve, Circle) and len(result.timeseries) > 2:
-        row.update(adaptive_columns(loop, result))
+    run = result if result is not None else series
+    if run is not None and _wants_series(loop) and len(run.timeseries) > 2:
+        row.update(adaptive_columns(loop, run))
     if "orbit" in job.analyses and row["status"] != "invalid":
         row.update(orbit_columns(scenario, loop, result))
     if "gains" in job.analyses:
@@ -283,7 +316,8 @@ def _single_run(job: ChunkJob, scenario, loop) -> dict:
 
 def _ensemble_runs(job: ChunkJob, batched: Callable, scenarios: dict, loops: dict, ids: list[int]) -> dict[int, dict]:
     """The members ``ids`` in one compiled ensemble call."""
-    return {i: _member_row(job, scenarios[i], loops[i], None, metrics) for i, metrics in zip(ids, batched())}
+    rows, series = batched()
+    return {i: _member_row(job, scenarios[i], loops[i], None, metrics, ser) for i, metrics, ser in zip(ids, rows, series)}
 
 
 def evaluate_chunk(job: ChunkJob) -> dict:
