@@ -8,6 +8,9 @@ model).  Prints, from one run and on one core (BLAS limited to one thread):
 * a serial loop of today's ``simulate`` (the numpy fast path) over a few members, per member;
 * a serial Python loop of compiled single runs (``integrate_compiled``) over 20 members;
 * ``simulate_ensemble`` for each N: wall time, members per second, and the ratios;
+* held-sensor adaptive members (fig-4.2 with a sample-and-hold sensor and seeded noise): a
+  serial loop of ``simulate_sampled`` (the numpy sampled-data route) against ``simulate_ensemble``
+  of min(max N, 100) members;
 * the JIT one-off cost is printed by ``benchmarks/simulate.py``.
 
 Run: ``python benchmarks/ensemble.py [N ...]``.  The machine may be shared: ratios within one
@@ -86,7 +89,48 @@ def main(sizes):
     print(f"agreement with simulate (numpy route), first {n_np} members: final state {dev:.1e}, e_pf relative {e_dev:.1e}")
 
 
+def held_members(n, seed=1):
+    """fig-4.2 (adaptive circle) with a sample-and-hold sensor (hold 0.02 s) and sensor noise, 20 s: each
+    member its own noise seed and initial offset."""
+    from mmctl.sensors import SampleTable
+
+    sc = load_scenario("fig-4.2-unknown-circle", ["sensor.hold=0.02", "sensor.noise_std=0.005", "sensor.rate_noise_std=0.01",
+                                                   "sim.t_final=20"])
+    base = build_closed_loop(sc)
+    x_base = initial_state(sc, base)
+    rng = np.random.default_rng(seed)
+    loops, x0s = [], []
+    for k in range(n):
+        loops.append(dataclasses.replace(base, sensor=dataclasses.replace(base.sensor, seed=k, table=SampleTable(0.02))))
+        x0 = x_base.copy()
+        x0[2:4] += rng.uniform(-0.2, 0.2, 2)
+        x0s.append(x0)
+    return loops, np.array(x0s), dataclasses.replace(OPTIONS, t_final=20.0, rtol=sc.sim.rtol, atol=sc.sim.atol)
+
+
+def held(n):
+    from mmctl.simulate import simulate_sampled
+
+    loops, x0s, opt = held_members(n)
+    n_np = 2
+    start = time.perf_counter()
+    ref = [simulate_sampled(loops[k], x0s[k], options=opt) for k in range(n_np)]
+    per_np = (time.perf_counter() - start) / n_np
+    start = time.perf_counter()
+    ens = simulate_ensemble(loops, x0s, options=opt)
+    per = (time.perf_counter() - start) / n
+    dev = max(np.max(np.abs(ens.final_states[k] - ref[k].states[-1])) for k in range(n_np))
+    print()
+    print(f"held-sensor adaptive members: fig-4.2 unknown circle, hold 0.02 s, noise seeded per member, 20 s, "
+          f"rtol {opt.rtol:g} atol {opt.atol:g}")
+    print(f"{'serial loop of simulate_sampled (numpy)':44s} {n_np:8d} {per_np * n_np:9.2f} {1e3 * per_np:10.2f} {1 / per_np:10.2f} {1.0:11.1f}")
+    print(f"{'simulate_ensemble (' + str(int(ens.completed.sum())) + ' completed)':44s} {n:8d} {per * n:9.2f} {1e3 * per:10.2f} "
+          f"{1 / per:10.1f} {per_np / per:11.1f}")
+    print(f"agreement with simulate_sampled, first {n_np} members: final state {dev:.1e}")
+
+
 if __name__ == "__main__":
     sizes = [int(a) for a in sys.argv[1:]] or [10, 100, 1000]
     with threadpool_limits(1):
         main(sizes)
+        held(min(max(sizes), 100))

@@ -13,7 +13,9 @@ Prints, from one run, wall time, right-hand-side evaluations and time per evalua
 5. a naive python-control build: plant and controller as ``nlsys`` blocks joined by ``ct.interconnect``;
 
 then the per-evaluation cost of the RHS alone (compiled: called from Python and inside a compiled
-loop; numpy fast path; numpy checked), the ratios, and the JIT one-off cost (compilation into an
+loop; numpy fast path; numpy checked), the ratios, a held-sensor adaptive run (fig-4.2 with a
+sample-and-hold sensor, hold 0.02 s: the compiled sampled-data run against
+``mmctl.simulate.simulate_sampled``, the numpy route), and the JIT one-off cost (compilation into an
 empty cache, in a subprocess) against loading the cache.
 
 All routes run with BLAS limited to one thread (as the CLI does).
@@ -87,6 +89,34 @@ def jit_cost(cache_dir):
     env = dict(os.environ, NUMBA_CACHE_DIR=cache_dir)
     out = subprocess.run([sys.executable, "-c", JIT_SNIPPET], env=env, capture_output=True, text=True, check=True)
     return [float(v) for v in out.stdout.split()]
+
+
+HELD_SCENARIO, HELD_SETS = "fig-4.2-unknown-circle", ["sensor.hold=0.02", "sim.t_final=20"]
+
+
+def held_sampled_data():
+    """A held-sensor adaptive run (sample-and-hold, hold 0.02 s, 1000 intervals): compiled vs simulate_sampled."""
+    from mmctl.assemble import sim_options
+    from mmctl.simulate import simulate_sampled
+
+    sc = load_scenario(HELD_SCENARIO, HELD_SETS)
+    loop = build_closed_loop(sc)
+    x0, opt = initial_state(sc, loop), sim_options(sc)
+    integrate_compiled(loop, x0, options=SimOptions(t_final=0.1))  # cache load outside the timings
+    t_comp, run = best_of(lambda: integrate_compiled(loop, x0, options=opt), 5)
+    t_sim, res_sim = best_of(lambda: simulate(loop, x0, options=opt), 3)
+    t_np, res_np = best_of(lambda: simulate_sampled(loop, x0, options=opt), 1)
+    print()
+    print(f"{HELD_SCENARIO} with {', '.join(HELD_SETS)}: adaptive circle, sampled-data sensor, DOP853 rtol={opt.rtol:g} "
+          f"atol={opt.atol:g}")
+    print(f"{'route':40s} {'wall [s]':>9s} {'RHS evals':>10s} {'us/eval':>9s} {'x compiled':>11s}")
+    for label, tt, n in (("compiled engine (integrate_compiled)", t_comp, run.n_rhs),
+                         ("mmctl simulate (compiled + timeseries)", t_sim, res_sim.metrics["n_rhs"]),
+                         ("simulate_sampled (numpy, per interval)", t_np, res_np.metrics["n_rhs"])):
+        print(f"{label:40s} {tt:9.4f} {n:10d} {1e6 * tt / max(n, 1):9.2f} {tt / t_comp:11.1f}")
+    print(f"held run: compiled vs simulate_sampled {t_np / t_comp:6.1f}x per run (simulate: {t_np / t_sim:6.1f}x); "
+          f"final-state deviation {np.max(np.abs(run.states[-1] - res_np.states[-1])):.2e}, e_pf relative "
+          f"{abs(res_sim.metrics['e_pf'] / res_np.metrics['e_pf'] - 1):.1e}")
 
 
 def main():
@@ -190,6 +220,8 @@ def main():
           f"{(t_naive / naive_rhs.calls) / (t_comp / run.n_rhs):6.1f}x per evaluation (target >= 20x)")
     print(f"compiled run vs numpy fast path: {t_fast / t_comp:6.1f}x per run, "
           f"{(t_fast / n_fast) / (t_comp / run.n_rhs):6.1f}x per evaluation (target >= 8x)")
+
+    held_sampled_data()
 
     with tempfile.TemporaryDirectory() as cache:
         imp_cold, jit_cold = jit_cost(cache)
