@@ -9,7 +9,8 @@ Prints, from one run, wall time, right-hand-side evaluations and time per evalua
    Python-float kernels, SciPy's DOP853 driven step by step, event checks per step) - the baseline;
 3. a naive numpy RHS under ``scipy.integrate.solve_ivp`` (the checked batched
    ``ClosedLoop.vector_field`` on one state, no events);
-4. ``ct.input_output_response`` on the export ``ClosedLoop.to_nlsys()``;
+4. ``ct.input_output_response`` on the export ``ClosedLoop.to_nlsys()``, and on the same export with
+   its update function on the compiled field (``mmctl.engine.field.compiled_nlsys``, u_d the kernel's input);
 5. a naive python-control build: plant and controller as ``nlsys`` blocks joined by ``ct.interconnect``;
 
 then the per-evaluation cost of the RHS alone (compiled: called from Python and inside a compiled
@@ -156,6 +157,16 @@ def main():
                                     solve_ivp_kwargs={"rtol": RTOL, "atol": ATOL})
     t_export = time.perf_counter() - start
     rows.append(("ct.input_output_response(export)", t_export, upd.calls))
+    from mmctl.engine.field import compiled_nlsys
+
+    sys_fast = compiled_nlsys(loop)
+    upd_fast = counted(sys_fast.updfcn)
+    sys_fast.updfcn = upd_fast
+    start = time.perf_counter()
+    resp_fast = ct.input_output_response(sys_fast, t, np.zeros((4, len(t))), x0, solve_ivp_method="DOP853",
+                                         solve_ivp_kwargs={"rtol": RTOL, "atol": ATOL})
+    t_export_fast = time.perf_counter() - start
+    rows.append(("ct.input_output_response(compiled_nlsys)", t_export_fast, upd_fast.calls))
     # 5. naive interconnect: plant block + controller block
     ctrl = loop.controller
     plant_params = loop.plant
@@ -195,6 +206,7 @@ def main():
         print(f"{label:40s} {tt:9.4f} {n:10d} {1e6 * tt / max(n, 1):9.2f} {tt / t_comp:11.1f}")
     print(f"final-state deviation from the numpy fast path: compiled {np.max(np.abs(run.states[-1] - res.states[-1])):.2e}, "
           f"naive {np.max(np.abs(sol.y[:, -1] - res.states[-1])):.2e}, export {np.max(np.abs(resp.states[:, -1] - res.states[-1])):.2e}, "
+          f"compiled export {np.max(np.abs(resp_fast.states[:, -1] - res.states[-1])):.2e}, "
           f"interconnect {np.max(np.abs(resp_naive.states[:9, -1] - res.states[-1, :9])):.2e}")
 
     # RHS alone, per evaluation, on the states of the run

@@ -570,3 +570,41 @@ def test_compiled_field_equals_fast_path_and_carries_the_warm_start():
     # times per row (the Floquet probes pass a (..., 1) time array)
     np.testing.assert_allclose(f(np.linspace(0.0, 1.0, 20).reshape(4, 5, 1)[..., 0], X.reshape(4, 5, -1)),
                                loop.vector_field(0.0, X).reshape(4, 5, -1), rtol=1e-11, atol=1e-11)
+
+
+@pytest.mark.parametrize("plant", [PARAMS, MISMATCHED], ids=["matched", "mismatched"])
+def test_compiled_export_with_the_disturbance_input_equals_to_nlsys(plant):
+    """compiled_nlsys: the python-control export on the compiled field, u_d the kernel's input;
+    updfcn == ClosedLoop.to_nlsys's (1e-12 relative) with u_d, other parameters and a batch."""
+    import control as ct
+
+    from mmctl.closedloop import Actuator
+    from mmctl.engine.field import CompiledField, compiled_nlsys
+
+    loop = _loop(CurveOutput(TILTED), None, plant)
+    rng = np.random.default_rng(12)
+    X = _random_states(loop, rng, 30)
+    UD = rng.normal(scale=5.0, size=(30, 4))
+    for lp in (loop, dataclasses.replace(loop, actuator=Actuator(gain=(0.9, 1.1, 1.2, 0.7)))):
+        ref_sys, sys = lp.to_nlsys(), compiled_nlsys(lp, engine="compiled")
+        assert (sys.ninputs, sys.noutputs, sys.nstates) == (ref_sys.ninputs, ref_sys.noutputs, ref_sys.nstates)
+        for values in ({}, {"mb": 7.5, "nominal_m2": 1.4}):
+            ref = np.array([ref_sys.updfcn(0.0, x, u, {**ref_sys.params, **values}) for x, u in zip(X, UD)])
+            got = np.array([sys.updfcn(0.0, x, u, {**sys.params, **values}) for x, u in zip(X, UD)])
+            scale = np.max(np.abs(ref), axis=1, keepdims=True)
+            assert np.max(np.abs(got - ref) / scale) <= 1e-12
+            assert np.abs(got - np.array([sys.updfcn(0.0, x, 0 * u, {**sys.params, **values}) for x, u in zip(X, UD)])).max() > 1e-3
+        field = CompiledField(lp)
+        np.testing.assert_allclose(field(0.0, X, UD), lp.vector_field(0.0, X, UD), rtol=1e-11, atol=1e-11)
+    with pytest.raises(MmctlInputError, match="params"):
+        compiled_nlsys(loop).updfcn(0.0, X[0], UD[0], {**ref_sys.params, "mb": -1.0})
+    # a response with a disturbance input: the compiled export follows the numpy export (python-control
+    # interpolates U linearly: the kinks at the T points part the two step sequences by round-off,
+    # so the agreement is that of the integration)
+    x0 = loop.initial_state([0.0, 0.785, 2.0, 2.0, 0.0])
+    T = np.linspace(0.0, 0.5, 51)
+    U = np.vstack([np.sin(7 * T), np.zeros_like(T), 2.0 * np.cos(3 * T), np.zeros_like(T)])
+    kw = {"solve_ivp_method": "DOP853", "solve_ivp_kwargs": {"rtol": 1e-10, "atol": 1e-11}}
+    a = ct.input_output_response(loop.to_nlsys(), T, U, x0, **kw)
+    b = ct.input_output_response(compiled_nlsys(loop, engine="compiled"), T, U, x0, **kw)
+    np.testing.assert_allclose(b.states, a.states, rtol=1e-6, atol=1e-7)

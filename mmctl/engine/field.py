@@ -16,7 +16,7 @@ from mmctl.engine import kernels as K
 from mmctl.engine.compile import compile_loop, supports
 from mmctl.errors import MmctlInputError
 
-__all__ = ["CompiledField", "fast_field", "engine_enabled", "ENGINES"]
+__all__ = ["CompiledField", "fast_field", "compiled_nlsys", "engine_enabled", "ENGINES"]
 
 #: Values of ``engine`` (and of the environment variable ``MMCTL_ENGINE``).
 ENGINES = ("auto", "compiled", "numpy")
@@ -64,19 +64,31 @@ class CompiledField:
                                   "no vector field f(t, x) (simulate it with mmctl.simulate.simulate)")
         self.loop = loop
         self.compiled = compile_loop(loop)
-        self._ws = np.zeros(4)
+        self._ws = np.zeros(8)
 
-    def __call__(self, t, x):
+    def __call__(self, t, x, u_d=None):
+        """:math:`f(t, x)`, or with a generalized-force disturbance ``u_d`` (..., 4) added to the plant
+        input (as ``ClosedLoop._rhs(t, x, u_d)``)."""
         x = np.asarray(x, dtype=float)
         c = self.compiled
-        if x.ndim == 1:
-            ok, out = K.rhs_one(float(t), np.ascontiguousarray(x), c.flags, c.params, self._ws)
+        if x.ndim == 1 and (u_d is None or np.ndim(u_d) == 1):
+            ws = self._ws
+            if u_d is not None:
+                ws[4:8] = u_d
+            try:
+                ok, out = K.rhs_one(float(t), np.ascontiguousarray(x), c.flags, c.params, ws)
+            finally:
+                ws[4:8] = 0.0
             if not ok:
                 raise np.linalg.LinAlgError("Singular matrix")
             return out
-        flat = np.ascontiguousarray(x.reshape(-1, x.shape[-1]))
-        times = np.ascontiguousarray(np.broadcast_to(np.asarray(t, dtype=float), x.shape[:-1]).reshape(-1))
-        ok, out = K.rhs_many(times, flat, c.flags, c.params)
+        batch = np.broadcast_shapes(x.shape[:-1], np.shape(u_d)[:-1]) if u_d is not None else x.shape[:-1]
+        flat = np.ascontiguousarray(np.broadcast_to(x, batch + x.shape[-1:]).reshape(-1, x.shape[-1]))
+        times = np.ascontiguousarray(np.broadcast_to(np.asarray(t, dtype=float), batch).reshape(-1))
+        ud = np.zeros((flat.shape[0], 4)) if u_d is None else np.ascontiguousarray(
+            np.broadcast_to(np.asarray(u_d, dtype=float), batch + (4,)).reshape(-1, 4))
+        x = flat.reshape(batch + x.shape[-1:])
+        ok, out = K.rhs_many(times, flat, c.flags, c.params, ud)
         if not ok.all():
             raise np.linalg.LinAlgError("Singular matrix")
         return out.reshape(x.shape)
@@ -90,3 +102,49 @@ def fast_field(loop, engine: str = "auto"):
         except MmctlInputError:  # a noisy sensor (its noise is pre-drawn over a run's horizon), a held one
             pass
     return loop._rhs
+
+
+def compiled_nlsys(loop, name: str = "mmctl_closed_loop", *, params: dict | None = None, engine: str = "auto"):
+    """:meth:`ClosedLoop.to_nlsys` with its update function on the compiled field (:func:`fast_field`).
+
+    The same python-control ``NonlinearIOSystem`` (inputs ``ud1..ud4``, the same outputs, states and
+    parameters, each parameter value checked as there); ``updfcn`` evaluates the compiled kernel with
+    the disturbance :math:`u_d` as the kernel's input, one compiled field per parameter set.
+
+    Parameters
+    ----------
+    loop : ClosedLoop
+    name : str
+    params : dict, optional
+        As :meth:`ClosedLoop.to_nlsys`.
+    engine : {"auto", "compiled", "numpy"}
+        As :func:`engine_enabled`; without the compiled route the loops' numpy ``_rhs``.
+
+    Returns
+    -------
+    control.NonlinearIOSystem
+    """
+    import dataclasses
+
+    from mmctl import model
+
+    sys = loop.to_nlsys(name, params=params)
+    checked_updfcn = sys.updfcn
+    fields = [f.name for f in dataclasses.fields(model.RobotParams)]
+    cache: dict = {}
+
+    def updfcn(t, x, u, values):
+        values = dict(sys.params, **(values or {}))
+        key = tuple(sorted(values.items()))
+        field = cache.get(key)
+        if field is None:
+            checked_updfcn(t, x, u, values)  # the export's own check of the parameter values
+            plant = dataclasses.replace(loop.plant, **{k: float(values[k]) for k in fields})
+            nominal = dataclasses.replace(loop.controller.params, **{k: float(values[f"nominal_{k}"]) for k in fields})
+            variant = dataclasses.replace(loop, plant=plant, controller=dataclasses.replace(loop.controller, params=nominal))
+            field = fast_field(variant, engine=engine)
+            cache[key] = field
+        return field(t, np.asarray(x, dtype=float), np.asarray(u, dtype=float))
+
+    sys.updfcn = updfcn
+    return sys

@@ -758,8 +758,10 @@ def rhs(t, x, ws, flags, prm, out, scratch):
     :math:`\\dot q = G(q) v`; :math:`\\dot v = \\tau` (matched, (2.28)) or
     :math:`M(q)^{-1}(u_a - m)` with the plant's :math:`M, m` (mismatch or a static actuator),
     :math:`u_a = \\operatorname{sat}_{u_{max}}(k \\odot (\\hat m + \\hat M\\tau))` (:func:`apply_actuator`);
-    :math:`\\dot w = S w` (3.6a).  ``scratch``: float64 (32,).  Returns False when the
-    plant's linear solve is singular.
+    :math:`\\dot w = S w` (3.6a); a generalized-force disturbance :math:`u_d` = ``ws[4:8]`` is added
+    to :math:`u_a` (``ClosedLoop._rhs(t, x, u_d)``; zero in runs).  ``ws`` (8,): the projection's
+    warm start (0, 1), the held sensor sample (2, 3), :math:`u_d` (4-7).  ``scratch``: float64
+    (32,).  Returns False when the plant's linear solve is singular.
     """
     tau1, tau2, tau3, tau4, pl, _e1 = controller_tau(t, x, ws, flags, prm)
     thh, vb = x[4], x[7]
@@ -769,7 +771,9 @@ def rhs(t, x, ws, flags, prm, out, scratch):
     out[3] = math.sin(thh) * vb
     out[4] = x[8]
     ok = True
-    if flags[F_MATCHED] == 1:
+    # a generalized-force disturbance u_d in ws[4:8] (the python-control export's input; 0 in runs)
+    disturbed = ws[4] != 0.0 or ws[5] != 0.0 or ws[6] != 0.0 or ws[7] != 0.0
+    if flags[F_MATCHED] == 1 and not disturbed:
         out[5], out[6], out[7], out[8] = tau1, tau2, tau3, tau4
     else:
         M = scratch[:16].reshape((4, 4))
@@ -779,6 +783,9 @@ def rhs(t, x, ws, flags, prm, out, scratch):
         tau[0], tau[1], tau[2], tau[3] = tau1, tau2, tau3, tau4
         preliminary_feedback(x, tau, prm, u, M, mv)
         apply_actuator(u, flags, prm)
+        if disturbed:
+            for i in range(4):
+                u[i] += ws[4 + i]
         _reduced_inertia(x, prm, P_PLANT, M)
         _reduced_bias(x, prm, P_PLANT, mv)
         for i in range(4):
@@ -856,7 +863,7 @@ def rhs_batch(X, flags, prm, warm, t=0.0, held_s=0.0, held_rate=0.0):
     """
     M, n = X.shape
     out = np.empty((M, n))
-    ws = np.zeros(4)
+    ws = np.zeros(8)
     ws[2], ws[3] = held_s, held_rate
     scratch = np.zeros(32)
     for i in range(M):
@@ -873,7 +880,7 @@ def project_batch(P, warm, flags, prm):
     """``(lam, gap, dist, margin)`` for each point of ``P`` (M, 2); ``warm`` (M,) (NaN: cold)."""
     M = P.shape[0]
     res = np.empty((M, 4))
-    ws = np.zeros(4)
+    ws = np.zeros(8)
     for i in range(M):
         ws[0] = warm[i]
         ws[1] = 0.0 if math.isnan(warm[i]) else 1.0
@@ -888,7 +895,7 @@ def domain_batch(X, flags, prm):
     """``(det, margin, gap)`` at each row of ``X`` (cold projection)."""
     M = X.shape[0]
     res = np.empty((M, 3))
-    ws = np.zeros(4)
+    ws = np.zeros(8)
     for i in range(M):
         ws[1] = 0.0
         det, margin, gap = domain(X[i], ws, flags, prm)
@@ -1089,7 +1096,7 @@ def integrate(x0, flags, prm, t_final, rtol, atol, max_step, grid, thr, out_t, o
     err5 = np.empty(n)
     err3 = np.empty(n)
     scratch = np.zeros(32)
-    ws = np.zeros(4)
+    ws = np.zeros(8)
     n_rhs = 0
     T = grid.size
     n_out = 0
@@ -1334,7 +1341,8 @@ def integrate_ensemble(X0, flags, P, t_final, rtol, atol, max_step, grid, thr, k
 
 @njit(cache=True)
 def rhs_one(t, x, flags, prm, ws):
-    """Vector field at time ``t``, one state ``x`` (n,), warm start carried in ``ws`` (4,: lambda*, warm flag, held sample); returns ``(ok, xdot)``."""
+    """Vector field at time ``t``, one state ``x`` (n,), warm start carried in ``ws`` (8,: lambda*, warm flag,
+    held sample, u_d; see :func:`rhs`); returns ``(ok, xdot)``."""
     out = np.empty(x.size)
     scratch = np.zeros(32)
     ok = rhs(t, x, ws, flags, prm, out, scratch)
@@ -1342,14 +1350,17 @@ def rhs_one(t, x, flags, prm, ws):
 
 
 @njit(cache=True)
-def rhs_many(T, X, flags, prm):
-    """Vector field at times ``T`` (M,) and rows of ``X`` (M, n), cold projections; returns ``(ok (M,), Xdot (M, n))``."""
+def rhs_many(T, X, flags, prm, UD):
+    """Vector field at times ``T`` (M,), rows of ``X`` (M, n) and disturbances ``UD`` (M, 4), cold projections;
+    returns ``(ok (M,), Xdot (M, n))``."""
     M, n = X.shape
     out = np.empty((M, n))
     ok = np.empty(M, dtype=np.bool_)
-    ws = np.zeros(4)
+    ws = np.zeros(8)
     scratch = np.zeros(32)
     for i in range(M):
         ws[1] = 0.0
+        for j in range(4):
+            ws[4 + j] = UD[i, j]
         ok[i] = rhs(T[i], X[i], ws, flags, prm, out[i], scratch)
     return ok, out
