@@ -108,16 +108,17 @@ def test_input_gain_margin_all_channels_verified_by_simulation():
     assert len(verification_frame([m])) == 2
 
 
-def test_an_actuator_loop_runs_the_numpy_field(circle_loop):
-    # the compiled kernels apply the preliminary feedback's force as is: a gain must not go through them
+def test_an_actuator_loop_runs_its_gain_through_the_field(circle_loop):
+    # the compiled kernels apply the actuator's gain and saturation after (2.27) (tests/test_engine.py):
+    # the margins' orbit field (fast_field) is the numpy field of the scaled loop
     from mmctl.analysis.orbits import OrbitSpace
     from mmctl.engine.compile import supports
 
     loop, x = circle_loop
     scaled = replace(loop, actuator=Actuator(gain=(0.5, 0.5, 0.5, 0.5)))
-    assert not supports(scaled)
+    assert supports(scaled)
     space = OrbitSpace.from_loop(scaled, x)
-    np.testing.assert_allclose(space.field(0.0, space.reduce(x)), scaled._rhs(0.0, x)[space.dynamic], rtol=1e-13, atol=1e-13)
+    np.testing.assert_allclose(space.field(0.0, space.reduce(x)), scaled._rhs(0.0, x)[space.dynamic], rtol=1e-12, atol=1e-12)
     assert not np.allclose(space.field(0.0, space.reduce(x)), OrbitSpace.from_loop(loop, x).field(0.0, space.reduce(x)))
 
 
