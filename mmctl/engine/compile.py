@@ -15,6 +15,7 @@ import numpy as np
 
 from mmctl import paths
 from mmctl.control.adaptive import AdaptiveCircleController, AdaptiveConvexController, LeastSquaresLaw, ProjectionLaw
+from mmctl.closedloop import ClosedLoop
 from mmctl.control.pathfollowing import PathFollowingController
 from mmctl.engine import kernels as K
 from mmctl.errors import MmctlInputError
@@ -55,6 +56,9 @@ _CURVES = (paths.Circle, paths.Ellipse, paths.FourierCurve, paths.SplineCurve)
 
 def _why_not(loop) -> tuple[str, str] | None:
     """``(field, reason)`` when ``loop`` has no compiled kernel, else None."""
+    if not isinstance(loop, ClosedLoop):
+        # an ActuatedLoop (rate limit, Padé delay) carries actuator states the kernels do not know
+        return "actuators", f"a {type(loop).__name__} (actuator dynamics: rate limit or delay) has no compiled kernel"
     ctrl = loop.controller
     if loop.adaptive:
         if not isinstance(ctrl, AdaptiveCircleController):
