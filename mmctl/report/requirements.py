@@ -20,6 +20,15 @@ of :math:`k` around 1 with an orbitally asymptotically stable orbit, the measure
 :math:`g = \\min(k_+, 1/k_-)` must be :math:`> x`, and every verification run must agree with
 the margin.  An end with no loss in the searched range (which covers :math:`[1/(2x), 2x]`)
 counts as beyond it; the measured factor is then a lower bound.
+
+``min_offset_distance = x`` [m] and ``min_offset_heading = x`` [rad] (not required by default):
+the largest initial offsets from which the loop, with its actuator limits, reaches the path
+(:func:`mmctl.analysis.margins.offset_margins`, computed by the report's robustness section)
+must be at least :math:`x` on BOTH sides: ``lower <= -x`` (inside the curve / clockwise) and
+``upper >= x`` (outside / counter-clockwise).  A side with a loss counts only with its
+verification runs agreeing (0.95x reaches, 1.05x does not); a side "not lost within" the
+searched range passes when that range reaches :math:`x` (the report searches at least that
+far) and is otherwise not available (fails); nothing beyond the searched range is claimed.
 """
 
 from __future__ import annotations
@@ -79,7 +88,12 @@ class Measurements:
         The all-channel input gain margin (:func:`mmctl.report.review.gain_margin_measurement`):
         ``lower, upper, lower_bounded, upper_bounded, verified, lower_type, upper_type``.
     why : dict of str -> str
-        Why a measurement is not available (keys ``singular``, ``gains``, ``orbit``, ``pe``, ``gain_margin``).
+        Why a measurement is not available (keys ``singular``, ``gains``, ``orbit``, ``pe``,
+        ``gain_margin``, ``offsets``).
+    offsets : dict of str -> dict, or None
+        The initial-offset margins (:func:`mmctl.report.review.offset_margin_measurement`), keyed
+        ``"distance"`` / ``"heading"``: ``lower, upper, lower_bounded, upper_bounded, lower_type,
+        upper_type, searched_low, searched_high, verified``.
     """
 
     status: str
@@ -98,6 +112,7 @@ class Measurements:
     adaptive: bool = False
     gain_margin: dict | None = None
     why: dict | None = None
+    offsets: dict | None = None
 
 
 def _fmt(x: float, unit: str = "") -> str:
@@ -225,6 +240,7 @@ def evaluate_requirements(requirements: RequirementsSection | None, m: Measureme
             x is not None, f"[1/{x:g}, {x:g}] inside (g > {x:g})" if x is not None else "—", measured,
             ok, limit=math.nan if x is None else x, value=g, note=note,
         ))
+    rows.extend(_offset_rows(req, m, why))
     # persistence of excitation (adaptive only)
     if m.adaptive:
         for p in PE_PARAMETERS:
@@ -242,6 +258,77 @@ def evaluate_requirements(requirements: RequirementsSection | None, m: Measureme
                 limit=m.pe_threshold if m.pe_threshold is not None else math.nan, value=rel,
             ))
     return pd.DataFrame(rows, columns=list(REQUIREMENT_COLUMNS))
+
+
+_OFFSET_REQUIREMENTS = (
+    # (key, quantity, unit, (negative side, positive side), description)
+    ("min_offset_distance", "distance", "m", ("inside", "outside"),
+     "the loop (actuator limits included) reaches the path from every initial offset |d| <= x along the path normal, both sides"),
+    ("min_offset_heading", "heading", "rad", ("clockwise", "counter-clockwise"),
+     "the loop (actuator limits included) reaches the path from every initial heading offset |delta| <= x, both directions"),
+)
+
+
+def offset_requirement_side(side: dict, x: float) -> tuple:
+    """One side of an offset margin against the requirement ``x``: ``(ok, note)``, ``ok`` None when it cannot be shown.
+
+    ``side``: ``margin`` (the offset's magnitude, >= 0), ``bounded`` (a loss was found),
+    ``searched`` (the searched range's magnitude on that side), ``verified``.  A bounded margin
+    passes when it is at least ``x`` and its verification runs agree; an unbounded one (no loss
+    within the searched range) when the range reaches ``x``.
+    """
+    if side["bounded"]:
+        if side["margin"] > 0.0 and not side["verified"]:
+            return None, "a verification run at 0.95x/1.05x of the margin disagrees with it"
+        return bool(side["margin"] >= x), ""
+    if side["searched"] >= x:
+        return True, ""
+    return None, f"no loss within the searched {side['searched']:g}, which does not reach {x:g}"
+
+
+def _offset_rows(req, m: Measurements, why: dict) -> list:
+    """The ``min_offset_distance`` / ``min_offset_heading`` rows (when required or measured)."""
+    rows = []
+    for key, quantity, unit, (negative, positive), description in _OFFSET_REQUIREMENTS:
+        x = getattr(req, key)
+        om = (m.offsets or {}).get(quantity)
+        if x is None and om is None:
+            continue
+        if om is None:
+            value, ok, measured, note = math.nan, None, "not available", why.get("offsets", "")
+        else:
+            sides = {
+                "lower": {"margin": -om["lower"], "bounded": om["lower_bounded"], "searched": -om["searched_low"],
+                          "verified": om["verified"], "type": om["lower_type"]},
+                "upper": {"margin": om["upper"], "bounded": om["upper_bounded"], "searched": om["searched_high"],
+                          "verified": om["verified"], "type": om["upper_type"]},
+            }
+            value = min(s["margin"] for s in sides.values())
+
+            def show(s, sign):
+                v = f"{sign * s['margin']:.6g} {unit}"
+                return f"{v} ({s['type']})" if s["bounded"] else f"not lost within {v}"
+
+            measured = f"{negative} {show(sides['lower'], -1)}; {positive} {show(sides['upper'], 1)}"
+            if x is None:
+                ok, note = None, ""
+            else:
+                verdicts = {b: offset_requirement_side(s, x) for b, s in sides.items()}
+                if any(v[0] is False for v in verdicts.values()):
+                    ok = False  # a computed margin below x on one side
+                elif any(v[0] is None for v in verdicts.values()):
+                    ok = None
+                else:
+                    ok = True
+                names = {"lower": negative, "upper": positive}
+                notes = [f"{names[b]}: {v[1]}" for b, v in verdicts.items() if v[1]]
+                note = "; ".join(notes) if notes else ("verified by simulation at 0.95x and 1.05x"
+                                                       if any(s["bounded"] for s in sides.values()) else "")
+        rows.append(_row(
+            key, description, x is not None, f"≥ {x:g} {unit} on both sides" if x is not None else "—", measured, ok,
+            limit=math.nan if x is None else x, value=value, unit=unit, note=note,
+        ))
+    return rows
 
 
 def failed_requirements(table: pd.DataFrame) -> list[str]:

@@ -18,6 +18,9 @@
   set; minutes), the robustness of the orbit (:mod:`mmctl.analysis.margins`, issue 12): the
   input gain margin of all channels together and the plant-mismatch margins of
   ``robustness_mismatch``, each verified by simulation at 0.95x/1.05x, bounded in time;
+  with it when the scenario has actuator limits, or whenever ``[requirements]
+  min_offset_distance`` / ``min_offset_heading`` is set, the largest initial offsets from which
+  the loop reaches the path (:func:`mmctl.analysis.margins.offset_margins`);
 
 and checks the scenario's ``[requirements]`` (:mod:`mmctl.report.requirements`).  Each
 analysis is a :class:`Section` with a status: ``"ok"``, ``"not applicable"``, ``"not
@@ -466,25 +469,59 @@ def _robustness(run: Run, options: ReviewOptions):
 def _robustness_offsets(run: Run, options: ReviewOptions):
     """The largest initial offsets from which the saturated loop reaches the path (:func:`mmctl.analysis.margins.offset_margins`).
 
-    Runs with the robustness section (``robustness="on"``, or ``"auto"`` with ``[requirements]
-    min_gain_margin``) when the scenario's ``[actuators] u_max`` or ``rate_max`` is finite; returns
-    ``(offset margins frame, offset runs frame)``, bounded by ``options.robustness_timeout``.
+    Runs (unless ``robustness="off"``) when ``[requirements] min_offset_distance`` or
+    ``min_offset_heading`` is set (on the loop as it is, limits or not), or with the robustness
+    section (``robustness="on"``, or ``"auto"`` with ``[requirements] min_gain_margin``) when the
+    scenario's ``[actuators] u_max`` or ``rate_max`` is finite.  The distance searched covers at
+    least ``min_offset_distance`` (default 1 m), the heading at least ``min_offset_heading``
+    (default pi), so a side with no loss in range decides the requirement.  Returns ``(offset
+    margins frame, offset runs frame)``, bounded by ``options.robustness_timeout``.
     """
     requirements = run.scenario.requirements
-    wanted = requirements is not None and requirements.min_gain_margin is not None
-    if options.robustness == "off" or (options.robustness == "auto" and not wanted):
+    x_dist = requirements.min_offset_distance if requirements is not None else None
+    x_head = requirements.min_offset_heading if requirements is not None else None
+    required = x_dist is not None or x_head is not None
+    with_gain = requirements is not None and requirements.min_gain_margin is not None
+    if options.robustness == "off":
         return Section("robustness_offsets", "not applicable", "switched off (with the robustness section)")
-    from mmctl.analysis.margins import offset_margins, offset_margins_frame, offset_runs_frame, rate_limits
+    if options.robustness == "auto" and not (required or with_gain):
+        return Section("robustness_offsets", "not applicable",
+                       "switched off (--robustness on, [requirements] min_offset_distance / min_offset_heading or "
+                       "min_gain_margin run them: minutes)")
+    from mmctl.analysis.margins import OffsetOptions, offset_margins, offset_margins_frame, offset_runs_frame, rate_limits
 
-    if not any(math.isfinite(u) for u in tuple(run.loop.actuator.u_max) + rate_limits(run.loop)):
+    if not required and not any(math.isfinite(u) for u in tuple(run.loop.actuator.u_max) + rate_limits(run.loop)):
         return Section("robustness_offsets", "not applicable",
                        "no actuator limit: the scenario has no finite [actuators] u_max or rate_max")
+    defaults = OffsetOptions()
+    offset_options = OffsetOptions(distance_max=max(defaults.distance_max, x_dist or 0.0),
+                                   heading_max=max(defaults.heading_max, x_head or 0.0))
 
     def compute():
-        ms = offset_margins(run.loop, run.x0, sim_options=run.options)
+        ms = offset_margins(run.loop, run.x0, sim_options=run.options, options=offset_options)
         return offset_margins_frame(ms), offset_runs_frame(ms)
 
     return run_bounded(compute, options.robustness_timeout)
+
+
+def offset_margin_measurement(margins: pd.DataFrame) -> dict | None:
+    """The rows of an offset margins frame (``robustness_offsets.csv``) as the requirements read them.
+
+    Returns
+    -------
+    dict or None
+        Keyed ``"distance"`` / ``"heading"`` (the quantities present): ``lower, upper,
+        lower_bounded, upper_bounded, lower_type, upper_type, searched_low, searched_high,
+        verified``; None when the frame has no row.
+    """
+    out = {}
+    for _, r in margins.iterrows():
+        quantity = str(r["quantity"]).removeprefix("initial ")
+        out[quantity] = {"lower": float(r["lower"]), "upper": float(r["upper"]), "lower_bounded": bool(r["lower_bounded"]),
+                         "upper_bounded": bool(r["upper_bounded"]), "lower_type": str(r["lower_type"]),
+                         "upper_type": str(r["upper_type"]), "searched_low": float(r["searched_low"]),
+                         "searched_high": float(r["searched_high"]), "verified": bool(r["verified"])}
+    return out or None
 
 
 def gain_margin_measurement(margins: pd.DataFrame) -> dict | None:
@@ -637,6 +674,12 @@ def review(run: Run | Scenario, *, options: ReviewOptions | None = None, echo: C
     if gain_margin is None:
         rsec = sections["robustness"]
         why["gain_margin"] = f"robustness analysis {rsec.status}" + (f": {rsec.message}" if rsec.message else "")
+    offsets = None
+    if sections["robustness_offsets"].ok:
+        offsets = offset_margin_measurement(sections["robustness_offsets"].data[0])
+    if offsets is None:
+        osec = sections["robustness_offsets"]
+        why["offsets"] = f"offset margins {osec.status}" + (f": {osec.message}" if osec.message else "")
     ts = result.timeseries
     meas = Measurements(
         status=m["status"], reason=m["reason"], t_end=float(m["t_end"]), t_final=float(scenario.sim.t_final),
@@ -644,7 +687,7 @@ def review(run: Run | Scenario, *, options: ReviewOptions | None = None, echo: C
         max_abs_u=tuple(float(m[f"max_abs_u{i}"]) for i in range(1, 5)),
         min_singular_distance=dsing, disk_margins=disk, orbit_stable=orbit_stable,
         orbit_verdict=orbit_sec.message if orbit_sec.ok else "", pe=pe, pe_threshold=pe_threshold, gain_margin=gain_margin,
-        adaptive=loop.adaptive, why=why,
+        adaptive=loop.adaptive, why=why, offsets=offsets,
     )
     requirements = evaluate_requirements(scenario.requirements, meas)
     frames["requirements.csv"] = requirements

@@ -42,6 +42,9 @@ Schema (defaults in parentheses; ``*`` = required)::
                         max_abs_u (none; a number or 4 entries) min_singular_distance (0.05)
                         min_disk_margin (0.5) orbit_stable (false) min_gain_margin (none; x > 1:
                         the stable input-gain interval contains [1/x, x])
+                        min_offset_distance (none; x > 0 m: the saturated loop reaches the path
+                        from every offset |d| <= x along the normal, both sides)
+                        min_offset_heading (none; x in (0, pi] rad: the same for the heading)
                         persistently_excited ([]; true = all of "r", "c1", "c2"; adaptive only)
                         (absent, or every key at its default: stored as None, so it leaves
                         :func:`scenario_hash` unchanged)

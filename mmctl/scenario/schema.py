@@ -365,6 +365,18 @@ class RequirementsSection:
         (``mmctl margins``, found by continuation, verified by simulation) must contain
         :math:`[1/x, x]`, both ends strictly.  ``None``: not required.  Computed by the report's
         robustness section (minutes).
+    min_offset_distance : float or None
+        :math:`x > 0` [m]: from the reference start ON the path (the scenario's start moved along
+        the path normal onto it) the end effector moved along the path normal by :math:`d`, the loop
+        with its actuator limits (``[actuators] u_max``, ``rate_max``) must reach the path for
+        every :math:`|d| \\le x` on BOTH sides (inward, :math:`d < 0`, and outward): the offset
+        margins of :func:`mmctl.analysis.margins.offset_margins` must satisfy ``lower <= -x`` and
+        ``upper >= x``, every verification run agreeing.  A side "not lost within" the searched
+        range passes when that range covers :math:`x` (the report searches at least to
+        :math:`x`).  ``None``: not required.
+    min_offset_heading : float or None
+        :math:`x \\in (0, \\pi]` [rad]: the same for the heading offset (the robot turned rigidly
+        about its end effector), in both directions (clockwise and counter-clockwise).
     persistently_excited : tuple of str
         Parameters (of ``"r", "c1", "c2"``) whose regressor must be persistently exciting
         (adaptive controllers only).
@@ -379,6 +391,8 @@ class RequirementsSection:
     orbit_stable: bool = False
     persistently_excited: tuple[str, ...] = ()
     min_gain_margin: float | None = None
+    min_offset_distance: float | None = None
+    min_offset_heading: float | None = None
 
 
 @dataclass(frozen=True)
