@@ -46,6 +46,7 @@ from scipy import integrate, linalg
 from mmctl.errors import MmctlInputError
 
 __all__ = [
+    "StiffVariationalEquation",
     "FloquetOptions",
     "MonodromyFactors",
     "PeriodicSchur",
@@ -101,6 +102,11 @@ class FloquetOptions:
     near_one : float
         A verdict is "near 1" when the deciding multiplier has :math:`|\\log|\\mu|| <` ``near_one``;
         near 1 with a failed gate the verdict is ``"undecided"``.
+    max_magnus_steps : int
+        Largest number of Magnus steps per period (the Jacobians of all steps are held in memory:
+        about ``max_magnus_steps * 3 * n * n * 8`` bytes, times the doubling).  A variational
+        equation that needs more (a stiff loop: :math:`T \\max\\|A\\|_2 /` ``step_norm`` above it) is
+        refused with :class:`StiffVariationalEquation` instead of exhausting the memory.
     """
 
     rtol: float = 1e-12
@@ -119,6 +125,7 @@ class FloquetOptions:
     liouville_gate: float = 1e-8
     doubling_gate: float = 1e-6
     near_one: float = 0.1
+    max_magnus_steps: int = 100_000
 
     def __post_init__(self):
         for name in ("rtol", "atol", "step_norm", "group_range", "block_tol", "stability_tol",
@@ -128,8 +135,32 @@ class FloquetOptions:
                 raise MmctlInputError(f"floquet.{name}", f"must be positive and finite, got {value!r}")
         if self.magnus_steps is not None and not (isinstance(self.magnus_steps, int) and self.magnus_steps >= 1):
             raise MmctlInputError("floquet.magnus_steps", f"must be a positive integer or None, got {self.magnus_steps!r}")
+        if not (isinstance(self.max_magnus_steps, int) and not isinstance(self.max_magnus_steps, bool)
+                and self.max_magnus_steps >= 1):
+            raise MmctlInputError("floquet.max_magnus_steps", f"must be a positive integer, got {self.max_magnus_steps!r}")
         if not (1 <= self.min_periods <= self.max_periods):
             raise MmctlInputError("floquet.min_periods", f"need 1 <= min_periods <= max_periods, got {self.min_periods}, {self.max_periods}")
+
+
+#: Points per batched Jacobian call of :func:`monodromy_factors` (bounds its memory).
+_JACOBIAN_CHUNK = 8192
+
+
+class StiffVariationalEquation(MmctlInputError):
+    """The variational equation needs more Magnus steps than ``FloquetOptions.max_magnus_steps``.
+
+    Attributes
+    ----------
+    steps : int
+        The steps it would need.
+    max_jacobian_norm : float
+        :math:`\\max\\|A\\|_2` on the probe grid [1/s].
+    """
+
+    def __init__(self, field: str, message: str, *, steps: int, max_jacobian_norm: float):
+        super().__init__(field, message)
+        self.steps = int(steps)
+        self.max_jacobian_norm = float(max_jacobian_norm)
 
 
 def _one_blas_thread():
@@ -336,6 +367,13 @@ def monodromy_factors(f, T, x0=None, *, orbit=None, jacobian=None, options: Floq
         n_jac += len(probe_t)
         rho = float(np.max(np.linalg.norm(A_probe, ord=2, axis=(-2, -1))))
         N = max(256, int(math.ceil(T * rho / options.step_norm)))
+        if N > options.max_magnus_steps:
+            i, j = np.unravel_index(int(np.argmax(np.max(np.abs(A_probe), axis=0))), A_probe.shape[-2:])
+            raise StiffVariationalEquation(
+                "floquet.max_magnus_steps",
+                f"the variational equation is too stiff for the Magnus product: max ||A|| = {rho:.3g} 1/s along the orbit "
+                f"(largest entry dx{i}'/dx{j}) needs {N:,} steps per period of {T:.6g} s, more than {options.max_magnus_steps:,}",
+                steps=N, max_jacobian_norm=rho)
     else:
         N = options.magnus_steps
     h = T / N
@@ -346,7 +384,9 @@ def monodromy_factors(f, T, x0=None, *, orbit=None, jacobian=None, options: Floq
     M_grid = max(64, N // 4)
     t_trace = (np.arange(M_grid) + 1.0 / 7.0) * (T / M_grid)  # offset 1/7 of a grid step
     t_all = np.concatenate([t_nodes, t_trace])
-    A_all = jacobian(t_all, states(t_all))
+    # in chunks: the central differences of one chunk hold 2 n perturbed states per point
+    A_all = np.concatenate([jacobian(t_all[i:i + _JACOBIAN_CHUNK], states(t_all[i:i + _JACOBIAN_CHUNK]))
+                            for i in range(0, len(t_all), _JACOBIAN_CHUNK)])
     n_jac += len(t_all)
     if not np.all(np.isfinite(A_all)):
         raise RuntimeError("the Jacobian of the vector field is not finite along the orbit")

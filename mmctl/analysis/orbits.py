@@ -44,7 +44,8 @@ from scipy import integrate
 
 from mmctl import model, paths, progress
 from mmctl.analysis.attribution import attribute_eigenvalues, designed_poles
-from mmctl.analysis.floquet import FloquetOptions, FloquetResult, central_difference_jacobian, floquet_analysis, integrate_orbit, monodromy_factors
+from mmctl.analysis.floquet import (FloquetOptions, FloquetResult, StiffVariationalEquation, central_difference_jacobian,
+                                    floquet_analysis, integrate_orbit, monodromy_factors)
 from mmctl.analysis.zerodynamics import (
     InternalFixedPoint,
     InternalReturnMap,
@@ -862,6 +863,30 @@ def _internal_map_evidence(loop, x0, returns, options, use_map, evidence, timing
     return imap
 
 
+def _stiff_loop_error(loop, exc: StiffVariationalEquation) -> StiffVariationalEquation:
+    """The Floquet refusal of a stiff variational equation, naming the scenario field that makes it stiff.
+
+    An :class:`~mmctl.actuation.ActuatedLoop` adds actuator states on the actuator's time scale
+    (a rate limiter's bandwidth K: its Jacobian rows are K times the command's sensitivity):
+    the field named is ``actuators.rate_bandwidth`` (a rate limiter) or ``actuators`` (other
+    actuator dynamics); a plain loop keeps ``floquet.max_magnus_steps``.
+    """
+    dynamics = getattr(loop, "dynamics", None)
+    if dynamics is None:
+        return exc
+    bandwidth = getattr(dynamics, "bandwidth", None)
+    if bandwidth is not None:
+        field_name = "actuators.rate_bandwidth"
+        why = (f"the rate limiter's first-order model (bandwidth K = {float(np.max(np.atleast_1d(bandwidth))):g} 1/s) "
+               f"makes the loop stiff")
+    else:
+        field_name, why = "actuators", f"the actuator dynamics ({type(dynamics).__name__}) make the loop stiff"
+    return StiffVariationalEquation(
+        field_name, f"no Floquet analysis of this loop: {why}; {exc.message} (floquet.max_magnus_steps); "
+                    "the initial-offset margins (by simulation: mmctl margins --channels none) still apply",
+        steps=exc.steps, max_jacobian_norm=exc.max_jacobian_norm)
+
+
 class _Timer:
     """Wall-clock seconds per step, into a dict (``timings``); each step is announced to :mod:`mmctl.progress`."""
 
@@ -1018,7 +1043,10 @@ def analyze_orbit(loop, x0=None, *, transient=None, sim_options: SimOptions | No
 
     # 5. Floquet, and what each mode is
     with _Timer(timings, "floquet"):
-        fl = floquet_analysis(space.field, shoot.period, shoot.x0, orbit=shoot.orbit, options=options.floquet)
+        try:
+            fl = floquet_analysis(space.field, shoot.period, shoot.x0, orbit=shoot.orbit, options=options.floquet)
+        except StiffVariationalEquation as exc:
+            raise _stiff_loop_error(loop, exc) from None
     T = shoot.period
     designed = designed_poles(ctrl.gains)
     labels, matched, unmatched = attribute_eigenvalues(fl.exponents, designed, period=T, tol=options.match_tol,

@@ -185,8 +185,16 @@ def run(args) -> int:
     saturated = any(math.isfinite(u) for u in tuple(run_.loop.actuator.u_max) + rate_limits(run_.loop))
     want_offsets = args.offsets == "on" or (args.offsets == "auto" and saturated)
     want_orbit = bool(channels or mismatch) or not want_offsets
-    start = analyze_orbit(run_.loop, run_.x0, transient=run_.result, sim_options=run_.options, name=run_.name)
-    if not start.has_orbit and want_orbit:
+    from mmctl.analysis.floquet import StiffVariationalEquation
+
+    try:
+        start = analyze_orbit(run_.loop, run_.x0, transient=run_.result, sim_options=run_.options, name=run_.name)
+        orbit_line = start.verdict
+    except StiffVariationalEquation as exc:
+        if want_orbit:
+            raise  # the gain / mismatch margins need the Floquet exponents: one line naming the field, exit 2
+        start, orbit_line = None, f"not analysed ({exc})"
+    if start is not None and not start.has_orbit and want_orbit:
         raise MmctlInputError("scenario", f"no periodic orbit of the nominal loop to take margins about: {start.verdict}")
     console = Console(args)
     fmt = "%.12g"
@@ -194,9 +202,10 @@ def run(args) -> int:
     from mmctl.columns import write_columns
 
     with output_folder(args) as folder:
-        lines = [f"scenario   {scenario.name}", f"orbit      {start.verdict}"]
+        lines = [f"scenario   {scenario.name}", f"orbit      {orbit_line}"]
         saturation = None
-        if start.has_orbit:
+        has_orbit = start is not None and start.has_orbit
+        if has_orbit:
             folder.write_csv("nominal_floquet.csv", start.modes, index=False, float_format=fmt)
             saturation = saturation_frame(run_.loop, start)
             folder.write_csv("saturation.csv", saturation, index=False, float_format=fmt)
@@ -211,7 +220,7 @@ def run(args) -> int:
             folder.write_csv("offset_runs.csv", offset_runs_frame(offsets), index=False, float_format=fmt)
             lines += offset_lines(offsets)
         margins = []
-        if start.has_orbit:
+        if has_orbit:
             margins = gain_margins(run_.loop, run_.x0, sim_options=run_.options, options=options, start=start,
                                    progress=lambda text: console.status(f"progress   {text}"))
             margins += mismatch_margins(run_.loop, run_.x0, mismatch, sim_options=run_.options, options=options, start=start,

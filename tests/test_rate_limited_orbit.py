@@ -1,0 +1,96 @@
+"""The bundled rate-limited scenario with a periodic orbit, and the Floquet refusal of a stiff loop (issue 12)."""
+
+import math
+
+import numpy as np
+import pytest
+from scipy import linalg
+
+from mmctl import model
+from mmctl.actuation import ActuatedLoop
+from mmctl.analysis.floquet import FloquetOptions, StiffVariationalEquation, monodromy_factors
+from mmctl.assemble import build_closed_loop, initial_state
+from mmctl.errors import MmctlInputError
+from mmctl.run import run_scenario
+from mmctl.scenario import load_scenario
+
+NAME = "orbit-circle-l0.5-rate-limit"
+
+
+def test_the_scenario_is_rate_limited_and_starts_on_the_path():
+    sc = load_scenario(NAME)
+    assert sc.actuators.u_max == (20.0,) * 4 and sc.actuators.rate_max == (200.0,) * 4
+    loop = build_closed_loop(sc)
+    assert isinstance(loop, ActuatedLoop)
+    x0 = initial_state(sc, loop)
+    # the end effector on the circle r = 1.9 (closed form |p - c| - r), the arm straight along the heading
+    p = model.end_effector(x0[:5], loop.plant)
+    assert abs(math.hypot(*p) - 1.9) < 1e-12
+    assert x0[1] == 0.0 and x0[0] == x0[4]
+    # the actuator starts at rest under the command at the start, below u_max
+    nb = loop.n_base_states
+    np.testing.assert_allclose(x0[nb:], loop.command(x0[:nb]), rtol=1e-12)
+    assert np.max(np.abs(x0[nb:])) < 20.0
+
+
+@pytest.mark.slow
+def test_the_rate_limited_loop_is_on_its_orbit():
+    # two laps (T = 2 pi s: eta2_ref = 1 on r = 1.9 with velocity tracking), numpy field (~15 s)
+    T = 2 * math.pi
+    run = run_scenario(load_scenario(NAME, [f"sim.t_final={2 * T!r}", f"sim.dt_output={T / 2000!r}"]))
+    assert run.result.status == "completed"
+    ts = run.result.timeseries
+    # on the path all along, and periodic: the state (arm angle, velocities, actuator) returns after each lap
+    assert np.max(np.abs(ts["dist"])) < 1e-9
+    X, t = run.result.states, run.result.t
+    i1, i2 = (int(np.argmin(np.abs(t - k * T))) for k in (1, 2))
+    assert t[i1] == pytest.approx(T) and t[i2] == pytest.approx(2 * T)
+    nb = run.loop.n_base_states
+    periodic = [1, 5, 6, 7, 8] + list(range(nb, X.shape[1]))
+    assert np.max(np.abs(X[i1, periodic] - X[0, periodic])) < 1e-9
+    assert np.max(np.abs(X[i2, periodic] - X[i1, periodic])) < 1e-9
+    # on the circle's orbit the command is constant: the limiter is at rest (no slew), far below rate_max
+    z = X[:, nb:]
+    assert np.max(np.abs(np.diff(z, axis=0))) < 1e-8
+    assert 2.0 < np.max(np.abs(ts["u1"])) < 3.0  # the orbit needs at most ~2.4 N m: no saturation
+
+
+def test_a_stiff_variational_equation_is_refused_and_a_larger_cap_computes_it():
+    # x' = A x with ||A|| = 1e4: T ||A|| / step_norm = 2e4 steps
+    A = np.diag([-1.0e4, -1.0, 0.5])
+
+    def f(t, X):
+        return np.einsum("ij,...j->...i", A, X)
+
+    opts = FloquetOptions(max_magnus_steps=5000)
+    with pytest.raises(StiffVariationalEquation, match="too stiff") as info:
+        monodromy_factors(f, 1.0, np.ones(3), orbit=lambda t: np.zeros((3, np.size(t))),
+                          jacobian=lambda t, X: np.broadcast_to(A, (len(t), 3, 3)), options=opts)
+    assert info.value.field == "floquet.max_magnus_steps" and info.value.steps >= 20_000
+    assert info.value.max_jacobian_norm == pytest.approx(1.0e4)
+    fac = monodromy_factors(f, 1.0, np.ones(3), orbit=lambda t: np.zeros((3, np.size(t))),
+                            jacobian=lambda t, X: np.broadcast_to(A, (len(t), 3, 3)), options=FloquetOptions())
+    assert fac.magnus_steps >= 20_000
+    # the product of the factors is expm(A T) (the slow modes; the fast one underflows to 0)
+    M = fac.matrix()
+    np.testing.assert_allclose(np.diag(M)[1:], np.exp([-1.0, 0.5]), rtol=1e-12)
+    assert abs(M[0, 0]) <= 1e-300 and linalg.expm(A)[0, 0] == 0.0
+
+
+def test_max_magnus_steps_is_validated():
+    for bad in (0, -3, 1.5, True):
+        with pytest.raises(MmctlInputError, match="floquet.max_magnus_steps"):
+            FloquetOptions(max_magnus_steps=bad)
+
+
+@pytest.mark.slow
+def test_margins_on_the_rate_limited_orbit_refuse_by_name(tmp_path, capsys):
+    # the rate limiter's 5 ms lag makes the variational equation stiff (max ||A|| ~ 4.8e4 1/s: ~6e5 Magnus steps);
+    # the gain margins need the Floquet exponents: one line naming the field, exit 2, nothing written
+    from mmctl.cli import main
+
+    out = tmp_path / "m"
+    assert main(["margins", NAME, "--set", "sim.t_final=4", "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "actuators.rate_bandwidth" in err[0] and "stiff" in err[0], err
+    assert not out.exists()
