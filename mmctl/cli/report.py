@@ -55,7 +55,9 @@ def register(subparsers) -> None:
                    help="wall-clock limit of the orbit analysis in seconds (default 120)")
     p.add_argument("--robustness", choices=("auto", "on", "off"), default="auto",
                    help="Robustness section: the orbit's input gain margin (all channels) by continuation, verified by "
-                        "simulation; MINUTES. auto (default): only when [requirements] min_gain_margin asks; on; off")
+                        "simulation, and the initial-offset margins under actuator limits; MINUTES. auto (default): the gain margin "
+                        "when [requirements] min_gain_margin asks, the offsets when min_offset_distance/min_offset_heading "
+                        "ask (or with the gain margin on a limited scenario); on; off")
     p.add_argument("--robustness-mismatch", dest="robustness_mismatch", default="", metavar="NAMES",
                    help="plant parameters (mb,m1,m2,Iz,l1,l2) whose mismatch margin the Robustness section adds "
                         "(controller's model fixed; 0.5-3 min each)")

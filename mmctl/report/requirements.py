@@ -269,7 +269,7 @@ _OFFSET_REQUIREMENTS = (
 )
 
 
-def offset_requirement_side(side: dict, x: float) -> tuple:
+def _offset_side(side: dict, x: float) -> tuple:
     """One side of an offset margin against the requirement ``x``: ``(ok, note)``, ``ok`` None when it cannot be shown.
 
     ``side``: ``margin`` (the offset's magnitude, >= 0), ``bounded`` (a loss was found),
@@ -313,7 +313,7 @@ def _offset_rows(req, m: Measurements, why: dict) -> list:
             if x is None:
                 ok, note = None, ""
             else:
-                verdicts = {b: offset_requirement_side(s, x) for b, s in sides.items()}
+                verdicts = {b: _offset_side(s, x) for b, s in sides.items()}
                 if any(v[0] is False for v in verdicts.values()):
                     ok = False  # a computed margin below x on one side
                 elif any(v[0] is None for v in verdicts.values()):
