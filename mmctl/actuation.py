@@ -13,11 +13,14 @@ place.  Two insertion points (``point``):
   preliminary feedback's generalized force (Eq. (2.27)); the plant receives :math:`a`
   (then the base loop's static :class:`~mmctl.closedloop.Actuator`, gain and saturation):
   :math:`\\dot v = M(q)^{-1}(a - m(q, v))` (Eq. (2.17), the PLANT's parameters);
-* ``"linearized"`` (after the decoupling): :math:`c = \\tau(x)`, the linearized input of
-  Eq. (2.28); the plant receives :math:`\\hat m(q, v) + \\hat M(q)\\, a` (Eq. (2.27) at the
-  current :math:`q, v`).  With the controller's model equal to the plant and a static
-  identity this is :math:`\\dot v = a`: each output loop is its linear subsystem with the
-  actuator in series.
+* ``"linearized"`` (after the decoupling): :math:`c = v = (v_t, v_k, v_{\\zeta,1}, v_{\\zeta,2})`,
+  the inputs of the linear subsystems (Eq. (3.22)); the plant receives the preliminary
+  feedback (2.27) of :math:`\\tau_a = A_{PF}(q)^{-1}(a - b_{PF}(q, v))` (Eq. (3.10) with :math:`a`
+  in place of :math:`v`, at the current :math:`q, v`).  With the controller's model equal to
+  the plant and a static identity, :math:`\\dot v = \\tau_a` (2.28) and the outputs obey
+  :math:`\\ddot y_{PF} = a`: each output loop is EXACTLY its linear subsystem with the actuator
+  in series.  (Acting on :math:`\\tau` instead would not: :math:`\\tau(t-d)` carries
+  :math:`A_{PF}(q(t-d))^{-1}`, applied at :math:`q(t)`.)
 
 The controller's own state (the exosystem (3.6a)) evolves with the current state.
 
@@ -285,6 +288,7 @@ class ActuatedLoop:
             raise MmctlInputError("controller.kind", "actuator dynamics are supported for PF1/PF2 loops (known path)")
         lin = self.point == "linearized" and self.loop.plant == self.loop.controller.params and self.loop.actuator.static_identity
         object.__setattr__(self, "_exact_linear", lin)
+        object.__setattr__(self, "_single_ok", self.loop.known_path and hasattr(self.loop.controller, "_decoupled_single"))
 
     # -- delegated description of the loop --------------------------------------------
     plant = property(lambda self: self.loop.plant)
@@ -343,15 +347,17 @@ class ActuatedLoop:
         return x[..., :nb], x[..., nb:]
 
     def command(self, x) -> np.ndarray:
-        """The command :math:`c(x)` at plain-loop states ``x`` (..., n_base): :math:`u` (2.27) or :math:`\\tau`."""
+        """The command :math:`c(x)` at plain-loop states ``x`` (..., n_base): :math:`u` (2.27) or :math:`v` (3.22)."""
         x = np.asarray(x, dtype=float)
         q, v, w = x[..., :5], x[..., 5:9], x[..., 9:]
+        if self.point == "linearized":
+            if x.ndim == 1 and self._single_ok:
+                return np.array(self.loop.controller._decoupled_single(q.tolist(), v.tolist(), w.tolist())[0])
+            return self.loop.controller.evaluate(q, v, w).v_aux
         if x.ndim == 1 and self.loop.known_path:
             tau = np.array(self.loop.controller._tau_single(q.tolist(), v.tolist(), w.tolist()))
         else:
             tau = self.loop.controller.tau(q, v, w)
-        if self.point == "linearized":
-            return tau
         return model.preliminary_feedback(q, v, tau, self.loop.controller.params)
 
     def initial_state(self, q0, v0=None, z0=None) -> np.ndarray:
@@ -367,14 +373,27 @@ class ActuatedLoop:
         return np.concatenate([x_plain, self.dynamics.steady_state(self.command(x_plain))], axis=-1)
 
     # -- dynamics -------------------------------------------------------------------
-    def plant_acceleration(self, q, v, applied) -> np.ndarray:
-        """:math:`\\dot v` for the applied signal ``applied`` (..., 4) (a force at ``"input"``, a
-        linearized input at ``"linearized"``)."""
+    def applied_tau(self, x, applied) -> np.ndarray:
+        """``"linearized"``: :math:`\\tau_a = A_{PF}^{-1}(a - b_{PF}) = \\tau + A_{PF}^{-1}(a - v)` (Eq. (3.10)) at
+        plain-loop states ``x`` (..., n_base) for applied subsystem inputs ``applied`` (..., 4)."""
+        x = np.asarray(x, dtype=float)
+        if x.ndim == 1 and self._single_ok:
+            a = np.asarray(applied, dtype=float).tolist()
+            return np.array(self.loop.controller._decoupled_single(x[:5].tolist(), x[5:9].tolist(), x[9:].tolist(), a)[1])
+        sig = self.loop.controller.evaluate(x[..., :5], x[..., 5:9], x[..., 9:])
+        return sig.tau + np.linalg.solve(sig.decoupling, (np.asarray(applied, dtype=float) - sig.v_aux)[..., None])[..., 0]
+
+    def plant_acceleration(self, x, applied) -> np.ndarray:
+        """:math:`\\dot v` at plain-loop states ``x`` (..., n_base) for the applied signal ``applied`` (..., 4)
+        (a force at ``"input"``, the subsystems' inputs at ``"linearized"``)."""
         base = self.loop
+        x = np.asarray(x, dtype=float)
+        q, v = x[..., :5], x[..., 5:9]
         if self.point == "linearized":
+            tau_a = self.applied_tau(x, applied)
             if self._exact_linear:
-                return np.asarray(applied, dtype=float)  # (2.27) with exact knowledge: vdot = a (2.28)
-            u = model.preliminary_feedback(q, v, applied, base.controller.params)
+                return tau_a  # (2.27) with exact knowledge: vdot = tau_a (2.28)
+            u = model.preliminary_feedback(q, v, tau_a, base.controller.params)
         else:
             u = np.asarray(applied, dtype=float)
         if not base.actuator.static_identity:
@@ -389,7 +408,7 @@ class ActuatedLoop:
         c = self.command(xb)
         zdot = self.dynamics.rate(z, c)
         a = self.dynamics.output(z, c)
-        vdot = self.plant_acceleration(q, v, a)
+        vdot = self.plant_acceleration(xb, a)
         if x.ndim == 1 and self.loop.known_path:
             thh, vb = float(q[4]), float(v[2])
             qdot = np.array([v[0], v[1], math.cos(thh) * vb, math.sin(thh) * vb, v[3]])
@@ -423,7 +442,7 @@ class ActuatedLoop:
         c = self.command(xb)
         a = self.dynamics.output(z, c)
         if self.point == "linearized":
-            a = model.preliminary_feedback(xb[..., :5], xb[..., 5:9], a, self.loop.controller.params)
+            a = model.preliminary_feedback(xb[..., :5], xb[..., 5:9], self.applied_tau(xb, a), self.loop.controller.params)
         if not self.loop.actuator.static_identity:
             a = self.loop.actuator.apply(a)
         return a

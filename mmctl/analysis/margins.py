@@ -32,12 +32,13 @@ import numpy as np
 import pandas as pd
 from scipy import integrate
 
-from mmctl.analysis.continuation import ContinuationOptions, ContinuationResult, continue_orbit, loop_family_orbits
+from mmctl.analysis.continuation import ContinuationOptions, ContinuationResult, classify_crossing, continue_orbit, loop_family_orbits
 from mmctl.errors import MmctlInputError
 
 __all__ = ["orbit_input_peaks", "saturation_frame", "SATURATION_COLUMNS", "MarginOptions", "Verification", "Margin", "gain_margins", "mismatch_margins", "orbit_residual_distance",
            "MISMATCH_PARAMETERS", "verify_orbit_convergence", "MARGIN_COLUMNS",
-           "VERIFICATION_COLUMNS"]
+           "VERIFICATION_COLUMNS", "DelayOptions", "delay_margins", "verify_delay_convergence",
+           "linear_delay_margins", "DELAY_COLUMNS", "DELAY_POINT_EXPLANATIONS", "delay_frame"]
 
 #: Columns of ``margins.csv``.
 MARGIN_COLUMNS = ("quantity", "channel", "nominal", "lower", "lower_type", "lower_bounded", "upper", "upper_type",
@@ -172,6 +173,8 @@ class Margin:
     residual_distance_max: float = float("nan")
     verification: tuple = ()
     continuation: tuple = field(default=(), repr=False)
+    #: Margin-specific evidence (the delay margin: ``scan``, ``convergence`` DataFrames, ``order``).
+    details: dict = field(default_factory=dict, repr=False, compare=False)
 
     @property
     def verified(self) -> bool:
@@ -469,3 +472,444 @@ def margins_frame(margins) -> pd.DataFrame:
 def verification_frame(margins) -> pd.DataFrame:
     """``verification.csv`` (:data:`VERIFICATION_COLUMNS`)."""
     return pd.DataFrame([v.row() for m in margins for v in m.verification], columns=list(VERIFICATION_COLUMNS))
+
+
+# ----------------------------------------------------------------------------- input delay margins
+
+#: Columns of ``delay_margins.csv``.
+DELAY_COLUMNS = ("point", "margin", "type", "pade_order", "change_last_doubling", "linear_min_delay_margin",
+                 "linear_subsystem", "ratio_to_linear", "verified", "explanation")
+
+#: Why the two insertion points differ (``delay_margins.csv``'s explanation).
+DELAY_POINT_EXPLANATIONS = {
+    "linearized": ("delay on the linear subsystems' inputs v (Eq. (3.22), after the decoupling): with the controller's "
+                   "model equal to the plant the outputs obey y'' = v(t - d), the loops are exactly the linear subsystems "
+                   "with a delay, and the margin is their smallest delay margin"),
+    "input": ("delay on the physical generalized force u (Eq. (2.27)), what the plant really receives: the delayed force "
+              "also carries the cancellation of the nonlinear terms m(q, v) and M(q) computed at the past state, so the "
+              "loop is no longer exactly linear (the difference to the linearized-input margin is that mismatch)"),
+}
+
+
+@dataclass(frozen=True)
+class DelayOptions:
+    """Options of :func:`delay_margins` (keyword-only, all with defaults).
+
+    Parameters
+    ----------
+    order : int
+        Padé order :math:`n` of the Floquet side (:class:`mmctl.actuation.PadeDelay`).
+    orders : tuple of int
+        Orders of the convergence study (the margin located with each; the last doubling's
+        change is reported).
+    delay_start, delay_max : float
+        The scan in :math:`d` [s] runs from ``delay_start`` (default: half the linear subsystems'
+        smallest delay margin; halved while the orbit is unstable there) by factors ``growth`` up to
+        ``delay_max``.
+    growth : float
+    rel_tol : float
+        The margin's bracket is refined until it is shorter than ``rel_tol * d``.
+    magnus_steps : int
+        Magnus steps of the monodromy (variational equation) per period.
+    verify_factors : (float, float)
+    laps : int
+        Poincaré returns watched by each delay-differential verification run.
+    perturbation : float
+        Added to each pseudo-velocity of the verification runs' start on the orbit (on the
+        circle the orbit does not move with the delay: the runs must be perturbed off it).
+    rtol, atol : float
+        Integration tolerances (DOP853) of the orbit, the monodromy and the verification runs.
+    """
+
+    order: int = 8
+    orders: tuple = (2, 4, 8)
+    delay_start: float | None = None
+    delay_max: float = 1.0
+    growth: float = 1.25
+    rel_tol: float = 1e-5
+    magnus_steps: int = 512
+    verify_factors: tuple = (0.95, 1.05)
+    laps: int = 8
+    perturbation: float = 1e-4
+    rtol: float = 1e-10
+    atol: float = 1e-10
+
+    def __post_init__(self):
+        from mmctl.actuation import _check_order
+
+        _check_order(self.order)
+        if not self.orders:
+            raise MmctlInputError("delay.orders", "need at least one Padé order")
+        object.__setattr__(self, "orders", tuple(_check_order(o) for o in self.orders))
+        for name in ("delay_start", "delay_max", "rel_tol", "rtol", "atol", "perturbation"):
+            value = getattr(self, name)
+            if name == "delay_start" and value is None:
+                continue
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not (value > 0 and math.isfinite(value)):
+                raise MmctlInputError(f"delay.{name}", f"must be positive and finite, got {value!r}")
+        if self.delay_start is not None and not self.delay_max > self.delay_start:
+            raise MmctlInputError("delay.delay_max", f"must exceed delay_start ({self.delay_start!r}), got {self.delay_max!r}")
+        if not (isinstance(self.growth, (int, float)) and self.growth > 1 and math.isfinite(self.growth)):
+            raise MmctlInputError("delay.growth", f"must be > 1 and finite, got {self.growth!r}")
+        if not (isinstance(self.magnus_steps, int) and self.magnus_steps >= 16):
+            raise MmctlInputError("delay.magnus_steps", f"must be an integer >= 16, got {self.magnus_steps!r}")
+        if not (isinstance(self.laps, int) and self.laps >= 3):
+            raise MmctlInputError("delay.laps", f"must be an integer >= 3, got {self.laps!r}")
+
+
+def _check_point(point):
+    from mmctl.actuation import INSERTION_POINTS
+
+    if point not in INSERTION_POINTS:
+        raise MmctlInputError("delay.point", f"expected one of {', '.join(INSERTION_POINTS)}, got {point!r}")
+    return point
+
+
+def _delay_crossing_type(pt) -> str:
+    """What leaves the unit circle at the unstable end of the bracket.
+
+    A complex pair whose angle is a multiple of :math:`2\\pi` (the subsystem's crossing frequency
+    times the period, e.g. 28 rad/s x 2 pi s) shows in the monodromy as a DOUBLE multiplier
+    near +1: two leading transverse exponents with equal real parts count as a pair (torus).
+    """
+    if not pt["converged"]:
+        return "lost"
+    ex = np.asarray(pt["exponents"])
+    kind = classify_crossing(pt["leading_log_mu"])
+    if kind == "complex":
+        return "torus"
+    if ex.size > 1 and abs(ex[0].real - ex[1].real) <= 1e-3 * max(1.0, abs(ex[0].real)) and kind == "+1":
+        return "torus (a complex pair at a resonant angle, multiplier pair near +1)"
+    return {"+1": "fold or branch point", "-1": "period doubling"}[kind]
+
+
+class _DelayFamily:
+    """The orbit of the Padé-augmented loop as a function of the delay (one loop, point, order)."""
+
+    def __init__(self, loop, point, start, options: DelayOptions, sim_options=None):
+        from mmctl.simulate import SimOptions
+
+        self.loop, self.point, self.options = loop, point, options
+        self.plain_space = start.space
+        self.plain_x0 = np.asarray(start.x0, dtype=float)
+        self.period0 = float(start.period)
+        self.shift_plain = start.space.lap_shift(np.asarray(start.shooting.orbit(start.period)) - start.x0)
+        self.section_value = float(getattr(getattr(start, "options", None), "section", 0.0) or 0.0)
+        sim = sim_options or SimOptions()
+        self.det_min, self.margin_min = sim.det_min, sim.margin_min
+        self.guess = {}
+        if options.delay_start is not None:
+            self.delay_start = float(options.delay_start)
+        else:  # half the linear subsystems' smallest delay margin
+            lin = [v for v in linear_delay_margins(loop).values() if math.isfinite(v) and v > 0]
+            self.delay_start = min(0.5 * min(lin), 0.5 * options.delay_max) if lin else 0.01 * options.delay_max
+
+    def evaluate(self, d: float, order: int) -> dict:
+        """Shoot the augmented orbit at delay ``d`` and return its dominant transverse exponents."""
+        from mmctl.actuation import ActuatedLoop, PadeDelay
+        from mmctl.analysis.floquet import FloquetOptions, monodromy_factors
+        from mmctl.analysis.orbits import OrbitSpace, shoot_periodic_orbit
+
+        opts = self.options
+        aloop = ActuatedLoop(self.loop, PadeDelay(float(d), int(order)), self.point)
+        template = aloop.augment(self.plain_space.full(self.plain_x0))
+        space = OrbitSpace.from_loop(aloop, template)
+        shift = np.concatenate([self.shift_plain, np.zeros(aloop.n_actuator_states)])
+        x_guess, T_guess = self.guess.get(order, (space.reduce(template), self.period0))
+        sh = shoot_periodic_orbit(space.field, x_guess, T_guess, space.section_function(self.section_value), shift=shift,
+                                  tol=1e-9, rtol=opts.rtol, atol=opts.atol, magnus_steps=opts.magnus_steps)
+        out = {"delay": float(d), "order": int(order), "converged": bool(sh.converged), "message": sh.message}
+        if not sh.converged:
+            out.update(leading=math.nan, leading_log_mu=complex(math.nan), exponents=np.array([]))
+            return out
+        self.guess[order] = (sh.x0, sh.period)
+        fac = monodromy_factors(space.field, sh.period, orbit=sh.orbit,
+                                options=FloquetOptions(magnus_steps=opts.magnus_steps, rtol=opts.rtol, atol=opts.atol))
+        log_mu = np.log(np.linalg.eigvals(fac.matrix()).astype(complex))
+        trivial = int(np.argmin(np.abs(log_mu)))
+        transverse = np.delete(log_mu, trivial)
+        transverse = transverse[np.argsort(-transverse.real)]
+        out.update(period=float(sh.period), x0=sh.x0, plain_x0=sh.x0[: self.plain_space.n], trivial=complex(log_mu[trivial]),
+                   leading=float(transverse[0].real / sh.period), leading_log_mu=complex(transverse[0]),
+                   exponents=transverse / sh.period)
+        return out
+
+    def locate(self, order: int, lo: dict, hi: dict) -> tuple:
+        """Refine the bracket ``lo`` (stable) / ``hi`` (unstable or lost) in ``d`` (Illinois false position)."""
+        rel = self.options.rel_tol
+        side = 0
+        for _ in range(60):
+            if hi["delay"] - lo["delay"] <= rel * lo["delay"]:
+                break
+            ga, gb = lo["leading"], hi["leading"]
+            if math.isfinite(gb) and gb > 0 and ga < 0:
+                wa, wb = (0.5 if side == 1 else 1.0), (0.5 if side == -1 else 1.0)
+                d = (lo["delay"] * gb * wb - hi["delay"] * ga * wa) / (gb * wb - ga * wa)
+                span = hi["delay"] - lo["delay"]
+                d = min(max(d, lo["delay"] + 0.02 * span), hi["delay"] - 0.02 * span)
+            else:
+                d = 0.5 * (lo["delay"] + hi["delay"])
+            mid = self.evaluate(d, order)
+            if mid["converged"] and mid["leading"] < 0:
+                lo, side = mid, -1
+            else:
+                hi, side = mid, 1
+        ga, gb = lo["leading"], hi["leading"]
+        if math.isfinite(gb) and gb > 0:
+            value = lo["delay"] + (hi["delay"] - lo["delay"]) * (-ga) / (gb - ga)
+        else:
+            value = hi["delay"]
+        return value, lo, hi
+
+    def margin(self, order: int, *, bracket: tuple | None = None, scan: list | None = None) -> tuple:
+        """``(margin, type, lo, hi)`` at ``order``: scan from ``delay_start`` (or check ``bracket``) and refine."""
+        opts = self.options
+        lo = hi = None
+        if bracket is not None:
+            a, b = (self.evaluate(bracket[0], order), self.evaluate(bracket[1], order))
+            if a["converged"] and a["leading"] < 0 and not (b["converged"] and b["leading"] < 0):
+                lo, hi = a, b
+        if lo is None:
+            d = self.delay_start
+            prev = None
+            while d <= opts.delay_max * (1 + 1e-12):
+                pt = self.evaluate(d, order)
+                if scan is not None:
+                    scan.append(pt)
+                if not (pt["converged"] and pt["leading"] < 0):
+                    lo, hi = prev, pt
+                    break
+                prev = pt
+                d = min(d * opts.growth, opts.delay_max) if d < opts.delay_max else d * opts.growth
+            if hi is None:
+                return opts.delay_max, "none in range", prev, None
+            d = hi["delay"]
+            for _ in range(12):  # unstable at the first delay: halve until stable
+                if lo is not None:
+                    break
+                d *= 0.5
+                pt = self.evaluate(d, order)
+                if scan is not None:
+                    scan.append(pt)
+                if pt["converged"] and pt["leading"] < 0:
+                    lo = pt
+                else:
+                    hi = pt
+            if lo is None:
+                return hi["delay"], "unstable at the smallest delay tried", None, hi
+        value, lo, hi = self.locate(order, lo, hi)
+        return value, _delay_crossing_type(hi), lo, hi
+
+
+def verify_delay_convergence(loop, delay, point, x_start, period, shift, *, section: float = 0.0, laps: int = 8,
+                             rtol: float = 1e-10, atol: float = 1e-10, det_min: float = 1e-3, margin_min: float = 1e-3):
+    """Simulate the delay-differential loop (:func:`mmctl.delay.simulate_delay`, constant history) from ``x_start``
+    and watch ``laps`` Poincaré returns.
+
+    Parameters
+    ----------
+    loop : ClosedLoop
+    delay : float
+    point : {"input", "linearized"}
+    x_start : array_like, shape (n_plain,)
+        The plain loop's state at :math:`t_0` (and its constant history).
+    period : float
+    shift : array_like, shape (n_plain,)
+        Whole turns of the angles per lap.
+
+    Returns
+    -------
+    converged, ratio, first, last, evidence
+        As :func:`verify_orbit_convergence`.
+    """
+    from mmctl import model
+    from mmctl.analysis.floquet import central_difference_jacobian
+    from mmctl.delay import simulate_delay
+
+    x_start = np.asarray(x_start, dtype=float)
+    curve = loop.curve
+    s0, d1 = (np.asarray(a, dtype=float) for a in curve.derivatives(np.array(section))[:2])
+    tangent = d1 / np.linalg.norm(d1)
+    params = loop.controller.params
+
+    def s(x):
+        return (model.end_effector(np.asarray(x, dtype=float)[..., :5], params) - s0) @ tangent
+
+    def on_section(x):
+        lam = loop.controller_signals(x[None]).lam_star[0]
+        return abs(float(model.wrap_angle(lam - section))) < 1e-3
+
+    f0 = loop.vector_field(0.0, x_start)
+    gs = central_difference_jacobian(lambda t, X: np.asarray(s(X))[..., None], 0.0, x_start)[0]
+    direction = 1.0 if float(gs @ f0) > 0 else -1.0
+    run = simulate_delay(loop, x_start, float(delay), point=point, t_final=(laps + 0.5) * period, section=s,
+                         direction=direction, section_check=on_section, rtol=rtol, atol=atol, det_min=det_min,
+                         margin_min=margin_min)
+    if run.status != "completed":
+        return False, float("nan"), float("nan"), float("nan"), f"the delay-differential run stopped: {run.message}"
+    te, ye = run.section_times, run.section_states
+    keep = te > 0.5 * period
+    pts = np.vstack([x_start[None], ye[keep]])
+    if len(pts) < 3:
+        return False, float("nan"), float("nan"), float("nan"), f"only {len(pts) - 1} return(s) to the section in {laps} periods"
+    shift = np.asarray(shift, dtype=float)
+    dist = np.array([float(np.max(np.abs(pts[j + 1] - pts[j] - shift))) for j in range(len(pts) - 1)])
+    first, last = float(dist[0]), float(dist[-1])
+    if not np.all(np.isfinite(dist)):
+        return False, float("nan"), first, last, "non-finite returns"
+    if last <= 1e-11:
+        return True, 0.0, first, last, f"delay-differential run: the returns closed to {last:.1e} (max norm)"
+    ratio = (last / first) ** (1.0 / (len(dist) - 1)) if first > 0 else float("inf")
+    return bool(ratio < 1.0), float(ratio), first, last, (
+        f"delay-differential run ({run.n_rhs} field evaluations): {len(dist)} returns, distance between consecutive "
+        f"returns {first:.3e} -> {last:.3e}, geometric ratio per lap {ratio:.4g}")
+
+
+def linear_delay_margins(loop) -> dict:
+    """The linear subsystems' delay margins of the loop's gains (:func:`mmctl.synthesis.spec.check_gains`):
+    ``{subsystem: delay margin [s]}``."""
+    from mmctl.synthesis.spec import check_gains
+
+    kind = "velocity" if loop.velocity_tracking else "position"
+    return {d.subsystem: float(d.delay_margin) for d in check_gains(loop.controller.gains, timing_kind=kind)}
+
+
+def delay_margins(loop, x0_full, *, point: str = "input", sim_options=None, options: DelayOptions | None = None,
+                  start=None, progress: Callable | None = None) -> Margin:
+    """Input delay margin of the loop's periodic orbit: a pure delay :math:`d` on all four channels.
+
+    The Floquet side: the loop with the [n/n] Padé approximant of :math:`e^{-s d}` per channel
+    (:class:`mmctl.actuation.PadeDelay` in :class:`mmctl.actuation.ActuatedLoop` at ``point``),
+    its orbit found by shooting at each :math:`d` (warm-started from the previous one), its
+    dominant multipliers from the monodromy matrix (the trivial one removed).  :math:`d` is
+    scanned from ``delay_start`` by factors ``growth``; the first :math:`d` where a multiplier
+    leaves the unit circle (or the orbit is lost) is bracketed and refined (Illinois false
+    position on the largest transverse exponent).  The margin is located again with each order
+    of ``options.orders`` (the convergence study).  The simulation side: the delay-differential
+    loop (:func:`mmctl.delay.simulate_delay`, a true delay, constant initial history) at
+    0.95x and 1.05x the margin, started on the Padé orbit's state at the bracket's stable end
+    with the pseudo-velocities perturbed by ``options.perturbation`` (constant initial history).
+
+    Parameters
+    ----------
+    loop : ClosedLoop
+        A PF1/PF2 loop with a periodic orbit (its actuator's static part stays applied).
+    x0_full : array_like, shape (n_full,)
+        Initial state of the transient that finds the undelayed orbit.
+    point : {"input", "linearized"}
+        ``"input"``: the physical generalized force :math:`u` (2.27) is delayed (what users
+        get); ``"linearized"``: the linear subsystems' inputs :math:`v` (3.22) are delayed.
+    sim_options : SimOptions, optional
+    options : DelayOptions, optional
+    start : OrbitAnalysis, optional
+        The undelayed orbit, when already found.
+    progress : callable, optional
+
+    Returns
+    -------
+    Margin
+        ``margin = "input delay"``, ``channel`` the point, ``lower = 0`` (not a bound),
+        ``upper`` the delay margin [s] with its type (``torus``: a complex pair leaves the unit
+        circle), the verification runs; ``details``: ``order``, ``scan`` (d, leading exponent),
+        ``convergence`` (per order: the margin, its change from the previous order, the
+        dominant exponents at the margin of ``order``), ``change_last_doubling``.
+
+    Raises
+    ------
+    MmctlInputError
+        ``delay.point`` unknown, options out of range, no orbit to start from.
+    """
+    from mmctl.analysis.orbits import OrbitOptions, analyze_orbit
+    from mmctl.simulate import SimOptions
+
+    _check_point(point)
+    options = options or DelayOptions()
+    sim = sim_options or SimOptions()
+    if start is None:
+        start = analyze_orbit(loop, np.asarray(x0_full, dtype=float), sim_options=sim, options=OrbitOptions())
+    if not start.has_orbit:
+        raise MmctlInputError("delay.start", f"no periodic orbit of the undelayed loop: {start.verdict}")
+    fam = _DelayFamily(loop, point, start, options, sim)
+    scan: list = []
+    value, typ, lo, hi = fam.margin(options.order, scan=scan)
+    if progress:
+        progress(f"input delay [{point}]: {typ} at {value:.6g} s (Padé order {options.order})")
+    bounded = hi is not None and lo is not None
+    # convergence in the Padé order: the margin located with each order, the exponents at this margin
+    conv_rows = []
+    prev = None
+    for n in sorted(set(options.orders) | {options.order}):
+        if n == options.order:
+            m_n = value
+        elif bounded:
+            m_n = fam.margin(n, bracket=(value * 0.97, value * 1.03))[0]
+        else:
+            m_n = math.nan
+        at = fam.evaluate(value, n) if bounded else {"exponents": np.array([])}
+        ex = np.asarray(at.get("exponents", []))
+        row = {"order": n, "margin": float(m_n), "change": float(abs(m_n - prev)) if prev is not None else math.nan}
+        for k in range(3):
+            row[f"exponent{k + 1}_real"] = float(ex[k].real) if ex.size > k else math.nan
+            row[f"exponent{k + 1}_imag"] = float(ex[k].imag) if ex.size > k else math.nan
+        conv_rows.append(row)
+        prev = m_n
+        if progress:
+            progress(f"input delay [{point}]: Padé order {n}: margin {m_n:.6g} s")
+    convergence = pd.DataFrame(conv_rows)
+    change_last = float(convergence["change"].iloc[-1]) if len(convergence) > 1 else math.nan
+    verifications = []
+    if bounded:
+        # start on the orbit at the bracket's stable end, the velocities perturbed by options.perturbation
+        x_start = fam.plain_space.full(lo["plain_x0"])
+        x_start[5:9] += options.perturbation
+        for factor in options.verify_factors:
+            v = value * factor
+            inside = v < value
+            conv, ratio, first, last, ev = verify_delay_convergence(
+                loop, v, point, x_start, lo["period"], _full_shift(fam),
+                section=fam.section_value, laps=options.laps, rtol=options.rtol, atol=options.atol,
+                det_min=fam.det_min, margin_min=fam.margin_min)
+            verifications.append(Verification(
+                margin="input delay", channel=point, bound="upper", value=float(v), factor=float(factor),
+                side="inside" if inside else "outside", expected=inside, converged=conv, ratio=ratio,
+                first_return_distance=first, last_return_distance=last, laps=options.laps, evidence=ev))
+            if progress:
+                progress(f"input delay [{point}]: DDE at {v:.6g} s: {'converges' if conv else 'does not converge'}")
+    scan_frame = pd.DataFrame([{"delay": p["delay"], "order": p["order"], "converged": p["converged"],
+                                "leading_exponent_real": p["leading"],
+                                "leading_exponent_imag": (complex(p["leading_log_mu"]).imag / p["period"]
+                                                          if p.get("period") else math.nan)} for p in scan])
+    return Margin(margin="input delay", channel=point, nominal=0.0, lower=0.0, lower_type="none (d >= 0)",
+                  lower_bounded=False, upper=float(value), upper_type=typ, upper_bounded=bool(bounded),
+                  verification=tuple(verifications),
+                  details={"order": options.order, "scan": scan_frame, "convergence": convergence,
+                           "change_last_doubling": change_last,
+                           "exponents_at_margin": (lo or {}).get("exponents", np.array([]))})
+
+
+def _full_shift(fam: _DelayFamily) -> np.ndarray:
+    """The whole-turn shift per lap on the plain loop's FULL state."""
+    full = np.zeros(fam.loop.n_states)
+    full[fam.plain_space.dynamic] = fam.shift_plain
+    return full
+
+
+def delay_frame(delays, linear: dict) -> pd.DataFrame:
+    """``delay_margins.csv`` (:data:`DELAY_COLUMNS`): each delay margin beside the linear subsystems' smallest.
+
+    Parameters
+    ----------
+    delays : list of Margin
+        From :func:`delay_margins`.
+    linear : dict
+        :func:`linear_delay_margins`.
+    """
+    sub, lin = min(linear.items(), key=lambda kv: kv[1]) if linear else ("", math.nan)
+    rows = []
+    for m in delays:
+        rows.append({"point": m.channel, "margin": m.upper if m.upper_bounded else math.nan, "type": m.upper_type,
+                     "pade_order": m.details.get("order"), "change_last_doubling": m.details.get("change_last_doubling"),
+                     "linear_min_delay_margin": lin, "linear_subsystem": sub,
+                     "ratio_to_linear": (m.upper / lin) if (m.upper_bounded and lin > 0) else math.nan,
+                     "verified": m.verified, "explanation": DELAY_POINT_EXPLANATIONS[m.channel]})
+    return pd.DataFrame(rows, columns=list(DELAY_COLUMNS))

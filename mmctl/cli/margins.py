@@ -17,6 +17,9 @@ and the largest over the stable interval).  Writes
 (every verification run with its evidence), ``nominal_floquet.csv`` (the exponents at k = 1:
 those of ``mmctl orbit``), ``saturation.csv`` (per input the peak force on the orbit, the
 ``[actuators]`` limit and the margin u_max / peak), ``continuation_<channel>_<lower|upper>.csv`` (``continuation_mismatch_<parameter>_...`` for the mismatch) and ``report.txt``.
+With ``--delay`` (default both insertion points) the input delay margins: ``delay_margins.csv`` (the margin at the
+physical force u and at the linear subsystems' inputs v, each beside the smallest linear-subsystem delay margin,
+with why they differ), ``delay_convergence_<point>.csv`` (the margin per Padé order) and ``delay_scan_<point>.csv``.
 Exit code 0 whatever was found; 2 on bad input (including no orbit at the nominal loop).
 """
 
@@ -52,7 +55,22 @@ def register(subparsers) -> None:
                         "bundled circle)")
     p.add_argument("--mismatch-range", default="0.2,5",
                    help="plant-parameter values searched relative to the nominal value, LOW,HIGH (default 0.2,5)")
+    p.add_argument("--delay", default="both",
+                   help="input delay margins: 'input' (the physical force u, Eq. (2.27): what the plant receives), "
+                        "'linearized' (the linear subsystems' inputs v, Eq. (3.22)), 'both' (default) or 'none'; "
+                        "Padé-augmented Floquet, verified by delay-differential simulation (about 1-3 min each)")
+    p.add_argument("--delay-order", type=int, default=8, help="Padé order n of the delay's Floquet side (default 8; "
+                   "the margin is also located with n = 2, 4 for the convergence table)")
+    p.add_argument("--delay-max", type=float, default=1.0, help="largest delay searched [s] (default 1)")
     p.set_defaults(func=run)
+
+
+def _delay_points(text):
+    text = str(text).strip()
+    table = {"none": (), "both": ("linearized", "input"), "input": ("input",), "linearized": ("linearized",)}
+    if text not in table:
+        raise MmctlInputError("--delay", f"expected 'input', 'linearized', 'both' or 'none', got {text!r}")
+    return table[text]
 
 
 def _mismatch(text):
@@ -106,6 +124,11 @@ def run(args) -> int:
     if len(mrng) != 2:
         raise MmctlInputError("--mismatch-range", f"expected two numbers LOW,HIGH, got {args.mismatch_range!r}")
     options = MarginOptions(gain_range=(rng[0], rng[1]), channels=channels, mismatch_range=(mrng[0], mrng[1]))
+    from mmctl.analysis.margins import DelayOptions
+
+    delay_points = _delay_points(args.delay)
+    orders = tuple(sorted({o for o in (2, 4, 8) if o <= args.delay_order} | {args.delay_order}))
+    delay_options = DelayOptions(order=args.delay_order, orders=orders, delay_max=args.delay_max)
     scenario = load_scenario(args.scenario, args.set or ())
     run_ = run_scenario(scenario)
     start = analyze_orbit(run_.loop, run_.x0, transient=run_.result, sim_options=run_.options, name=run_.name)
@@ -124,6 +147,17 @@ def run(args) -> int:
                                progress=lambda text: console.status(f"progress   {text}"))
         margins += mismatch_margins(run_.loop, run_.x0, mismatch, sim_options=run_.options, options=options, start=start,
                                     progress=lambda text: console.status(f"progress   {text}"))
+        from mmctl.analysis.margins import delay_frame, delay_margins, linear_delay_margins
+
+        delays = [delay_margins(run_.loop, run_.x0, point=pt, sim_options=run_.options, options=delay_options, start=start,
+                                progress=lambda text: console.status(f"progress   {text}")) for pt in delay_points]
+        linear = linear_delay_margins(run_.loop)
+        if delays:
+            folder.write_csv("delay_margins.csv", delay_frame(delays, linear), index=False, float_format=fmt)
+            for dm in delays:
+                folder.write_csv(f"delay_convergence_{dm.channel}.csv", dm.details["convergence"], index=False, float_format=fmt)
+                folder.write_csv(f"delay_scan_{dm.channel}.csv", dm.details["scan"], index=False, float_format=fmt)
+        margins += delays
         folder.write_csv("margins.csv", margins_frame(margins), index=False, float_format=fmt)
         folder.write_csv("verification.csv", verification_frame(margins), index=False, float_format=fmt)
         lines = [f"scenario   {scenario.name}", f"orbit      {start.verdict}"]
@@ -131,6 +165,9 @@ def run(args) -> int:
             lines.append(f"saturation {r.input}: max |u| on the orbit {r.max_abs_u_on_orbit:.6g}, u_max {r.u_max:g}, "
                          f"margin {r.saturation_margin:.4g}" + (" (the orbit saturates)" if r.saturates else ""))
         for m in margins:
+            if m.margin == "input delay":
+                lines.extend(_delay_lines(m, linear))
+                continue
             for res, bound in zip(m.continuation, ("lower", "upper")):
                 stem = m.channel if m.margin == "input gain" else f"mismatch_{m.channel}"
                 folder.write_csv(f"continuation_{stem}_{bound}.csv", res.frame(), index=False, float_format=fmt)
@@ -154,3 +191,22 @@ def run(args) -> int:
     console.emit_json({"scenario": scenario.name, "margins": margins_frame(margins).to_dict("records"),
                        "saturation": saturation.to_dict("records"), "out": str(folder.root), "files": files})
     return 0
+
+
+def _delay_lines(m, linear) -> list:
+    from mmctl.analysis.margins import DELAY_POINT_EXPLANATIONS
+
+    sub, lin = min(linear.items(), key=lambda kv: kv[1])
+    val = f"{m.upper:.6g} s ({m.upper_type})" if m.upper_bounded else f"> {m.upper:g} s (none in range)"
+    lines = [f"margin     input delay [{m.channel}]: stable orbit for d < {val}, Padé order {m.details['order']} "
+             f"(change at the last doubling {m.details['change_last_doubling']:.2e} s); linear subsystems' smallest delay "
+             f"margin {lin:.6g} s ({sub}), ratio {m.upper / lin:.4f}; "
+             + ("verified by delay-differential simulation" if m.verified else ("NOT verified" if m.verification else "no bound to verify")),
+             f"  why      {DELAY_POINT_EXPLANATIONS[m.channel]}"]
+    for r in m.details["convergence"].itertuples():
+        lines.append(f"  Padé     n = {r.order}: margin {r.margin:.8g} s, dominant exponent at the margin "
+                     f"{r.exponent1_real:+.3e} {r.exponent1_imag:+.4f}j 1/s")
+    for v in m.verification:
+        lines.append(f"  verify   d = {v.value:.6g} s ({v.factor:g} x the margin, {v.side}): "
+                     f"{'converges' if v.converged else 'does not converge'} ({'agrees' if v.agrees else 'DISAGREES'}): {v.evidence}")
+    return lines

@@ -204,6 +204,10 @@ class PathFollowingController(KnownPathController):
         return (det,) + tuple(self.output_map._domain_single(p0, p1))
 
     def _tau_single(self, q, v, w):
+        """Fast path: :math:`\\tau` at ONE state (see :meth:`_decoupled_single`)."""
+        return self._decoupled_single(q, v, w)[1]
+
+    def _decoupled_single(self, q, v, w, v_aux=None):
         """Fast path: :math:`\\tau` at ONE state with plain floats (the same equations as :meth:`evaluate`).
 
         Uses the block structure of the decoupling matrix: rows 3-4 give
@@ -211,6 +215,10 @@ class PathFollowingController(KnownPathController):
         required end-effector acceleration :math:`\\ddot p = J^{-1}(v_{t,k} - c)`, and then
         :math:`(\\tau_1, \\tau_3)` from a 2x2 solve whose determinant is :math:`\\det dh_q G`.
         Checked against :meth:`evaluate` in the tests.
+
+        Returns ``(v_aux, tau)`` (tuples of 4 floats): the linear subsystems' inputs
+        :math:`(v_t, v_k, v_{\\zeta,1}, v_{\\zeta,2})` (3.22) and :math:`\\tau` (3.10); with ``v_aux``
+        given, :math:`\\tau = A_{PF}^{-1}(v_{aux} - b_{PF})` for THAT input (a delayed one, say).
         """
         th1, th2, xb, yb, thh = q
         w1, w2, vb, wh = v
@@ -235,6 +243,9 @@ class PathFollowingController(KnownPathController):
         v_k = self.timing._tangential_single(eta1, eta2, w, self._F_k_f, scale)
         vz1 = Fz[0][0] * zeta[0] + Fz[0][1] * zeta[1] + Fz[0][2] * zeta[2] + Fz[0][3] * zeta[3]
         vz2 = Fz[1][0] * zeta[0] + Fz[1][1] * zeta[1] + Fz[1][2] * zeta[2] + Fz[1][3] * zeta[3]
+        aux = (v_t, v_k, vz1, vz2)
+        if v_aux is not None:
+            v_t, v_k, vz1, vz2 = v_aux
         r_t, r_k = v_t - cx, v_k - ce
         detJ = J00 * J11 - J01 * J10
         g0 = (J11 * r_t - J01 * r_k) / detJ - dr0
@@ -244,4 +255,4 @@ class PathFollowingController(KnownPathController):
         det2 = a * sh - ch * c
         tau1 = (sh * r0 - ch * r1) / det2
         tau3 = (-c * r0 + a * r1) / det2
-        return (tau1, tau2, tau3, tau1 - vz2)
+        return aux, (tau1, tau2, tau3, tau1 - vz2)
