@@ -81,7 +81,8 @@ def test_bad_delay_options_and_points_name_the_field(circle):
     from mmctl.delay import simulate_delay
 
     run, orbit = circle
-    for kwargs, field in (({"order": 0}, "delay.order"), ({"orders": (2, -1)}, "delay.order"),
+    for kwargs, field in (({"orders": (0,)}, "delay.order"), ({"orders": (2, -1)}, "delay.order"),
+                          ({"orders": (4, 2)}, "delay.orders"), ({"orders": ()}, "delay.orders"),
                           ({"delay_start": float("nan")}, "delay.delay_start"), ({"delay_max": -1.0}, "delay.delay_max"),
                           ({"laps": 1}, "delay.laps")):
         with pytest.raises(MmctlInputError) as err:
@@ -151,6 +152,29 @@ def _clusters(values):
     return [m for m, _ in _clusters_sizes(values)]
 
 
+def test_zero_delay_monodromy_contains_the_plain_loops(circle):
+    """d = 0: the actuator's states do not act on the loop; the augmented monodromy is block-triangular with
+    the plain loop's monodromy (and so its exponents) in the loop block and e^(A0 T) in the actuator's."""
+    from scipy.linalg import expm
+
+    from mmctl.analysis.floquet import FloquetOptions, monodromy_factors
+    from mmctl.analysis.orbits import OrbitSpace
+
+    run, orbit = circle
+    aloop = ActuatedLoop(run.loop, PadeDelay(0.0, 2), "input")
+    X0 = aloop.augment(orbit.space.full(orbit.x0))
+    space = OrbitSpace.from_loop(aloop, X0)
+    opts = FloquetOptions(magnus_steps=256)
+    M = monodromy_factors(space.field, orbit.period, space.reduce(X0), options=opts).matrix()
+    M0 = monodromy_factors(orbit.space.field, orbit.period, orbit.x0, options=opts).matrix()
+    n = orbit.space.n
+    np.testing.assert_allclose(M[:n, :n], M0, atol=1e-8)
+    np.testing.assert_allclose(M[:n, n:], 0.0, atol=1e-12)
+    A0 = PadeDelay(0.0, 2).matrices()[0]
+    np.testing.assert_allclose(M[n:, n:], np.kron(np.eye(4), expm(A0 * orbit.period)), atol=1e-8)
+
+
+@pytest.mark.slow
 def test_zero_delay_reproduces_the_orbit_exponents(circle):
     """d = 0: the actuated loop's Floquet exponents are analyze_orbit's plus the inert filters' poles."""
     from mmctl.actuation import pade_poles
@@ -234,7 +258,7 @@ def test_linearized_input_delay_margin_equals_the_linear_subsystems(circle):
     lin = _linear_delay_margin_python_control(run.loop.controller.gains)
     assert lin == pytest.approx(math.pi / 56, rel=1e-6)
     assert min(linear_delay_margins(run.loop).values()) == pytest.approx(lin, rel=1e-6)
-    m = delay_margins(run.loop, run.x0, point="linearized", start=orbit, options=DelayOptions(order=4, orders=(2, 4), laps=6))
+    m = delay_margins(run.loop, run.x0, point="linearized", start=orbit, options=DelayOptions(orders=(2, 4), laps=6))
     assert m.upper_bounded and m.margin == "input delay"
     assert m.upper == pytest.approx(lin, rel=1e-2)
     assert "torus" in m.upper_type
@@ -250,7 +274,7 @@ def test_physical_input_delay_margin_is_verified(circle):
     from mmctl.analysis.margins import DelayOptions, delay_margins
 
     run, orbit = circle
-    m = delay_margins(run.loop, run.x0, point="input", start=orbit, options=DelayOptions(order=4, orders=(2, 4), laps=6))
+    m = delay_margins(run.loop, run.x0, point="input", start=orbit, options=DelayOptions(orders=(2, 4), laps=6))
     assert m.upper_bounded and 0 < m.upper < 1.0
     assert m.verified
     for v in m.verification:

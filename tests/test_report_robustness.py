@@ -56,6 +56,38 @@ def test_min_gain_margin_rule():
     assert table.loc["min_gain_margin", "status"] == "not required"
 
 
+def test_min_delay_margin_rule():
+    def row(x, dm):
+        table = evaluate_requirements(RequirementsSection(min_delay_margin=x), _measurements(delay_margin=dm))
+        return table.set_index("requirement").loc["min_delay_margin"]
+
+    dm = {"margin": 0.05, "bounded": True, "type": "torus", "verified": True, "linear": 0.0561}
+    r = row(0.04, dm)
+    assert r["status"] == "pass" and r["value"] == pytest.approx(0.05) and r["unit"] == "s"
+    assert row(0.06, dm)["status"] == "fail"
+    assert row(0.05, dm)["status"] == "fail"  # strict
+    r = row(0.04, {**dm, "verified": False})
+    assert r["status"] == "fail" and "delay-differential" in r["note"]
+    r = row(0.04, None)
+    assert r["status"] == "fail" and r["measured"] == "not available"
+    assert row(0.04, {**dm, "margin": float("nan"), "bounded": False})["status"] == "pass"  # no loss in range
+    assert "min_delay_margin" not in set(evaluate_requirements(None, _measurements())["requirement"])
+    assert load_scenario("orbit-circle-l0.5", ["requirements.min_delay_margin=0.03"]).requirements.min_delay_margin == 0.03
+    for bad in ("0", "-0.1", "nan"):
+        with pytest.raises(MmctlInputError, match="requirements.min_delay_margin"):
+            load_scenario("orbit-circle-l0.5", [f"requirements.min_delay_margin={bad}"])
+
+
+def test_delay_margin_measurement_reads_the_input_row():
+    from mmctl.report.review import delay_margin_measurement
+
+    frame = pd.DataFrame([{"point": "linearized", "margin": 0.0561, "type": "torus", "verified": True, "linear_min_delay_margin": 0.0561},
+                          {"point": "input", "margin": 0.05, "type": "torus", "verified": False, "linear_min_delay_margin": 0.0561}])
+    dm = delay_margin_measurement(frame)
+    assert dm["margin"] == 0.05 and dm["bounded"] and not dm["verified"] and dm["linear"] == 0.0561
+    assert delay_margin_measurement(frame.iloc[:1]) is None
+
+
 def test_gain_margin_measurement_reads_the_all_channel_row():
     frame = pd.DataFrame([
         {"quantity": "input gain", "channel": "u1", "lower": 0.5, "upper": 2.0, "lower_bounded": True, "upper_bounded": True,
@@ -104,8 +136,15 @@ def test_report_robustness_section(tmp_path, capsys):
     assert rc == (0 if not (req["status"] == "fail").any() else 3)
     # every bounded end has its two verification runs, and they agree with the margin
     n_bounded = int(gm.lower_bounded) + int(gm.upper_bounded)
-    assert len(verification) == 2 * n_bounded
-    assert verification["agrees"].all() == bool(gm.verified)
+    gain_runs = verification[verification["quantity"] == "input gain"]
+    assert len(gain_runs) == 2 * n_bounded
+    assert gain_runs["agrees"].all() == bool(gm.verified)
+    # the input delay margins (both insertion points), each with its two delay-differential runs
+    delays = pd.read_csv(out / "robustness_delay.csv").set_index("point")
+    assert set(delays.index) == {"input", "linearized"}
+    assert delays.loc["linearized", "ratio_to_linear"] == pytest.approx(1.0, rel=1e-2)
+    assert len(verification[verification["quantity"] == "input delay"]) == 4
+    assert req.loc["min_delay_margin", "status"] == "not required"
     report = parse_report(out / "index.html")
     html = (out / "index.html").read_text(encoding="utf-8")
     assert 'id="robustness"' in html and 'id="table-robustness-margins"' in html and 'id="table-robustness-verification"' in html

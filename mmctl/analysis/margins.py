@@ -497,11 +497,13 @@ class DelayOptions:
 
     Parameters
     ----------
-    order : int
-        Padé order :math:`n` of the Floquet side (:class:`mmctl.actuation.PadeDelay`).
     orders : tuple of int
-        Orders of the convergence study (the margin located with each; the last doubling's
-        change is reported).
+        Padé orders :math:`n` of the Floquet side (:class:`mmctl.actuation.PadeDelay`), increasing:
+        the scan and the first bracket use the first, each next one refines the previous
+        order's margin within ``bracket`` (relative); the margin reported is the last order's,
+        with its change from the previous order (the convergence study).
+    bracket : float
+        Relative half-width of the bracket around the previous order's margin.
     delay_start, delay_max : float
         The scan in :math:`d` [s] runs from ``delay_start`` (default: half the linear subsystems'
         smallest delay margin; halved while the orbit is unstable there) by factors ``growth`` up to
@@ -521,8 +523,8 @@ class DelayOptions:
         Integration tolerances (DOP853) of the orbit, the monodromy and the verification runs.
     """
 
-    order: int = 8
     orders: tuple = (2, 4, 8)
+    bracket: float = 0.03
     delay_start: float | None = None
     delay_max: float = 1.0
     growth: float = 1.25
@@ -537,10 +539,14 @@ class DelayOptions:
     def __post_init__(self):
         from mmctl.actuation import _check_order
 
-        _check_order(self.order)
-        if not self.orders:
-            raise MmctlInputError("delay.orders", "need at least one Padé order")
-        object.__setattr__(self, "orders", tuple(_check_order(o) for o in self.orders))
+        if not isinstance(self.orders, (tuple, list)) or not self.orders:
+            raise MmctlInputError("delay.orders", f"need at least one Padé order, got {self.orders!r}")
+        orders = tuple(_check_order(o) for o in self.orders)
+        if any(b <= a for a, b in zip(orders, orders[1:])):
+            raise MmctlInputError("delay.orders", f"the Padé orders must increase, got {orders!r}")
+        object.__setattr__(self, "orders", orders)
+        if not (isinstance(self.bracket, (int, float)) and 0 < self.bracket < 0.5):
+            raise MmctlInputError("delay.bracket", f"must be in (0, 0.5), got {self.bracket!r}")
         for name in ("delay_start", "delay_max", "rel_tol", "rtol", "atol", "perturbation"):
             value = getattr(self, name)
             if name == "delay_start" and value is None:
@@ -667,6 +673,8 @@ class _DelayFamily:
         lo = hi = None
         if bracket is not None:
             a, b = (self.evaluate(bracket[0], order), self.evaluate(bracket[1], order))
+            if scan is not None:
+                scan.extend([a, b])
             if a["converged"] and a["leading"] < 0 and not (b["converged"] and b["leading"] < 0):
                 lo, hi = a, b
         if lo is None:
@@ -810,9 +818,10 @@ def delay_margins(loop, x0_full, *, point: str = "input", sim_options=None, opti
     Margin
         ``margin = "input delay"``, ``channel`` the point, ``lower = 0`` (not a bound),
         ``upper`` the delay margin [s] with its type (``torus``: a complex pair leaves the unit
-        circle), the verification runs; ``details``: ``order``, ``scan`` (d, leading exponent),
-        ``convergence`` (per order: the margin, its change from the previous order, the
-        dominant exponents at the margin of ``order``), ``change_last_doubling``.
+        circle), the verification runs; ``details``: ``order`` (the last order), ``scan`` (every
+        evaluated d: order, leading exponent), ``convergence`` (per order: the margin, its change
+        from the previous order, the dominant exponents at the bracket's unstable end),
+        ``change_last_doubling``.
 
     Raises
     ------
@@ -831,30 +840,31 @@ def delay_margins(loop, x0_full, *, point: str = "input", sim_options=None, opti
         raise MmctlInputError("delay.start", f"no periodic orbit of the undelayed loop: {start.verdict}")
     fam = _DelayFamily(loop, point, start, options, sim)
     scan: list = []
-    value, typ, lo, hi = fam.margin(options.order, scan=scan)
-    if progress:
-        progress(f"input delay [{point}]: {typ} at {value:.6g} s (Padé order {options.order})")
-    bounded = hi is not None and lo is not None
-    # convergence in the Padé order: the margin located with each order, the exponents at this margin
+    # the scan with the lowest order; each higher order refines the previous order's margin
     conv_rows = []
+    value = typ = lo = hi = None
     prev = None
-    for n in sorted(set(options.orders) | {options.order}):
-        if n == options.order:
-            m_n = value
-        elif bounded:
-            m_n = fam.margin(n, bracket=(value * 0.97, value * 1.03))[0]
+    for k, n in enumerate(options.orders):
+        if k == 0:
+            value, typ, lo, hi = fam.margin(n, scan=scan)
+        elif lo is not None and hi is not None:
+            value, typ, lo, hi = fam.margin(n, bracket=(value * (1 - options.bracket), value * (1 + options.bracket)),
+                                            scan=scan)
         else:
-            m_n = math.nan
-        at = fam.evaluate(value, n) if bounded else {"exponents": np.array([])}
-        ex = np.asarray(at.get("exponents", []))
-        row = {"order": n, "margin": float(m_n), "change": float(abs(m_n - prev)) if prev is not None else math.nan}
-        for k in range(3):
-            row[f"exponent{k + 1}_real"] = float(ex[k].real) if ex.size > k else math.nan
-            row[f"exponent{k + 1}_imag"] = float(ex[k].imag) if ex.size > k else math.nan
+            break
+        ex = np.asarray((hi or {}).get("exponents", [])) if hi is not None and hi.get("converged") else np.asarray(
+            (lo or {}).get("exponents", []))
+        row = {"order": n, "margin": float(value) if hi is not None and lo is not None else math.nan, "type": typ,
+               "change": float(abs(value - prev)) if prev is not None else math.nan}
+        for i in range(3):
+            row[f"exponent{i + 1}_real"] = float(ex[i].real) if ex.size > i else math.nan
+            row[f"exponent{i + 1}_imag"] = float(ex[i].imag) if ex.size > i else math.nan
         conv_rows.append(row)
-        prev = m_n
+        prev = value
         if progress:
-            progress(f"input delay [{point}]: Padé order {n}: margin {m_n:.6g} s")
+            progress(f"input delay [{point}]: Padé order {n}: {typ} at {value:.8g} s")
+    bounded = hi is not None and lo is not None
+    order_used = int(conv_rows[-1]["order"])
     convergence = pd.DataFrame(conv_rows)
     change_last = float(convergence["change"].iloc[-1]) if len(convergence) > 1 else math.nan
     verifications = []
@@ -882,7 +892,7 @@ def delay_margins(loop, x0_full, *, point: str = "input", sim_options=None, opti
     return Margin(margin="input delay", channel=point, nominal=0.0, lower=0.0, lower_type="none (d >= 0)",
                   lower_bounded=False, upper=float(value), upper_type=typ, upper_bounded=bool(bounded),
                   verification=tuple(verifications),
-                  details={"order": options.order, "scan": scan_frame, "convergence": convergence,
+                  details={"order": order_used, "scan": scan_frame, "convergence": convergence,
                            "change_last_doubling": change_last,
                            "exponents_at_margin": (lo or {}).get("exponents", np.array([]))})
 

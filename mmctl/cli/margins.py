@@ -60,7 +60,7 @@ def register(subparsers) -> None:
                         "'linearized' (the linear subsystems' inputs v, Eq. (3.22)), 'both' (default) or 'none'; "
                         "Padé-augmented Floquet, verified by delay-differential simulation (about 1-3 min each)")
     p.add_argument("--delay-order", type=int, default=8, help="Padé order n of the delay's Floquet side (default 8; "
-                   "the margin is also located with n = 2, 4 for the convergence table)")
+                   "the margin is first located with n = 2, then refined with 4, ..., n: the convergence table)")
     p.add_argument("--delay-max", type=float, default=1.0, help="largest delay searched [s] (default 1)")
     p.set_defaults(func=run)
 
@@ -127,8 +127,12 @@ def run(args) -> int:
     from mmctl.analysis.margins import DelayOptions
 
     delay_points = _delay_points(args.delay)
-    orders = tuple(sorted({o for o in (2, 4, 8) if o <= args.delay_order} | {args.delay_order}))
-    delay_options = DelayOptions(order=args.delay_order, orders=orders, delay_max=args.delay_max)
+    if not 1 <= args.delay_order <= 32:
+        raise MmctlInputError("--delay-order", f"must be an integer in 1..32, got {args.delay_order}")
+    orders = tuple(o for o in (2, 4, 8, 16) if o < args.delay_order) + (args.delay_order,)
+    if not (args.delay_max > 0 and args.delay_max <= 100):
+        raise MmctlInputError("--delay-max", f"must be in (0, 100] s, got {args.delay_max}")
+    delay_options = DelayOptions(orders=orders, delay_max=args.delay_max)
     scenario = load_scenario(args.scenario, args.set or ())
     run_ = run_scenario(scenario)
     start = analyze_orbit(run_.loop, run_.x0, transient=run_.result, sim_options=run_.options, name=run_.name)

@@ -420,8 +420,17 @@ def _robustness_tables(rv) -> list[Table]:
                    caption="Verification runs: the loop at 0.95x and 1.05x of each margin, started on the orbit at the boundary",
                    columns=vcols,
                    note="converged: the Poincaré returns contract (geometric ratio per lap < 1); agrees: converged inside "
-                        "the margin and not outside."),
-    ]
+                        "the margin and not outside. The input delay's runs are delay-differential (constant initial history)."),
+    ] + ([html_table(f["robustness_delay.csv"], "robustness_delay.csv", id="table-robustness-delay",
+                     caption="Input delay margins of the orbit beside the linear subsystems' smallest delay margin",
+                     columns=[c for c in ("point", "margin", "type", "pade_order", "change_last_doubling",
+                                          "linear_min_delay_margin", "linear_subsystem", "ratio_to_linear", "verified",
+                                          "explanation") if c in f["robustness_delay.csv"]],
+                     note="A pure delay on all four channels: Floquet of the loop with the [n/n] Padé approximant of "
+                          "exp(-s d) per channel (the margin located again with lower orders: change_last_doubling), "
+                          "verified by simulating the delay-differential loop at 0.95x and 1.05x. Requirement "
+                          "min_delay_margin gates the physical-input ('input') margin.")]
+         if "robustness_delay.csv" in f else [])
 
 
 def _unavailable(rv) -> list[tuple[str, str, str]]:

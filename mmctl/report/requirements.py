@@ -20,6 +20,12 @@ of :math:`k` around 1 with an orbitally asymptotically stable orbit, the measure
 :math:`g = \\min(k_+, 1/k_-)` must be :math:`> x`, and every verification run must agree with
 the margin.  An end with no loss in the searched range (which covers :math:`[1/(2x), 2x]`)
 counts as beyond it; the measured factor is then a lower bound.
+
+``min_delay_margin = x`` [s] (not required by default): the input delay margin of the orbit,
+a pure delay on the physical generalized force (Eq. (2.27), all channels,
+:func:`mmctl.analysis.margins.delay_margins` with ``point="input"``), must exceed :math:`x`,
+its delay-differential verification runs agreeing.  No loss up to the searched delay (at least
+:math:`2x`) counts as beyond it.
 """
 
 from __future__ import annotations
@@ -79,7 +85,11 @@ class Measurements:
         The all-channel input gain margin (:func:`mmctl.report.review.gain_margin_measurement`):
         ``lower, upper, lower_bounded, upper_bounded, verified, lower_type, upper_type``.
     why : dict of str -> str
-        Why a measurement is not available (keys ``singular``, ``gains``, ``orbit``, ``pe``, ``gain_margin``).
+        Why a measurement is not available (keys ``singular``, ``gains``, ``orbit``, ``pe``, ``gain_margin``,
+        ``delay_margin``).
+    delay_margin : dict or None
+        The physical-input delay margin (:func:`mmctl.report.review.delay_margin_measurement`):
+        ``margin`` [s] (NaN: no loss in the searched range), ``bounded``, ``type``, ``verified``, ``linear``.
     """
 
     status: str
@@ -97,6 +107,7 @@ class Measurements:
     pe_threshold: float | None = None
     adaptive: bool = False
     gain_margin: dict | None = None
+    delay_margin: dict | None = None
     why: dict | None = None
 
 
@@ -224,6 +235,28 @@ def evaluate_requirements(requirements: RequirementsSection | None, m: Measureme
             "min_gain_margin", "the stable input-gain interval of the orbit (all channels, nonlinear loop) contains [1/x, x]",
             x is not None, f"[1/{x:g}, {x:g}] inside (g > {x:g})" if x is not None else "—", measured,
             ok, limit=math.nan if x is None else x, value=g, note=note,
+        ))
+    # nonlinear input delay margin of the orbit (physical input; robustness section)
+    xd = req.min_delay_margin
+    dm = m.delay_margin
+    if dm is None:
+        dval, ok, measured, note = math.nan, None, "not available", why.get("delay_margin", "")
+    else:
+        dval = dm["margin"]
+        if dm["bounded"]:
+            measured = f"{dval:.6g} s ({dm['type']}; linear subsystems {dm['linear']:.6g} s)"
+            if not dm["verified"]:
+                ok, note = None, "a delay-differential run at 0.95x/1.05x of the margin disagrees with it (robustness_verification.csv)"
+            else:
+                ok = None if xd is None else bool(dval > xd)
+                note = "verified by delay-differential simulation at 0.95x and 1.05x"
+        else:
+            measured, ok, note = "no loss in the searched range", (None if xd is None else True), "no loss in the searched range"
+    if xd is not None or dm is not None:
+        rows.append(_row(
+            "min_delay_margin", "the orbit stays stable under a pure delay on the physical input u (all channels, nonlinear loop)",
+            xd is not None, f"> {xd:g} s" if xd is not None else "—", measured, ok,
+            limit=math.nan if xd is None else xd, value=dval, unit="s", note=note,
         ))
     # persistence of excitation (adaptive only)
     if m.adaptive:

@@ -52,7 +52,7 @@ from mmctl.run import Run, run_scenario
 from mmctl.scenario import Scenario, scenario_hash
 
 __all__ = ["ReviewOptions", "Section", "Review", "review", "run_bounded", "scenario_frame", "robot_frame", "ORBIT_MODES", "ROBUSTNESS_MODES",
-           "gain_margin_measurement"]
+           "gain_margin_measurement", "delay_margin_measurement"]
 
 #: ``auto``: the orbit analysis runs for velocity-tracking PF1/PF2 loops or when
 #: ``[requirements] orbit_stable`` asks for it; ``on``: always; ``off``: never.
@@ -445,21 +445,40 @@ def _robustness(run: Run, options: ReviewOptions):
     end with no loss in range is beyond the requirement.
     """
     requirements = run.scenario.requirements
-    wanted = requirements is not None and requirements.min_gain_margin is not None
+    wanted_gain = requirements is not None and requirements.min_gain_margin is not None
+    wanted_delay = requirements is not None and requirements.min_delay_margin is not None
+    wanted = wanted_gain or wanted_delay
     if options.robustness == "off" or (options.robustness == "auto" and not wanted):
         return Section("robustness", "not applicable",
-                       "switched off (--robustness on, or [requirements] min_gain_margin, runs the margins: minutes)")
-    from mmctl.analysis.margins import MarginOptions, gain_margins, margins_frame, mismatch_margins, verification_frame
+                       "switched off (--robustness on, or [requirements] min_gain_margin / min_delay_margin, runs the "
+                       "margins: minutes)")
+    from mmctl.analysis.margins import (DelayOptions, MarginOptions, delay_frame, delay_margins, gain_margins, linear_delay_margins,
+                                        margins_frame, mismatch_margins, verification_frame)
 
-    x = requirements.min_gain_margin if wanted else 2.0
+    x = requirements.min_gain_margin if wanted_gain else 2.0
     margin_options = MarginOptions(gain_range=(min(0.05, 0.5 / x), max(5.0, 2.0 * x)), channels=("all",))
+    xd = requirements.min_delay_margin if wanted_delay else 0.5
+    delay_options = DelayOptions(delay_max=max(1.0, 2.0 * xd))
 
     def compute():
         ms = gain_margins(run.loop, run.x0, sim_options=run.options, options=margin_options)
         ms += mismatch_margins(run.loop, run.x0, options.robustness_mismatch, sim_options=run.options, options=margin_options)
-        return margins_frame(ms), verification_frame(ms)
+        delays = [delay_margins(run.loop, run.x0, point=pt, sim_options=run.options, options=delay_options)
+                  for pt in ("input", "linearized")]
+        ms += delays
+        return margins_frame(ms), verification_frame(ms), delay_frame(delays, linear_delay_margins(run.loop))
 
     return run_bounded(compute, options.robustness_timeout)
+
+
+def delay_margin_measurement(delays: pd.DataFrame) -> dict | None:
+    """The physical-input delay margin row of a ``robustness_delay.csv`` frame as the requirements read it."""
+    rows = delays[delays["point"] == "input"]
+    if not len(rows):
+        return None
+    r = rows.iloc[0]
+    return {"margin": float(r["margin"]), "bounded": bool(np.isfinite(r["margin"])), "type": str(r["type"]),
+            "verified": bool(r["verified"]), "linear": float(r["linear_min_delay_margin"])}
 
 
 def gain_margin_measurement(margins: pd.DataFrame) -> dict | None:
@@ -577,7 +596,7 @@ def review(run: Run | Scenario, *, options: ReviewOptions | None = None, echo: C
 
     sec = add("robustness", lambda: _robustness(run, options))
     if sec.ok:
-        frames["robustness_margins.csv"], frames["robustness_verification.csv"] = sec.data
+        frames["robustness_margins.csv"], frames["robustness_verification.csv"], frames["robustness_delay.csv"] = sec.data
 
     # requirements
     why = {}
@@ -609,6 +628,12 @@ def review(run: Run | Scenario, *, options: ReviewOptions | None = None, echo: C
     if gain_margin is None:
         rsec = sections["robustness"]
         why["gain_margin"] = f"robustness analysis {rsec.status}" + (f": {rsec.message}" if rsec.message else "")
+    delay_margin = None
+    if sections["robustness"].ok:
+        delay_margin = delay_margin_measurement(sections["robustness"].data[2])
+    if delay_margin is None:
+        rsec = sections["robustness"]
+        why["delay_margin"] = f"robustness analysis {rsec.status}" + (f": {rsec.message}" if rsec.message else "")
     ts = result.timeseries
     meas = Measurements(
         status=m["status"], reason=m["reason"], t_end=float(m["t_end"]), t_final=float(scenario.sim.t_final),
@@ -616,6 +641,7 @@ def review(run: Run | Scenario, *, options: ReviewOptions | None = None, echo: C
         max_abs_u=tuple(float(m[f"max_abs_u{i}"]) for i in range(1, 5)),
         min_singular_distance=dsing, disk_margins=disk, orbit_stable=orbit_stable,
         orbit_verdict=orbit_sec.message if orbit_sec.ok else "", pe=pe, pe_threshold=pe_threshold, gain_margin=gain_margin,
+        delay_margin=delay_margin,
         adaptive=loop.adaptive, why=why,
     )
     requirements = evaluate_requirements(scenario.requirements, meas)

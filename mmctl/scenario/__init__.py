@@ -39,7 +39,8 @@ Schema (defaults in parentheses; ``*`` = required)::
                         completed (true) settling_time (none: within the run) distance_band (0.01)
                         max_abs_u (none; a number or 4 entries) min_singular_distance (0.05)
                         min_disk_margin (0.5) orbit_stable (false) min_gain_margin (none; x > 1:
-                        the stable input-gain interval contains [1/x, x])
+                        the stable input-gain interval contains [1/x, x]) min_delay_margin
+                        (none; x > 0 s: the orbit's physical-input delay margin exceeds x)
                         persistently_excited ([]; true = all of "r", "c1", "c2"; adaptive only)
                         (absent, or every key at its default: stored as None, so it leaves
                         :func:`scenario_hash` unchanged)

@@ -356,6 +356,11 @@ class RequirementsSection:
         (``mmctl margins``, found by continuation, verified by simulation) must contain
         :math:`[1/x, x]`, both ends strictly.  ``None``: not required.  Computed by the report's
         robustness section (minutes).
+    min_delay_margin : float or None
+        :math:`x > 0` [s]: the input delay margin of the orbit (a pure delay on the physical
+        generalized force :math:`u`, Eq. (2.27), all channels; ``mmctl margins --delay input``:
+        Padé-augmented Floquet, verified by delay-differential simulation) must exceed :math:`x`.
+        ``None``: not required.  Computed by the report's robustness section (minutes).
     persistently_excited : tuple of str
         Parameters (of ``"r", "c1", "c2"``) whose regressor must be persistently exciting
         (adaptive controllers only).
@@ -370,6 +375,7 @@ class RequirementsSection:
     orbit_stable: bool = False
     persistently_excited: tuple[str, ...] = ()
     min_gain_margin: float | None = None
+    min_delay_margin: float | None = None
 
 
 @dataclass(frozen=True)

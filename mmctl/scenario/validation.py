@@ -776,6 +776,7 @@ _REQUIREMENT_KEYS = {
     "orbit_stable": _Key(_boolean, False),
     "persistently_excited": _Key(_pe_parameters, ()),
     "min_gain_margin": _Key(_real(gt=1.0)),
+    "min_delay_margin": _Key(_real(gt=0.0, le=100.0)),
 }
 
 
