@@ -278,6 +278,18 @@ COLUMNS: dict[str, tuple[str, str]] = {
     "saturation_margin": ("1", "u_max / max |u| on the orbit (> 1: the orbit never saturates)"),
     "saturates": ("bool", "the orbit reaches the saturation limit (margin <= 1)"),
     "laps_watched": ("count", "periods a verification run is watched for (Poincare returns)"),
+    # delay_margins.csv / delay_convergence_*.csv / delay_scan_*.csv (mmctl margins --delay; robustness_delay.csv)
+    "point": ("text", "where the input delay acts: input (the physical force u, Eq. (2.27)) or linearized (the subsystems' inputs v, Eq. (3.22))"),
+    "pade_order": ("1", "order n of the [n/n] Pade approximant of the delay (Floquet side)"),
+    "change_last_doubling": ("s", "change of the delay margin from the previous Pade order to the last"),
+    "change_from_previous_order": ("s", "change of the delay margin from the previous Pade order"),
+    "linear_min_delay_margin": ("s", "smallest delay margin of the linear subsystems (gains --check, exact cancellation)"),
+    "linear_subsystem": ("text", "the linear subsystem with the smallest delay margin"),
+    "ratio_to_linear": ("1", "nonlinear delay margin / the linear subsystems' smallest"),
+    "explanation": ("text", "why the insertion point's margin is (or is not) the linear subsystems'"),
+    "delay": ("s", "input delay d of a scan point"),
+    "leading_exponent_real": ("1/s", "largest real part of the transverse Floquet exponents (Pade-augmented orbit)"),
+    "leading_exponent_imag": ("rad/s", "imaginary part of that exponent (modulo 2 pi / T)"),
 }
 
 #: ``(regex, unit, meaning)`` for families of columns (``{0}`` in the meaning is the match's group).
@@ -298,6 +310,8 @@ PATTERNS: tuple[tuple[str, str, str], ...] = (
     (r"gains_(\w+)_delay_margin", "s", "delay margin of the {0} subsystem (linear, exact cancellation)"),
     (r"gains_(\w+)_disk_margin", "1", "balanced disk margin of the {0} subsystem (linear, exact cancellation)"),
     (r"exponent_real_(\d+)", "1/s", "real part of Floquet exponent {0} at this point"),
+    (r"exponent(\d)_real", "1/s", "real part of the {0}-th largest transverse Floquet exponent past the delay margin"),
+    (r"exponent(\d)_imag", "rad/s", "imaginary part of the {0}-th largest transverse Floquet exponent past the delay margin"),
     (r"exponent_imag_(\d+)", "rad/s", "imaginary part of Floquet exponent {0} at this point"),
     (r"block_mean_(\d+)", "1/s", "mean real part of the block of repeated exponents holding exponent {0}"),
     (r"attribution_(\d+)", "text", "what exponent {0} is (designed pole, internal mode, trivial)"),

@@ -265,8 +265,8 @@ def test_linearized_input_delay_margin_equals_the_linear_subsystems(circle):
     # verification runs (delay-differential) agree: converge at 0.95x, not at 1.05x
     assert len(m.verification) == 2 and m.verified
     conv = m.details["convergence"]
-    assert list(conv["order"]) == [2, 4]
-    assert conv["change"].iloc[-1] < 1e-2 * m.upper
+    assert list(conv["pade_order"]) == [2, 4]
+    assert conv["change_from_previous_order"].iloc[-1] < 1e-2 * m.upper
 
 
 @pytest.mark.slow
@@ -279,3 +279,26 @@ def test_physical_input_delay_margin_is_verified(circle):
     assert m.verified
     for v in m.verification:
         assert v.converged == (v.side == "inside")
+
+
+@pytest.mark.slow
+def test_cli_margins_writes_the_delay_rows(tmp_path, capsys):
+    import pandas as pd
+
+    from mmctl.cli import main
+
+    out = tmp_path / "m"
+    assert main(["margins", "orbit-circle-l0.5", "--channels", "none", "--delay", "linearized", "--delay-order", "2",
+                 "--out", str(out), "--quiet"]) == 0
+    delays = pd.read_csv(out / "delay_margins.csv")
+    assert list(delays["point"]) == ["linearized"] and delays["pade_order"].iloc[0] == 2
+    # order 2 is within 1 % of pi/56 (the [2/2] phase error at w d = pi/2)
+    assert delays["delay_margin"].iloc[0] == pytest.approx(math.pi / 56, rel=1e-2)
+    assert delays["linear_min_delay_margin"].iloc[0] == pytest.approx(math.pi / 56, rel=1e-6)
+    margins = pd.read_csv(out / "margins.csv")
+    assert (margins["quantity"] == "input delay").sum() == 1
+    verification = pd.read_csv(out / "verification.csv")
+    assert len(verification[verification["quantity"] == "input delay"]) == 2
+    assert "input delay [linearized]" in (out / "report.txt").read_text()
+    columns = pd.read_csv(out / "columns.csv")
+    assert not (columns["unit"] == "?").any()

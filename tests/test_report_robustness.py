@@ -81,8 +81,8 @@ def test_min_delay_margin_rule():
 def test_delay_margin_measurement_reads_the_input_row():
     from mmctl.report.review import delay_margin_measurement
 
-    frame = pd.DataFrame([{"point": "linearized", "margin": 0.0561, "type": "torus", "verified": True, "linear_min_delay_margin": 0.0561},
-                          {"point": "input", "margin": 0.05, "type": "torus", "verified": False, "linear_min_delay_margin": 0.0561}])
+    frame = pd.DataFrame([{"point": "linearized", "delay_margin": 0.0561, "type": "torus", "verified": True, "linear_min_delay_margin": 0.0561},
+                          {"point": "input", "delay_margin": 0.05, "type": "torus", "verified": False, "linear_min_delay_margin": 0.0561}])
     dm = delay_margin_measurement(frame)
     assert dm["margin"] == 0.05 and dm["bounded"] and not dm["verified"] and dm["linear"] == 0.0561
     assert delay_margin_measurement(frame.iloc[:1]) is None

@@ -477,7 +477,7 @@ def verification_frame(margins) -> pd.DataFrame:
 # ----------------------------------------------------------------------------- input delay margins
 
 #: Columns of ``delay_margins.csv``.
-DELAY_COLUMNS = ("point", "margin", "type", "pade_order", "change_last_doubling", "linear_min_delay_margin",
+DELAY_COLUMNS = ("point", "delay_margin", "type", "pade_order", "change_last_doubling", "linear_min_delay_margin",
                  "linear_subsystem", "ratio_to_linear", "verified", "explanation")
 
 #: Why the two insertion points differ (``delay_margins.csv``'s explanation).
@@ -854,8 +854,8 @@ def delay_margins(loop, x0_full, *, point: str = "input", sim_options=None, opti
             break
         ex = np.asarray((hi or {}).get("exponents", [])) if hi is not None and hi.get("converged") else np.asarray(
             (lo or {}).get("exponents", []))
-        row = {"order": n, "margin": float(value) if hi is not None and lo is not None else math.nan, "type": typ,
-               "change": float(abs(value - prev)) if prev is not None else math.nan}
+        row = {"pade_order": n, "delay_margin": float(value) if hi is not None and lo is not None else math.nan, "type": typ,
+               "change_from_previous_order": float(abs(value - prev)) if prev is not None else math.nan}
         for i in range(3):
             row[f"exponent{i + 1}_real"] = float(ex[i].real) if ex.size > i else math.nan
             row[f"exponent{i + 1}_imag"] = float(ex[i].imag) if ex.size > i else math.nan
@@ -864,9 +864,9 @@ def delay_margins(loop, x0_full, *, point: str = "input", sim_options=None, opti
         if progress:
             progress(f"input delay [{point}]: Padé order {n}: {typ} at {value:.8g} s")
     bounded = hi is not None and lo is not None
-    order_used = int(conv_rows[-1]["order"])
+    order_used = int(conv_rows[-1]["pade_order"])
     convergence = pd.DataFrame(conv_rows)
-    change_last = float(convergence["change"].iloc[-1]) if len(convergence) > 1 else math.nan
+    change_last = float(convergence["change_from_previous_order"].iloc[-1]) if len(convergence) > 1 else math.nan
     verifications = []
     if bounded:
         # start on the orbit at the bracket's stable end, the velocities perturbed by options.perturbation
@@ -885,7 +885,7 @@ def delay_margins(loop, x0_full, *, point: str = "input", sim_options=None, opti
                 first_return_distance=first, last_return_distance=last, laps=options.laps, evidence=ev))
             if progress:
                 progress(f"input delay [{point}]: DDE at {v:.6g} s: {'converges' if conv else 'does not converge'}")
-    scan_frame = pd.DataFrame([{"delay": p["delay"], "order": p["order"], "converged": p["converged"],
+    scan_frame = pd.DataFrame([{"delay": p["delay"], "pade_order": p["order"], "converged": p["converged"],
                                 "leading_exponent_real": p["leading"],
                                 "leading_exponent_imag": (complex(p["leading_log_mu"]).imag / p["period"]
                                                           if p.get("period") else math.nan)} for p in scan])
@@ -917,7 +917,7 @@ def delay_frame(delays, linear: dict) -> pd.DataFrame:
     sub, lin = min(linear.items(), key=lambda kv: kv[1]) if linear else ("", math.nan)
     rows = []
     for m in delays:
-        rows.append({"point": m.channel, "margin": m.upper if m.upper_bounded else math.nan, "type": m.upper_type,
+        rows.append({"point": m.channel, "delay_margin": m.upper if m.upper_bounded else math.nan, "type": m.upper_type,
                      "pade_order": m.details.get("order"), "change_last_doubling": m.details.get("change_last_doubling"),
                      "linear_min_delay_margin": lin, "linear_subsystem": sub,
                      "ratio_to_linear": (m.upper / lin) if (m.upper_bounded and lin > 0) else math.nan,

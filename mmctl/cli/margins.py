@@ -208,7 +208,7 @@ def _delay_lines(m, linear) -> list:
              + ("verified by delay-differential simulation" if m.verified else ("NOT verified" if m.verification else "no bound to verify")),
              f"  why      {DELAY_POINT_EXPLANATIONS[m.channel]}"]
     for r in m.details["convergence"].itertuples():
-        lines.append(f"  Padé     n = {r.order}: margin {r.margin:.8g} s, dominant exponent at the margin "
+        lines.append(f"  Padé     n = {r.pade_order}: margin {r.delay_margin:.8g} s, dominant exponent past the margin "
                      f"{r.exponent1_real:+.3e} {r.exponent1_imag:+.4f}j 1/s")
     for v in m.verification:
         lines.append(f"  verify   d = {v.value:.6g} s ({v.factor:g} x the margin, {v.side}): "

@@ -477,7 +477,7 @@ def delay_margin_measurement(delays: pd.DataFrame) -> dict | None:
     if not len(rows):
         return None
     r = rows.iloc[0]
-    return {"margin": float(r["margin"]), "bounded": bool(np.isfinite(r["margin"])), "type": str(r["type"]),
+    return {"margin": float(r["delay_margin"]), "bounded": bool(np.isfinite(r["delay_margin"])), "type": str(r["type"]),
             "verified": bool(r["verified"]), "linear": float(r["linear_min_delay_margin"])}
 
 
