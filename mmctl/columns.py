@@ -310,6 +310,7 @@ PATTERNS: tuple[tuple[str, str, str], ...] = (
     (r"gains_(\w+)_delay_margin", "s", "delay margin of the {0} subsystem (linear, exact cancellation)"),
     (r"gains_(\w+)_disk_margin", "1", "balanced disk margin of the {0} subsystem (linear, exact cancellation)"),
     (r"exponent_real_(\d+)", "1/s", "real part of Floquet exponent {0} at this point"),
+    (r"pade(\d)_(\d+)", "mixed", "state (channel, index) = ({0}) of the Pade delay approximant (mmctl.actuation.PadeDelay; the command's unit times sqrt(s))"),
     (r"exponent(\d)_real", "1/s", "real part of the {0}-th largest transverse Floquet exponent past the delay margin"),
     (r"exponent(\d)_imag", "rad/s", "imaginary part of the {0}-th largest transverse Floquet exponent past the delay margin"),
     (r"exponent_imag_(\d+)", "rad/s", "imaginary part of Floquet exponent {0} at this point"),

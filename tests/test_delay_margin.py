@@ -302,3 +302,24 @@ def test_cli_margins_writes_the_delay_rows(tmp_path, capsys):
     assert "input delay [linearized]" in (out / "report.txt").read_text()
     columns = pd.read_csv(out / "columns.csv")
     assert not (columns["unit"] == "?").any()
+
+
+def test_simulate_runs_the_actuated_loop_on_the_numpy_route(circle):
+    """mmctl.simulate takes an ActuatedLoop (its compiled kernels are the plain field's: never used for it)."""
+    from dataclasses import replace
+
+    from scipy.integrate import solve_ivp
+
+    from mmctl.columns import UNKNOWN, describe
+    from mmctl.engine.compile import supports
+    from mmctl.simulate import simulate
+
+    run, _ = circle
+    aloop = ActuatedLoop(run.loop, PadeDelay(0.03, 2), "input")
+    assert not supports(aloop)
+    X0 = aloop.augment(run.x0)
+    res = simulate(aloop, X0, options=replace(run.options, t_final=1.0))
+    assert res.metrics["status"] == "completed" and res.states.shape[1] == aloop.n_states
+    ref = solve_ivp(aloop._rhs, (0.0, 1.0), X0, method=run.options.method, rtol=1e-10, atol=1e-10).y[:, -1]
+    np.testing.assert_allclose(res.states[-1], ref, atol=1e-5)
+    assert all(describe(c)[0] != UNKNOWN for c in res.timeseries.columns if c.startswith("pade"))

@@ -458,7 +458,8 @@ def _robustness(run: Run, options: ReviewOptions):
     x = requirements.min_gain_margin if wanted_gain else 2.0
     margin_options = MarginOptions(gain_range=(min(0.05, 0.5 / x), max(5.0, 2.0 * x)), channels=("all",))
     xd = requirements.min_delay_margin if wanted_delay else 0.5
-    delay_options = DelayOptions(delay_max=max(1.0, 2.0 * xd))
+    # Padé orders 2 and 4 (the CLI refines to 8; on the bundled circle 4 -> 8 changes the margin by 1e-7 s)
+    delay_options = DelayOptions(orders=(2, 4), delay_max=max(1.0, 2.0 * xd))
 
     def compute():
         ms = gain_margins(run.loop, run.x0, sim_options=run.options, options=margin_options)
