@@ -63,7 +63,7 @@ class DelaySimulation:
     section_states : ndarray, shape (K, n)
         Crossings of the Poincaré section (when asked for).
     status : str
-        ``"completed"``, ``"domain"`` (left the controller's domain), ``"diverged"`` or ``"failed"``.
+        ``"completed"``, ``"domain"`` (left the controller's domain), ``"diverged"``, ``"rhs-budget"`` or ``"failed"``.
     message : str
     n_rhs : int
     """
@@ -86,7 +86,8 @@ class DelaySimulation:
 
 def simulate_delay(loop, x0, delay: float, *, point: str = "input", t_final: float, section=None, direction: float = 1.0,
                    section_check=None, rtol: float = 1e-10, atol: float = 1e-10, max_step: float = math.inf,
-                   det_min: float = 1e-3, margin_min: float = 1e-3, diverge: float = 1e8) -> DelaySimulation:
+                   det_min: float = 1e-3, margin_min: float = 1e-3, diverge: float = 1e8,
+                   max_rhs: int = 5_000_000) -> DelaySimulation:
     """Simulate the loop with a pure delay ``delay`` at ``point`` (method of steps, constant initial history).
 
     Parameters
@@ -109,7 +110,9 @@ def simulate_delay(loop, x0, delay: float, *, point: str = "input", t_final: flo
     det_min, margin_min : float
         The domain's thresholds (the run stops when it leaves it).
     diverge : float
-        The run stops when :math:`\\max|x|` exceeds it.
+        The run stops when :math:`\\max|x|` exceeds it (status ``"diverged"``).
+    max_rhs : int
+        The run stops after this many field evaluations (status ``"rhs-budget"``).
 
     Returns
     -------
@@ -175,6 +178,9 @@ def simulate_delay(loop, x0, delay: float, *, point: str = "input", t_final: flo
         x = solver.y.copy()
         ts.append(solver.t)
         xs.append(x)
+        if n_rhs[0] > max_rhs:
+            status, message = "rhs-budget", f"{n_rhs[0]} field evaluations by t = {solver.t:.6g} s (max_rhs = {max_rhs})"
+            break
         if not np.all(np.isfinite(x)) or float(np.max(np.abs(x))) > diverge:
             status, message = "diverged", f"|x| > {diverge:g} (or non-finite) at t = {solver.t:.6g}"
             break

@@ -710,7 +710,8 @@ class _DelayFamily:
 
 
 def verify_delay_convergence(loop, delay, point, x_start, period, shift, *, section: float = 0.0, laps: int = 8,
-                             rtol: float = 1e-10, atol: float = 1e-10, det_min: float = 1e-3, margin_min: float = 1e-3):
+                             rtol: float = 1e-10, atol: float = 1e-10, det_min: float = 1e-3, margin_min: float = 1e-3,
+                             max_rhs: int = 1_000_000):
     """Simulate the delay-differential loop (:func:`mmctl.delay.simulate_delay`, constant history) from ``x_start``
     and watch ``laps`` Poincaré returns.
 
@@ -724,6 +725,9 @@ def verify_delay_convergence(loop, delay, point, x_start, period, shift, *, sect
     period : float
     shift : array_like, shape (n_plain,)
         Whole turns of the angles per lap.
+    max_rhs : int
+        Field-evaluation budget (a growing oscillation makes the steps short): a run stopped by
+        it, by leaving the domain or by growing beyond 100x the start's magnitude does not converge.
 
     Returns
     -------
@@ -750,9 +754,11 @@ def verify_delay_convergence(loop, delay, point, x_start, period, shift, *, sect
     f0 = loop.vector_field(0.0, x_start)
     gs = central_difference_jacobian(lambda t, X: np.asarray(s(X))[..., None], 0.0, x_start)[0]
     direction = 1.0 if float(gs @ f0) > 0 else -1.0
+    # a run that grows away from the orbit is stopped early: |x| beyond 100 x the start's, or the evaluation budget
+    bound = 100.0 * max(1.0, float(np.max(np.abs(x_start))))
     run = simulate_delay(loop, x_start, float(delay), point=point, t_final=(laps + 0.5) * period, section=s,
                          direction=direction, section_check=on_section, rtol=rtol, atol=atol, det_min=det_min,
-                         margin_min=margin_min)
+                         margin_min=margin_min, diverge=bound, max_rhs=max_rhs)
     if run.status != "completed":
         return False, float("nan"), float("nan"), float("nan"), f"the delay-differential run stopped: {run.message}"
     te, ye = run.section_times, run.section_states
