@@ -55,7 +55,7 @@ def register(subparsers) -> None:
                    help="wall-clock limit of the orbit analysis in seconds (default 120)")
     p.add_argument("--robustness", choices=("auto", "on", "off"), default="auto",
                    help="Robustness section: the orbit's input gain margin (all channels) by continuation, verified by "
-                        "simulation; MINUTES. auto (default): only when [requirements] min_gain_margin asks; on; off")
+                        "simulation; MINUTES. auto (default): only when [requirements] min_gain_margin or min_delay_margin asks; on; off")
     p.add_argument("--robustness-mismatch", dest="robustness_mismatch", default="", metavar="NAMES",
                    help="plant parameters (mb,m1,m2,Iz,l1,l2) whose mismatch margin the Robustness section adds "
                         "(controller's model fixed; 0.5-3 min each)")

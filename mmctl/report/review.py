@@ -14,10 +14,11 @@
   bounded in time (it runs in a child process that is stopped at the time limit);
 * persistence of excitation and the estimates against the true values (adaptive
   controllers, :mod:`mmctl.analysis.excitation`);
-* on request (``robustness="on"``, or ``"auto"`` when ``[requirements] min_gain_margin`` is
-  set; minutes), the robustness of the orbit (:mod:`mmctl.analysis.margins`, issue 12): the
-  input gain margin of all channels together and the plant-mismatch margins of
-  ``robustness_mismatch``, each verified by simulation at 0.95x/1.05x, bounded in time;
+* on request (``robustness="on"``, or ``"auto"`` when ``[requirements] min_gain_margin`` or
+  ``min_delay_margin`` is set; minutes), the robustness of the orbit (:mod:`mmctl.analysis.margins`,
+  issue 12): the input gain margin of all channels together, the plant-mismatch margins of
+  ``robustness_mismatch`` and the input delay margins (physical force and linear subsystems'
+  inputs, Padé orders 2 and 4), each verified by simulation at 0.95x/1.05x, bounded in time;
 
 and checks the scenario's ``[requirements]`` (:mod:`mmctl.report.requirements`).  Each
 analysis is a :class:`Section` with a status: ``"ok"``, ``"not applicable"``, ``"not
@@ -58,7 +59,7 @@ __all__ = ["ReviewOptions", "Section", "Review", "review", "run_bounded", "scena
 #: ``[requirements] orbit_stable`` asks for it; ``on``: always; ``off``: never.
 ORBIT_MODES = ("auto", "on", "off")
 
-#: ``auto``: the robustness margins run only when ``[requirements] min_gain_margin`` asks; ``on``: always;
+#: ``auto``: the robustness margins run only when ``[requirements] min_gain_margin`` / ``min_delay_margin`` asks; ``on``: always;
 #: ``off``: never (the default ``auto`` costs nothing for a scenario that does not ask).
 ROBUSTNESS_MODES = ("auto", "on", "off")
 
