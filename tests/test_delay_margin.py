@@ -242,7 +242,8 @@ def _linear_delay_margin_python_control(gains) -> float:
     Ft, Fk, Fz = gains.F_t, gains.F_k, gains.F_zeta
     loops = [ct.tf([-Ft[1], -Ft[0]], [1, 0, 0]),  # xi: double integrator under v = F_t xi
              ct.tf([-Fk[0]], [1, 0]),  # velocity tracking: integrator under v = F_k e
-             ct.tf([-Fz[1], -Fz[0]], [1, 0, 0])]  # zeta pair
+             ct.tf([-Fz[0][2], -Fz[0][0]], [1, 0, 0]),  # zeta pairs: rows (y3, y4, y3', y4')
+             ct.tf([-Fz[1][3], -Fz[1][1]], [1, 0, 0])]
     out = []
     for L in loops:
         gm, pm, wcg, wcp = ct.margin(L)

@@ -581,12 +581,12 @@ def _delay_crossing_type(pt) -> str:
     if not pt["converged"]:
         return "lost"
     ex = np.asarray(pt["exponents"])
-    kind = classify_crossing(pt["leading_log_mu"])
-    if kind == "complex":
+    crossing = classify_crossing(pt["leading_log_mu"])
+    if crossing == "complex":
         return "torus"
-    if ex.size > 1 and abs(ex[0].real - ex[1].real) <= 1e-3 * max(1.0, abs(ex[0].real)) and kind == "+1":
+    if ex.size > 1 and abs(ex[0].real - ex[1].real) <= 1e-3 * max(1.0, abs(ex[0].real)) and crossing == "+1":
         return "torus (a complex pair at a resonant angle, multiplier pair near +1)"
-    return {"+1": "fold or branch point", "-1": "period doubling"}[kind]
+    return {"+1": "fold or branch point", "-1": "period doubling"}[crossing]
 
 
 class _DelayFamily:
