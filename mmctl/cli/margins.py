@@ -58,7 +58,7 @@ def register(subparsers) -> None:
     p.add_argument("--delay", default="both",
                    help="input delay margins: 'input' (the physical force u, Eq. (2.27): what the plant receives), "
                         "'linearized' (the linear subsystems' inputs v, Eq. (3.22)), 'both' (default) or 'none'; "
-                        "Padé-augmented Floquet, verified by delay-differential simulation (about 1-5 min each)")
+                        "Padé-augmented Floquet, verified by delay-differential simulation (minutes each: 4-8 min with order 8)")
     p.add_argument("--delay-order", type=int, default=8, help="Padé order n of the delay's Floquet side (default 8; "
                    "the margin is first located with n = 2, then refined with 4, ..., n: the convergence table)")
     p.add_argument("--delay-max", type=float, default=1.0, help="largest delay searched [s] (default 1)")
