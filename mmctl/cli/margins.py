@@ -36,13 +36,15 @@ def register(subparsers) -> None:
     p = add_subcommand(
         subparsers,
         "margins",
-        help="nonlinear margins of the periodic orbit (input gain, plant-parameter mismatch), verified by simulation",
+        help="nonlinear margins of the periodic orbit (input gain, plant-parameter mismatch, input delay), verified by simulation",
         description=("Continue the closed loop's periodic orbit in the input gain (all channels, each channel) and, with "
                      "--mismatch, in plant parameters with the controller's model fixed, to where it is lost, and verify "
-                     "each margin by simulation at 0.95x and 1.05x; the orbit's margin to the [actuators] saturation. "
+                     "each margin by simulation at 0.95x and 1.05x; the input delay margins (Padé-augmented Floquet, "
+                     "delay-differential verification); the orbit's margin to the [actuators] saturation. "
                      "Minutes: each margin is two continuations."),
         examples=("mmctl margins orbit-circle-l0.5 --out runs/margins",
-                  "mmctl margins orbit-circle-l0.5 --channels none --mismatch l1,l2 --out runs/mismatch"),
+                  "mmctl margins orbit-circle-l0.5 --channels none --mismatch l1,l2 --out runs/mismatch",
+                  "mmctl margins orbit-circle-l0.5 --channels none --delay input --delay-order 4 --out runs/delay"),
     )
     p.add_argument("scenario", help="bundled name or path to a TOML file")
     add_out_options(p)
@@ -193,7 +195,9 @@ def run(args) -> int:
     console.result("\n".join(lines))
     files = console.wrote_folder(folder)
     console.emit_json({"scenario": scenario.name, "margins": margins_frame(margins).to_dict("records"),
-                       "saturation": saturation.to_dict("records"), "out": str(folder.root), "files": files})
+                       "saturation": saturation.to_dict("records"),
+                       "delay_margins": delay_frame(delays, linear).to_dict("records") if delays else [],
+                       "out": str(folder.root), "files": files})
     return 0
 
 
