@@ -206,8 +206,10 @@ def _delay_lines(m, linear) -> list:
 
     sub, lin = min(linear.items(), key=lambda kv: kv[1])
     val = f"{m.upper:.6g} s ({m.upper_type})" if m.upper_bounded else f"> {m.upper:g} s (none in range)"
+    change = m.details["change_last_doubling"]
+    change = f"change at the last doubling {change:.2e} s" if change == change else "one order: no convergence check"
     lines = [f"margin     input delay [{m.channel}]: stable orbit for d < {val}, Padé order {m.details['order']} "
-             f"(change at the last doubling {m.details['change_last_doubling']:.2e} s); linear subsystems' smallest delay "
+             f"({change}); linear subsystems' smallest delay "
              f"margin {lin:.6g} s ({sub}), ratio {m.upper / lin:.4f}; "
              + ("verified by delay-differential simulation" if m.verified else ("NOT verified" if m.verification else "no bound to verify")),
              f"  why      {DELAY_POINT_EXPLANATIONS[m.channel]}"]
