@@ -68,7 +68,7 @@ def test_u4_vanishes_on_the_orbit_so_the_orbit_does_not_depend_on_its_gain(nomin
 def test_cli_per_channel_margin_small_range(tmp_path, capsys):
     # --channels 4: the u4 margin alone, reachable from the CLI; in [0.9, 1.1] the orbit is not lost
     out = tmp_path / "o"
-    assert main(["margins", "orbit-circle-l0.5", "--channels", "4", "--gain-range", "0.9,1.1", "--offsets", "off",
+    assert main(["margins", "orbit-circle-l0.5", "--channels", "4", "--gain-range", "0.9,1.1", "--offsets", "off", "--delay", "none",
                  "--out", str(out)]) == 0
     m = pd.read_csv(out / "margins.csv")
     assert m["channel"].tolist() == ["u4"] and m["quantity"].tolist() == ["input gain"]

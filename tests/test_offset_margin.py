@@ -153,7 +153,7 @@ def test_cli_margins_writes_the_offset_margins(tmp_path, capsys):
 
     out = tmp_path / "o"
     # the scenario's own start (1.9 m outside) is lost under u_max = 20: no orbit, the offsets still run ('auto')
-    assert main(["margins", "orbit-circle-l0.5", "--set", "actuators.u_max=20", "--set", "sim.t_final=8",
+    assert main(["margins", "orbit-circle-l0.5", "--set", "actuators.u_max=20", "--set", "sim.t_final=8", "--delay", "none",
                  "--channels", "none", "--offset-heading", "0.5", "--out", str(out)]) == 0
     text = capsys.readouterr().out
     assert "offset     initial distance" in text and "offset     initial heading" in text

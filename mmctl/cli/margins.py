@@ -26,6 +26,9 @@ up to ``--offset-heading`` rad), each verified at 0.95x / 1.05x: ``offset_margin
 ``offset_runs.csv`` (every simulation of the search).  A run reaches the path when it completes
 ``sim.t_final`` and the true end effector's distance stays <= ``--offset-tolerance`` m over the
 last quarter of it.
+With ``--delay`` (default both insertion points) the input delay margins: ``delay_margins.csv`` (the margin at the
+physical force u and at the linear subsystems' inputs v, each beside the smallest linear-subsystem delay margin,
+with why they differ), ``delay_convergence_<point>.csv`` (the margin per Padé order) and ``delay_scan_<point>.csv``.
 Exit code 0 whatever was found; 2 on bad input (including no orbit at the nominal loop when a
 gain or mismatch margin is asked for).  An error in an option names the option (``--gain-range``).
 """
@@ -69,15 +72,17 @@ def register(subparsers) -> None:
     p = add_subcommand(
         subparsers,
         "margins",
-        help="nonlinear margins of the periodic orbit (input gain, plant-parameter mismatch), verified by simulation",
+        help="nonlinear margins of the periodic orbit (input gain, plant-parameter mismatch, input delay), verified by simulation",
         description=("Continue the closed loop's periodic orbit in the input gain (all channels, each channel) and, with "
                      "--mismatch, in plant parameters with the controller's model fixed, to where it is lost, and verify "
-                     "each margin by simulation at 0.95x and 1.05x; the orbit's margin to the [actuators] saturation, and "
-                     "the largest initial offsets (distance, heading) from which the saturated loop reaches the path. "
+                     "each margin by simulation at 0.95x and 1.05x; the input delay margins (Padé-augmented Floquet, "
+                     "delay-differential verification); the orbit's margin to the [actuators] saturation; the "
+                     "largest initial offsets (distance, heading) from which the saturated loop reaches the path. "
                      "Minutes: each margin is two continuations."),
         examples=("mmctl margins orbit-circle-l0.5 --out runs/margins",
                   "mmctl margins orbit-circle-l0.5 --channels none --mismatch l1,l2 --out runs/mismatch",
-                  "mmctl margins orbit-circle-l0.5 --set actuators.u_max=20 --channels none --out runs/offsets"),
+                  "mmctl margins orbit-circle-l0.5 --set actuators.u_max=20 --channels none --out runs/offsets",
+                  "mmctl margins orbit-circle-l0.5 --channels none --delay input --delay-order 4 --out runs/delay"),
     )
     p.add_argument("scenario", help="bundled name or path to a TOML file")
     add_out_options(p)
@@ -99,7 +104,22 @@ def register(subparsers) -> None:
                    help="largest heading error searched, each way [rad], at most pi (default pi)")
     p.add_argument("--offset-tolerance", default="1e-3", metavar="M",
                    help="reaches the path: |distance| <= this over the last quarter of sim.t_final [m] (default 1e-3)")
+    p.add_argument("--delay", default=None,
+                   help="input delay margins: 'input' (the physical force u, Eq. (2.27): what the plant receives), "
+                        "'linearized' (the linear subsystems' inputs v, Eq. (3.22)), 'both' (default; skipped with a note on a rate-limited loop) or 'none'; "
+                        "Padé-augmented Floquet, verified by delay-differential simulation (minutes each: 4-8 min with order 8)")
+    p.add_argument("--delay-order", type=int, default=8, help="Padé order n of the delay's Floquet side (default 8; "
+                   "the margin is first located with n = 2, then refined with 4, ..., n: the convergence table)")
+    p.add_argument("--delay-max", type=float, default=1.0, help="largest delay searched [s] (default 1)")
     p.set_defaults(func=run)
+
+
+def _delay_points(text):
+    text = str(text).strip()
+    table = {"none": (), "both": ("linearized", "input"), "input": ("input",), "linearized": ("linearized",)}
+    if text not in table:
+        raise MmctlInputError("--delay", f"expected 'input', 'linearized', 'both' or 'none', got {text!r}")
+    return table[text]
 
 
 def _mismatch(text):
@@ -178,13 +198,31 @@ def run(args) -> int:
     offset_options = _build(OffsetOptions, distance_max=parse_float(args.offset_distance, "--offset-distance"),
                             heading_max=parse_float(args.offset_heading, "--offset-heading"),
                             tolerance=parse_float(args.offset_tolerance, "--offset-tolerance"))
+    from mmctl.analysis.margins import DelayOptions
+
+    delay_points = _delay_points("both" if args.delay is None else args.delay)
+    if not 1 <= args.delay_order <= 32:
+        raise MmctlInputError("--delay-order", f"must be an integer in 1..32, got {args.delay_order}")
+    orders = tuple(o for o in (2, 4, 8, 16) if o < args.delay_order) + (args.delay_order,)
+    if not (args.delay_max > 0 and args.delay_max <= 100):
+        raise MmctlInputError("--delay-max", f"must be in (0, 100] s, got {args.delay_max}")
+    delay_options = DelayOptions(orders=orders, delay_max=args.delay_max)
     scenario = load_scenario(args.scenario, args.set or ())
     run_ = run_scenario(scenario)
+    from mmctl.actuation import ActuatedLoop
+
+    delay_note = None
+    if isinstance(run_.loop, ActuatedLoop) and delay_points:
+        # the Padé delay is itself actuator dynamics; one ActuatedLoop does not wrap another
+        if args.delay is not None:
+            raise MmctlInputError("--delay", "the input delay margin is not available for a loop with actuator dynamics "
+                                  "([actuators] rate_max): use --delay none")
+        delay_points, delay_note = (), "input delay: not computed (the loop has a rate limit: a delay cannot be chained with it yet)"
     from mmctl.analysis.margins import rate_limits
 
     saturated = any(math.isfinite(u) for u in tuple(run_.loop.actuator.u_max) + rate_limits(run_.loop))
     want_offsets = args.offsets == "on" or (args.offsets == "auto" and saturated)
-    want_orbit = bool(channels or mismatch) or not want_offsets
+    want_orbit = bool(channels or mismatch or delay_points) or not want_offsets
     from mmctl.analysis.floquet import StiffVariationalEquation
 
     try:
@@ -203,6 +241,8 @@ def run(args) -> int:
 
     with output_folder(args) as folder:
         lines = [f"scenario   {scenario.name}", f"orbit      {orbit_line}"]
+        if delay_note:
+            lines.append(delay_note)
         saturation = None
         has_orbit = start is not None and start.has_orbit
         if has_orbit:
@@ -225,9 +265,25 @@ def run(args) -> int:
                                    progress=lambda text: console.status(f"progress   {text}"))
             margins += mismatch_margins(run_.loop, run_.x0, mismatch, sim_options=run_.options, options=options, start=start,
                                         progress=lambda text: console.status(f"progress   {text}"))
+        delays, linear = [], {}
+        if has_orbit:
+            from mmctl.analysis.margins import delay_frame, delay_margins, linear_delay_margins
+
+            delays = [delay_margins(run_.loop, run_.x0, point=pt, sim_options=run_.options, options=delay_options, start=start,
+                                    progress=lambda text: console.status(f"progress   {text}")) for pt in delay_points]
+            linear = linear_delay_margins(run_.loop)
+            if delays:
+                folder.write_csv("delay_margins.csv", delay_frame(delays, linear), index=False, float_format=fmt)
+                for dm in delays:
+                    folder.write_csv(f"delay_convergence_{dm.channel}.csv", dm.details["convergence"], index=False, float_format=fmt)
+                    folder.write_csv(f"delay_scan_{dm.channel}.csv", dm.details["scan"], index=False, float_format=fmt)
+            margins += delays
         folder.write_csv("margins.csv", margins_frame(margins), index=False, float_format=fmt)
         folder.write_csv("verification.csv", verification_frame(margins), index=False, float_format=fmt)
         for m in margins:
+            if m.margin == "input delay":
+                lines.extend(_delay_lines(m, linear))
+                continue
             for res, bound in zip(m.continuation, ("lower", "upper")):
                 stem = m.channel if m.margin == "input gain" else f"mismatch_{m.channel}"
                 folder.write_csv(f"continuation_{stem}_{bound}.csv", res.frame(), index=False, float_format=fmt)
@@ -251,5 +307,27 @@ def run(args) -> int:
     console.emit_json({"scenario": scenario.name, "margins": margins_frame(margins).to_dict("records"),
                        "saturation": saturation.to_dict("records") if saturation is not None else [],
                        "offset_margins": offset_margins_frame(offsets).to_dict("records"),
+                       "delay_margins": delay_frame(delays, linear).to_dict("records") if delays else [],
                        "out": str(folder.root), "files": files})
     return 0
+
+
+def _delay_lines(m, linear) -> list:
+    from mmctl.analysis.margins import DELAY_POINT_EXPLANATIONS
+
+    sub, lin = min(linear.items(), key=lambda kv: kv[1])
+    val = f"{m.upper:.6g} s ({m.upper_type})" if m.upper_bounded else f"> {m.upper:g} s (none in range)"
+    change = m.details["change_last_doubling"]
+    change = f"change at the last doubling {change:.2e} s" if change == change else "one order: no convergence check"
+    lines = [f"margin     input delay [{m.channel}]: stable orbit for d < {val}, Padé order {m.details['order']} "
+             f"({change}); linear subsystems' smallest delay "
+             f"margin {lin:.6g} s ({sub}), ratio {m.upper / lin:.4f}; "
+             + ("verified by delay-differential simulation" if m.verified else ("NOT verified" if m.verification else "no bound to verify")),
+             f"  why      {DELAY_POINT_EXPLANATIONS[m.channel]}"]
+    for r in m.details["convergence"].itertuples():
+        lines.append(f"  Padé     n = {r.pade_order}: margin {r.delay_margin:.8g} s, dominant exponent past the margin "
+                     f"{r.exponent1_real:+.3e} {r.exponent1_imag:+.4f}j 1/s")
+    for v in m.verification:
+        lines.append(f"  verify   d = {v.value:.6g} s ({v.factor:g} x the margin, {v.side}): "
+                     f"{'converges' if v.converged else 'does not converge'} ({'agrees' if v.agrees else 'DISAGREES'}): {v.evidence}")
+    return lines

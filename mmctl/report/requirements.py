@@ -29,6 +29,12 @@ must be at least :math:`x` on BOTH sides: ``lower <= -x`` (inside the curve / cl
 verification runs agreeing (0.95x reaches, 1.05x does not); a side "not lost within" the
 searched range passes when that range reaches :math:`x` (the report searches at least that
 far) and is otherwise not available (fails); nothing beyond the searched range is claimed.
+
+``min_delay_margin = x`` [s] (not required by default): the input delay margin of the orbit,
+a pure delay on the physical generalized force (Eq. (2.27), all channels,
+:func:`mmctl.analysis.margins.delay_margins` with ``point="input"``), must exceed :math:`x`,
+its delay-differential verification runs agreeing.  No loss up to the searched delay (at least
+:math:`2x`) counts as beyond it.
 """
 
 from __future__ import annotations
@@ -89,11 +95,14 @@ class Measurements:
         ``lower, upper, lower_bounded, upper_bounded, verified, lower_type, upper_type``.
     why : dict of str -> str
         Why a measurement is not available (keys ``singular``, ``gains``, ``orbit``, ``pe``,
-        ``gain_margin``, ``offsets``).
+        ``gain_margin``, ``offsets``, ``delay_margin``).
     offsets : dict of str -> dict, or None
         The initial-offset margins (:func:`mmctl.report.review.offset_margin_measurement`), keyed
         ``"distance"`` / ``"heading"``: ``lower, upper, lower_bounded, upper_bounded, lower_type,
         upper_type, searched_low, searched_high, verified``.
+    delay_margin : dict or None
+        The physical-input delay margin (:func:`mmctl.report.review.delay_margin_measurement`):
+        ``margin`` [s] (NaN: no loss in the searched range), ``bounded``, ``type``, ``verified``, ``linear``.
     """
 
     status: str
@@ -111,6 +120,7 @@ class Measurements:
     pe_threshold: float | None = None
     adaptive: bool = False
     gain_margin: dict | None = None
+    delay_margin: dict | None = None
     why: dict | None = None
     offsets: dict | None = None
 
@@ -241,6 +251,28 @@ def evaluate_requirements(requirements: RequirementsSection | None, m: Measureme
             ok, limit=math.nan if x is None else x, value=g, note=note,
         ))
     rows.extend(_offset_rows(req, m, why))
+    # nonlinear input delay margin of the orbit (physical input; robustness section)
+    xd = req.min_delay_margin
+    dm = m.delay_margin
+    if dm is None:
+        dval, ok, measured, note = math.nan, None, "not available", why.get("delay_margin", "")
+    else:
+        dval = dm["margin"]
+        if dm["bounded"]:
+            measured = f"{dval:.6g} s ({dm['type']}; linear subsystems {dm['linear']:.6g} s)"
+            if not dm["verified"]:
+                ok, note = None, "a delay-differential run at 0.95x/1.05x of the margin disagrees with it (robustness_verification.csv)"
+            else:
+                ok = None if xd is None else bool(dval > xd)
+                note = "verified by delay-differential simulation at 0.95x and 1.05x"
+        else:
+            measured, ok, note = "no loss in the searched range", (None if xd is None else True), "no loss in the searched range"
+    if xd is not None or dm is not None:
+        rows.append(_row(
+            "min_delay_margin", "the orbit stays stable under a pure delay on the physical input u (all channels, nonlinear loop)",
+            xd is not None, f"> {xd:g} s" if xd is not None else "—", measured, ok,
+            limit=math.nan if xd is None else xd, value=dval, unit="s", note=note,
+        ))
     # persistence of excitation (adaptive only)
     if m.adaptive:
         for p in PE_PARAMETERS:

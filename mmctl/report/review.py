@@ -14,10 +14,11 @@
   bounded in time (it runs in a child process that is stopped at the time limit);
 * persistence of excitation and the estimates against the true values (adaptive
   controllers, :mod:`mmctl.analysis.excitation`);
-* on request (``robustness="on"``, or ``"auto"`` when ``[requirements] min_gain_margin`` is
-  set; minutes), the robustness of the orbit (:mod:`mmctl.analysis.margins`, issue 12): the
-  input gain margin of all channels together and the plant-mismatch margins of
-  ``robustness_mismatch``, each verified by simulation at 0.95x/1.05x, bounded in time;
+* on request (``robustness="on"``, or ``"auto"`` when ``[requirements] min_gain_margin`` or
+  ``min_delay_margin`` is set; minutes), the robustness of the orbit (:mod:`mmctl.analysis.margins`,
+  issue 12): the input gain margin of all channels together, the plant-mismatch margins of
+  ``robustness_mismatch`` and the input delay margins (physical force and linear subsystems'
+  inputs, Padé orders 2 and 4), each verified by simulation at 0.95x/1.05x, bounded in time;
   with it when the scenario has actuator limits, or whenever ``[requirements]
   min_offset_distance`` / ``min_offset_heading`` is set, the largest initial offsets from which
   the loop reaches the path (:func:`mmctl.analysis.margins.offset_margins`);
@@ -55,13 +56,13 @@ from mmctl.run import Run, run_scenario
 from mmctl.scenario import Scenario, scenario_hash
 
 __all__ = ["ReviewOptions", "Section", "Review", "review", "run_bounded", "scenario_frame", "robot_frame", "ORBIT_MODES", "ROBUSTNESS_MODES",
-           "gain_margin_measurement"]
+           "gain_margin_measurement", "delay_margin_measurement"]
 
 #: ``auto``: the orbit analysis runs for velocity-tracking PF1/PF2 loops or when
 #: ``[requirements] orbit_stable`` asks for it; ``on``: always; ``off``: never.
 ORBIT_MODES = ("auto", "on", "off")
 
-#: ``auto``: the robustness margins run only when ``[requirements] min_gain_margin`` asks; ``on``: always;
+#: ``auto``: the robustness margins run only when ``[requirements] min_gain_margin`` / ``min_delay_margin`` asks; ``on``: always;
 #: ``off``: never (the default ``auto`` costs nothing for a scenario that does not ask).
 ROBUSTNESS_MODES = ("auto", "on", "off")
 
@@ -449,19 +450,29 @@ def _robustness(run: Run, options: ReviewOptions):
     end with no loss in range is beyond the requirement.
     """
     requirements = run.scenario.requirements
-    wanted = requirements is not None and requirements.min_gain_margin is not None
+    wanted_gain = requirements is not None and requirements.min_gain_margin is not None
+    wanted_delay = requirements is not None and requirements.min_delay_margin is not None
+    wanted = wanted_gain or wanted_delay
     if options.robustness == "off" or (options.robustness == "auto" and not wanted):
         return Section("robustness", "not applicable",
-                       "switched off (--robustness on, or [requirements] min_gain_margin, runs the margins: minutes)")
-    from mmctl.analysis.margins import MarginOptions, gain_margins, margins_frame, mismatch_margins, verification_frame
+                       "switched off (--robustness on, or [requirements] min_gain_margin / min_delay_margin, runs the "
+                       "margins: minutes)")
+    from mmctl.analysis.margins import (DelayOptions, MarginOptions, delay_frame, delay_margins, gain_margins, linear_delay_margins,
+                                        margins_frame, mismatch_margins, verification_frame)
 
-    x = requirements.min_gain_margin if wanted else 2.0
+    x = requirements.min_gain_margin if wanted_gain else 2.0
     margin_options = MarginOptions(gain_range=(min(0.05, 0.5 / x), max(5.0, 2.0 * x)), channels=("all",))
+    xd = requirements.min_delay_margin if wanted_delay else 0.5
+    # Padé orders 2 and 4 (the CLI refines to 8; on the bundled circle 4 -> 8 changes the margin by 1e-7 s)
+    delay_options = DelayOptions(orders=(2, 4), delay_max=max(1.0, 2.0 * xd))
 
     def compute():
         ms = gain_margins(run.loop, run.x0, sim_options=run.options, options=margin_options)
         ms += mismatch_margins(run.loop, run.x0, options.robustness_mismatch, sim_options=run.options, options=margin_options)
-        return margins_frame(ms), verification_frame(ms)
+        delays = [delay_margins(run.loop, run.x0, point=pt, sim_options=run.options, options=delay_options)
+                  for pt in ("input", "linearized")]
+        ms += delays
+        return margins_frame(ms), verification_frame(ms), delay_frame(delays, linear_delay_margins(run.loop))
 
     return run_bounded(compute, options.robustness_timeout)
 
@@ -522,6 +533,16 @@ def offset_margin_measurement(margins: pd.DataFrame) -> dict | None:
                          "upper_type": str(r["upper_type"]), "searched_low": float(r["searched_low"]),
                          "searched_high": float(r["searched_high"]), "verified": bool(r["verified"])}
     return out or None
+
+
+def delay_margin_measurement(delays: pd.DataFrame) -> dict | None:
+    """The physical-input delay margin row of a ``robustness_delay.csv`` frame as the requirements read it."""
+    rows = delays[delays["insertion_point"] == "input"]
+    if not len(rows):
+        return None
+    r = rows.iloc[0]
+    return {"margin": float(r["delay_margin"]), "bounded": bool(np.isfinite(r["delay_margin"])), "type": str(r["type"]),
+            "verified": bool(r["verified"]), "linear": float(r["linear_min_delay_margin"])}
 
 
 def gain_margin_measurement(margins: pd.DataFrame) -> dict | None:
@@ -639,7 +660,7 @@ def review(run: Run | Scenario, *, options: ReviewOptions | None = None, echo: C
 
     sec = add("robustness", lambda: _robustness(run, options))
     if sec.ok:
-        frames["robustness_margins.csv"], frames["robustness_verification.csv"] = sec.data
+        frames["robustness_margins.csv"], frames["robustness_verification.csv"], frames["robustness_delay.csv"] = sec.data
     sec = add("robustness_offsets", lambda: _robustness_offsets(run, options))
     if sec.ok:
         frames["robustness_offsets.csv"], frames["robustness_offset_runs.csv"] = sec.data
@@ -680,6 +701,12 @@ def review(run: Run | Scenario, *, options: ReviewOptions | None = None, echo: C
     if offsets is None:
         osec = sections["robustness_offsets"]
         why["offsets"] = f"offset margins {osec.status}" + (f": {osec.message}" if osec.message else "")
+    delay_margin = None
+    if sections["robustness"].ok:
+        delay_margin = delay_margin_measurement(sections["robustness"].data[2])
+    if delay_margin is None:
+        rsec = sections["robustness"]
+        why["delay_margin"] = f"robustness analysis {rsec.status}" + (f": {rsec.message}" if rsec.message else "")
     ts = result.timeseries
     meas = Measurements(
         status=m["status"], reason=m["reason"], t_end=float(m["t_end"]), t_final=float(scenario.sim.t_final),
@@ -687,6 +714,7 @@ def review(run: Run | Scenario, *, options: ReviewOptions | None = None, echo: C
         max_abs_u=tuple(float(m[f"max_abs_u{i}"]) for i in range(1, 5)),
         min_singular_distance=dsing, disk_margins=disk, orbit_stable=orbit_stable,
         orbit_verdict=orbit_sec.message if orbit_sec.ok else "", pe=pe, pe_threshold=pe_threshold, gain_margin=gain_margin,
+        delay_margin=delay_margin,
         adaptive=loop.adaptive, why=why, offsets=offsets,
     )
     requirements = evaluate_requirements(scenario.requirements, meas)

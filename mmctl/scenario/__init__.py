@@ -41,7 +41,8 @@ Schema (defaults in parentheses; ``*`` = required)::
                         completed (true) settling_time (none: within the run) distance_band (0.01)
                         max_abs_u (none; a number or 4 entries) min_singular_distance (0.05)
                         min_disk_margin (0.5) orbit_stable (false) min_gain_margin (none; x > 1:
-                        the stable input-gain interval contains [1/x, x])
+                        the stable input-gain interval contains [1/x, x]) min_delay_margin
+                        (none; x > 0 s: the orbit's physical-input delay margin exceeds x)
                         min_offset_distance (none; x > 0 m: the saturated loop reaches the path
                         from every offset |d| <= x along the normal, both sides)
                         min_offset_heading (none; x in (0, pi] rad: the same for the heading)

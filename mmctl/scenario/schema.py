@@ -377,6 +377,11 @@ class RequirementsSection:
     min_offset_heading : float or None
         :math:`x \\in (0, \\pi]` [rad]: the same for the heading offset (the robot turned rigidly
         about its end effector), in both directions (clockwise and counter-clockwise).
+    min_delay_margin : float or None
+        :math:`x > 0` [s]: the input delay margin of the orbit (a pure delay on the physical
+        generalized force :math:`u`, Eq. (2.27), all channels; ``mmctl margins --delay input``:
+        Padé-augmented Floquet, verified by delay-differential simulation) must exceed :math:`x`.
+        ``None``: not required.  Computed by the report's robustness section (minutes).
     persistently_excited : tuple of str
         Parameters (of ``"r", "c1", "c2"``) whose regressor must be persistently exciting
         (adaptive controllers only).
@@ -393,6 +398,7 @@ class RequirementsSection:
     min_gain_margin: float | None = None
     min_offset_distance: float | None = None
     min_offset_heading: float | None = None
+    min_delay_margin: float | None = None
 
 
 @dataclass(frozen=True)

@@ -778,6 +778,7 @@ _REQUIREMENT_KEYS = {
     "min_gain_margin": _Key(_real(gt=1.0)),
     "min_offset_distance": _Key(_real(gt=0.0)),
     "min_offset_heading": _Key(_real(gt=0.0, le=math.pi)),
+    "min_delay_margin": _Key(_real(gt=0.0, le=100.0)),
 }
 
 
