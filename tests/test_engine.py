@@ -608,3 +608,25 @@ def test_compiled_export_with_the_disturbance_input_equals_to_nlsys(plant):
     a = ct.input_output_response(loop.to_nlsys(), T, U, x0, **kw)
     b = ct.input_output_response(compiled_nlsys(loop, engine="compiled"), T, U, x0, **kw)
     np.testing.assert_allclose(b.states, a.states, rtol=1e-6, atol=1e-7)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", __import__("mmctl.scenario.io", fromlist=["bundled_scenarios"]).bundled_scenarios())
+def test_every_bundled_scenario_compiled_equals_the_numpy_route(name):
+    """Issue 10: every bundled scenario the engine compiles gives today's numpy result (e_PF to 1e-7
+    relative, final state to 1e-7); a scenario it does not compile is named with the reason."""
+    from mmctl.engine.compile import _why_not
+
+    sc = load_scenario(name)
+    loop = build_closed_loop(sc)
+    why = _why_not(loop)
+    if why is not None:
+        pytest.skip(f"not compiled: {why[0]}: {why[1]}")
+    x0 = initial_state(sc, loop)
+    opt = sim_options(sc)
+    ref = simulate(loop, x0, options=opt, engine="numpy")
+    run = simulate(loop, x0, options=opt, engine="compiled")
+    assert run.status == ref.status and run.stop_reason == ref.stop_reason
+    assert run.states.shape == ref.states.shape
+    np.testing.assert_allclose(run.states[-1], ref.states[-1], rtol=1e-7, atol=1e-7)
+    assert float(run.metrics["e_pf"]) == pytest.approx(float(ref.metrics["e_pf"]), rel=1e-7)

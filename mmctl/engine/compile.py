@@ -58,7 +58,7 @@ def _why_not(loop) -> tuple[str, str] | None:
     """``(field, reason)`` when ``loop`` has no compiled kernel, else None."""
     if not isinstance(loop, ClosedLoop):
         # an ActuatedLoop (rate limit, Padé delay) carries actuator states the kernels do not know
-        return "actuators", f"a {type(loop).__name__} (actuator dynamics: rate limit or delay) has no compiled kernel"
+        return "actuators", f"an {type(loop).__name__} (actuator dynamics: rate limit or delay) has no compiled kernel"
     ctrl = loop.controller
     if loop.adaptive:
         if not isinstance(ctrl, AdaptiveCircleController):
