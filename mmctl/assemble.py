@@ -20,7 +20,7 @@ from mmctl.model import RobotParams
 from mmctl.outputs import CircleOutput, CurveOutput, OsculatingOutput
 from mmctl.simulate import SimOptions
 
-__all__ = ["build_path", "build_controller", "build_estimator", "build_adaptive_controller", "build_sensor", "build_closed_loop", "sim_options", "initial_state"]
+__all__ = ["build_path", "build_controller", "build_estimator", "build_adaptive_controller", "build_sensor", "build_closed_loop", "pade_loop", "DELAY_MODELS", "sim_options", "initial_state"]
 
 
 def _robot(section, prefix) -> RobotParams:
@@ -129,19 +129,59 @@ def build_sensor(scenario, curve=None):
     )
 
 
-def build_closed_loop(scenario) -> ClosedLoop:
+#: What :func:`build_closed_loop` may do with an ``[actuators] delay``.
+DELAY_MODELS = (None, "pade")
+
+
+def build_closed_loop(scenario, *, delay_model: str | None = None):
     """The closed loop of a scenario: plant ``[robot]`` + controller (nominal ``[controller_robot]``) [+ sensor]
-    [+ the ``[actuators]`` saturation, :class:`mmctl.closedloop.Actuator`].
+    [+ the ``[actuators]`` gain and saturation, :class:`mmctl.closedloop.Actuator`].
+
+    The static actuator delivers :math:`u_a = \operatorname{sat}_{u_{max}}(k \odot u)` in place of the
+    preliminary feedback's force :math:`u` (2.27) (:meth:`mmctl.closedloop.Actuator.apply`, used where the
+    plant's forward dynamics (2.17) take the force): ``[actuators] gain`` is :math:`k`, ``u_max`` the
+    saturation.
 
     With a finite ``[actuators] rate_max`` the loop is an :class:`mmctl.actuation.ActuatedLoop`: the
     rate limit is modelled as a first-order actuator of bandwidth ``rate_bandwidth`` whose slew is
     clipped, tracking the saturated command (:class:`mmctl.ratelimit.RateLimiter`, at the physical
-    input u (2.27)), followed by the saturation; its state holds the four delivered forces.
+    input u (2.27)), followed by the gain and saturation; its state holds the four delivered forces.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    delay_model : {None, "pade"}
+        What to do with an ``[actuators] delay`` :math:`d > 0`, which the vector field (no history)
+        cannot hold.  ``None``: refuse it (:class:`MmctlInputError` naming ``actuators.delay``; simulate
+        the delay-differential loop with :func:`mmctl.delay.simulate_delay`, or ask for ``"pade"``);
+        ``"pade"``: return ``ActuatedLoop(loop, PadeDelay(d, delay_order), point="input")``, the
+        [n/n] Padé approximant of :math:`e^{-sd}` on each physical input (:class:`mmctl.actuation.PadeDelay`),
+        followed by the gain and saturation.  Without a delay both give the plain loop.
+
+    Returns
+    -------
+    ClosedLoop or ActuatedLoop
     """
+    if delay_model not in DELAY_MODELS:
+        raise MmctlInputError("delay_model", f"expected None or 'pade', got {delay_model!r}")
     act = getattr(scenario, "actuators", None)
-    actuator = Actuator() if act is None else Actuator(u_max=act.u_max)
+    if act is None:
+        actuator = Actuator()
+    else:
+        try:
+            actuator = Actuator(u_max=act.u_max, gain=act.gains)
+        except MmctlInputError as exc:
+            raise MmctlInputError(exc.field.replace("actuator", "actuators", 1), exc.message) from None
     loop = ClosedLoop(plant=_robot(scenario.robot, "robot"), controller=build_controller(scenario), sensor=build_sensor(scenario),
                       actuator=actuator)
+    delay = 0.0 if act is None else act.delay_value
+    if delay > 0:
+        if delay_model is None:
+            raise MmctlInputError(
+                "actuators.delay", f"an input delay of {delay:g} s is not part of the closed-loop vector field (it has no "
+                "history): simulate it with mmctl.delay.simulate_delay (the delay-differential loop), or build its Padé "
+                "approximation with build_closed_loop(scenario, delay_model='pade')")
+        return pade_loop(loop, delay, act.pade_order)
     if act is not None and any(math.isfinite(r) for r in act.rate_max):
         from mmctl.actuation import ActuatedLoop
         from mmctl.ratelimit import RateLimiter
@@ -149,6 +189,23 @@ def build_closed_loop(scenario) -> ClosedLoop:
         limiter = RateLimiter(rate_max=act.rate_max, bandwidth=act.rate_bandwidth, u_max=act.u_max)
         return ActuatedLoop(loop, limiter, point="input")
     return loop
+
+
+def pade_loop(loop: ClosedLoop, delay: float, order: int):
+    """``ActuatedLoop(loop, PadeDelay(delay, order), point="input")``: the [n/n] Padé approximant of the
+    input delay :math:`e^{-s d}` on the physical force :math:`u` (2.27), before the loop's static actuator.
+
+    ``delay = 0`` gives inert filter states (:class:`mmctl.actuation.PadeDelay`): the same state layout
+    as any other delay (a family in the delay keeps its dimension).
+    """
+    from mmctl.actuation import ActuatedLoop, PadeDelay
+
+    try:
+        dynamics = PadeDelay(float(delay), int(order))
+    except MmctlInputError as exc:
+        name = "actuators.delay_order" if "order" in exc.field else "actuators.delay"
+        raise MmctlInputError(name, exc.message) from None
+    return ActuatedLoop(loop, dynamics, point="input")
 
 
 def sim_options(scenario) -> SimOptions:

@@ -250,10 +250,12 @@ COLUMNS: dict[str, tuple[str, str]] = {
     "beyond_verdict": ("text", "the analysis' verdict beyond the boundary (no orbit / domain)"),
     "evidence": ("text", "the evidence of a boundary or margin, in words"),
     # margins.csv / verification.csv (mmctl margins, the report's robustness_*.csv; mmctl.analysis.margins)
-    "quantity": ("text", "what the margin varies: input gain (the plant input scaled by k), plant mismatch, or an initial offset "
+    "quantity": ("text", "what the margin varies: input gain (the plant input scaled by k relative to the loop's own gain "
+                         "[actuators] gain k0: the plant receives sat(k k0 u)), plant mismatch, or an initial offset "
                          "(initial distance, initial heading: offset_margins.csv)"),
     "channel": ("text", "input channel (all, u1..u4) of a gain margin, or the plant parameter of a mismatch margin"),
-    "nominal": ("param", "nominal value of the varied quantity (k = 1, or the plant parameter's value)"),
+    "nominal": ("param", "nominal value of the varied quantity (relative input gain k = 1: the loop's own gain, or the plant "
+                         "parameter's value)"),
     "lower": ("param", "lower end of the interval with a stable orbit, or of the initial offsets that reach the path (the "
                        "searched range's end when not bounded)"),
     "lower_type": ("text", "what happens at the lower end: fold, torus, period doubling, domain, lost, or none in range; for an "

@@ -15,6 +15,14 @@ localised by bracketing.  Writes ``continuation.csv`` (one row per point), ``bou
 ``stability.svg`` / ``stability.png`` (exponents against the parameter, the boundaries
 marked) and ``report.txt``.  Exit code 0 whatever was found; 2 on bad input (including no
 orbit at ``--from``).
+
+Any numeric scenario field can be the parameter, among them the actuator's:
+``actuators.gain`` (the plant receives :math:`\operatorname{sat}(k \odot u)`, all four inputs),
+``actuators.gain[i]`` (input ``i`` only, 0-based: ``[3]`` is u4; the others keep the scenario's
+gains) and ``actuators.delay`` [s] (a pure delay on the physical input, as its Padé approximant of
+order ``actuators.delay_order``, default 8; every point carries the Padé states).  A Floquet
+analysis that refuses the loop as too stiff for its variational equation (the Padé states of a
+small delay) ends with one line naming the field (exit 2).
 """
 
 from __future__ import annotations
@@ -35,13 +43,20 @@ def register(subparsers) -> None:
             "Follow the closed loop's periodic orbit from --from to --to in the tied scenario fields of --param "
             "(pseudo-arclength continuation of the shooting problem), with the Floquet exponents, attribution and "
             "accuracy gates at every point; localise where the orbit stops being stable or stops existing "
-            "(fold of cycles, period doubling, torus, leaving the domain) by bracketing."
+            "(fold of cycles, period doubling, torus, leaving the domain) by bracketing. "
+            "Actuator parameters: actuators.gain (input gain k on all four inputs: the plant receives sat(k*u)), "
+            "actuators.gain[i] (input i only; 0-based as in Python: actuators.gain[3] is u4, the other inputs keep "
+            "the scenario's gains), actuators.delay (input delay [s], as its Pade approximant of order "
+            "actuators.delay_order, default 8)."
         ),
         examples=("mmctl continue orbit-circle-l0.5 --param robot.l1,robot.l2 --from 0.5 --to 1.0 --out runs/cont",
-                  "mmctl continue orbit-ellipse-l0.5 --param robot.l1,robot.l2 --from 0.5 --to 0.8 --step 0.02 --out runs/ell"),
+                  "mmctl continue orbit-ellipse-l0.5 --param robot.l1,robot.l2 --from 0.5 --to 0.8 --step 0.02 --out runs/ell",
+                  "mmctl continue orbit-circle-l0.5 --param actuators.gain --from 1 --to 0.1 --out runs/gain",
+                  "mmctl continue orbit-circle-l0.5 --param 'actuators.gain[3]' --from 1 --to 0.05 --out runs/gain-u4"),
     )
     p.add_argument("scenario", help="bundled name or path to a TOML file")
-    p.add_argument("--param", required=True, help="comma-separated numeric fields tied to the parameter, e.g. robot.l1,robot.l2")
+    p.add_argument("--param", required=True, help="comma-separated numeric fields tied to the parameter, e.g. robot.l1,robot.l2; actuators.gain "
+                   "(all inputs), actuators.gain[i] (input i, 0-based: [3] is u4), actuators.delay [s] (Pade)")
     p.add_argument("--from", dest="p_from", required=True, help="start value (an orbit must exist there)")
     p.add_argument("--to", dest="p_to", required=True, help="end value")
     add_out_options(p)
@@ -57,6 +72,7 @@ def register(subparsers) -> None:
 def run(args) -> int:
     """Run ``mmctl continue``."""
     from mmctl.analysis.continuation import ContinuationOptions, continue_orbit, loop_family_orbits
+    from mmctl.analysis.floquet import StiffVariationalEquation
     from mmctl.analysis.orbits import OrbitOptions
     from mmctl.columns import write_columns
     from mmctl.families import ScenarioFamily, parse_fields
@@ -80,7 +96,7 @@ def run(args) -> int:
     family.scenario(p_to)  # the end value must be a valid scenario too (one line naming the field if not)
     start_scenario = family.scenario(p_from)
     section = parse_float(args.section, "--section")
-    with output_folder(args) as folder:
+    with output_folder(args) as folder, _stiff_names(family, StiffVariationalEquation):
         try:
             problem_of, start, beyond = loop_family_orbits(
                 family.loop, p_from, family.initial_state(p_from), sim_options=family.sim_options(p_from),
@@ -112,3 +128,24 @@ def run(args) -> int:
     console.emit_json({"scenario": start_scenario.name, "parameter": family.name, "from": p_from, "to": p_to,
                        "points": len(frame), "boundaries": bframe.to_dict("records"), "out": str(folder.root), "files": files})
     return 0
+
+
+class _stiff_names:
+    """Context: a :class:`~mmctl.analysis.floquet.StiffVariationalEquation` of a family with an input delay
+    (tied, or in the scenario) is re-raised naming ``actuators.delay`` (one line, exit 2)."""
+
+    def __init__(self, family, stiff):
+        self.family, self.stiff = family, stiff
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, typ, exc, tb):
+        if exc is None or not isinstance(exc, self.stiff):
+            return False
+        from mmctl.families import DELAY_FIELD
+
+        if self.family.ties_delay or self.family.has_delay:
+            raise MmctlInputError(DELAY_FIELD, "no continuation: the Floquet analysis refuses the loop with the delay's "
+                                               f"Padé states as too stiff ({exc.message})") from None
+        return False

@@ -37,6 +37,10 @@ Schema (defaults in parentheses; ``*`` = required)::
                         the saturation |u_i| <= u_max_i of the force the plant receives)
                         rate_max (inf: a number or 4 entries [N/s]; a first-order actuator of
                         bandwidth rate_bandwidth (200 1/s) whose slew is clipped to rate_max)
+                        gain (1: a number or 4 entries, each > 0 and finite; the plant receives
+                        sat(k * u)) delay (0 s, >= 0: a pure input delay; not with a finite
+                        rate_max) delay_order (8: the Pade order, integer >= 1)
+                        (gain 1, delay 0 and delay_order 8 are stored as None: hash unchanged)
     [requirements]      what a design review checks (``mmctl report``); changes no simulation:
                         completed (true) settling_time (none: within the run) distance_band (0.01)
                         max_abs_u (none; a number or 4 entries) min_singular_distance (0.05)

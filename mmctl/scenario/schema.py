@@ -34,6 +34,7 @@ __all__ = [
     "SIM_METHODS",
     "DEFAULT_MAX_RHS_EVALS",
     "DEFAULT_MAX_WALL_TIME",
+    "DEFAULT_DELAY_ORDER",
 ]
 
 
@@ -307,6 +308,9 @@ class SensorSection:
     seed: int = 0
 
 
+#: Default order of the Padé approximant of ``[actuators] delay`` (``delay_order``).
+DEFAULT_DELAY_ORDER = 8
+
 #: Parameters a ``persistently_excited`` requirement may name, Eq. (4.6).
 PE_PARAMETERS = ("r", "c1", "c2")
 
@@ -329,11 +333,43 @@ class ActuatorsSection:
         receives :math:`\\operatorname{sat}(z)`; the state tracks the saturated command: no windup).
     rate_bandwidth : float
         :math:`K` [1/s] of that model (used only with a finite ``rate_max``).
+    gain : tuple of float, shape (4,), or None
+        Per-input gain :math:`k_i > 0` (a number in the TOML applies to all four inputs): the
+        plant receives :math:`\operatorname{sat}(k \odot u)` (:meth:`mmctl.closedloop.Actuator.apply`,
+        :math:`u` the force (2.27) the controller asks for).  ``None``: 1 on every input (the
+        default is stored as ``None``, omitted from the TOML: the hash of a scenario that does
+        not set it is unchanged).
+    delay : float or None
+        Pure input delay :math:`d > 0` [s] on all four inputs, :math:`u_a(t) = u(t - d)` (before the
+        gain and saturation).  ``None``: no delay (0 is stored as ``None``).  The vector field has
+        no history: :func:`mmctl.assemble.build_closed_loop` refuses it unless asked for its Padé
+        approximation (``delay_model="pade"``).
+    delay_order : int or None
+        Order :math:`n \ge 1` of the [n/n] Padé approximant of that delay
+        (:class:`mmctl.actuation.PadeDelay`).  ``None``: :data:`DEFAULT_DELAY_ORDER` (8).
     """
 
     u_max: tuple[float, ...] = (math.inf, math.inf, math.inf, math.inf)
     rate_max: tuple[float, ...] = (math.inf, math.inf, math.inf, math.inf)
     rate_bandwidth: float = 200.0
+    gain: tuple[float, ...] | None = None
+    delay: float | None = None
+    delay_order: int | None = None
+
+    @property
+    def gains(self) -> tuple[float, ...]:
+        """The four input gains (1 when ``gain`` is ``None``)."""
+        return (1.0,) * 4 if self.gain is None else tuple(self.gain)
+
+    @property
+    def delay_value(self) -> float:
+        """The input delay [s] (0 when ``delay`` is ``None``)."""
+        return 0.0 if self.delay is None else float(self.delay)
+
+    @property
+    def pade_order(self) -> int:
+        """The Padé order (:data:`DEFAULT_DELAY_ORDER` when ``delay_order`` is ``None``)."""
+        return DEFAULT_DELAY_ORDER if self.delay_order is None else int(self.delay_order)
 
 
 @dataclass(frozen=True)

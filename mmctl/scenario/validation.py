@@ -38,6 +38,7 @@ from mmctl.scenario.schema import (
     SimSection,
     TimingSection,
     DEFAULT_MAX_RHS_EVALS,
+    DEFAULT_DELAY_ORDER,
 )
 
 __all__ = ["parse_scenario", "check_toml_text", "check_raw_tree", "TOP_LEVEL_KEYS", "DEFAULT_GAINS", "MAX_MAGNITUDE",
@@ -814,10 +815,45 @@ def _actuator_limit(value: Any, field: str) -> tuple[float, ...]:
     return tuple(values) * 4 if len(values) == 1 else tuple(values)
 
 
+def _actuator_gain(value: Any, field: str) -> tuple[float, ...] | None:
+    """The input gain of every input (4 entries) from a number or 4 entries, each > 0 and finite;
+    all four equal to 1 (the default) is stored as ``None`` (omitted from the TOML, hash unchanged)."""
+    items = value if isinstance(value, list) else [value]
+    if len(items) not in (1, 4):
+        raise MmctlInputError(field, f"expected a number or 4 entries (one per input u1..u4), got {len(items)} entries")
+    values = []
+    for i, x in enumerate(items):
+        where = f"entry {i}: " if isinstance(value, list) else ""
+        try:
+            v = _number(x, field)
+        except MmctlInputError as exc:
+            raise MmctlInputError(field, where + exc.message) from None
+        if not v > 0:
+            raise MmctlInputError(field, f"{where}gains must be > 0 (1: nominal), got {x!r}")
+        values.append(v)
+    gains = tuple(values) * 4 if len(values) == 1 else tuple(values)
+    return None if gains == (1.0,) * 4 else gains
+
+
+def _actuator_delay(value: Any, field: str) -> float | None:
+    """A pure input delay [s], >= 0 and finite (at most 100 s); 0 (the default) is stored as ``None``."""
+    d = _real(ge=0.0, le=100.0)(value, field)
+    return None if d == 0.0 else d
+
+
+def _actuator_delay_order(value: Any, field: str) -> int | None:
+    """The Padé order of the delay, an integer in 1..32; the default 8 is stored as ``None``."""
+    n = _integer(ge=1, le=32)(value, field)
+    return None if n == DEFAULT_DELAY_ORDER else n
+
+
 _ACTUATOR_KEYS = {
     "u_max": _Key(_actuator_limit, (math.inf,) * 4),
     "rate_max": _Key(_actuator_limit, (math.inf,) * 4),
     "rate_bandwidth": _Key(_POSITIVE, ActuatorsSection.rate_bandwidth),
+    "gain": _Key(_actuator_gain),
+    "delay": _Key(_actuator_delay),
+    "delay_order": _Key(_actuator_delay_order),
 }
 
 
@@ -828,6 +864,9 @@ def _parse_actuators(raw: Any, field: str, ctx: dict) -> ActuatorsSection | None
     controller: ControllerSection = ctx["controller"]
     if controller.kind in ADAPTIVE_CONTROLLER_KINDS:
         raise MmctlInputError(field, f"[actuators] is only for PF1/PF2 loops; controller.kind is {controller.kind!r}")
+    if act.delay is not None and any(math.isfinite(r) for r in act.rate_max):
+        raise MmctlInputError(f"{field}.delay", "an input delay cannot be chained with a rate limit (finite "
+                                                "actuators.rate_max) yet: give one of them")
     # no limit on any input means the same as no table: store None (hash unchanged)
     return None if act == ActuatorsSection() else act
 
