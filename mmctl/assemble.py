@@ -137,7 +137,7 @@ def build_closed_loop(scenario, *, delay_model: str | None = None):
     """The closed loop of a scenario: plant ``[robot]`` + controller (nominal ``[controller_robot]``) [+ sensor]
     [+ the ``[actuators]`` gain and saturation, :class:`mmctl.closedloop.Actuator`].
 
-    The static actuator delivers :math:`u_a = \operatorname{sat}_{u_{max}}(k \odot u)` in place of the
+    The static actuator delivers :math:`u_a = \\operatorname{sat}_{u_{max}}(k \\odot u)` in place of the
     preliminary feedback's force :math:`u` (2.27) (:meth:`mmctl.closedloop.Actuator.apply`, used where the
     plant's forward dynamics (2.17) take the force): ``[actuators] gain`` is :math:`k`, ``u_max`` the
     saturation.

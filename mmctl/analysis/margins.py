@@ -256,7 +256,7 @@ def verify_orbit_convergence(problem, x_start, period, *, laps: int = 8, rtol: f
 
 
 def _gain_vector(k, channel, base=(1.0, 1.0, 1.0, 1.0)):
-    """The actuator gain :math:`k_0 \odot (k, k, k, k)` (``"all"``) or :math:`k_0` with entry ``channel`` times
+    """The actuator gain :math:`k_0 \\odot (k, k, k, k)` (``"all"``) or :math:`k_0` with entry ``channel`` times
     :math:`k`: the relative gain :math:`k` applied on top of the loop's own gain :math:`k_0` (``base``)."""
     g = [float(b) for b in base]
     if channel == "all":
@@ -369,15 +369,15 @@ def gain_margins(loop, x0_full, *, sim_options=None, options: MarginOptions | No
 
     The margins are RELATIVE to the loop's own input gain :math:`k_0` (``loop.actuator.gain``, the
     scenario's ``[actuators] gain``): the loop at relative gain :math:`k` has the actuator gain
-    :math:`k\,k_0` (``"all"``) or :math:`k_0` with the channel's entry times :math:`k`, so the plant
-    receives :math:`\operatorname{sat}(k\,k_0 \odot u)`, :math:`u` the force (2.27), and :math:`k = 1`
+    :math:`k\\,k_0` (``"all"``) or :math:`k_0` with the channel's entry times :math:`k`, so the plant
+    receives :math:`\\operatorname{sat}(k\\,k_0 \\odot u)`, :math:`u` the force (2.27), and :math:`k = 1`
     is the loop as given.  A loop whose own gain is 1 (the default) has relative = absolute; e.g. a
     loop built with gain 0.5 whose absolute lower boundary is 0.1318 reports the lower margin 0.2636.
 
     Parameters
     ----------
     loop : ClosedLoop
-        The nominal loop (its actuator's gain :math:`k_0` is replaced by :math:`k\,k_0`, see above).
+        The nominal loop (its actuator's gain :math:`k_0` is replaced by :math:`k\\,k_0`, see above).
     x0_full : array_like, shape (n_full,)
         Initial state of the transient that finds the nominal orbit.
     sim_options : SimOptions, optional

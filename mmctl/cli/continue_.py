@@ -17,7 +17,7 @@ marked) and ``report.txt``.  Exit code 0 whatever was found; 2 on bad input (inc
 orbit at ``--from``).
 
 Any numeric scenario field can be the parameter, among them the actuator's:
-``actuators.gain`` (the plant receives :math:`\operatorname{sat}(k \odot u)`, all four inputs),
+``actuators.gain`` (the plant receives :math:`\\operatorname{sat}(k \\odot u)`, all four inputs),
 ``actuators.gain[i]`` (input ``i`` only, 0-based: ``[3]`` is u4; the others keep the scenario's
 gains) and ``actuators.delay`` [s] (a pure delay on the physical input, as its Padé approximant of
 order ``actuators.delay_order``, default 8; every point carries the Padé states).  A Floquet

@@ -335,7 +335,7 @@ class ActuatorsSection:
         :math:`K` [1/s] of that model (used only with a finite ``rate_max``).
     gain : tuple of float, shape (4,), or None
         Per-input gain :math:`k_i > 0` (a number in the TOML applies to all four inputs): the
-        plant receives :math:`\operatorname{sat}(k \odot u)` (:meth:`mmctl.closedloop.Actuator.apply`,
+        plant receives :math:`\\operatorname{sat}(k \\odot u)` (:meth:`mmctl.closedloop.Actuator.apply`,
         :math:`u` the force (2.27) the controller asks for).  ``None``: 1 on every input (the
         default is stored as ``None``, omitted from the TOML: the hash of a scenario that does
         not set it is unchanged).
@@ -345,7 +345,7 @@ class ActuatorsSection:
         no history: :func:`mmctl.assemble.build_closed_loop` refuses it unless asked for its Padé
         approximation (``delay_model="pade"``).
     delay_order : int or None
-        Order :math:`n \ge 1` of the [n/n] Padé approximant of that delay
+        Order :math:`n \\ge 1` of the [n/n] Padé approximant of that delay
         (:class:`mmctl.actuation.PadeDelay`).  ``None``: :data:`DEFAULT_DELAY_ORDER` (8).
     """
 

@@ -1,0 +1,127 @@
+"""Continuation in the actuator's gain and delay, scenario fields of ``[actuators]`` (issue 12).
+
+The input gain k scales the force the plant receives (sat(k u), u of Eq. (2.27)).  On
+orbit-circle-l0.5 the orbit loses stability through a torus (a complex pair of multipliers
+through the unit circle) as k decreases; the continuation in the scenario field must find the
+same k as the margins' own family (:func:`mmctl.analysis.margins.gain_margins`, which replaces
+the actuator's gain in the built loop), and a simulation 10 % either side must converge inside
+and not outside (an independent route: the nonlinear returns, no Floquet exponents).
+
+Each continuation starts ON the nominal orbit (the transient from the scenario's start leaves
+the domain at such low gains) and spans a narrow range around the boundary.
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+from mmctl.analysis.continuation import ContinuationOptions, continue_orbit, loop_family_orbits
+from mmctl.analysis.margins import verify_orbit_convergence
+from mmctl.analysis.orbits import analyze_orbit
+from mmctl.assemble import build_closed_loop
+from mmctl.errors import MmctlInputError
+from mmctl.families import ScenarioFamily, parse_fields
+from mmctl.scenario import load_scenario
+
+BASE = "orbit-circle-l0.5"
+OPTS = ContinuationOptions(step=0.005, step_max=0.01)
+
+
+def _on_orbit(loop_of, fam):
+    """A full state on the nominal (k = 1) orbit."""
+    nom = analyze_orbit(loop_of(1.0), fam.initial_state(1.0), sim_options=fam.sim_options(1.0))
+    assert nom.has_orbit, nom.verdict
+    return nom.space.full(nom.x0)
+
+
+def _torus(loop_of, x_on, sim, a, b, name):
+    problem_of, start, beyond = loop_family_orbits(loop_of, a, x_on, sim_options=sim, parameter_name=name)
+    res = continue_orbit(problem_of, start.x0, start.period, a, b, parameter_name=name, options=OPTS, beyond_evidence=beyond)
+    tori = [bd for bd in res.boundaries if bd.type == "torus"]
+    assert len(tori) == 1, res.report_lines()
+    (bd,) = tori
+    # a complex pair through the unit circle: |mu| ~ 1 at an angle away from 0 and pi, stable before, unstable after
+    assert abs(abs(bd.multiplier) - 1.0) < 1e-3 and 0.01 < abs(np.angle(bd.multiplier)) < math.pi - 0.01
+    assert bd.side_before.stability == "stable" and bd.side_after.stability == "unstable"
+    assert bd.side_before.gates.hold and bd.side_after.gates.hold
+    return bd, problem_of
+
+
+def _returns(problem, bd, k):
+    """Verification by simulation at gain ``k``: started next to the boundary's orbit (1e-5 off, every
+    component: u4 vanishes on this orbit, so a start exactly on it would stay there whatever k4)."""
+    x = np.asarray(bd.side_before.x0, dtype=float) + 1e-5
+    return verify_orbit_convergence(problem(k), x, bd.side_before.period, laps=8)
+
+
+def _margins_loop_of(loop, channel, monkeypatch):
+    """The family gain_margins continues in (its ``loop_of``), captured."""
+    from mmctl.analysis import margins
+
+    seen = {}
+    monkeypatch.setattr(margins, "_margin_by_continuation", lambda loop_of, *a, label, **k: seen.setdefault(label, loop_of))
+    margins.gain_margins(loop, None, options=margins.MarginOptions(channels=(channel,)))
+    return next(iter(seen.values()))
+
+
+@pytest.mark.slow
+def test_all_channel_gain_torus_is_the_margins_boundary(monkeypatch):
+    fam = ScenarioFamily(BASE, parse_fields("actuators.gain"))
+    sim = fam.sim_options(1.0)
+    x_on = _on_orbit(fam.loop, fam)
+    bd, problem_of = _torus(fam.loop, x_on, sim, 0.14, 0.125, fam.name)
+    k = bd.parameter
+    # the margins' family on a loop whose OWN gain is 0.5: relative k, the same absolute gain 0.5 k_rel
+    half = build_closed_loop(load_scenario(BASE, ["actuators.gain=0.5"]))
+    rel_of = _margins_loop_of(half, "all", monkeypatch)
+    bd_rel, _ = _torus(rel_of, x_on, sim, 0.28, 0.25, "relative k")
+    assert 0.5 * bd_rel.parameter == pytest.approx(k, abs=1e-6)
+    assert bd_rel.parameter == pytest.approx(2 * k, abs=2e-6)
+    # by simulation: 10 % above the boundary the returns contract, 10 % below they do not
+    inside, outside = _returns(problem_of, bd, 1.1 * k), _returns(problem_of, bd, 0.9 * k)
+    assert inside[0] and not outside[0], (inside[-1], outside[-1])
+
+
+@pytest.mark.slow
+def test_channel_4_gain_torus_is_the_per_channel_margin(monkeypatch):
+    fam = ScenarioFamily(BASE, parse_fields("actuators.gain[3]"))
+    sim = fam.sim_options(1.0)
+    x_on = _on_orbit(fam.loop, fam)
+    bd, problem_of = _torus(fam.loop, x_on, sim, 0.105, 0.098, fam.name)
+    k = bd.parameter
+    assert fam.loop(k).actuator.gain[:3] == (1.0, 1.0, 1.0)
+    # the margins' per-channel family is the same loop at every k (so the same continuation, the same boundary)
+    loop_of = _margins_loop_of(build_closed_loop(load_scenario(BASE)), 3, monkeypatch)
+    for kk in (0.098, k, 0.105):
+        assert loop_of(kk) == fam.loop(kk)
+    inside, outside = _returns(problem_of, bd, 1.1 * k), _returns(problem_of, bd, 0.9 * k)
+    assert inside[0] and not outside[0], (inside[-1], outside[-1])
+    # the channel alone is less sensitive than all four together
+    assert bd.parameter < 0.13
+
+
+@pytest.mark.slow
+def test_cli_continue_in_the_gain_finds_the_torus(tmp_path, capsys):
+    import pandas as pd
+
+    from mmctl.cli import main
+
+    fam = ScenarioFamily(BASE, ("actuators.gain",))
+    x_on = _on_orbit(fam.loop, fam)
+    q, v = x_on[:5].tolist(), x_on[5:9].tolist()
+    out = tmp_path / "c"
+    rc = main(["continue", BASE, "--param", "actuators.gain", "--from", "0.14", "--to", "0.125", "--step", "0.005",
+               "--step-max", "0.01", "--set", f"initial.q={q!r}", "--set", f"initial.v={v!r}", "--out", str(out)])
+    assert rc == 0
+    b = pd.read_csv(out / "boundaries.csv")
+    assert b["type"].tolist() == ["torus"]
+    assert b["stability_before"].iloc[0] == "stable" and b["stability_after"].iloc[0] == "unstable"
+    row = b.iloc[0]
+    assert abs(row["multiplier_abs"] - 1.0) < 1e-3 and 0.01 < abs(row["multiplier_angle"]) < math.pi - 0.01
+    assert row["bracket_low"] <= row["parameter"] <= row["bracket_high"]
+    assert row["bracket_high"] - row["bracket_low"] < 1e-5
+    c = pd.read_csv(out / "continuation.csv")
+    assert c["parameter"].iloc[0] == 0.14 and c["gates_hold"].all()
+    assert "gain = [0.14, 0.14, 0.14, 0.14]" in (out / "scenario.toml").read_text()
+    assert "torus" in capsys.readouterr().out
