@@ -227,3 +227,22 @@ def test_gain_margins_are_relative_to_the_loops_own_gain(monkeypatch):
     np.testing.assert_allclose(seen["all"][0](0.25).actuator.gain, (0.125, 0.125, 0.125, 0.1), rtol=1e-15)
     np.testing.assert_allclose(seen["u4"][0](0.25).actuator.gain, (0.5, 0.5, 0.5, 0.1), rtol=1e-15)
     np.testing.assert_allclose(seen["u1"][0](2.0).actuator.gain, (1.0, 0.5, 0.5, 0.4), rtol=1e-15)
+
+
+def test_cli_continue_names_the_delay_when_floquet_refuses_the_pade_loop(tmp_path, capsys, monkeypatch):
+    # the wiring only (the real refusal is tests/test_continuation_gain.py, slow): a StiffVariationalEquation
+    # of the Padé loop's Floquet analysis becomes one line naming actuators.delay, exit 2, nothing written
+    from mmctl.analysis.floquet import StiffVariationalEquation
+    from mmctl.cli import continue_, main
+
+    def refuse(family, p, section):
+        assert family.ties_delay and p == 0.07  # probed at the largest delay of the range
+        raise StiffVariationalEquation("floquet.max_magnus_steps", "too stiff for the Magnus product", steps=10**7,
+                                       max_jacobian_norm=1e6)
+
+    monkeypatch.setattr(continue_, "_probe_pade_floquet", refuse)
+    out = tmp_path / "d"
+    rc = main(["continue", BASE, "--param", "actuators.delay", "--from", "0.03", "--to", "0.07", "--out", str(out)])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and "actuators.delay" in err[0] and "stiff" in err[0], err
+    assert not out.exists()

@@ -125,3 +125,29 @@ def test_cli_continue_in_the_gain_finds_the_torus(tmp_path, capsys):
     assert c["parameter"].iloc[0] == 0.14 and c["gates_hold"].all()
     assert "gain = [0.14, 0.14, 0.14, 0.14]" in (out / "scenario.toml").read_text()
     assert "torus" in capsys.readouterr().out
+
+
+@pytest.mark.slow
+def test_cli_continue_in_the_delay_refuses_cleanly_or_finds_the_delay_margin(tmp_path, capsys):
+    """Today the Floquet analysis refuses the Padé loop as too stiff: one line naming actuators.delay, exit 2,
+    nothing written.  With a stiff-capable monodromy the continuation must instead find the orbit lost near the
+    physical-input delay margin (0.0587 s, mmctl margins --delay input; docs/robustness.md)."""
+    import pandas as pd
+
+    from mmctl.cli import main
+
+    out = tmp_path / "d"
+    rc = main(["continue", BASE, "--param", "actuators.delay", "--from", "0.03", "--to", "0.07", "--step", "0.005",
+               "--step-max", "0.01", "--out", str(out)])
+    captured = capsys.readouterr()
+    if rc == 2:
+        err = captured.err.strip().splitlines()
+        assert len(err) == 1 and "actuators.delay" in err[0] and "stiff" in err[0] and "Traceback" not in captured.err, err
+        assert not out.exists()
+        return
+    assert rc == 0, captured.err
+    b = pd.read_csv(out / "boundaries.csv")
+    lost = b[b["type"].isin(["torus", "fold", "branch point", "period doubling"])]
+    assert len(lost) >= 1, b
+    assert lost["parameter"].iloc[0] == pytest.approx(0.0587, abs=1e-3)
+    assert lost["stability_before"].iloc[0] == "stable"

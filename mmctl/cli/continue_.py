@@ -96,6 +96,11 @@ def run(args) -> int:
     family.scenario(p_to)  # the end value must be a valid scenario too (one line naming the field if not)
     start_scenario = family.scenario(p_from)
     section = parse_float(args.section, "--section")
+    if family.ties_delay or family.has_delay:
+        # the least stiff member: the Padé block's Jacobian entries scale as 1/d, so when the largest delay
+        # of the range is refused every member with d > 0 is (and the branch cannot leave d = 0)
+        with _stiff_names(family, StiffVariationalEquation):
+            _probe_pade_floquet(family, max(p_from, p_to) if family.ties_delay else p_from, section)
     with output_folder(args) as folder, _stiff_names(family, StiffVariationalEquation):
         try:
             problem_of, start, beyond = loop_family_orbits(
@@ -149,3 +154,42 @@ class _stiff_names:
             raise MmctlInputError(DELAY_FIELD, "no continuation: the Floquet analysis refuses the loop with the delay's "
                                                f"Padé states as too stiff ({exc.message})") from None
         return False
+
+
+def _probe_pade_floquet(family, p, section: float) -> None:
+    """The Floquet analysis of the Padé loop at ``p`` on the PLAIN loop's orbit with the Padé states at rest
+    (:meth:`~mmctl.actuation.ActuatedLoop.augment`), before the continuation's own start (``p``: the
+    largest delay of the range, the least stiff member).
+
+    The start (a transient, Poincaré returns and shooting of the stiff Padé loop) takes minutes; the
+    Floquet analysis that follows it refuses a variational equation too stiff for its Magnus product
+    from the Jacobian's norm along the orbit.  On the plain orbit (exact for the circle, where the
+    delay does not move the orbit; close elsewhere) the same analysis gives that verdict in seconds:
+    :class:`~mmctl.analysis.floquet.StiffVariationalEquation` propagates (the caller names
+    ``actuators.delay``).  When it is not refused the result is discarded and the continuation starts
+    as usual.  Without a plain orbit nothing is probed.
+    """
+    import numpy as np
+
+    from mmctl.analysis.floquet import floquet_analysis
+    from mmctl.analysis.orbits import OrbitOptions, OrbitSpace, analyze_orbit
+
+    sc = family.scenario(p)
+    aloop = family.loop(p)
+    plain = getattr(aloop, "loop", aloop)
+    try:
+        nominal = analyze_orbit(plain, plain.initial_state(sc.initial.q, sc.initial.v), sim_options=family.sim_options(p),
+                                options=OrbitOptions(section=section))
+    except MmctlInputError:
+        return
+    if not nominal.has_orbit or aloop is plain:
+        return
+    template = aloop.augment(nominal.space.full(nominal.x0))
+    space = OrbitSpace.from_loop(aloop, template)
+
+    def orbit(t):
+        x_plain = nominal.space.full(np.asarray(nominal.shooting.orbit(t), dtype=float).T)
+        return space.reduce(aloop.augment(x_plain)).T
+
+    x0 = space.reduce(template)
+    floquet_analysis(space.field, nominal.period, x0, orbit=orbit)
