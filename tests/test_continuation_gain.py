@@ -76,8 +76,7 @@ def test_all_channel_gain_torus_is_the_margins_boundary(monkeypatch):
     half = build_closed_loop(load_scenario(BASE, ["actuators.gain=0.5"]))
     rel_of = _margins_loop_of(half, "all", monkeypatch)
     bd_rel, _ = _torus(rel_of, x_on, sim, 0.28, 0.25, "relative k")
-    assert 0.5 * bd_rel.parameter == pytest.approx(k, abs=1e-6)
-    assert bd_rel.parameter == pytest.approx(2 * k, abs=2e-6)
+    assert 0.5 * bd_rel.parameter == pytest.approx(k, abs=1e-8)
     # by simulation: 10 % above the boundary the returns contract, 10 % below they do not
     inside, outside = _returns(problem_of, bd, 1.1 * k), _returns(problem_of, bd, 0.9 * k)
     assert inside[0] and not outside[0], (inside[-1], outside[-1])
