@@ -180,7 +180,7 @@ def build_closed_loop(scenario, *, delay_model: str | None = None):
             raise MmctlInputError(
                 "actuators.delay", f"an input delay of {delay:g} s is not part of the closed-loop vector field (it has no "
                 "history): simulate it with mmctl.delay.simulate_delay (the delay-differential loop), or build its Padé "
-                "approximation with build_closed_loop(scenario, delay_model='pade')")
+                "approximation with build_closed_loop(scenario, delay_model='pade'); its margin: mmctl margins --delay input")
         return pade_loop(loop, delay, act.pade_order)
     if act is not None and any(math.isfinite(r) for r in act.rate_max):
         from mmctl.actuation import ActuatedLoop

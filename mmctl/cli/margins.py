@@ -7,7 +7,8 @@
                   [--offsets auto|on|off] [--offset-distance 1] [--offset-heading 3.14159] [--offset-tolerance 1e-3]
 
 For each input-gain margin (the plant input scaled by k: all channels together, and each
-channel alone) the orbit is continued from k = 1 down and up to the first place where it stops
+channel alone; k relative to the scenario's own ``[actuators] gain`` k0, the plant receiving
+sat(k k0 u)) the orbit is continued from k = 1 down and up to the first place where it stops
 being orbitally asymptotically stable or stops existing, and the margin is verified by
 simulation at 0.95x and 1.05x (the Poincaré returns contract inside, not outside).  With
 ``--mismatch`` each named plant parameter is varied in the plant alone (the controller's model
@@ -88,7 +89,7 @@ def register(subparsers) -> None:
     add_out_options(p)
     p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a field, e.g. robot.l1=0.7")
     p.add_argument("--channels", default="all", help="'all' and/or input channels 1..4, e.g. all,1,2, or 'none' (default all; each channel is one more pair of continuations, minutes each)")
-    p.add_argument("--gain-range", default="0.05,5", help="gains searched below and above 1 (default 0.05,5)")
+    p.add_argument("--gain-range", default="0.05,5", help="gains searched below and above 1, relative to the scenario's [actuators] gain (default 0.05,5)")
     p.add_argument("--mismatch", default="none",
                    help="plant parameters varied with the controller's model fixed: a list of mb,m1,m2,Iz,l1,l2, 'all' or "
                         "'none' (default none; each parameter is one more pair of continuations, about 0.5-3 min on the "
