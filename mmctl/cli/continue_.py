@@ -192,4 +192,11 @@ def _probe_pade_floquet(family, p, section: float) -> None:
         return space.reduce(aloop.augment(x_plain)).T
 
     x0 = space.reduce(template)
-    floquet_analysis(space.field, nominal.period, x0, orbit=orbit)
+    from mmctl.analysis.floquet import StiffVariationalEquation
+
+    try:
+        floquet_analysis(space.field, nominal.period, x0, orbit=orbit)
+    except StiffVariationalEquation:
+        raise
+    except (MmctlInputError, RuntimeError, ValueError, np.linalg.LinAlgError):
+        return  # only the stiffness verdict is wanted here; the continuation's own start decides the rest
