@@ -246,3 +246,20 @@ def test_cli_continue_names_the_delay_when_floquet_refuses_the_pade_loop(tmp_pat
     err = capsys.readouterr().err.strip().splitlines()
     assert rc == 2 and len(err) == 1 and "actuators.delay" in err[0] and "stiff" in err[0], err
     assert not out.exists()
+
+
+def test_the_written_scenario_toml_round_trips(tmp_path):
+    import json
+
+    from mmctl.cli import main
+
+    out = tmp_path / "o"
+    sets = ["actuators.gain=[1, 0.5, 2, 0.25]", "actuators.u_max=1000", "sim.t_final=0.05", "sim.dt_output=0.01"]
+    argv = ["simulate", BASE, "--out", str(out), "--quiet"]
+    for item in sets:
+        argv += ["--set", item]
+    assert main(argv) == 0
+    written = load_scenario(str(out / "scenario.toml"))
+    s = load_scenario(BASE, sets)
+    assert written.actuators == s.actuators and written.actuators.gain == (1.0, 0.5, 2.0, 0.25)
+    assert scenario_hash(written) == scenario_hash(s) == json.loads((out / "manifest.json").read_text())["scenario_hash"]
