@@ -51,7 +51,9 @@ def test_pade_error_against_the_true_delay_shrinks_with_the_order():
     w = np.array([5.0, 28.0])  # 28 rad/s: the tangential loop's crossover, w d = pi/2 at the margin
     errs = [np.abs(PadeDelay(d, n).frequency_response(w) - np.exp(-1j * w * d)) for n in (1, 2, 4, 8)]
     for a, b in zip(errs, errs[1:]):
-        assert np.all(b < a)
+        # smaller with each order, until both reach the rounding floor (~1e-12: order 4 and 8 at w d = 0.28)
+        assert np.all((b < a) | (np.maximum(a, b) < 1e-11))
+    assert errs[2][1] > 1e-9 and errs[3][1] < 1e-3 * errs[2][1]  # at the crossover, far above the floor: order 8 << order 4
     assert np.max(errs[-1]) < 1e-10
     # the [n/n] error is O((w d)^(2n+1)): at w d = 0.28 (w = 5), n = 2 is within 2e-5
     assert errs[1][0] < 2e-5
