@@ -54,7 +54,7 @@ from mmctl import model
 from mmctl.closedloop import Actuator, ClosedLoop
 from mmctl.errors import MmctlInputError
 
-__all__ = ["ActuatedLoop", "PadeDelay", "pade_coefficients", "pade_poles", "INSERTION_POINTS", "DynamicActuator"]
+__all__ = ["ActuatedLoop", "ActuatorChain", "PadeDelay", "pade_coefficients", "pade_poles", "INSERTION_POINTS", "DynamicActuator"]
 
 #: Where the actuator dynamics act: the physical generalized force or the linearized input.
 INSERTION_POINTS = ("input", "linearized")
@@ -222,6 +222,92 @@ class PadeDelay:
         c = np.asarray(c, dtype=float)
         z1 = -np.linalg.solve(self._A, self._B)
         return (c[..., None] * z1).reshape(c.shape[:-1] + (4 * self.order,))
+
+
+# ----------------------------------------------------------------------------- actuators in series
+
+
+_CONTRACT = ("n_states", "state_names", "rate", "output", "steady_state")
+
+
+@dataclass(frozen=True)
+class ActuatorChain:
+    """Two actuator models in series: the command passes through ``first``, its output drives ``second``.
+
+    .. math::
+        \\dot z_1 = g_1(z_1, c), \\quad a_1 = h_1(z_1, c), \\qquad
+        \\dot z_2 = g_2(z_2, a_1), \\quad a = h_2(z_2, a_1),
+
+    e.g. ``ActuatorChain(PadeDelay(d), RateLimiter(...))``: the command is delayed (transport,
+    computation), then the rate-limited actuator tracks the delayed command.  The state is
+    :math:`z = (z_1, z_2)`; at rest under a constant command :math:`c` it is
+    :math:`z_1 = s_1(c)`, :math:`z_2 = s_2(h_1(s_1(c), c))`.  The chain satisfies the contract of
+    this module itself, so :class:`ActuatedLoop` takes it as one model (batched over leading axes).
+
+    Parameters
+    ----------
+    first, second : object
+        Actuator models (the module's contract), e.g. :class:`PadeDelay`, :class:`mmctl.ratelimit.RateLimiter`.
+    """
+
+    first: object
+    second: object
+
+    def __post_init__(self):
+        for label, dyn in (("first", self.first), ("second", self.second)):
+            for name in _CONTRACT:
+                if not hasattr(dyn, name):
+                    raise MmctlInputError(f"actuator.{label}", f"{type(dyn).__name__} lacks {name!r} (see mmctl.actuation)")
+
+    @property
+    def n_states(self) -> int:
+        return int(self.first.n_states) + int(self.second.n_states)
+
+    @property
+    def state_names(self) -> tuple:
+        return tuple(self.first.state_names) + tuple(self.second.state_names)
+
+    @property
+    def delay(self) -> float:
+        """The pure delay in the chain (0 when none of its parts is a delay) [s]."""
+        return float(getattr(self.first, "delay", 0.0)) + float(getattr(self.second, "delay", 0.0))
+
+    @property
+    def rate_max(self) -> tuple:
+        """The rate limits of the part that has them (:class:`mmctl.ratelimit.RateLimiter`), inf: none."""
+        for part in (self.first, self.second):
+            if hasattr(part, "rate_max"):
+                return tuple(part.rate_max)
+        return (math.inf,) * 4
+
+    @property
+    def order(self) -> int | None:
+        """The Padé order of the delay in the chain (None when it has no :class:`PadeDelay`)."""
+        for part in (self.first, self.second):
+            if isinstance(part, PadeDelay):
+                return part.order
+        return None
+
+    def _split(self, z):
+        n1 = int(self.first.n_states)
+        z = np.asarray(z, dtype=float)
+        return z[..., :n1], z[..., n1:]
+
+    def rate(self, z, c) -> np.ndarray:
+        """:math:`(\\dot z_1, \\dot z_2)`, ``z`` (..., n_states), ``c`` (..., 4)."""
+        z1, z2 = self._split(z)
+        a1 = self.first.output(z1, c)
+        return np.concatenate([self.first.rate(z1, c), self.second.rate(z2, a1)], axis=-1)
+
+    def output(self, z, c) -> np.ndarray:
+        """:math:`a = h_2(z_2, h_1(z_1, c))`, shape (..., 4)."""
+        z1, z2 = self._split(z)
+        return self.second.output(z2, self.first.output(z1, c))
+
+    def steady_state(self, c) -> np.ndarray:
+        """:math:`(s_1(c), s_2(h_1(s_1(c), c)))`, shape (..., n_states)."""
+        z1 = self.first.steady_state(c)
+        return np.concatenate([z1, self.second.steady_state(self.first.output(z1, c))], axis=-1)
 
 
 # ----------------------------------------------------------------------------- the wrapped loop

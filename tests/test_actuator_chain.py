@@ -1,0 +1,90 @@
+"""Actuator models in series (mmctl.actuation.ActuatorChain): a delay followed by a rate limiter."""
+
+import math
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+from mmctl.actuation import ActuatedLoop, ActuatorChain, PadeDelay
+from mmctl.assemble import build_closed_loop, initial_state
+from mmctl.errors import MmctlInputError
+from mmctl.ratelimit import RateLimiter
+from mmctl.scenario import load_scenario
+
+
+def _linearization(dyn):
+    """(A, B, C, D) of a linear actuator model by central differences (exact up to rounding for a linear one)."""
+    n = dyn.n_states
+    z0, c0 = np.zeros(n), np.zeros(4)
+    h = 1e-3
+    A = np.column_stack([(dyn.rate(z0 + h * e, c0) - dyn.rate(z0 - h * e, c0)) / (2 * h) for e in np.eye(n)])
+    B = np.column_stack([(dyn.rate(z0, c0 + h * e) - dyn.rate(z0, c0 - h * e)) / (2 * h) for e in np.eye(4)])
+    C = np.column_stack([(dyn.output(z0 + h * e, c0) - dyn.output(z0 - h * e, c0)) / (2 * h) for e in np.eye(n)])
+    D = np.column_stack([(dyn.output(z0, c0 + h * e) - dyn.output(z0, c0 - h * e)) / (2 * h) for e in np.eye(4)])
+    return A, B, C, D
+
+
+def test_chain_of_two_delays_has_the_product_frequency_response():
+    first, second = PadeDelay(0.03, 4), PadeDelay(0.02, 3)
+    chain = ActuatorChain(first, second)
+    assert chain.n_states == first.n_states + second.n_states
+    assert chain.state_names == first.state_names + second.state_names
+    assert chain.delay == pytest.approx(0.05)
+    A, B, C, D = _linearization(chain)
+    for w in (0.3, 2.0, 15.0, 60.0):
+        G = C @ np.linalg.solve(1j * w * np.eye(chain.n_states) - A, B) + D  # (4, 4)
+        expected = first.frequency_response(w) * second.frequency_response(w)
+        np.testing.assert_allclose(np.diag(G), expected, rtol=1e-7, atol=1e-9)
+        np.testing.assert_allclose(G - np.diag(np.diag(G)), 0.0, atol=1e-9)  # channels stay apart
+        # all-pass, the phase of exp(-j w 0.05) to the approximants' order at small w d
+        assert abs(abs(expected) - 1.0) < 1e-12
+    assert np.angle(first.frequency_response(0.3) * second.frequency_response(0.3)) == pytest.approx(-0.3 * 0.05, rel=1e-9)
+
+
+def test_chain_at_rest_delivers_the_saturated_command():
+    limiter = RateLimiter(rate_max=(50.0, math.inf, 80.0, 30.0), bandwidth=150.0, u_max=(4.0, 5.0, 6.0, 7.0))
+    chain = ActuatorChain(PadeDelay(0.04, 5), limiter)
+    c = np.array([[1.0, -9.0, 2.5, 10.0], [-3.0, 0.5, -7.0, 0.0]])
+    z = chain.steady_state(c)
+    assert z.shape == (2, chain.n_states)
+    np.testing.assert_allclose(chain.rate(z, c), 0.0, atol=1e-10)
+    expected = np.where(limiter.limited, np.clip(c, -np.array(limiter.u_max), np.array(limiter.u_max)), c)
+    np.testing.assert_allclose(chain.output(z, c), expected, atol=1e-10)
+    assert chain.rate_max == limiter.rate_max
+    assert chain.order == 5
+
+
+def test_chain_slew_is_the_rate_limit_of_the_delayed_command():
+    limiter = RateLimiter(rate_max=(10.0,) * 4, bandwidth=200.0)
+    chain = ActuatorChain(PadeDelay(0.05, 6), limiter)
+    n1 = chain.first.n_states
+    z = chain.steady_state(np.zeros(4))
+    for c in (np.full(4, 100.0), np.full(4, -100.0), np.array([0.01, -0.01, 0.0, 0.02])):
+        zdot = chain.rate(z, c)
+        a1 = chain.first.output(z[:n1], c)  # what the delay delivers to the limiter now
+        np.testing.assert_allclose(zdot[n1:], np.clip(200.0 * (a1 - z[n1:]), -10.0, 10.0), atol=1e-12)
+        assert np.all(np.abs(zdot[n1:]) <= 10.0 + 1e-12)
+    z[n1:] = -5.0  # the limiter far below the (delayed, zero) command: it slews at exactly the limit
+    np.testing.assert_allclose(chain.rate(z, np.zeros(4))[n1:], 10.0)
+
+
+def test_loop_with_zero_delay_then_rate_limit_is_the_rate_limited_loop():
+    sc = load_scenario("orbit-circle-l0.5-rate-limit")
+    limited = build_closed_loop(sc)
+    assert isinstance(limited, ActuatedLoop)
+    chained = ActuatedLoop(limited.loop, ActuatorChain(PadeDelay(0.0, 2), limited.dynamics), limited.point)
+    x0 = initial_state(sc, limited)
+    X0 = chained.initial_state(x0[:5], x0[5:9])
+    nb = limited.loop.n_states
+    np.testing.assert_allclose(X0[:nb], x0[:nb], atol=0)
+    np.testing.assert_allclose(X0[-4:], x0[nb:], atol=1e-12)
+    a = solve_ivp(limited.vector_field, (0, 0.4), x0, method="LSODA", rtol=1e-10, atol=1e-10)
+    b = solve_ivp(chained.vector_field, (0, 0.4), X0, method="LSODA", rtol=1e-10, atol=1e-10)
+    np.testing.assert_allclose(b.y[:nb, -1], a.y[:nb, -1], rtol=1e-6, atol=1e-7)
+    np.testing.assert_allclose(b.y[-4:, -1], a.y[nb:, -1], rtol=1e-6, atol=1e-6)
+
+
+def test_chain_refuses_a_part_without_the_contract():
+    with pytest.raises(MmctlInputError, match="actuator.second"):
+        ActuatorChain(PadeDelay(0.01, 2), object())
