@@ -740,15 +740,64 @@ def _mode_readings(space, fl, x0, section):
     return readings, vectors, share
 
 
-def _attribute(fl, labels, share, n_internal_expected):
-    """Labels of every mode: designed poles matched by exponent; of the rest, the modes that move
-    no designed coordinate (no xi, zeta, tracking-error part) are the internal ones."""
+def _actuator_share(space, fl, x0) -> np.ndarray:
+    """Per mode, how much of it is the actuator's own motion (an :class:`~mmctl.actuation.ActuatedLoop`; NaN otherwise).
+
+    Along an eigenvector :math:`\delta X = (\delta x, \delta z)` the actuator state at rest under the
+    command would move by :math:`\delta z_{rest} = \partial_x s(c(x))\,\delta x` (``steady_state`` of the
+    actuator model, central differences along :math:`\delta x`); its own motion is the lag
+    :math:`\delta z - \delta z_{rest}`.  The share :math:`\|\delta z - \delta z_{rest}\| / (\|\delta z -
+    \delta z_{rest}\| + \|\delta z_{rest}\|)` compares two forces (no unit mix): near 1 for a mode of
+    the actuator (the plant barely moves, the actuator relaxes to its command), near 0 for a plant
+    mode the actuator follows (a first-order lag of bandwidth :math:`K` under a mode of exponent
+    :math:`\lambda`: about :math:`|\lambda| / K`).
+    """
+    share = np.full(fl.n, np.nan)
+    loop = space.loop
+    dynamics = getattr(loop, "dynamics", None)
+    if dynamics is None or not hasattr(loop, "n_base_states"):
+        return share
+    nb = loop.n_base_states
+    X = space.full(x0)
+    xb = X[:nb]
+
+    def rest(x):
+        return np.asarray(dynamics.steady_state(loop.command(x)), dtype=float)
+
+    h = 1e-6 * max(1.0, float(np.max(np.abs(xb))))
+    for i in range(fl.n):
+        v = fl.eigenvectors[:, i]
+        if i == fl.trivial_index or not np.all(np.isfinite(v)):
+            continue
+        V = np.zeros(loop.n_states, dtype=complex)
+        V[space.dynamic] = v
+        dxb, dz = V[:nb], V[nb:]
+        parts = []
+        for comp in (dxb.real, dxb.imag):
+            scale = float(np.max(np.abs(comp)))
+            if scale == 0.0:
+                parts.append(np.zeros(dz.shape))
+                continue
+            parts.append((rest(xb + h * comp / scale) - rest(xb - h * comp / scale)) / (2 * h) * scale)
+        dz_rest = parts[0] + 1j * parts[1]
+        lag = float(np.linalg.norm(dz - dz_rest))
+        follow = float(np.linalg.norm(dz_rest))
+        share[i] = lag / (lag + follow) if lag + follow > 0 else np.nan
+    return share
+
+
+def _attribute(fl, labels, share, n_internal_expected, actuator_share=None, actuator_name="actuator"):
+    """Labels of every mode: designed poles matched by exponent; of the rest, the modes that are the
+    actuator's own motion (:func:`_actuator_share` above 1/2) are the actuator's, and of the others the
+    modes that move no designed coordinate (no xi, zeta, tracking-error part) are the internal ones."""
     attrib = []
     for i in range(fl.n):
         if i == fl.trivial_index:
             attrib.append("phase (trivial multiplier)")
         elif labels[i] is not None:
             attrib.append(labels[i])
+        elif actuator_share is not None and np.nan_to_num(actuator_share[i], nan=0.0) > 0.5:
+            attrib.append(actuator_name)
         else:
             attrib.append(None)
     rest = [i for i in range(fl.n) if attrib[i] is None]
@@ -1053,8 +1102,12 @@ def analyze_orbit(loop, x0=None, *, transient=None, sim_options: SimOptions | No
                                                        exclude=() if fl.trivial_index is None else (fl.trivial_index,))
     pole_of = {i: p for p, _, idx, _ in matched for i in idx}
     readings, vectors, share = _mode_readings(space, fl, shoot.x0, options.section)
-    n_internal_expected = fl.n - 1 - len(designed)
-    attrib = _attribute(fl, labels, share, n_internal_expected)
+    # an actuated loop's actuator states add their own modes (mmctl.actuation): not designed, not internal
+    n_actuator = int(getattr(loop, "n_actuator_states", 0))
+    n_internal_expected = fl.n - 1 - len(designed) - n_actuator
+    actuator_share = _actuator_share(space, fl, shoot.x0) if n_actuator else None
+    attrib = _attribute(fl, labels, share, n_internal_expected, actuator_share,
+                        f"actuator ({type(getattr(loop, 'dynamics', None)).__name__})")
     internal_idx = [i for i in range(fl.n) if attrib[i].startswith("internal")]
     modes = _mode_table(fl, attrib, pole_of, share)
     internal_modes = tuple(
