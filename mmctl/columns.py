@@ -266,7 +266,12 @@ COLUMNS: dict[str, tuple[str, str]] = {
     "upper_bounded": ("bool", "a loss was found at the upper end (False: the margin is beyond the searched range)"),
     "residual_distance_nominal": ("m", "max |distance| of the true end effector to the path on the orbit at the nominal value"),
     "residual_distance_max": ("m", "largest max |distance| to the path over the stable orbits inside the interval"),
-    "verified": ("bool", "every verification run agrees with the margin (and there is at least one)"),
+    "verified": ("bool", "every verification run agrees with the margin (and there is at least one); for an initial-offset "
+                         "margin: lower_verified and upper_verified"),
+    "lower_verified": ("bool", "the offset margin's lower end is confirmed: its verification runs (0.95x reaches, 1.05x does "
+                               "not) exist and agree (False without any: not lost within the searched range, or margin 0)"),
+    "upper_verified": ("bool", "the offset margin's upper end is confirmed: its verification runs (0.95x reaches, 1.05x does "
+                               "not) exist and agree (False without any: not lost within the searched range, or margin 0)"),
     "bound": ("text", "which end of the margin a verification run checks (lower or upper)"),
     "factor": ("1", "the verification run's value relative to the margin (0.95 or 1.05)"),
     "side": ("text", "inside or outside the margin's interval (a stable orbit; an offset that reaches the path)"),

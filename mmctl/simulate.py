@@ -36,6 +36,7 @@ import enum
 import math
 import time
 from dataclasses import dataclass, field
+from typing import Callable
 
 import numpy as np
 import pandas as pd
@@ -47,7 +48,7 @@ from mmctl.errors import MmctlInputError
 # default budgets (sim.max_rhs_evals, sim.max_wall_time): owned by the scenario schema
 from mmctl.scenario.schema import DEFAULT_MAX_RHS_EVALS, DEFAULT_MAX_WALL_TIME
 
-__all__ = ["StopReason", "SimOptions", "SimulationResult", "simulate", "simulate_sampled", "METHODS", "TIMESERIES_COLUMNS", "METRIC_COLUMNS"]
+__all__ = ["StopReason", "SimOptions", "SimulationResult", "simulate", "simulate_sampled", "section_crossing", "METHODS", "TIMESERIES_COLUMNS", "METRIC_COLUMNS"]
 
 METHODS = {
     "RK45": integrate.RK45,
@@ -297,6 +298,68 @@ def _event_values(loop: ClosedLoop, x, options: SimOptions):
 _EVENT_REASONS = {name: StopReason(name).message for name in ("det", "margin", "gap")}
 
 
+def _first_crossing(loop: ClosedLoop, dense, t_a: float, t_b: float, ev_end: dict, options: SimOptions,
+                    ev_start: dict | None = None, det_signs: tuple | None = None) -> tuple[float | None, str | None]:
+    """The first domain crossing (det, margin, gap) in ``[t_a, t_b]``, located on a dense output.
+
+    Each event whose value (:func:`_event_values`: ``|det| - det_min``, ``margin - margin_min``,
+    ``gap - gap_min``) is not positive at ``t_b`` (and, when ``ev_start`` is given, was positive
+    at ``t_a``) is located by Brent's method (``xtol = 1e-12``) on ``dense``; when the bracket
+    does not change sign (``brentq`` refuses) the crossing is put at ``t_b``.  The earliest
+    located crossing wins.
+
+    Parameters
+    ----------
+    loop : ClosedLoop
+    dense : callable
+        ``dense(t) -> ndarray, shape (n,)`` on ``[t_a, t_b]`` (a step's or an interval's dense output).
+    t_a, t_b : float
+        The step (interval) ends.
+    ev_end : dict
+        :func:`_event_values` at ``t_b``.
+    options : SimOptions
+        The thresholds.
+    ev_start : dict, optional
+        :func:`_event_values` at ``t_a``: only events that were positive there count.
+    det_signs : (float, float), optional
+        The SIGNED :math:`\\det dh_q G` at ``t_a`` and ``t_b`` (known-path loops): when it changes
+        sign while :math:`|\\det|` is above ``det_min`` at both ends, the step jumped over the band
+        :math:`|\\det| \\le` ``det_min``; its entry is located (Brent on the signed det for a point
+        inside the band, then on the event before it).  :func:`simulate` does not pass it (near
+        the singularity its commands grow and its steps shrink); the delay-differential loop
+        (:mod:`mmctl.delay`), whose plant at ``"input"`` crosses the singular set smoothly, does.
+
+    Returns
+    -------
+    t_cut : float or None
+        The located crossing time, None when the step stays in the domain.
+    name : str or None
+        Its event (``"det"``, ``"margin"`` or ``"gap"``: a :class:`StopReason` value).
+    """
+    t_cut, cut_name = None, None
+    for name, value in ev_end.items():
+        if value > 0 or (ev_start is not None and not ev_start[name] > 0):
+            continue
+        fn = lambda tt, name=name: _event_values(loop, dense(tt), options)[name]  # noqa: E731
+        try:
+            root = optimize.brentq(fn, t_a, t_b, xtol=1e-12)
+        except ValueError:
+            root = t_b
+        if t_cut is None or root < t_cut:
+            t_cut, cut_name = root, name
+    if (det_signs is not None and det_signs[0] * det_signs[1] < 0 and ev_end.get("det", 0.0) > 0
+            and (ev_start is None or ev_start["det"] > 0)):
+        try:
+            t0 = optimize.brentq(lambda tt: loop._domain_single(dense(tt))[0], t_a, t_b, xtol=1e-12)
+            fn = lambda tt: _event_values(loop, dense(tt), options)["det"]  # noqa: E731
+            root = optimize.brentq(fn, t_a, t0, xtol=1e-12)
+        except ValueError:
+            root = None
+        if root is not None and (t_cut is None or root < t_cut):
+            t_cut, cut_name = root, "det"
+    return t_cut, cut_name
+
+
 def _projection(elapsed: float, t: float, n_rhs: int, options: SimOptions):
     """(StopReason, reason) when the pace so far projects past a budget, else None (see :data:`PROJECTION_AFTER`)."""
     if elapsed < PROJECTION_AFTER or not t > 0:
@@ -313,6 +376,109 @@ def _projection(elapsed: float, t: float, n_rhs: int, options: SimOptions):
                                        f"{fraction:.2%} of t_final) the run would need ~{evals:.3g} evaluations, above "
                                        f"sim.max_rhs_evals = {options.max_rhs_evals:g} (raise it to let the run go on)")
     return None
+
+
+def _guards(t_new: float, y, n_rhs: int, start: float, options: SimOptions) -> tuple[StopReason, str] | None:
+    """The numerical guards after an accepted step: diverged, budgets (and their projection), interrupt.
+
+    Parameters
+    ----------
+    t_new : float
+        The step's end [s].
+    y : ndarray, shape (n,)
+        The state there.
+    n_rhs : int
+        Vector-field evaluations so far.
+    start : float
+        ``time.perf_counter()`` when the integration began.
+    options : SimOptions
+
+    Returns
+    -------
+    (StopReason, str) or None
+        The first guard that stops the run, with its sentence; None to go on.
+    """
+    if np.all(np.isfinite(y)):
+        big = float(np.max(np.abs(y)))
+        if big > options.max_state:
+            return StopReason.DIVERGED, (f"diverged at t = {t_new:.6g}: |state| = {big:.3g} exceeds the bound "
+                                         f"{options.max_state:g}")
+    if n_rhs >= options.max_rhs_evals:
+        return StopReason.RHS_BUDGET, (f"rhs-budget at t = {t_new:.6g}: {n_rhs} vector-field evaluations reached "
+                                       f"sim.max_rhs_evals = {options.max_rhs_evals:g}")
+    elapsed = time.perf_counter() - start
+    if elapsed > options.max_wall_time:
+        return StopReason.WALL_TIME, (f"wall-time at t = {t_new:.6g}: {elapsed:.1f} s exceed sim.max_wall_time = "
+                                      f"{options.max_wall_time:g} s")
+    projected = _projection(elapsed, t_new, n_rhs, options)
+    if projected is not None:
+        return projected
+    signal_name = interrupt.requested()
+    if signal_name:
+        return StopReason.INTERRUPTED, f"interrupted at t = {t_new:.6g} by {signal_name}; the data up to the stop is kept"
+    return None
+
+
+def _output_grid(options: SimOptions) -> np.ndarray:
+    """The output grid of a run, shape (T,): ``0, dt_output, ...`` up to ``t_final`` (which it always ends on)."""
+    grid = np.arange(0.0, options.t_final + 0.5 * options.dt_output, options.dt_output)
+    grid = grid[grid <= options.t_final + 1e-12]
+    if grid[-1] < options.t_final - 1e-12:
+        grid = np.append(grid, options.t_final)
+    return grid
+
+
+def _initial_events(loop: ClosedLoop, x0, options: SimOptions) -> dict:
+    """:func:`_event_values` at the initial state; raises ``MmctlInputError("initial", ...)`` when it lies outside the domain."""
+    ev0 = _event_values(loop, x0, options)
+    for name, value in ev0.items():
+        if not value > 0:
+            thr = {"det": options.det_min, "margin": options.margin_min, "gap": options.gap_min}[name]
+            raise MmctlInputError("initial", "the initial state is outside the controller's domain: " + _EVENT_REASONS[name].format(thr=thr))
+    return ev0
+
+
+def _domain_stop_reason(name: str, t_cut: float, options: SimOptions) -> str:
+    """The sentence of a located domain crossing ``name`` (det, margin, gap) at ``t_cut``."""
+    thr = {"det": options.det_min, "margin": options.margin_min, "gap": options.gap_min}[name]
+    return f"{name} at t = {t_cut:.6g}: " + _EVENT_REASONS[name].format(thr=thr)
+
+
+def section_crossing(section_at: Callable[[float], float], t_a: float, t_b: float, s_a: float, s_b: float,
+                     direction: float) -> float | None:
+    """The time a scalar section function crosses zero in ``direction`` within one step, or None.
+
+    The step ``[t_a, t_b]`` crosses when :math:`s_a < 0 \\le s_b` (``direction > 0``) or
+    :math:`s_a > 0 \\ge s_b` (``direction <= 0``); the crossing is then located by Brent's method
+    on ``section_at`` (the section function on the step's dense output) with SciPy
+    ``solve_ivp``'s event tolerances (``xtol = rtol = 4 eps``).  Used for the Poincaré returns
+    of :func:`mmctl.analysis.margins.verify_orbit_convergence` and of the delay-differential
+    loop (:func:`mmctl.delay.simulate_delay`).
+
+    Parameters
+    ----------
+    section_at : callable
+        ``section_at(t) -> float``: the section function at the dense output's state.
+    t_a, t_b : float
+        The step's ends.
+    s_a, s_b : float
+        ``section_at`` at the ends (the step-end states' values).
+    direction : float
+        ``> 0``: upward crossings (negative to non-negative), else downward.
+
+    Returns
+    -------
+    float or None
+        The crossing time, None when the step does not cross (or Brent's bracket fails).
+    """
+    crosses = (s_a < 0.0 <= s_b) if direction > 0 else (s_a > 0.0 >= s_b)
+    if not crosses or s_a == s_b:
+        return None
+    eps = np.finfo(float).eps
+    try:
+        return float(optimize.brentq(section_at, t_a, t_b, xtol=4 * eps, rtol=4 * eps))
+    except ValueError:
+        return None
 
 
 def _metrics(loop: ClosedLoop, ts: pd.DataFrame, status, reason, n_rhs):
@@ -409,17 +575,9 @@ def simulate(loop: ClosedLoop, x0, *, options: SimOptions | None = None, engine:
             raise _Stop(StopReason.NON_FINITE, f"non-finite: the vector field is not finite at t = {t:.6g}")
         return dx
 
-    # the initial state must lie in the domain
-    ev0 = _event_values(loop, x0, options)
-    for name, value in ev0.items():
-        if not value > 0:
-            thr = {"det": options.det_min, "margin": options.margin_min, "gap": options.gap_min}[name]
-            raise MmctlInputError("initial", "the initial state is outside the controller's domain: " + _EVENT_REASONS[name].format(thr=thr))
+    ev0 = _initial_events(loop, x0, options)  # the initial state must lie in the domain
 
-    grid = np.arange(0.0, options.t_final + 0.5 * options.dt_output, options.dt_output)
-    grid = grid[grid <= options.t_final + 1e-12]
-    if grid[-1] < options.t_final - 1e-12:
-        grid = np.append(grid, options.t_final)
+    grid = _output_grid(options)
     solver_cls = METHODS[options.method]
     start = time.perf_counter()
     status, reason, stop = "completed", "", StopReason.COMPLETED
@@ -428,28 +586,6 @@ def simulate(loop: ClosedLoop, x0, *, options: SimOptions | None = None, engine:
     gi = 1
     short_steps = 0
     floor = options.step_floor
-
-    def guard(t_new: float, y) -> tuple[StopReason, str] | None:
-        """The numerical guards after an accepted step: diverged, budgets, interrupt."""
-        if np.all(np.isfinite(y)):
-            big = float(np.max(np.abs(y)))
-            if big > options.max_state:
-                return StopReason.DIVERGED, (f"diverged at t = {t_new:.6g}: |state| = {big:.3g} exceeds the bound "
-                                             f"{options.max_state:g}")
-        if n_rhs[0] >= options.max_rhs_evals:
-            return StopReason.RHS_BUDGET, (f"rhs-budget at t = {t_new:.6g}: {n_rhs[0]} vector-field evaluations reached "
-                                           f"sim.max_rhs_evals = {options.max_rhs_evals:g}")
-        elapsed = time.perf_counter() - start
-        if elapsed > options.max_wall_time:
-            return StopReason.WALL_TIME, (f"wall-time at t = {t_new:.6g}: {elapsed:.1f} s exceed sim.max_wall_time = "
-                                          f"{options.max_wall_time:g} s")
-        projected = _projection(elapsed, t_new, n_rhs[0], options)
-        if projected is not None:
-            return projected
-        signal_name = interrupt.requested()
-        if signal_name:
-            return StopReason.INTERRUPTED, f"interrupted at t = {t_new:.6g} by {signal_name}; the data up to the stop is kept"
-        return None
 
     try:
         solver = solver_cls(rhs, 0.0, x0, options.t_final, rtol=options.rtol, atol=options.atol, max_step=options.max_step)
@@ -464,16 +600,7 @@ def simulate(loop: ClosedLoop, x0, *, options: SimOptions | None = None, engine:
             short_steps = short_steps + 1 if (t_new - t_old) < floor and solver.status == "running" else 0
             dense = solver.dense_output()
             ev_new = _event_values(loop, solver.y, options)
-            t_cut, cut_name = None, None
-            for name, value in ev_new.items():
-                if not value > 0 and ev_prev[name] > 0:
-                    fn = lambda tt, name=name: _event_values(loop, dense(tt), options)[name]
-                    try:
-                        root = optimize.brentq(fn, t_old, t_new, xtol=1e-12)
-                    except ValueError:
-                        root = t_new
-                    if t_cut is None or root < t_cut:
-                        t_cut, cut_name = root, name
+            t_cut, cut_name = _first_crossing(loop, dense, t_old, t_new, ev_new, options, ev_start=ev_prev)
             t_end = t_new if t_cut is None else t_cut
             if listening:
                 progress.report("simulate", t_end, options.t_final, "s")
@@ -485,9 +612,7 @@ def simulate(loop: ClosedLoop, x0, *, options: SimOptions | None = None, engine:
                 if samples_t[-1] < t_cut - 1e-12:
                     samples_t.append(t_cut)
                     samples_x.append(dense(t_cut))
-                thr = {"det": options.det_min, "margin": options.margin_min, "gap": options.gap_min}[cut_name]
-                status, stop = "stopped", StopReason(cut_name)
-                reason = f"{cut_name} at t = {t_cut:.6g}: " + _EVENT_REASONS[cut_name].format(thr=thr)
+                status, stop, reason = "stopped", StopReason(cut_name), _domain_stop_reason(cut_name, t_cut, options)
                 break
             if not np.all(np.isfinite(solver.y)):
                 status, reason, stop = "stopped", f"non-finite: the state is not finite at t = {t_new:.6g}", StopReason.NON_FINITE
@@ -497,7 +622,7 @@ def simulate(loop: ClosedLoop, x0, *, options: SimOptions | None = None, engine:
                 reason = (f"step-size at t = {t_new:.6g}: {STEP_FLOOR_COUNT} steps in a row shorter than the floor "
                           f"{floor:g} s (last {t_new - t_old:.3g} s; stiff or near-singular dynamics)")
                 break
-            stopped = guard(t_new, solver.y)
+            stopped = _guards(t_new, solver.y, n_rhs[0], start, options)
             if stopped is not None:
                 stop, reason = stopped
                 status = "stopped"
@@ -561,14 +686,8 @@ def simulate_sampled(loop, x0, *, options=None):
     table.values.clear()
     h = sensor.hold
     x = np.asarray(x0, dtype=float).copy()
-    for name, value in _event_values(loop, x, options).items():
-        if not value > 0:
-            thr = {"det": options.det_min, "margin": options.margin_min, "gap": options.gap_min}[name]
-            raise MmctlInputError("initial", "the initial state is outside the controller's domain: " + _EVENT_REASONS[name].format(thr=thr))
-    grid = np.arange(0.0, options.t_final + 0.5 * options.dt_output, options.dt_output)
-    grid = grid[grid <= options.t_final + 1e-12]
-    if grid[-1] < options.t_final - 1e-12:  # the same output grid as simulate
-        grid = np.append(grid, options.t_final)
+    _initial_events(loop, x, options)
+    grid = _output_grid(options)  # the same output grid as simulate
     n_int = int(math.ceil(options.t_final / h - 1e-9))
     ts_t, ts_x = [], []
     status, reason, stop = "completed", "", StopReason.COMPLETED
@@ -594,17 +713,8 @@ def simulate_sampled(loop, x0, *, options=None):
             break
         x = sol.y[:, -1].copy()
         ev = _event_values(loop, x, options)
-        t_cut, cut_name = None, None
-        for name, value in ev.items():
-            if not value > 0:
-                # the crossing located on the interval's dense output, as simulate does in its step
-                fn = lambda tt, name=name: _event_values(loop, sol.sol(tt), options)[name]
-                try:
-                    root = optimize.brentq(fn, t0, t1, xtol=1e-12)
-                except ValueError:
-                    root = t1
-                if t_cut is None or root < t_cut:
-                    t_cut, cut_name = root, name
+        # the crossing located on the interval's dense output, as simulate does in its step
+        t_cut, cut_name = _first_crossing(loop, sol.sol, t0, t1, ev, options)
         t_end = t1 if t_cut is None else t_cut
         for tg in grid[sel]:
             if tg <= t_end + 1e-12:
@@ -614,9 +724,7 @@ def simulate_sampled(loop, x0, *, options=None):
             if not ts_t or ts_t[-1] < t_cut - 1e-12:
                 ts_t.append(float(t_cut))
                 ts_x.append(sol.sol(t_cut))
-            thr = {"det": options.det_min, "margin": options.margin_min, "gap": options.gap_min}[cut_name]
-            status, stop = "stopped", StopReason(cut_name)
-            reason = f"{cut_name} at t = {t_cut:.6g}: " + _EVENT_REASONS[cut_name].format(thr=thr)
+            status, stop, reason = "stopped", StopReason(cut_name), _domain_stop_reason(cut_name, t_cut, options)
             break
         # the numerical guards, once per hold interval
         big = float(np.max(np.abs(x)))

@@ -11,6 +11,7 @@ import mmctl
 from mmctl.actuation import ActuatedLoop, PadeDelay, pade_coefficients
 from mmctl.closedloop import Actuator, ClosedLoop
 from mmctl.errors import MmctlInputError
+from mmctl.simulate import StopReason
 
 
 @pytest.fixture(scope="module")
@@ -51,7 +52,8 @@ def test_pade_error_against_the_true_delay_shrinks_with_the_order():
     w = np.array([5.0, 28.0])  # 28 rad/s: the tangential loop's crossover, w d = pi/2 at the margin
     errs = [np.abs(PadeDelay(d, n).frequency_response(w) - np.exp(-1j * w * d)) for n in (1, 2, 4, 8)]
     for a, b in zip(errs, errs[1:]):
-        assert np.all(b < a)
+        # shrinks while above rounding (at w d = 0.28, n = 4 and n = 8 are both ~1e-13: the order is noise there)
+        assert np.all((b < a) | (np.maximum(a, b) < 1e-11)), (a, b)
     assert np.max(errs[-1]) < 1e-10
     # the [n/n] error is O((w d)^(2n+1)): at w d = 0.28 (w = 5), n = 2 is within 2e-5
     assert errs[1][0] < 2e-5
@@ -211,7 +213,7 @@ def test_dde_agrees_with_the_pade_ode_at_a_small_delay(circle):
     d, T = 0.02, 1.5
     x0 = run.x0
     dde = simulate_delay(run.loop, x0, d, point="input", t_final=T, rtol=1e-10, atol=1e-10)
-    assert dde.status == "completed"
+    assert dde.stop_reason is StopReason.COMPLETED and dde.message == "" and dde.t_stop == T
     errors = {}
     for n in (2, 4):
         aloop = ActuatedLoop(run.loop, PadeDelay(d, n), "input")
@@ -232,6 +234,156 @@ def test_dde_with_zero_delay_is_the_plain_loop(circle):
     dde = simulate_delay(run.loop, run.x0, 0.0, t_final=1.0, rtol=1e-11, atol=1e-11)
     plain = solve_ivp(run.loop._rhs, (0.0, 1.0), run.x0, method="DOP853", rtol=1e-11, atol=1e-11).y[:, -1]
     np.testing.assert_allclose(dde.states[-1], plain, atol=1e-8)
+
+
+def _numpy_options(run, **kw):
+    from dataclasses import replace
+
+    return replace(run.options, **kw)
+
+
+def test_delay_result_at_zero_delay_is_simulate_of_the_plain_loop(circle):
+    """simulate_delay_result(d = 0) == simulate (numpy route): the same grid, columns, metrics; final state 1e-8."""
+    from mmctl.delay import simulate_delay_result
+    from mmctl.simulate import StopReason, simulate
+
+    run, _ = circle
+    opt = _numpy_options(run, t_final=2.0, rtol=1e-11, atol=1e-11)
+    got = simulate_delay_result(run.loop, run.x0, 0.0, opt)
+    ref = simulate(run.loop, run.x0, options=opt, engine="numpy")
+    assert got.stop_reason is ref.stop_reason is StopReason.COMPLETED and (got.status, got.reason) == ("completed", "")
+    assert list(got.timeseries.columns) == list(ref.timeseries.columns)
+    np.testing.assert_array_equal(got.t, ref.t)
+    np.testing.assert_allclose(got.states[-1], ref.states[-1], atol=1e-8)
+    for col in ("dist", "u1", "u2", "u3", "u4", "tau1", "det_task"):
+        np.testing.assert_allclose(got.timeseries[col], ref.timeseries[col], rtol=1e-7, atol=1e-7, err_msg=col)
+    assert got.metrics["e_pf"] == pytest.approx(ref.metrics["e_pf"], rel=1e-8)
+    assert got.metrics["t_end"] == ref.metrics["t_end"] == 2.0 and list(got.metrics) == list(ref.metrics)
+
+
+def test_delay_result_is_close_to_the_pade_ode_at_a_small_delay(circle):
+    """At d = 0.02 s the delay-differential result and simulate() of the [8/8] Padé-augmented loop agree to a
+    small fraction of the delay's effect: the states, and u1..u4 (what the plant RECEIVES in both)."""
+    from mmctl.delay import simulate_delay_result
+    from mmctl.simulate import StopReason, simulate
+
+    run, _ = circle
+    d = 0.02
+    opt = _numpy_options(run, t_final=0.8, rtol=1e-10, atol=1e-10)
+    got = simulate_delay_result(run.loop, run.x0, d, opt)
+    aloop = ActuatedLoop(run.loop, PadeDelay(d, 8), "input")
+    pade = simulate(aloop, aloop.augment(run.x0), options=opt)
+    plain = simulate(run.loop, run.x0, options=opt, engine="numpy")
+    assert got.stop_reason is pade.stop_reason is StopReason.COMPLETED
+    np.testing.assert_array_equal(got.t, pade.t)
+    n = run.loop.n_states
+    effect = float(np.max(np.abs(plain.states - got.states)))
+    assert effect > 1e-3  # the delay matters over this run
+    assert float(np.max(np.abs(pade.states[:, :n] - got.states))) < 1e-3 * effect
+    u = ["u1", "u2", "u3", "u4"]
+    u_effect = np.max(np.abs(plain.timeseries[u].to_numpy() - got.timeseries[u].to_numpy()), axis=1)
+    u_error = np.max(np.abs(pade.timeseries[u].to_numpy() - got.timeseries[u].to_numpy()), axis=1)
+    # measured: 2.6e-2 of the effect overall (at t = d, where the Padé cannot follow the command's fast start),
+    # 4e-8 from t = 5 d on
+    assert u_error.max() < 5e-2 * u_effect.max()
+    late = got.t >= 5 * d
+    assert u_error[late].max() < 1e-6 * u_effect[late].max()
+    # the received force lags: u(t) is the command (2.27) at the state d earlier; before d, the command at x0
+    ug = got.timeseries[u].to_numpy()
+    for t in (0.3, 0.7):
+        k, j = np.searchsorted(got.t, t - 1e-12), np.searchsorted(got.t, t - d - 1e-12)
+        assert got.t[k] - got.t[j] == pytest.approx(d)
+        np.testing.assert_allclose(ug[k], aloop.command(got.states[j]), rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(ug[got.t < d - 1e-12], np.broadcast_to(aloop.command(run.x0), ug[got.t < d - 1e-12].shape),
+                               rtol=1e-12, atol=1e-12)
+
+
+def _singular_start():
+    from mmctl.assemble import build_closed_loop
+
+    base = build_closed_loop(mmctl.load_scenario("fig-3.4-known-ellipse-pf1"))
+    return base, base.initial_state([np.pi / 2, 0.1, 2.0, 2.0, 0.0])  # det dh_q G goes from +0.1 towards -2
+
+
+@pytest.mark.parametrize("d", [0.0, 0.01])
+def test_delay_run_leaving_the_domain_stops_at_the_located_crossing(d):
+    """A run whose decoupling determinant crosses 0 stops with StopReason.DET at the located time
+    (|det| = det_min there), keeps every grid row before it (all inside the domain), and at d = 0 at
+    simulate's located time.  At d = 0.01 the plant (delayed input) crosses the singular set within
+    one step: the band |det| <= det_min is still located."""
+    from mmctl.delay import simulate_delay, simulate_delay_result
+    from mmctl.simulate import SimOptions, StopReason, simulate
+
+    loop, x0 = _singular_start()
+    opt = SimOptions(t_final=5.0)
+    res = simulate_delay_result(loop, x0, d, opt)
+    assert res.stop_reason is StopReason.DET and res.status == "stopped"
+    assert res.reason.startswith("det at t = ") and res.reason.endswith(StopReason.DET.message.format(thr=opt.det_min))
+    t_stop = res.metrics["t_end"]
+    assert 0.0 < t_stop < 1.0 and res.t[-1] == t_stop
+    assert abs(loop._domain_single(res.states[-1])[0]) == pytest.approx(opt.det_min, rel=1e-6)
+    # what it computed is kept: the grid up to the stop, every row before it inside the domain
+    np.testing.assert_allclose(res.t[:-1], opt.dt_output * np.arange(len(res.t) - 1), atol=1e-12)
+    assert len(res.t) > 2 and np.all(np.abs(res.timeseries["det_task"].to_numpy()[:-1]) > opt.det_min)
+    # the lower-level run: the same stop, time and state
+    dde = simulate_delay(loop, x0, d, t_final=5.0, rtol=opt.rtol, atol=opt.atol, det_min=opt.det_min)
+    assert dde.stop_reason is StopReason.DET and dde.t_stop == pytest.approx(t_stop, abs=1e-9) and dde.t[-1] == dde.t_stop
+    if d == 0.0:
+        ref = simulate(loop, x0, options=opt, engine="numpy")
+        assert ref.stop_reason is StopReason.DET and t_stop == pytest.approx(ref.metrics["t_end"], rel=1e-9)
+
+
+def test_delay_result_refuses_a_start_outside_the_domain():
+    from mmctl.delay import simulate_delay, simulate_delay_result
+    from mmctl.simulate import SimOptions, StopReason
+
+    loop, x0 = _singular_start()
+    opt = SimOptions(t_final=1.0, det_min=0.5)  # |det| = 0.1 at the start
+    with pytest.raises(MmctlInputError) as err:
+        simulate_delay_result(loop, x0, 0.01, opt)
+    assert err.value.field == "initial"
+    dde = simulate_delay(loop, x0, 0.01, t_final=1.0, det_min=0.5)  # the lower level says why, nothing integrated
+    assert dde.stop_reason is StopReason.DET and dde.t_stop == 0.0 and dde.n_rhs == 0
+
+
+def test_section_crossing_is_one_helper_checked_against_scipy_events(circle):
+    """mmctl.simulate.section_crossing: closed forms; the returns of simulate_delay at d = 0 equal the crossings
+    SciPy's own event location (solve_ivp events) finds; simulate_delay and verify_orbit_convergence both
+    call it (and neither has a Brent search of its own)."""
+    import inspect
+
+    from scipy.integrate import solve_ivp
+
+    import mmctl.delay
+    from mmctl import model
+    from mmctl.analysis.margins import verify_orbit_convergence
+    from mmctl.simulate import section_crossing
+
+    # closed forms: sin crosses upwards at 2 pi, downwards at pi
+    assert section_crossing(math.sin, 5.0, 7.0, math.sin(5.0), math.sin(7.0), 1.0) == pytest.approx(2 * math.pi, abs=1e-14)
+    assert section_crossing(math.sin, 5.0, 7.0, math.sin(5.0), math.sin(7.0), -1.0) is None
+    assert section_crossing(math.sin, 3.0, 4.0, math.sin(3.0), math.sin(4.0), -1.0) == pytest.approx(math.pi, abs=1e-14)
+    assert section_crossing(math.sin, 0.5, 1.0, math.sin(0.5), math.sin(1.0), 1.0) is None
+    run, orbit = circle
+    loop = run.loop
+    s0, d1 = (np.asarray(a, dtype=float) for a in loop.curve.derivatives(np.array(0.0))[:2])
+    tangent = d1 / np.linalg.norm(d1)
+
+    def s(x):
+        return (model.end_effector(np.asarray(x, dtype=float)[..., :5], loop.controller.params) - s0) @ tangent
+
+    T, x_on = 2.05 * orbit.period, run.result.states[-1]  # the end of the 20 s transient: on the orbit
+    dde = mmctl.delay.simulate_delay(loop, x_on, 0.0, t_final=T, section=s, direction=1.0, rtol=1e-11, atol=1e-11)
+    event = lambda t, x: float(s(x))  # noqa: E731
+    event.direction = 1.0
+    ref = solve_ivp(loop._rhs, (0.0, T), x_on, method="DOP853", rtol=1e-11, atol=1e-11, events=event)
+    te = ref.t_events[0][ref.t_events[0] > 1e-9]
+    assert len(dde.section_times) == len(te) >= 2
+    np.testing.assert_allclose(dde.section_times, te, atol=1e-7)
+    for fn in (mmctl.delay._run, verify_orbit_convergence):
+        src = inspect.getsource(fn)
+        assert "section_crossing(" in src and "brentq" not in src
+    assert "brentq" not in inspect.getsource(mmctl.delay)
 
 
 # ----------------------------------------------------------------------------- the margin

@@ -390,8 +390,24 @@ def test_compiled_held_run_equals_simulate_sampled(key):
     if not loop.sensor.noisy:
         on_grid = np.abs(t - k * loop.sensor.hold) < 1e-12
         np.testing.assert_allclose(run.timeseries["s_meas"][on_grid], run.timeseries["dist"][on_grid], atol=1e-12)
-    # simulate(engine="auto") and the scenario runner take the compiled route for a held sensor
+
+
+def test_auto_takes_the_compiled_route_for_a_held_sensor():
+    """simulate(engine="auto") takes the compiled route for a held sensor when numba's cache is warm:
+    the same evaluation count and e_PF as engine="compiled" (the numpy route counts differently)."""
+    import os
+
+    from mmctl.engine.cache import cache_is_warm
+
+    if os.environ.get("MMCTL_ENGINE", "auto") not in ("", "auto"):
+        pytest.skip(f"MMCTL_ENGINE={os.environ['MMCTL_ENGINE']} overrides engine='auto'")
+    if not cache_is_warm():
+        pytest.skip("numba's on-disk cache is cold (a fresh checkout; `python -m mmctl.engine` warms it): "
+                    "engine='auto' then takes the numpy route by design")
+    loop, x0, opt = _held_scenario("circle-0.05")
+    run = simulate(loop, x0, options=opt, engine="compiled")
     auto = simulate(loop, x0, options=opt)
+    assert auto.stop_reason is StopReason.COMPLETED
     assert auto.metrics["n_rhs"] == run.metrics["n_rhs"] and auto.metrics["e_pf"] == run.metrics["e_pf"]
 
 

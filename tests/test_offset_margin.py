@@ -95,7 +95,9 @@ def test_distance_margin_under_saturation_verified_both_sides(saturated):
     assert set(sides) == {("upper", "inside"), ("upper", "outside")}
     assert sides["upper", "inside"].value == pytest.approx(0.95 * m.upper)
     assert sides["upper", "inside"].reaches and not sides["upper", "outside"].reaches
-    assert m.verified
+    # each end its own flag: the outward end is verified; the inward one has no verification run (no loss in
+    # range), so it is not, and neither is the margin as a whole (the AND)
+    assert m.upper_verified and not m.lower_verified and not m.verified
     # the bracket: the search ran on both sides of the margin within rel_tol
     search = [r for r in m.runs if r.bound == "upper" and r.role in ("scan", "bisection")]
     reached = max(r.value for r in search if r.reaches)
@@ -108,9 +110,15 @@ def test_distance_margin_under_saturation_verified_both_sides(saturated):
             assert r.tail_max_distance <= opts.tolerance and r.t_end == pytest.approx(10.0)
     # frames
     f = offset_margins_frame([m])
-    assert list(f.columns) == list(OFFSET_MARGIN_COLUMNS) and f["verified"].iloc[0] and f["upper"].iloc[0] == m.upper
+    assert list(f.columns) == list(OFFSET_MARGIN_COLUMNS) and f["upper_verified"].iloc[0] and not f["lower_verified"].iloc[0]
+    assert not f["verified"].iloc[0] and f["upper"].iloc[0] == m.upper
     runs = offset_runs_frame([m])
     assert list(runs.columns) == list(OFFSET_RUN_COLUMNS) and len(runs) == len(m.runs)
+    # each end's flag is what its own verification rows say (and a row exists for it)
+    ver = runs[runs["role"] == "verification"]
+    for bound in ("lower", "upper"):
+        mine = ver[ver["bound"] == bound]
+        assert bool(f[f"{bound}_verified"].iloc[0]) == bool(len(mine) and mine["agrees"].astype(bool).all())
     # independent route: the 0.95x / 1.05x starts written as a scenario's initial state, run by run_scenario
     x_ref, lam0, _ = offset_reference_state(loop, x0)
     for factor, reaches in ((0.95, True), (1.05, False)):
@@ -129,7 +137,7 @@ def test_without_saturation_the_offset_is_not_lost(saturated):
     (m,) = offset_margins(ideal, x0, sim_options=sim,
                           options=OffsetOptions(quantities=("distance",), distance_max=1.0, scan=1, horizon=8.0, tail=2.0))
     assert not m.lower_bounded and not m.upper_bounded and m.upper == 1.0 and m.lower == -1.0
-    assert m.verification == () and not m.verified
+    assert m.verification == () and not m.verified and not m.lower_verified and not m.upper_verified
     assert all(r.reaches for r in m.runs)
 
 
@@ -159,7 +167,7 @@ def test_cli_margins_writes_the_offset_margins(tmp_path, capsys):
     assert "offset     initial distance" in text and "offset     initial heading" in text
     f = pd.read_csv(out / "offset_margins.csv")
     dist = f[f["quantity"] == "initial distance"].iloc[0]
-    assert bool(dist["upper_bounded"]) and 0.5 < dist["upper"] < 1.0 and bool(dist["verified"])
+    assert bool(dist["upper_bounded"]) and 0.5 < dist["upper"] < 1.0 and bool(dist["upper_verified"])
     head = f[f["quantity"] == "initial heading"].iloc[0]
     assert not head["lower_bounded"] and head["lower"] == -0.5 and head["upper_type"] == "not lost within [0, 0.5] rad"
     runs = pd.read_csv(out / "offset_runs.csv")
@@ -193,7 +201,7 @@ def test_report_robustness_section_has_the_offset_margins(tmp_path):
     f = pd.read_csv(out / "robustness_offsets.csv")
     assert list(f["quantity"]) == ["initial distance", "initial heading"]
     dist = f.iloc[0]
-    assert bool(dist["upper_bounded"]) and 0.5 < dist["upper"] < 1.0 and bool(dist["verified"])
+    assert bool(dist["upper_bounded"]) and 0.5 < dist["upper"] < 1.0 and bool(dist["upper_verified"])
     runs = pd.read_csv(out / "robustness_offset_runs.csv")
     assert len(runs) == f["runs"].sum()
     html = (out / "index.html").read_text(encoding="utf-8")
@@ -233,7 +241,7 @@ def test_rate_limit_enters_the_offset_margin():
     opts = OffsetOptions(quantities=("distance",), distance_max=1.0, scan=1, horizon=8.0, tail=2.0)
     (limited,) = offset_margins(loop, initial_state(sc, loop), sim_options=sim_options(sc), options=opts)
     assert limited.rate_max == (200.0,) * 4 and offset_margins_frame([limited])["rate_max"].iloc[0] == "200,200,200,200"
-    assert limited.upper_bounded and limited.verified, [v.evidence for v in limited.verification]
+    assert limited.upper_bounded and limited.upper_verified, [v.evidence for v in limited.verification]
     plain = build_closed_loop(load_scenario("orbit-circle-l0.5", ["actuators.u_max=20"]))
     (sat_only,) = offset_margins(plain, initial_state(sc, plain), sim_options=sim_options(sc), options=opts)
     # measured: 0.945 m with the rate limit, 0.902 m without (the slew limit softens the saturated transient);

@@ -21,11 +21,16 @@ def _measurements(**kw):
     return Measurements(**base)
 
 
-def _side(lower=-1.0, upper=0.9, lower_bounded=False, upper_bounded=True, verified=True, search=1.0):
+def _side(lower=-1.0, upper=0.9, lower_bounded=False, upper_bounded=True, verified=True, search=1.0,
+          lower_verified=None, upper_verified=None):
+    # each end's flag: as asked, else `verified` on a bounded end (an unbounded end has no verification run)
+    lv = (verified and lower_bounded) if lower_verified is None else lower_verified
+    uv = (verified and upper_bounded) if upper_verified is None else upper_verified
     return {"lower": lower, "upper": upper, "lower_bounded": lower_bounded, "upper_bounded": upper_bounded,
             "lower_type": "stopped: det" if lower_bounded else f"not lost within [{-search:g}, 0] m",
             "upper_type": "stopped: det" if upper_bounded else f"not lost within [0, {search:g}] m",
-            "searched_low": -search, "searched_high": search, "verified": verified}
+            "searched_low": -search, "searched_high": search, "lower_verified": lv, "upper_verified": uv,
+            "verified": lv and uv}
 
 
 def _row(offsets, **req):
@@ -52,6 +57,14 @@ def test_offset_requirement_rule():
     # a bounded margin whose verification runs disagree is not shown: fails, says why
     r = _row({"distance": _side(verified=False)}, min_offset_distance=0.5).loc["min_offset_distance"]
     assert r["status"] == "fail" and "verification" in r["note"]
+    # each side is gated by its OWN verification: a verified inward margin and a disagreeing outward one
+    # fail on the outward side only (the note names it); the other way round, the inward side
+    both = dict(lower=-0.8, upper=0.9, lower_bounded=True, upper_bounded=True)
+    r = _row({"distance": _side(**both, lower_verified=True, upper_verified=False)}, min_offset_distance=0.5).loc["min_offset_distance"]
+    assert r["status"] == "fail" and "outside: a verification run" in r["note"] and "inside:" not in r["note"]
+    r = _row({"distance": _side(**both, lower_verified=False, upper_verified=True)}, min_offset_distance=0.5).loc["min_offset_distance"]
+    assert r["status"] == "fail" and "inside: a verification run" in r["note"] and "outside:" not in r["note"]
+    assert _row({"distance": _side(**both)}, min_offset_distance=0.5).loc["min_offset_distance", "status"] == "pass"
     # the reference start does not reach: margin 0 on both sides (no verification run): fails
     zero = _side(lower=0.0, upper=0.0, lower_bounded=True, upper_bounded=True, verified=False)
     assert _row({"distance": zero}, min_offset_distance=0.01).loc["min_offset_distance", "status"] == "fail"
@@ -105,7 +118,7 @@ def test_required_offsets_run_and_gate_on_computed_margins():
     assert rv.sections["robustness_offsets"].ok and rv.sections["robustness"].status == "not applicable"
     frame = rv.frames["robustness_offsets.csv"]
     om = offset_margin_measurement(frame)
-    assert om["distance"]["upper_bounded"] and 0.85 < om["distance"]["upper"] < 0.95 and om["distance"]["verified"]
+    assert om["distance"]["upper_bounded"] and 0.85 < om["distance"]["upper"] < 0.95 and om["distance"]["upper_verified"]
     req = rv.requirements.set_index("requirement")
     assert req.loc["min_offset_distance", "status"] == "pass"
     assert req.loc["min_offset_distance", "value"] == pytest.approx(om["distance"]["upper"])

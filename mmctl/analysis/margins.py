@@ -217,21 +217,26 @@ def verify_orbit_convergence(problem, x_start, period, *, laps: int = 8, rtol: f
     gs = central_difference_jacobian(lambda t, X: np.asarray(s(X))[..., None], 0.0, x_start)[0]
     direction = 1.0 if float(gs @ f0) > 0 else -1.0
 
-    def event(t, x):
-        return float(np.asarray(s(x[None]))[0])
-
-    event.direction = direction
     shift = np.zeros(x_start.size) if problem.shift is None else np.asarray(problem.shift, dtype=float)
     try:
         sol = integrate.solve_ivp(problem.field, (0.0, (laps + 0.5) * period), x_start, method="DOP853", rtol=rtol, atol=atol,
-                                  events=event, dense_output=True)
+                                  dense_output=True)
     except (RuntimeError, ValueError, np.linalg.LinAlgError, MmctlInputError) as exc:
         return False, float("nan"), float("nan"), float("nan"), f"the run failed: {exc}"
-    te, ye = sol.t_events[0], sol.y_events[0]
-    keep = te > 0.5 * period
-    te, ye = te[keep], ye[keep]
     if not sol.success:
         return False, float("nan"), float("nan"), float("nan"), f"the run stopped: {sol.message}"
+    # the returns: each step's crossing of the section, located on the dense output (the helper simulate_delay uses)
+    from mmctl.simulate import section_crossing
+
+    s_ends = np.asarray(s(sol.y.T), dtype=float).reshape(-1)
+    te, ye = [], []
+    for j in range(len(sol.t) - 1):
+        tc = section_crossing(lambda tt: float(np.asarray(s(np.asarray(sol.sol(tt))[None]))[0]), sol.t[j], sol.t[j + 1],
+                              s_ends[j], s_ends[j + 1], direction)
+        if tc is not None and tc > 0.5 * period:
+            te.append(tc)
+            ye.append(np.asarray(sol.sol(tc), dtype=float))
+    ye = np.asarray(ye, dtype=float).reshape(-1, x_start.size)
     if problem.domain is not None:
         margin, what = problem.domain(sol.sol, sol.t[-1])
         if margin <= 0:
@@ -496,9 +501,9 @@ __all__ += ["OffsetOptions", "OffsetRun", "OffsetMargin", "offset_margins", "off
             "OFFSET_QUANTITIES"]
 
 #: Columns of ``offset_margins.csv``.
-OFFSET_MARGIN_COLUMNS = ("quantity", "unit", "lower", "lower_type", "lower_bounded", "upper", "upper_type", "upper_bounded",
-                         "searched_low", "searched_high", "tolerance", "horizon", "tail", "u_max", "rate_max", "runs", "verified",
-                         "reference_start", "evidence")
+OFFSET_MARGIN_COLUMNS = ("quantity", "unit", "lower", "lower_type", "lower_bounded", "lower_verified", "upper", "upper_type",
+                         "upper_bounded", "upper_verified", "searched_low", "searched_high", "tolerance", "horizon", "tail",
+                         "u_max", "rate_max", "runs", "verified", "reference_start", "evidence")
 #: Columns of ``offset_runs.csv`` (every simulation of the search; ``role`` says which).
 OFFSET_RUN_COLUMNS = ("quantity", "role", "bound", "value", "factor", "side", "expected", "reaches", "agrees",
                       "initial_distance", "tail_max_distance", "e_pf", "t_end", "outcome", "evidence")
@@ -662,10 +667,30 @@ class OffsetMargin:
         """The verification runs (0.95x / 1.05x of each bounded margin)."""
         return tuple(r for r in self.runs if r.role == "verification")
 
+    def side_verified(self, bound: str) -> bool:
+        """The margin at one end (``"lower"`` or ``"upper"``) is confirmed by simulation: that end has
+        verification runs (0.95x must reach, 1.05x must not) and every one agrees.
+
+        An end without verification runs is NOT verified: no loss within the searched range (the
+        scan's grid is all that was run there), or a margin 0 (lost just beyond the reference start).
+        """
+        runs = [v for v in self.verification if v.bound == bound]
+        return bool(runs) and all(v.agrees for v in runs)
+
+    @property
+    def lower_verified(self) -> bool:
+        """:meth:`side_verified` of the lower (negative) end."""
+        return self.side_verified("lower")
+
+    @property
+    def upper_verified(self) -> bool:
+        """:meth:`side_verified` of the upper (positive) end."""
+        return self.side_verified("upper")
+
     @property
     def verified(self) -> bool:
-        """Every verification run agrees (and there is at least one)."""
-        return bool(self.verification) and all(v.agrees for v in self.verification)
+        """Both ends verified (:attr:`lower_verified` and :attr:`upper_verified`)."""
+        return self.lower_verified and self.upper_verified
 
     def row(self) -> dict:
         ev = "; ".join(f"{v.bound} at {v.value:.6g} {self.unit}: {v.outcome} (tail max distance {v.tail_max_distance:.3g} m)"
@@ -673,8 +698,9 @@ class OffsetMargin:
         if not self.verification:
             ev = "; ".join(f"{r.role} at {r.value:.6g} {self.unit}: {r.outcome}" for r in self.runs if r.role == "reference")
         return {"quantity": f"initial {self.quantity}", "unit": self.unit, "lower": self.lower, "lower_type": self.lower_type,
-                "lower_bounded": self.lower_bounded, "upper": self.upper, "upper_type": self.upper_type,
-                "upper_bounded": self.upper_bounded, "searched_low": self.search[0], "searched_high": self.search[1],
+                "lower_bounded": self.lower_bounded, "lower_verified": self.lower_verified, "upper": self.upper,
+                "upper_type": self.upper_type, "upper_bounded": self.upper_bounded, "upper_verified": self.upper_verified,
+                "searched_low": self.search[0], "searched_high": self.search[1],
                 "tolerance": self.tolerance, "horizon": self.horizon, "tail": self.tail,
                 "u_max": ",".join(f"{u:g}" for u in self.u_max),
                 "rate_max": ",".join(f"{r:g}" for r in self.rate_max), "runs": len(self.runs), "verified": self.verified,
@@ -1211,7 +1237,7 @@ def verify_delay_convergence(loop, delay, point, x_start, period, shift, *, sect
     run = simulate_delay(loop, x_start, float(delay), point=point, t_final=(laps + 0.5) * period, section=s,
                          direction=direction, section_check=on_section, rtol=rtol, atol=atol, det_min=det_min,
                          margin_min=margin_min, diverge=bound, max_rhs=max_rhs)
-    if run.status != "completed":
+    if not run.stop_reason.completed:
         return False, float("nan"), float("nan"), float("nan"), f"the delay-differential run stopped: {run.message}"
     te, ye = run.section_times, run.section_states
     keep = te > 0.5 * period

@@ -166,9 +166,14 @@ def offset_lines(offsets) -> list[str]:
 
         limits = f"u_max {','.join(f'{u:g}' for u in m.u_max)}" + (
             f", rate_max {','.join(f'{r:g}' for r in m.rate_max)}" if any(math.isfinite(r) for r in m.rate_max) else "")
+        def verdict(bound):  # each end by its own verification runs
+            if not any(v.bound == bound for v in m.verification):
+                return "no bound to verify"
+            return "verified by simulation" if m.side_verified(bound) else "NOT verified"
+
         lines.append(f"offset     initial {m.quantity} [{limits}]: reaches the path down to "
                      f"{end(m.lower, m.lower_type, m.lower_bounded)}, up to {end(m.upper, m.upper_type, m.upper_bounded)}; "
-                     + ("verified by simulation" if m.verified else ("NOT verified" if m.verification else "no bound to verify"))
+                     f"lower end {verdict('lower')}, upper end {verdict('upper')}"
                      + f" ({len(m.runs)} runs of {m.horizon:g} s, tolerance {m.tolerance:g} m over the last {m.tail:g} s)")
         for v in m.verification:
             lines.append(f"  verify   {m.quantity} = {v.value:.6g} {m.unit} ({v.factor:g} x the {v.bound} margin, {v.side}): "

@@ -405,8 +405,8 @@ def _robustness_tables(rv) -> list[Table]:
     f = rv.frames
     offsets = []
     if "robustness_offsets.csv" in f:
-        ocols = [c for c in ("quantity", "unit", "lower", "lower_type", "upper", "upper_type", "u_max", "tolerance", "horizon",
-                             "runs", "verified") if c in f["robustness_offsets.csv"]]
+        ocols = [c for c in ("quantity", "unit", "lower", "lower_type", "lower_verified", "upper", "upper_type", "upper_verified",
+                             "u_max", "tolerance", "horizon", "runs") if c in f["robustness_offsets.csv"]]
         runs = f["robustness_offset_runs.csv"]
         rcols = [c for c in ("quantity", "bound", "value", "factor", "side", "reaches", "agrees", "tail_max_distance", "outcome",
                              "evidence") if c in runs]

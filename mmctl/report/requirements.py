@@ -99,7 +99,8 @@ class Measurements:
     offsets : dict of str -> dict, or None
         The initial-offset margins (:func:`mmctl.report.review.offset_margin_measurement`), keyed
         ``"distance"`` / ``"heading"``: ``lower, upper, lower_bounded, upper_bounded, lower_type,
-        upper_type, searched_low, searched_high, verified``.
+        upper_type, searched_low, searched_high, lower_verified, upper_verified, verified``
+        (each side is gated by its own verification flag).
     delay_margin : dict or None
         The physical-input delay margin (:func:`mmctl.report.review.delay_margin_measurement`):
         ``margin`` [s] (NaN: no loss in the searched range), ``bounded``, ``type``, ``verified``, ``linear``.
@@ -331,9 +332,9 @@ def _offset_rows(req, m: Measurements, why: dict) -> list:
         else:
             sides = {
                 "lower": {"margin": -om["lower"], "bounded": om["lower_bounded"], "searched": -om["searched_low"],
-                          "verified": om["verified"], "type": om["lower_type"]},
+                          "verified": om["lower_verified"], "type": om["lower_type"]},
                 "upper": {"margin": om["upper"], "bounded": om["upper_bounded"], "searched": om["searched_high"],
-                          "verified": om["verified"], "type": om["upper_type"]},
+                          "verified": om["upper_verified"], "type": om["upper_type"]},
             }
             value = min(s["margin"] for s in sides.values())
 

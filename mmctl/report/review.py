@@ -523,7 +523,7 @@ def offset_margin_measurement(margins: pd.DataFrame) -> dict | None:
     dict or None
         Keyed ``"distance"`` / ``"heading"`` (the quantities present): ``lower, upper,
         lower_bounded, upper_bounded, lower_type, upper_type, searched_low, searched_high,
-        verified``; None when the frame has no row.
+        lower_verified, upper_verified, verified``; None when the frame has no row.
     """
     out = {}
     for _, r in margins.iterrows():
@@ -531,7 +531,8 @@ def offset_margin_measurement(margins: pd.DataFrame) -> dict | None:
         out[quantity] = {"lower": float(r["lower"]), "upper": float(r["upper"]), "lower_bounded": bool(r["lower_bounded"]),
                          "upper_bounded": bool(r["upper_bounded"]), "lower_type": str(r["lower_type"]),
                          "upper_type": str(r["upper_type"]), "searched_low": float(r["searched_low"]),
-                         "searched_high": float(r["searched_high"]), "verified": bool(r["verified"])}
+                         "searched_high": float(r["searched_high"]), "lower_verified": bool(r["lower_verified"]),
+                         "upper_verified": bool(r["upper_verified"]), "verified": bool(r["verified"])}
     return out or None
 
 
@@ -554,6 +555,33 @@ def gain_margin_measurement(margins: pd.DataFrame) -> dict | None:
     return {"lower": float(r["lower"]), "upper": float(r["upper"]), "lower_bounded": bool(r["lower_bounded"]),
             "upper_bounded": bool(r["upper_bounded"]), "verified": bool(r["verified"]),
             "lower_type": str(r["lower_type"]), "upper_type": str(r["upper_type"])}
+
+
+def _measurement(sec: Section, label: str, measure: Callable[[Any], dict | None], why: dict, key: str) -> dict | None:
+    """``measure(sec.data)`` when ``sec`` is ok; when that gives nothing, ``why[key]`` says why it is not available.
+
+    Parameters
+    ----------
+    sec : Section
+        The section whose data hold the measurement.
+    label : str
+        The analysis named in the explanation (``"robustness analysis"``, ``"offset margins"``).
+    measure : callable
+        ``measure(sec.data) -> dict or None``.
+    why : dict
+        The requirements' explanations, updated in place.
+    key : str
+        The measurement's key in ``why``.
+
+    Returns
+    -------
+    dict or None
+        The measurement, None when it is not available (then ``why[key]`` is set).
+    """
+    value = measure(sec.data) if sec.ok else None
+    if value is None:
+        why[key] = f"{label} {sec.status}" + (f": {sec.message}" if sec.message else "")
+    return value
 
 
 # ----------------------------------------------------------------------------- review
@@ -689,24 +717,12 @@ def review(run: Run | Scenario, *, options: ReviewOptions | None = None, echo: C
         pe_threshold = analysis.threshold
     else:
         why["pe"] = f"excitation analysis {sections['excitation'].status}: {sections['excitation'].message}"
-    gain_margin = None
-    if sections["robustness"].ok:
-        gain_margin = gain_margin_measurement(sections["robustness"].data[0])
-    if gain_margin is None:
-        rsec = sections["robustness"]
-        why["gain_margin"] = f"robustness analysis {rsec.status}" + (f": {rsec.message}" if rsec.message else "")
-    offsets = None
-    if sections["robustness_offsets"].ok:
-        offsets = offset_margin_measurement(sections["robustness_offsets"].data[0])
-    if offsets is None:
-        osec = sections["robustness_offsets"]
-        why["offsets"] = f"offset margins {osec.status}" + (f": {osec.message}" if osec.message else "")
-    delay_margin = None
-    if sections["robustness"].ok:
-        delay_margin = delay_margin_measurement(sections["robustness"].data[2])
-    if delay_margin is None:
-        rsec = sections["robustness"]
-        why["delay_margin"] = f"robustness analysis {rsec.status}" + (f": {rsec.message}" if rsec.message else "")
+    gain_margin = _measurement(sections["robustness"], "robustness analysis", lambda d: gain_margin_measurement(d[0]),
+                               why, "gain_margin")
+    offsets = _measurement(sections["robustness_offsets"], "offset margins", lambda d: offset_margin_measurement(d[0]),
+                           why, "offsets")
+    delay_margin = _measurement(sections["robustness"], "robustness analysis", lambda d: delay_margin_measurement(d[2]),
+                                why, "delay_margin")
     ts = result.timeseries
     meas = Measurements(
         status=m["status"], reason=m["reason"], t_end=float(m["t_end"]), t_final=float(scenario.sim.t_final),
