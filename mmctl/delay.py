@@ -343,7 +343,8 @@ def simulate_delay_result(loop, x0, delay: float, options: SimOptions | None = N
     ------
     MmctlInputError
         As :func:`simulate_delay`; ``initial`` when ``x0`` lies outside the controller's domain
-        (as :func:`mmctl.simulate.simulate`).
+        (as :func:`mmctl.simulate.simulate`); ``controller.kind`` for an adaptive loop (the
+        delay-differential field is the known-path PF1/PF2 one, as :class:`~mmctl.actuation.ActuatedLoop`'s).
     """
     options = options or SimOptions()
     x0 = _check(loop, x0, delay, point)
