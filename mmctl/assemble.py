@@ -130,7 +130,7 @@ def build_sensor(scenario, curve=None):
 
 
 #: What :func:`build_closed_loop` may do with an ``[actuators] delay``.
-DELAY_MODELS = (None, "pade")
+DELAY_MODELS = (None, "pade", "history")
 
 
 def build_closed_loop(scenario, *, delay_model: str | None = None):
@@ -150,20 +150,22 @@ def build_closed_loop(scenario, *, delay_model: str | None = None):
     Parameters
     ----------
     scenario : Scenario
-    delay_model : {None, "pade"}
+    delay_model : {None, "pade", "history"}
         What to do with an ``[actuators] delay`` :math:`d > 0`, which the vector field (no history)
         cannot hold.  ``None``: refuse it (:class:`MmctlInputError` naming ``actuators.delay``; simulate
         the delay-differential loop with :func:`mmctl.delay.simulate_delay`, or ask for ``"pade"``);
         ``"pade"``: return ``ActuatedLoop(loop, PadeDelay(d, delay_order), point="input")``, the
         [n/n] Padé approximant of :math:`e^{-sd}` on each physical input (:class:`mmctl.actuation.PadeDelay`),
-        followed by the gain and saturation.  Without a delay both give the plain loop.
+        followed by the gain and saturation; ``"history"``: the plain loop, the delay left to the
+        caller's delay-differential simulation (:func:`mmctl.delay.simulate_delay_result`, as
+        :func:`mmctl.run.run_scenario` does).  Without a delay all give the plain loop.
 
     Returns
     -------
     ClosedLoop or ActuatedLoop
     """
     if delay_model not in DELAY_MODELS:
-        raise MmctlInputError("delay_model", f"expected None or 'pade', got {delay_model!r}")
+        raise MmctlInputError("delay_model", f"expected None, 'pade' or 'history', got {delay_model!r}")
     act = getattr(scenario, "actuators", None)
     if act is None:
         actuator = Actuator()
@@ -179,9 +181,11 @@ def build_closed_loop(scenario, *, delay_model: str | None = None):
         if delay_model is None:
             raise MmctlInputError(
                 "actuators.delay", f"an input delay of {delay:g} s is not part of the closed-loop vector field (it has no "
-                "history): simulate it with mmctl.delay.simulate_delay (the delay-differential loop), or build its Padé "
-                "approximation with build_closed_loop(scenario, delay_model='pade'); its margin: mmctl margins --delay input")
-        return pade_loop(loop, delay, act.pade_order)
+                "history): `mmctl simulate` runs the delay-differential loop (run_scenario(..., delay_model='history')), "
+                "build_closed_loop(scenario, delay_model='pade') its Padé approximation; the delay margin: mmctl margins "
+                "--delay input; continuation in it: mmctl continue --param actuators.delay")
+        if delay_model == "pade":
+            return pade_loop(loop, delay, act.pade_order)
     if act is not None and any(math.isfinite(r) for r in act.rate_max):
         from mmctl.actuation import ActuatedLoop
         from mmctl.ratelimit import RateLimiter
