@@ -46,15 +46,22 @@ def test_cli_simulate_of_a_delay_scenario_agrees_with_its_pade_approximation(tmp
     common = ["simulate", "orbit-circle-l0.5", "--set", "actuators.delay=0.05", "--set", "sim.t_final=1.0", "--json"]
     dde = _cli(*common, "--out", str(tmp_path / "dde"))
     assert dde.returncode == 0, dde.stderr
-    assert "delay-differential" in dde.stdout
     pade = _cli(*common, "--delay-model", "pade", "--out", str(tmp_path / "pade"))
     assert pade.returncode == 0, pade.stderr
-    assert "Padé" in pade.stdout
-    m_dde = json.loads(dde.stdout.strip().splitlines()[-1])["metrics"]
-    m_pade = json.loads(pade.stdout.strip().splitlines()[-1])["metrics"]
+    j_dde, j_pade = json.loads(dde.stdout), json.loads(pade.stdout)
+    assert (j_dde["input_delay_s"], j_dde["delay_model"]) == (0.05, "dde")
+    assert (j_pade["input_delay_s"], j_pade["delay_model"]) == (0.05, "pade")
+    m_dde, m_pade = j_dde["metrics"], j_pade["metrics"]
     # two routes to the same delayed loop: the [8/8] approximant's error at the loop's frequencies is tiny
     assert m_dde["e_pf"] == pytest.approx(m_pade["e_pf"], rel=1e-4)
     assert m_dde["final_dist"] == pytest.approx(m_pade["final_dist"], rel=1e-3, abs=1e-6)
+
+
+def test_cli_simulate_prints_how_the_delay_was_simulated(tmp_path):
+    r = _cli("simulate", "orbit-circle-l0.5", "--set", "actuators.delay=0.05", "--set", "sim.t_final=0.5",
+             "--out", str(tmp_path / "d"))
+    assert r.returncode == 0, r.stderr
+    assert "delay      0.05 s" in r.stdout and "delay-differential" in r.stdout
 
 
 def test_cli_orbit_of_a_delay_scenario_is_one_line_naming_the_field(tmp_path):

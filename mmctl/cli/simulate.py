@@ -84,6 +84,9 @@ def run(args) -> int:
         console.result(summary(scenario, result, delay=run.delay, delay_model=args.delay_model))
         interrupt.raise_pending()  # then the command ends as interrupted (manifest status, exit 130/143)
     files = console.wrote_folder(folder)
+    delayed = getattr(getattr(scenario, "actuators", None), "delay_value", 0.0) > 0
     console.emit_json({"scenario": scenario.name, "metrics": dict(result.metrics), "wall_time_s": result.wall_time,
+                       "input_delay_s": getattr(getattr(scenario, "actuators", None), "delay_value", 0.0),
+                       "delay_model": args.delay_model if delayed else None,
                        "out": str(folder.root), "files": files})
     return 0
