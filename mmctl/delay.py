@@ -119,11 +119,28 @@ def _check(loop, x0, delay, point) -> np.ndarray:
     return x0
 
 
+def _parts(loop, point):
+    """``(wrapped, after)``: the plain loop wrapped for its command and plant acceleration at ``point``,
+    and the actuator dynamics that follow the delay (None for a plain loop)."""
+    if isinstance(loop, ActuatedLoop):
+        if loop.point != point:
+            raise MmctlInputError("delay.point", f"the loop's actuator dynamics act at {loop.point!r}; a delay before them "
+                                  f"must be at the same point, got {point!r}")
+        return ActuatedLoop(loop.loop, _NoDynamics(), point), loop.dynamics
+    return ActuatedLoop(loop, _NoDynamics(), point), None
+
+
 def _run(loop, x0, d: float, point: str, options: SimOptions, *, section=None, direction: float = 1.0,
          section_check=None) -> DelaySimulation:
-    """The method of steps (see the module) with ``options``' integrator, tolerances, domain thresholds and guards."""
-    wrapped = ActuatedLoop(loop, _NoDynamics(), point)  # command and plant acceleration at the insertion point
-    c0 = wrapped.command(x0)
+    """The method of steps (see the module) with ``options``' integrator, tolerances, domain thresholds and guards.
+
+    ``loop`` may be an :class:`~mmctl.actuation.ActuatedLoop` (e.g. a rate limiter): its actuator
+    dynamics then FOLLOW the delay, :math:`\dot z = g(z, c(x(t - d)))`, :math:`a = h(z, c(x(t - d)))`
+    (the delayed command drives the actuator), and its state carries :math:`z`.
+    """
+    wrapped, after = _parts(loop, point)
+    nb = wrapped.loop.n_states
+    c0 = wrapped.command(x0[:nb])
     starts: list = []
     dense: list = []
     n_rhs = [0]
@@ -133,20 +150,25 @@ def _run(loop, x0, d: float, point: str, options: SimOptions, *, section=None, d
         if td <= 0.0 or not dense:
             return c0
         i = bisect.bisect_right(starts, td) - 1
-        return wrapped.command(np.asarray(dense[max(i, 0)][2](td), dtype=float))
+        return wrapped.command(np.asarray(dense[max(i, 0)][2](td), dtype=float)[:nb])
 
     def rhs(t, x):
         n_rhs[0] += 1
-        q, v, w = x[:5], x[5:9], x[9:]
+        xb, z = x[:nb], x[nb:]
+        q, v, w = xb[:5], xb[5:9], xb[9:]
         try:
-            a = wrapped.command(x) if d == 0.0 else delayed_command(t)
-            vdot = wrapped.plant_acceleration(x, a)
+            c = wrapped.command(xb) if d == 0.0 else delayed_command(t)
+            if after is None:
+                a, zdot = c, ()
+            else:
+                a, zdot = after.output(z, c), after.rate(z, c)
+            vdot = wrapped.plant_acceleration(xb, a)
         except np.linalg.LinAlgError as exc:
             raise _Stop(StopReason.NON_FINITE, f"non-finite: linear solve failed at t = {t:.6g} ({exc})") from None
         thh, vb = float(q[4]), float(v[2])
         qdot = [v[0], v[1], math.cos(thh) * vb, math.sin(thh) * vb, v[3]]
-        wdot = loop.controller.timing._exosystem_rate_single(w.tolist())
-        dx = np.concatenate([qdot, vdot, wdot])
+        wdot = wrapped.loop.controller.timing._exosystem_rate_single(w.tolist())
+        dx = np.concatenate([qdot, vdot, wdot, zdot])
         if not np.all(np.isfinite(dx)):
             raise _Stop(StopReason.NON_FINITE, f"non-finite: the vector field is not finite at t = {t:.6g}")
         return dx
@@ -358,11 +380,14 @@ def simulate_delay_result(loop, x0, delay: float, options: SimOptions | None = N
         samples_t.append(run.t_stop)  # the located crossing, as simulate keeps it
     samples_t = np.asarray(samples_t, dtype=float)
     states = np.asarray([x0 if tt == 0.0 else run(tt) for tt in samples_t]).reshape(-1, loop.n_states)
-    wrapped = ActuatedLoop(loop, _NoDynamics(), point)
-    c0 = wrapped.command(x0)
-    commands = np.asarray([c0 if (tt - d <= 0.0 and d > 0.0) else wrapped.command(x if d == 0.0 else run(tt - d))
+    wrapped, after = _parts(loop, point)
+    nb = wrapped.loop.n_states
+    c0 = wrapped.command(x0[:nb])
+    commands = np.asarray([c0 if (tt - d <= 0.0 and d > 0.0) else wrapped.command((x if d == 0.0 else run(tt - d))[:nb])
                            for tt, x in zip(samples_t, states)]).reshape(-1, 4)
-    applied = _applied_force(wrapped, states, commands)
+    if after is not None:  # the actuator that follows the delay delivers h(z, c(t - d))
+        commands = np.asarray(after.output(states[:, nb:], commands))
+    applied = _applied_force(wrapped, states[:, :nb], commands)
     status = "completed" if run.stop_reason.completed else "stopped"
     return _result(_DelayedSignals(loop, applied), samples_t, states, status, run.message, run.n_rhs, run.wall_time,
                    run.stop_reason)

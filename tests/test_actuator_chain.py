@@ -88,3 +88,45 @@ def test_loop_with_zero_delay_then_rate_limit_is_the_rate_limited_loop():
 def test_chain_refuses_a_part_without_the_contract():
     with pytest.raises(MmctlInputError, match="actuator.second"):
         ActuatorChain(PadeDelay(0.01, 2), object())
+
+
+def _rate_limited(t_final):
+    sc = load_scenario("orbit-circle-l0.5-rate-limit", (f"sim.t_final={t_final}",))
+    loop = build_closed_loop(sc)
+    x0 = initial_state(sc, loop)
+    x0 = x0.copy()
+    x0[5:9] += 0.05  # off the orbit: the limiter has to work
+    return sc, loop, x0
+
+
+def test_delay_differential_run_of_a_rate_limited_loop_at_zero_delay_is_its_ode():
+    from mmctl.assemble import sim_options
+    from mmctl.delay import simulate_delay_result
+    from mmctl.simulate import simulate
+
+    sc, loop, x0 = _rate_limited(0.5)
+    opts = sim_options(sc)
+    dde = simulate_delay_result(loop, x0, 0.0, opts)
+    ode = simulate(loop, x0, options=opts)
+    np.testing.assert_allclose(dde.states[-1], ode.states[-1], rtol=1e-7, atol=1e-8)
+    for col in ("u1", "u3", "rate_z1"):
+        np.testing.assert_allclose(dde.timeseries[col], ode.timeseries[col], rtol=1e-6, atol=1e-6)
+
+
+def test_delay_then_rate_limit_matches_the_chained_pade_ode_at_a_small_delay():
+    from mmctl.delay import simulate_delay
+
+    sc, loop, x0 = _rate_limited(0.6)
+    d = 0.01
+    dde = simulate_delay(loop, x0, d, t_final=0.6)
+    assert dde.stop_reason.completed
+    chained = ActuatedLoop(loop.loop, ActuatorChain(PadeDelay(d, 8), loop.dynamics), "input")
+    nb = loop.loop.n_states
+    X0 = np.concatenate([x0[:nb], chained.dynamics.first.steady_state(chained.command(x0[:nb])), x0[nb:]])
+    ode = solve_ivp(chained.vector_field, (0, 0.6), X0, method="LSODA", rtol=1e-10, atol=1e-10)
+    plain = solve_ivp(loop.vector_field, (0, 0.6), x0, method="LSODA", rtol=1e-10, atol=1e-10)
+    x_dde = dde.states[-1]
+    x_ode = np.concatenate([ode.y[:nb, -1], ode.y[-4:, -1]])
+    effect = np.max(np.abs(plain.y[:, -1] - x_dde))  # what the delay changes
+    assert effect > 1e-4
+    assert np.max(np.abs(x_ode - x_dde)) < 1e-2 * effect
