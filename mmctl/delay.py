@@ -135,7 +135,7 @@ def _run(loop, x0, d: float, point: str, options: SimOptions, *, section=None, d
     """The method of steps (see the module) with ``options``' integrator, tolerances, domain thresholds and guards.
 
     ``loop`` may be an :class:`~mmctl.actuation.ActuatedLoop` (e.g. a rate limiter): its actuator
-    dynamics then FOLLOW the delay, :math:`\dot z = g(z, c(x(t - d)))`, :math:`a = h(z, c(x(t - d)))`
+    dynamics then FOLLOW the delay, :math:`\\dot z = g(z, c(x(t - d)))`, :math:`a = h(z, c(x(t - d)))`
     (the delayed command drives the actuator), and its state carries :math:`z`.
     """
     wrapped, after = _parts(loop, point)
