@@ -184,18 +184,21 @@ def build_closed_loop(scenario, *, delay_model: str | None = None):
                 "history): `mmctl simulate` runs the delay-differential loop (run_scenario(..., delay_model='history')), "
                 "build_closed_loop(scenario, delay_model='pade') its Padé approximation; the delay margin: mmctl margins "
                 "--delay input; continuation in it: mmctl continue --param actuators.delay")
-        if delay_model == "pade":
-            return pade_loop(loop, delay, act.pade_order)
+    limiter = None
     if act is not None and any(math.isfinite(r) for r in act.rate_max):
-        from mmctl.actuation import ActuatedLoop
         from mmctl.ratelimit import RateLimiter
 
         limiter = RateLimiter(rate_max=act.rate_max, bandwidth=act.rate_bandwidth, u_max=act.u_max)
+    if delay > 0 and delay_model == "pade":
+        return pade_loop(loop, delay, act.pade_order, after=limiter)
+    if limiter is not None:
+        from mmctl.actuation import ActuatedLoop
+
         return ActuatedLoop(loop, limiter, point="input")
     return loop
 
 
-def pade_loop(loop: ClosedLoop, delay: float, order: int):
+def pade_loop(loop: ClosedLoop, delay: float, order: int, *, after=None):
     """``ActuatedLoop(loop, PadeDelay(delay, order), point="input")``: the [n/n] Padé approximant of the
     input delay :math:`e^{-s d}` on the physical force :math:`u` (2.27), before the loop's static actuator.
 
@@ -209,6 +212,10 @@ def pade_loop(loop: ClosedLoop, delay: float, order: int):
     except MmctlInputError as exc:
         name = "actuators.delay_order" if "order" in exc.field else "actuators.delay"
         raise MmctlInputError(name, exc.message) from None
+    if after is not None:  # the delayed command drives the rate limiter (mmctl.actuation.ActuatorChain)
+        from mmctl.actuation import ActuatorChain
+
+        dynamics = ActuatorChain(dynamics, after)
     return ActuatedLoop(loop, dynamics, point="input")
 
 

@@ -177,14 +177,14 @@ class ScenarioFamily:
     def _loop_of(self, sc):
         loop = build_closed_loop(sc, delay_model="pade")
         if self.ties_delay:
-            from mmctl.actuation import ActuatedLoop, PadeDelay
+            from mmctl.actuation import ActuatedLoop, ActuatorChain, PadeDelay
 
-            if isinstance(loop, ActuatedLoop) and not isinstance(loop.dynamics, PadeDelay):
-                raise MmctlInputError(DELAY_FIELD, "an input delay cannot be chained with a rate limit (finite "
-                                                   "actuators.rate_max) yet")
+            act = sc.actuators
+            order = DEFAULT_DELAY_ORDER if act is None else act.pade_order
             if not isinstance(loop, ActuatedLoop):  # delay 0: the Padé states, inert
-                act = sc.actuators
-                loop = pade_loop(loop, 0.0, DEFAULT_DELAY_ORDER if act is None else act.pade_order)
+                loop = pade_loop(loop, 0.0, order)
+            elif not isinstance(loop.dynamics, (PadeDelay, ActuatorChain)):  # delay 0 with a rate limit: inert Padé states before it
+                loop = pade_loop(loop.loop, 0.0, order, after=loop.dynamics)
         return loop
 
     def loop(self, p: float):

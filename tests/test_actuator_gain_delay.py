@@ -84,10 +84,20 @@ def test_bad_values_name_the_field(override, field):
     assert info.value.field == field
 
 
-def test_a_delay_with_a_rate_limit_is_refused():
+def test_a_delay_with_a_rate_limit_is_chained_before_the_limiter():
+    from mmctl.actuation import ActuatorChain, PadeDelay
+    from mmctl.ratelimit import RateLimiter
+
+    sc = load_scenario(BASE, ["actuators.rate_max=100", "actuators.delay=0.01", "actuators.delay_order=3"])
+    loop = build_closed_loop(sc, delay_model="pade")
+    assert isinstance(loop.dynamics, ActuatorChain)
+    assert isinstance(loop.dynamics.first, PadeDelay) and loop.dynamics.first.order == 3
+    assert isinstance(loop.dynamics.second, RateLimiter) and loop.dynamics.rate_max == (100.0,) * 4
+    history = build_closed_loop(sc, delay_model="history")  # the delay-differential run's loop: the limiter alone
+    assert isinstance(history.dynamics, RateLimiter)
     with pytest.raises(MmctlInputError) as info:
-        load_scenario(BASE, ["actuators.rate_max=100", "actuators.delay=0.01"])
-    assert info.value.field == "actuators.delay" and "rate" in info.value.message
+        build_closed_loop(sc)
+    assert info.value.field == "actuators.delay"
 
 
 # ----------------------------------------------------------------------------- the builder
@@ -112,7 +122,7 @@ def test_a_delay_is_not_approximated_silently():
     with pytest.raises(MmctlInputError) as info:
         build_closed_loop(s)
     assert info.value.field == "actuators.delay"
-    assert "simulate_delay" in info.value.message and "delay_model='pade'" in info.value.message
+    assert "mmctl simulate" in info.value.message and "delay_model='history'" in info.value.message and "delay_model='pade'" in info.value.message
     with pytest.raises(MmctlInputError, match="delay_model"):
         build_closed_loop(s, delay_model="exact")
 
@@ -200,9 +210,10 @@ def test_the_delay_family_keeps_one_phase_space():
     np.testing.assert_allclose(at0.vector_field(0.0, x)[: plain.n_states], plain.vector_field(0.0, x[: plain.n_states]),
                                rtol=1e-12, atol=1e-12)
     assert ScenarioFamily(BASE, ("actuators.delay",), ("actuators.delay_order=3",)).loop(0.0).dynamics.order == 3
-    with pytest.raises(MmctlInputError) as info:
-        ScenarioFamily("orbit-circle-l0.5-rate-limit", ("actuators.delay",)).loop(0.0)
-    assert info.value.field == "actuators.delay"
+    limited = ScenarioFamily("orbit-circle-l0.5-rate-limit", ("actuators.delay",))
+    chained0, chained1 = limited.loop(0.0), limited.loop(0.02)  # one layout along the family: Padé states, then the limiter
+    assert chained0.n_states == chained1.n_states == plain.n_states + 4 * 8 + 4
+    assert chained0.dynamics.rate_max == chained1.dynamics.rate_max == (200.0,) * 4
 
 
 # ----------------------------------------------------------------------------- gain margins are relative

@@ -1084,6 +1084,10 @@ class _DelayFamily:
         from mmctl.simulate import SimOptions
 
         self.loop, self.point, self.options = loop, point, options
+        # an actuated loop (a rate limiter): the delay comes first, its dynamics follow (ActuatorChain)
+        self.after = getattr(loop, "dynamics", None)
+        self.base = loop.loop if self.after is not None else loop
+        self.n_after = int(self.after.n_states) if self.after is not None else 0
         self.plain_space = start.space
         self.plain_x0 = np.asarray(start.x0, dtype=float)
         self.period0 = float(start.period)
@@ -1105,10 +1109,20 @@ class _DelayFamily:
         from mmctl.analysis.orbits import OrbitSpace, shoot_periodic_orbit
 
         opts = self.options
-        aloop = ActuatedLoop(self.loop, PadeDelay(float(d), int(order)), self.point)
-        template = aloop.augment(self.plain_space.full(self.plain_x0))
+        pade = PadeDelay(float(d), int(order))
+        start_full = self.plain_space.full(self.plain_x0)
+        if self.after is None:
+            aloop = ActuatedLoop(self.loop, pade, self.point)
+            template = aloop.augment(start_full)
+        else:
+            from mmctl.actuation import ActuatorChain
+
+            aloop = ActuatedLoop(self.base, ActuatorChain(pade, self.after), self.point)
+            nb = self.base.n_states
+            template = np.concatenate([start_full[:nb], pade.steady_state(aloop.command(start_full[:nb])), start_full[nb:]])
         space = OrbitSpace.from_loop(aloop, template)
-        shift = np.concatenate([self.shift_plain, np.zeros(aloop.n_actuator_states)])
+        n_keep = self.plain_space.n - self.n_after  # the plain loop's dynamic coordinates, then the actuator's
+        shift = np.concatenate([self.shift_plain[:n_keep], np.zeros(pade.n_states), self.shift_plain[n_keep:]])
         x_guess, T_guess = self.guess.get(order, (space.reduce(template), self.period0))
         sh = shoot_periodic_orbit(space.field, x_guess, T_guess, space.section_function(self.section_value), shift=shift,
                                   tol=1e-9, rtol=opts.rtol, atol=opts.atol, magnus_steps=opts.magnus_steps)
@@ -1123,7 +1137,8 @@ class _DelayFamily:
         trivial = int(np.argmin(np.abs(log_mu)))
         transverse = np.delete(log_mu, trivial)
         transverse = transverse[np.argsort(-transverse.real)]
-        out.update(period=float(sh.period), x0=sh.x0, plain_x0=sh.x0[: self.plain_space.n], trivial=complex(log_mu[trivial]),
+        plain_x0 = np.concatenate([sh.x0[:n_keep], sh.x0[n_keep + pade.n_states:]])  # the Padé states dropped
+        out.update(period=float(sh.period), x0=sh.x0, plain_x0=plain_x0, trivial=complex(log_mu[trivial]),
                    leading=float(transverse[0].real / sh.period), leading_log_mu=complex(transverse[0]),
                    exponents=transverse / sh.period)
         return out
@@ -1294,8 +1309,11 @@ def delay_margins(loop, x0_full, *, point: str = "input", sim_options=None, opti
 
     Parameters
     ----------
-    loop : ClosedLoop
-        A PF1/PF2 loop with a periodic orbit (its actuator's static part stays applied).
+    loop : ClosedLoop or ActuatedLoop
+        A PF1/PF2 loop with a periodic orbit (its actuator's static part stays applied).  An
+        :class:`~mmctl.actuation.ActuatedLoop` (a rate limiter, ``point="input"``): the delay acts
+        BEFORE its actuator dynamics (:class:`~mmctl.actuation.ActuatorChain`: the delayed command
+        drives the limiter), on both sides (Padé-augmented Floquet, delay-differential verification).
     x0_full : array_like, shape (n_full,)
         Initial state of the transient that finds the undelayed orbit.
     point : {"input", "linearized"}
@@ -1328,10 +1346,10 @@ def delay_margins(loop, x0_full, *, point: str = "input", sim_options=None, opti
     _check_point(point)
     from mmctl.actuation import ActuatedLoop
 
-    if isinstance(loop, ActuatedLoop):
-        # the Padé delay is itself actuator dynamics: one ActuatedLoop does not wrap another yet
-        raise MmctlInputError("actuators.rate_max", "the input delay margin of a loop with actuator dynamics (a rate "
-                              "limit) is not available: one actuator-dynamics wrapper cannot take a second one yet")
+    if isinstance(loop, ActuatedLoop) and loop.point != point:
+        # the delay goes before the loop's actuator dynamics (ActuatorChain): both act on the same signal
+        raise MmctlInputError("delay.point", f"the loop's actuator dynamics act at {loop.point!r}: a delay before them is "
+                              f"taken at the same point, not {point!r}")
     options = options or DelayOptions()
     sim = sim_options or SimOptions()
     if start is None:

@@ -743,14 +743,14 @@ def _mode_readings(space, fl, x0, section):
 def _actuator_share(space, fl, x0) -> np.ndarray:
     """Per mode, how much of it is the actuator's own motion (an :class:`~mmctl.actuation.ActuatedLoop`; NaN otherwise).
 
-    Along an eigenvector :math:`\delta X = (\delta x, \delta z)` the actuator state at rest under the
-    command would move by :math:`\delta z_{rest} = \partial_x s(c(x))\,\delta x` (``steady_state`` of the
-    actuator model, central differences along :math:`\delta x`); its own motion is the lag
-    :math:`\delta z - \delta z_{rest}`.  The share :math:`\|\delta z - \delta z_{rest}\| / (\|\delta z -
-    \delta z_{rest}\| + \|\delta z_{rest}\|)` compares two forces (no unit mix): near 1 for a mode of
+    Along an eigenvector :math:`\\delta X = (\\delta x, \\delta z)` the actuator state at rest under the
+    command would move by :math:`\\delta z_{rest} = \\partial_x s(c(x))\\,\\delta x` (``steady_state`` of the
+    actuator model, central differences along :math:`\\delta x`); its own motion is the lag
+    :math:`\\delta z - \\delta z_{rest}`.  The share :math:`\\|\\delta z - \\delta z_{rest}\\| / (\\|\\delta z -
+    \\delta z_{rest}\\| + \\|\\delta z_{rest}\\|)` compares two forces (no unit mix): near 1 for a mode of
     the actuator (the plant barely moves, the actuator relaxes to its command), near 0 for a plant
     mode the actuator follows (a first-order lag of bandwidth :math:`K` under a mode of exponent
-    :math:`\lambda`: about :math:`|\lambda| / K`).
+    :math:`\\lambda`: about :math:`|\\lambda| / K`).
     """
     share = np.full(fl.n, np.nan)
     loop = space.loop

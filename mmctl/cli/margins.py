@@ -218,12 +218,14 @@ def run(args) -> int:
     from mmctl.actuation import ActuatedLoop
 
     delay_note = None
-    if isinstance(run_.loop, ActuatedLoop) and delay_points:
-        # the Padé delay is itself actuator dynamics; one ActuatedLoop does not wrap another
-        if args.delay is not None:
-            raise MmctlInputError("--delay", "the input delay margin is not available for a loop with actuator dynamics "
-                                  "([actuators] rate_max): use --delay none")
-        delay_points, delay_note = (), "input delay: not computed (the loop has a rate limit: a delay cannot be chained with it yet)"
+    if isinstance(run_.loop, ActuatedLoop) and "linearized" in delay_points:
+        # the actuator dynamics act on the physical input: a delay before them is taken there (ActuatorChain)
+        if args.delay == "linearized":
+            raise MmctlInputError("--delay", "a loop with actuator dynamics ([actuators] rate_max) takes the delay at the "
+                                  "physical input, before them: use --delay input")
+        delay_points = tuple(p for p in delay_points if p != "linearized")
+        delay_note = ("input delay on the linearized input v: not computed (the loop's rate limit acts on the physical "
+                      "input u; the delay is taken there, before the limiter)")
     from mmctl.analysis.margins import rate_limits
 
     saturated = any(math.isfinite(u) for u in tuple(run_.loop.actuator.u_max) + rate_limits(run_.loop))

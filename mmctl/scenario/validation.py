@@ -864,9 +864,6 @@ def _parse_actuators(raw: Any, field: str, ctx: dict) -> ActuatorsSection | None
     controller: ControllerSection = ctx["controller"]
     if controller.kind in ADAPTIVE_CONTROLLER_KINDS:
         raise MmctlInputError(field, f"[actuators] is only for PF1/PF2 loops; controller.kind is {controller.kind!r}")
-    if act.delay is not None and any(math.isfinite(r) for r in act.rate_max):
-        raise MmctlInputError(f"{field}.delay", "an input delay cannot be chained with a rate limit (finite "
-                                                "actuators.rate_max) yet: give one of them")
     # no limit on any input means the same as no table: store None (hash unchanged)
     return None if act == ActuatorsSection() else act
 
