@@ -106,7 +106,24 @@ class FloquetOptions:
         Largest number of Magnus steps per period (the Jacobians of all steps are held in memory:
         about ``max_magnus_steps * 3 * n * n * 8`` bytes, times the doubling).  A variational
         equation that needs more (a stiff loop: :math:`T \\max\\|A\\|_2 /` ``step_norm`` above it) is
-        refused with :class:`StiffVariationalEquation` instead of exhausting the memory.
+        refused with :class:`StiffVariationalEquation` instead of exhausting the memory (unless
+        ``method`` is ``"auto"``: then the implicit route takes over).
+    method : {"auto", "magnus", "implicit"}
+        How the monodromy factors are computed. ``"magnus"``: the sixth-order Magnus product
+        (a stiff equation is refused, see ``max_magnus_steps``); ``"implicit"``: each factor
+        integrated from the identity by an implicit stiff integrator
+        (:func:`_implicit_factors`); ``"auto"`` (default): Magnus, unless ``magnus_steps`` is
+        None and the steps it would need exceed ``max_magnus_steps`` (exactly the equations
+        ``"magnus"`` refuses): then implicit.
+    implicit_steps : int or None
+        Steps per period of the implicit route; ``None`` chooses
+        :math:`\\lceil T \\max_t \\varrho(A(t)) / \\text{implicit\\_step\\_radius}\\rceil` (at least 256),
+        :math:`\\varrho` the SPECTRAL RADIUS (a non-normal stiff :math:`A`, e.g. an actuator lag
+        :math:`\\dot z = K(c(x) - z)` with a large command gain, has :math:`\\|A\\| \\gg \\varrho`).
+    implicit_step_radius : float
+        Target :math:`h \\max\\varrho(A)` per step of the implicit route.
+    max_implicit_steps : int
+        Largest number of implicit steps per period (refused beyond, as ``max_magnus_steps``).
     """
 
     rtol: float = 1e-12
@@ -126,10 +143,14 @@ class FloquetOptions:
     doubling_gate: float = 1e-6
     near_one: float = 0.1
     max_magnus_steps: int = 100_000
+    method: str = "auto"
+    implicit_steps: int | None = None
+    implicit_step_radius: float = 0.25
+    max_implicit_steps: int = 2_000_000
 
     def __post_init__(self):
         for name in ("rtol", "atol", "step_norm", "group_range", "block_tol", "stability_tol",
-                     "trivial_gate", "liouville_gate", "doubling_gate", "near_one"):
+                     "trivial_gate", "liouville_gate", "doubling_gate", "near_one", "implicit_step_radius"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and value > 0 and math.isfinite(value)):
                 raise MmctlInputError(f"floquet.{name}", f"must be positive and finite, got {value!r}")
@@ -138,9 +159,18 @@ class FloquetOptions:
         if not (isinstance(self.max_magnus_steps, int) and not isinstance(self.max_magnus_steps, bool)
                 and self.max_magnus_steps >= 1):
             raise MmctlInputError("floquet.max_magnus_steps", f"must be a positive integer, got {self.max_magnus_steps!r}")
+        if self.method not in METHODS:
+            raise MmctlInputError("floquet.method", f"expected one of {', '.join(METHODS)}, got {self.method!r}")
+        for name in ("implicit_steps", "max_implicit_steps"):
+            k = getattr(self, name)
+            if (k is not None or name == "max_implicit_steps") and not (isinstance(k, int) and not isinstance(k, bool) and k >= 1):
+                raise MmctlInputError(f"floquet.{name}", f"must be a positive integer{' or None' if name == 'implicit_steps' else ''}, got {k!r}")
         if not (1 <= self.min_periods <= self.max_periods):
             raise MmctlInputError("floquet.min_periods", f"need 1 <= min_periods <= max_periods, got {self.min_periods}, {self.max_periods}")
 
+
+#: ``FloquetOptions.method`` values.
+METHODS = ("auto", "magnus", "implicit")
 
 #: Points per batched Jacobian call of :func:`monodromy_factors` (bounds its memory).
 _JACOBIAN_CHUNK = 8192
@@ -272,6 +302,10 @@ class MonodromyFactors:
         :math:`\\max_t \\|A(t)\\|_2` over the nodes.
     n_jacobians : int
         Jacobians evaluated (each costs ``2n`` batched field evaluations).
+    method : {"magnus", "implicit"}
+        The route that computed the factors (``magnus_steps`` is 0 for the implicit one).
+    implicit_steps : int
+        Radau IIA steps per period of the implicit route (0 for Magnus).
     """
 
     period: float
@@ -281,6 +315,13 @@ class MonodromyFactors:
     mean_trace: float
     max_jacobian_norm: float
     n_jacobians: int
+    method: str = "magnus"
+    implicit_steps: int = 0
+
+    @property
+    def subintervals(self) -> int:
+        """Number of factors."""
+        return self.factors.shape[0]
 
     @property
     def n(self) -> int:
@@ -361,12 +402,17 @@ def monodromy_factors(f, T, x0=None, *, orbit=None, jacobian=None, options: Floq
         return np.asarray(orbit(ts), dtype=float).T  # (len(ts), n)
 
     n_jac = 0
+    if options.method == "implicit":
+        return _implicit_factors(jacobian, states, T, options)
     if options.magnus_steps is None:
         probe_t = np.linspace(0.0, T, 33)[:-1]
         A_probe = jacobian(probe_t, states(probe_t))
         n_jac += len(probe_t)
         rho = float(np.max(np.linalg.norm(A_probe, ord=2, axis=(-2, -1))))
         N = max(256, int(math.ceil(T * rho / options.step_norm)))
+        if N > options.max_magnus_steps and options.method == "auto":
+            # where "magnus" refuses: the implicit route
+            return _implicit_factors(jacobian, states, T, options, probe=(probe_t, A_probe))
         if N > options.max_magnus_steps:
             i, j = np.unravel_index(int(np.argmax(np.max(np.abs(A_probe), axis=0))), A_probe.shape[-2:])
             raise StiffVariationalEquation(
@@ -419,6 +465,118 @@ def monodromy_factors(f, T, x0=None, *, orbit=None, jacobian=None, options: Floq
         max_jacobian_norm=max_norm,
         n_jacobians=n_jac,
     )
+
+
+#: Radau IIA, three stages, order 5 (Hairer & Wanner, *Solving ODEs II*, Table IV.5.6): nodes c, matrix a;
+#: stiffly accurate (b = the last row of a), L-stable.
+_S6 = math.sqrt(6.0)
+_RADAU_C = np.array([(4.0 - _S6) / 10.0, (4.0 + _S6) / 10.0, 1.0])
+_RADAU_A = np.array([
+    [(88.0 - 7.0 * _S6) / 360.0, (296.0 - 169.0 * _S6) / 1800.0, (-2.0 + 3.0 * _S6) / 225.0],
+    [(296.0 + 169.0 * _S6) / 1800.0, (88.0 + 7.0 * _S6) / 360.0, (-2.0 - 3.0 * _S6) / 225.0],
+    [(16.0 - _S6) / 36.0, (16.0 + _S6) / 36.0, 1.0 / 9.0],
+])
+
+
+def _radau_steps(A_nodes, h):
+    """Transition matrices of Radau IIA steps of :math:`\\dot\\Phi = A(t)\\Phi` (batched over steps).
+
+    For a LINEAR equation the stage equations :math:`Y_i = \\Phi_k + h\\sum_j a_{ij} A(t_k + c_j h) Y_j`
+    are linear in :math:`\\Phi_k`, so the step is :math:`\\Phi_{k+1} = Y_3 = S_k \\Phi_k` with
+    :math:`S_k = E_3^T (I_{3n} - h\\,[a_{ij} A_j]_{ij})^{-1} (\\mathbb 1_3 \\otimes I_n)` (stiffly accurate:
+    :math:`\\Phi_{k+1}` is the last stage), one linear solve per step, no Newton iteration.
+
+    Parameters
+    ----------
+    A_nodes : ndarray, shape (N, 3, n, n)
+        :math:`A` at the nodes :math:`t_k + c_j h`.
+    h : float
+
+    Returns
+    -------
+    ndarray, shape (N, n, n)
+    """
+    N, _, n, _ = A_nodes.shape
+    M = np.zeros((N, 3 * n, 3 * n))
+    for i in range(3):
+        for j in range(3):
+            M[:, i * n:(i + 1) * n, j * n:(j + 1) * n] = -h * _RADAU_A[i, j] * A_nodes[:, j]
+    M[:, np.arange(3 * n), np.arange(3 * n)] += 1.0
+    rhs = np.broadcast_to(np.tile(np.eye(n), (3, 1)), (N, 3 * n, n))
+    return np.linalg.solve(M, rhs)[:, 2 * n:, :]
+
+
+def _implicit_factors(jacobian, states, T, options, probe=None) -> MonodromyFactors:
+    """The monodromy factors of a stiff variational equation by the implicit (Radau IIA) route.
+
+    :math:`N` equal steps of the three-stage Radau IIA collocation method (order 5, L-stable:
+    a fast decaying mode is damped for any :math:`h`, never amplified) applied to
+    :math:`\\dot\\Phi = A(t)\\Phi`; each step's transition matrix :math:`S_k` (:func:`_radau_steps`)
+    comes from one linear solve, all steps batched, with :math:`A` at the :math:`3N` collocation
+    nodes from batched Jacobian calls.  :math:`N = \\lceil T \\max_t \\varrho(A(t)) /`
+    ``implicit_step_radius`` :math:`\\rceil` (at least 256) with :math:`\\varrho` the spectral radius on
+    a probe grid: a stiff loop whose :math:`\\|A\\|` is large through non-normal coupling (an actuator
+    lag's :math:`K \\partial c/\\partial x` rows) needs steps on the scale of its eigenvalues only,
+    where the Magnus series needs :math:`h\\|A\\|` small.  Consecutive steps are multiplied into
+    one factor while :math:`g\\,h\\max\\varrho \\le` ``group_range`` (the factor's growth range).
+
+    Why not ``scipy.integrate.solve_ivp(method="Radau")`` on :math:`\\operatorname{vec}\\Phi` per
+    factor: it resolves the initial layer of every factor anew (restarted at :math:`I`) with
+    per-step Python overhead; measured on a 3x3 test system with a -1e4 1/s block, 847 steps
+    and 0.9 s for one factor of 0.1 s at rtol 1e-10 (``benchmarks/floquet_stiff.py`` measures the
+    route here).
+    """
+    n_jac = 0
+    if probe is None:
+        probe_t = np.linspace(0.0, T, 65)[:-1]
+        probe = (probe_t, jacobian(probe_t, states(probe_t)))
+        n_jac += len(probe_t)
+    A_probe = probe[1]
+    n = A_probe.shape[-1]
+    spectral = float(np.max(np.abs(np.linalg.eigvals(A_probe))))
+    N = options.implicit_steps
+    if N is None:
+        N = max(256, int(math.ceil(T * spectral / options.implicit_step_radius)))
+        if N > options.max_implicit_steps:
+            raise StiffVariationalEquation(
+                "floquet.max_implicit_steps",
+                f"the variational equation is too stiff even for the implicit route: max spectral radius of A = "
+                f"{spectral:.3g} 1/s needs {N:,} steps per period of {T:.6g} s, more than {options.max_implicit_steps:,}",
+                steps=N, max_jacobian_norm=float(np.max(np.linalg.norm(A_probe, ord=2, axis=(-2, -1)))))
+    h = T / N
+    g = max(1, int(options.group_range // max(h * spectral, 1e-300)))
+    # chunks of whole groups (bounded memory: the Jacobians of one chunk and its stage matrices)
+    chunk = max(g, (_JACOBIAN_CHUNK // (3 * g)) * g)
+    factors, bounds = [], [0.0]
+    max_norm = float(np.max(np.linalg.norm(A_probe, ord=2, axis=(-2, -1))))
+    with _one_blas_thread():
+        for c0 in range(0, N, chunk):
+            c1 = min(N, c0 + chunk)
+            t_nodes = ((np.arange(c0, c1)[:, None] + _RADAU_C[None, :]) * h).reshape(-1)
+            A_nodes = jacobian(t_nodes, states(t_nodes))
+            n_jac += len(t_nodes)
+            if not np.all(np.isfinite(A_nodes)):
+                raise RuntimeError("the Jacobian of the vector field is not finite along the orbit")
+            max_norm = max(max_norm, float(np.max(np.linalg.norm(A_nodes, ord=2, axis=(-2, -1)))))
+            S = _radau_steps(A_nodes.reshape(c1 - c0, 3, n, n), h)
+            for start in range(0, c1 - c0, g):
+                stop = min(c1 - c0, start + g)
+                F = S[start]
+                for k in range(start + 1, stop):
+                    F = S[k] @ F
+                factors.append(F)
+                bounds.append((c0 + stop) * h)
+    bounds[-1] = T
+    # Liouville grid: uniform, never on a collocation node (offset 1/7 of its step)
+    M_grid = max(64, N // 4)
+    t_trace = (np.arange(M_grid) + 1.0 / 7.0) * (T / M_grid)
+    A_trace = np.concatenate([jacobian(t_trace[i:i + _JACOBIAN_CHUNK], states(t_trace[i:i + _JACOBIAN_CHUNK]))
+                              for i in range(0, M_grid, _JACOBIAN_CHUNK)])
+    n_jac += M_grid
+    mean_trace = float(np.mean(np.trace(A_trace, axis1=-2, axis2=-1)))
+    return MonodromyFactors(period=T, factors=np.array(factors), boundaries=np.array(bounds), magnus_steps=0,
+                            mean_trace=mean_trace, max_jacobian_norm=max_norm, n_jacobians=n_jac, method="implicit",
+                            implicit_steps=int(N))
 
 
 def monodromy_matrix(f, T, x0, **kwargs) -> np.ndarray:
@@ -598,9 +756,16 @@ class FloquetGates:
         The same for the individual exponents inside blocks (informational: a defective
         block's exponents split by :math:`\\sqrt{\\text{error}}`).
     magnus_steps : tuple of int
-        Steps of the two computations compared.
+        Magnus steps of the computations compared (one entry: not doubled; zeros for the implicit route).
     tolerances : dict
         ``trivial``, ``liouville``, ``doubling``.
+    method : {"magnus", "implicit"}
+        The monodromy route (:attr:`MonodromyFactors.method`).  For ``"implicit"`` the doubling
+        compares the result with one computed with twice the Radau IIA steps (a fixed-step method:
+        the step is its only accuracy parameter; the error of order 5 drops 32-fold):
+        ``implicit_steps`` holds both.
+    implicit_steps : tuple of int
+        Radau IIA steps of the computations compared (zeros for Magnus).
     """
 
     trivial_distance: float
@@ -609,6 +774,18 @@ class FloquetGates:
     doubling_spread_within_blocks: float
     magnus_steps: tuple
     tolerances: dict
+    method: str = "magnus"
+    implicit_steps: tuple = ()
+
+    @property
+    def doubled(self) -> bool:
+        """True when the doubling check ran."""
+        return len(self.magnus_steps) > 1
+
+    @property
+    def steps(self) -> tuple:
+        """The steps of the route used (Magnus or Radau IIA) in the computations compared."""
+        return self.implicit_steps if self.method == "implicit" else self.magnus_steps
 
     @property
     def failed(self) -> tuple:
@@ -619,7 +796,7 @@ class FloquetGates:
             out.append("trivial")
         if not self.liouville_relative <= tol["liouville"]:
             out.append("liouville")
-        if self.magnus_steps[1:] and not self.doubling_spread <= tol["doubling"]:
+        if self.doubled and not self.doubling_spread <= tol["doubling"]:
             out.append("doubling")
         return tuple(out)
 
@@ -637,14 +814,20 @@ class FloquetGates:
             "gate_doubling_spread_within_blocks": self.doubling_spread_within_blocks,
             "gates_hold": self.hold,
             "gates_failed": "+".join(self.failed),
+            "floquet_method": self.method,
         }
+
+    def _doubling_words(self) -> str:
+        if self.method == "implicit":
+            return f"doubling {self.implicit_steps[0]} -> {self.implicit_steps[-1]} Radau IIA steps (implicit route)"
+        return f"doubling {self.magnus_steps[0]} -> {self.magnus_steps[-1]} Magnus steps"
 
     def line(self) -> str:
         """One printable line."""
-        d = f"{self.doubling_spread:.2e}" if self.magnus_steps[1:] else "not checked"
+        d = f"{self.doubling_spread:.2e}" if self.doubled else "not checked"
         return (f"gates      |mu_trivial - 1| = {self.trivial_distance:.2e} (tol {self.tolerances['trivial']:.0e}), "
                 f"Liouville relative {self.liouville_relative:.2e} (tol {self.tolerances['liouville']:.0e}), "
-                f"doubling {self.magnus_steps[0]} -> {self.magnus_steps[-1]} Magnus steps: spread {d} "
+                f"{self._doubling_words()}: spread {d} "
                 f"(tol {self.tolerances['doubling']:.0e}; within blocks {self.doubling_spread_within_blocks:.2e}): "
                 + ("hold" if self.hold else "FAILED: " + ", ".join(self.failed)))
 
@@ -925,15 +1108,20 @@ def _gates(f, T, x0, orbit, jacobian, options, fac, schur, exponents, block, tri
         trivial = float("nan")
     liouville = abs(lsum - fac.mean_trace) / max(1.0, abs(fac.mean_trace))
     steps = (fac.magnus_steps,)
+    isteps = (fac.implicit_steps,)
     spread = within = float("nan")
     if options.check_doubling:
         from dataclasses import replace as _replace
 
-        fine_opts = _replace(options, magnus_steps=2 * fac.magnus_steps)
+        if fac.method == "implicit":
+            fine_opts = _replace(options, method="implicit", implicit_steps=2 * fac.implicit_steps)
+        else:
+            fine_opts = _replace(options, magnus_steps=2 * fac.magnus_steps)
         fac2 = monodromy_factors(f, T, x0, orbit=orbit, jacobian=jacobian, options=fine_opts)
         schur2 = periodic_schur(fac2.factors, options=fine_opts)
         e2 = schur2.log_multipliers / T
         steps = (fac.magnus_steps, fac2.magnus_steps)
+        isteps = (fac.implicit_steps, fac2.implicit_steps)
         if schur2.blocks == schur.blocks:
             spread = _match_spread(_reported(exponents, schur.blocks), _reported(e2, schur2.blocks), T)
         else:
@@ -941,6 +1129,7 @@ def _gates(f, T, x0, orbit, jacobian, options, fac, schur, exponents, block, tri
             spread = _match_spread(exponents, e2, T)
         within = _match_spread(exponents, e2, T)
     return FloquetGates(trivial_distance=trivial, liouville_relative=float(liouville), doubling_spread=spread,
-                        doubling_spread_within_blocks=within, magnus_steps=steps,
+                        doubling_spread_within_blocks=within, magnus_steps=steps, method=fac.method,
+                        implicit_steps=isteps,
                         tolerances={"trivial": options.trivial_gate, "liouville": options.liouville_gate,
                                     "doubling": options.doubling_gate})

@@ -1,0 +1,103 @@
+"""The implicit (Radau IIA) monodromy route of stiff variational equations (FloquetOptions.method).
+
+Independent routes: a linear periodic system whose monodromy is known in closed form (a rotating
+frame) with a stiff non-normal block; the Magnus route on a non-stiff robot orbit; a finite-difference
+monodromy of the full nonlinear rate-limited loop (slow).
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+from mmctl.analysis.floquet import FloquetOptions, _match_spread, floquet_analysis, monodromy_factors
+from mmctl.errors import MmctlInputError
+
+TWO_PI = 2.0 * math.pi
+
+
+def rotating_system(fast, omega=TWO_PI, a0=(6.0, -8.0)):
+    """x' = A(t) x, A = [[R(t) A0 R(t)^T, 0], [-fast e1^T, fast]] with R(t) the rotation by omega t.
+
+    With x_s = R(t) y: y' = (A0 - omega J) y (J the rotation generator; J commutes with R), so the
+    slow block's monodromy over T = 2 pi / omega is expm((A0 - omega J) T) (R(T) = I): its exponents
+    are the eigenvalues of A0 - omega J.  The fast row z' = fast (z - x_1) (an actuator lag, 1/|fast|)
+    makes the system block triangular: the third exponent is ``fast``.
+    """
+    A0 = np.diag(a0)
+    J = np.array([[0.0, -1.0], [1.0, 0.0]])
+
+    def A_of(t):
+        t = np.asarray(t, dtype=float)
+        c, s = np.cos(omega * t), np.sin(omega * t)
+        R = np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], -2)
+        A = np.zeros(t.shape + (3, 3))
+        A[..., :2, :2] = R @ A0 @ np.swapaxes(R, -1, -2)
+        A[..., 2, 2] = fast
+        A[..., 2, 0] = -fast
+        return A
+
+    def f(t, X):
+        return np.einsum("...ij,...j->...i", A_of(t), X)
+
+    slow = np.linalg.eigvals(A0 - omega * J)
+    return f, A_of, np.sort(slow.real)[::-1]
+
+
+def _analyse(f, A_of, T, **opts):
+    return floquet_analysis(f, T, np.zeros(3), orbit=lambda t: np.zeros((3, np.size(t))), jacobian=lambda t, X: A_of(t),
+                            options=FloquetOptions(**opts))
+
+
+def test_implicit_route_equals_the_closed_form_with_a_stiff_block():
+    fast = -1.0e3
+    f, A_of, slow = rotating_system(fast)
+    assert np.all(np.abs(slow.imag if np.iscomplexobj(slow) else 0.0) == 0.0)
+    res = _analyse(f, A_of, 1.0, method="implicit")
+    assert res.factors.method == "implicit" and res.gates.method == "implicit"
+    assert res.factors.magnus_steps == 0 and res.factors.implicit_steps >= 1000
+    ex = np.sort(res.exponents.real)[::-1]
+    np.testing.assert_allclose(ex[:2], slow, atol=1e-8, rtol=0)
+    assert np.all(np.abs(res.exponents.imag) <= 1e-9)
+    # the fast exponent itself (e^{-1000} is far below the floating-point range: kept as a sum of logs)
+    assert abs(ex[2] - fast) <= 1e-6 * abs(fast)
+    # the doubling gate doubles the Radau steps
+    assert res.gates.implicit_steps == (res.factors.implicit_steps, 2 * res.factors.implicit_steps)
+    assert res.gates.doubling_spread <= 1e-6 * abs(fast)
+    assert "Radau IIA steps (implicit route)" in res.gates.line()
+
+
+def test_auto_takes_the_implicit_route_only_where_magnus_is_refused():
+    f, A_of, slow = rotating_system(-1.0e3)
+    # Magnus: T max||A|| / step_norm ~ 2.8e3 steps: below the cap, auto keeps Magnus
+    mag = _analyse(f, A_of, 1.0, check_doubling=False)
+    assert mag.factors.method == "magnus" and mag.factors.magnus_steps > 0
+    # with a cap below the steps Magnus needs, "magnus" refuses and "auto" goes implicit
+    from mmctl.analysis.floquet import StiffVariationalEquation
+
+    with pytest.raises(StiffVariationalEquation):
+        _analyse(f, A_of, 1.0, method="magnus", max_magnus_steps=1000, check_doubling=False)
+    auto = _analyse(f, A_of, 1.0, max_magnus_steps=1000, check_doubling=False)
+    assert auto.factors.method == "implicit"
+    np.testing.assert_allclose(np.sort(auto.exponents.real)[::-1][:2], slow, atol=1e-8, rtol=0)
+    assert _match_spread(auto.exponents, mag.exponents, 1.0) <= 1e-3  # the fast exponent: relative 1e-6 (h |fast| = 0.25)
+    # an explicit Magnus step count is kept by auto (no probe: the result is as before)
+    fixed = _analyse(f, A_of, 1.0, magnus_steps=4000, max_magnus_steps=1000, check_doubling=False)
+    assert fixed.factors.method == "magnus" and fixed.factors.magnus_steps == 4000
+
+
+@pytest.mark.parametrize("bad", [{"method": "rk4"}, {"method": None}, {"implicit_steps": 0}, {"implicit_steps": 2.5},
+                                 {"max_implicit_steps": 0}, {"implicit_step_radius": 0.0}, {"implicit_step_radius": math.inf}])
+def test_implicit_options_are_validated(bad):
+    with pytest.raises(MmctlInputError, match="floquet." + next(iter(bad))):
+        FloquetOptions(**bad)
+
+
+def test_the_implicit_step_cap_refuses_by_name():
+    f, A_of, _ = rotating_system(-1.0e3)
+    from mmctl.analysis.floquet import StiffVariationalEquation
+
+    with pytest.raises(StiffVariationalEquation, match="implicit route") as info:
+        monodromy_factors(f, 1.0, np.zeros(3), orbit=lambda t: np.zeros((3, np.size(t))), jacobian=lambda t, X: A_of(t),
+                          options=FloquetOptions(method="implicit", max_implicit_steps=100))
+    assert info.value.field == "floquet.max_implicit_steps"
