@@ -10,7 +10,7 @@ import math
 import numpy as np
 import pytest
 
-from mmctl.analysis.floquet import FloquetOptions, _match_spread, floquet_analysis, monodromy_factors
+from mmctl.analysis.floquet import FloquetOptions, _match_spread, _reported, floquet_analysis, monodromy_factors
 from mmctl.errors import MmctlInputError
 
 TWO_PI = 2.0 * math.pi
@@ -101,3 +101,56 @@ def test_the_implicit_step_cap_refuses_by_name():
         monodromy_factors(f, 1.0, np.zeros(3), orbit=lambda t: np.zeros((3, np.size(t))), jacobian=lambda t, X: A_of(t),
                           options=FloquetOptions(method="implicit", max_implicit_steps=100))
     assert info.value.field == "floquet.max_implicit_steps"
+
+
+@pytest.mark.slow
+def test_implicit_route_gives_the_magnus_exponents_on_a_robot_orbit():
+    # ~10-20 s (the orbit analysis, then 3522 + 7044 Radau steps)
+    # a non-stiff orbit: the Magnus product (auto) and the forced implicit route, same orbit and Jacobians
+    from mmctl.analysis.orbits import analyze_orbit
+    from mmctl.run import run_scenario
+    from mmctl.scenario import load_scenario
+
+    run = run_scenario(load_scenario("orbit-circle-l0.5"))
+    res = analyze_orbit(run.loop, run.x0, transient=run.result, sim_options=run.options, name=run.name)
+    fl = res.floquet
+    assert fl.factors.method == "magnus"
+    imp = floquet_analysis(res.space.field, res.period, res.x0, orbit=res.shooting.orbit,
+                           options=FloquetOptions(method="implicit"))
+    assert imp.factors.method == "implicit" and imp.gates.hold, imp.gates.line()
+    assert imp.blocks == fl.blocks
+    # the reported values (single modes, block means: a defective block's members split by sqrt(error))
+    assert _match_spread(_reported(imp.exponents, imp.blocks), _reported(fl.exponents, fl.blocks), res.period) <= 1e-7
+
+
+@pytest.mark.slow
+def test_rate_limited_orbit_exponents_match_a_finite_difference_monodromy():
+    # the stiff loop (K = 200 1/s, max||A|| ~ 5e4 1/s): auto takes the implicit route; an independent monodromy:
+    # central differences of the full nonlinear actuated loop's flow over one period (columns of Phi)
+    from mmctl.analysis.floquet import integrate_orbit
+    from mmctl.analysis.orbits import analyze_orbit
+    from mmctl.run import run_scenario
+    from mmctl.scenario import load_scenario
+
+    run = run_scenario(load_scenario("orbit-circle-l0.5-rate-limit", ["sim.t_final=4"]))
+    res = analyze_orbit(run.loop, run.x0, transient=run.result, sim_options=run.options, name=run.name)
+    assert res.has_orbit, res.verdict
+    fl = res.floquet
+    assert fl.factors.method == "implicit" and fl.gates.method == "implicit"
+    assert fl.gates.hold, fl.gates.line()
+    assert fl.stability == "stable"
+    T, x0, n = res.period, res.x0, res.x0.size
+    eps = 1e-6
+    M = np.empty((n, n))
+    for j in range(n):
+        e = np.zeros(n)
+        e[j] = eps
+        xp = integrate_orbit(res.space.field, T, x0 + e, rtol=1e-13, atol=1e-13)[0](T)
+        xm = integrate_orbit(res.space.field, T, x0 - e, rtol=1e-13, atol=1e-13)[0](T)
+        M[:, j] = (xp - xm) / (2 * eps)
+    mu = np.linalg.eigvals(M)
+    # the multipliers the finite differences resolve (|mu| > 1e-4: the slow modes; the actuator's e^{-190 T} are not)
+    fd = np.log(mu[np.abs(mu) > 1e-4].astype(complex)) / T
+    ours = fl.exponents[fl.exponents.real * T > np.log(1e-4)]
+    assert fd.size == ours.size >= 5
+    assert _match_spread(fd, ours, T) <= 1e-5

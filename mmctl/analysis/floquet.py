@@ -145,7 +145,7 @@ class FloquetOptions:
     max_magnus_steps: int = 100_000
     method: str = "auto"
     implicit_steps: int | None = None
-    implicit_step_radius: float = 0.25
+    implicit_step_radius: float = 0.05
     max_implicit_steps: int = 2_000_000
 
     def __post_init__(self):
@@ -467,6 +467,34 @@ def monodromy_factors(f, T, x0=None, *, orbit=None, jacobian=None, options: Floq
     )
 
 
+#: Implicit route: Radau steps per interpolation panel of A(t), and Chebyshev nodes per panel.
+_STEPS_PER_PANEL = 64
+_PANEL_NODES = 12
+
+
+def _chebyshev_nodes(m: int):
+    """Chebyshev points of the first kind on [0, 1] and barycentric weights (Berrut & Trefethen, SIAM Rev.
+    46 (2004) 501-517, Eq. (5.3)): :math:`s_j = (1 - \\cos\\theta_j)/2`, :math:`\\theta_j = (2j + 1)\\pi / 2m`,
+    :math:`w_j = (-1)^j \\sin\\theta_j` (the reflection to increasing :math:`s` flips every weight's sign
+    alike, which the barycentric quotient does not see)."""
+    theta = (2.0 * np.arange(m) + 1.0) * math.pi / (2.0 * m)
+    return 0.5 * (1.0 - np.cos(theta)), (-1.0) ** np.arange(m) * np.sin(theta)
+
+
+def _panel_values(A_panel, s_nodes, w, u):
+    """The panels' interpolating polynomials at ``u`` (time in panel lengths), second barycentric form
+    (Berrut & Trefethen Eq. (4.2)): :math:`p(s) = \\sum_j \\frac{w_j}{s - s_j} A_j / \\sum_j \\frac{w_j}{s - s_j}`.
+
+    ``A_panel`` (P, m, n, n), ``u`` (k,) -> (k, n, n)."""
+    P = A_panel.shape[0]
+    p = np.clip(np.floor(u).astype(int), 0, P - 1)
+    d = (u - p)[:, None] - s_nodes[None, :]
+    d[d == 0.0] = 1e-300  # on a node: its weight dominates (the quotient returns that value)
+    c = w[None, :] / d
+    c /= np.sum(c, axis=1, keepdims=True)
+    return np.einsum("kj,kjab->kab", c, A_panel[p])
+
+
 #: Radau IIA, three stages, order 5 (Hairer & Wanner, *Solving ODEs II*, Table IV.5.6): nodes c, matrix a;
 #: stiffly accurate (b = the last row of a), L-stable.
 _S6 = math.sqrt(6.0)
@@ -512,8 +540,11 @@ def _implicit_factors(jacobian, states, T, options, probe=None) -> MonodromyFact
     :math:`N` equal steps of the three-stage Radau IIA collocation method (order 5, L-stable:
     a fast decaying mode is damped for any :math:`h`, never amplified) applied to
     :math:`\\dot\\Phi = A(t)\\Phi`; each step's transition matrix :math:`S_k` (:func:`_radau_steps`)
-    comes from one linear solve, all steps batched, with :math:`A` at the :math:`3N` collocation
-    nodes from batched Jacobian calls.  :math:`N = \\lceil T \\max_t \\varrho(A(t)) /`
+    comes from one linear solve, all steps batched.  :math:`A` (stiff, but varying on the orbit's
+    time scale) is evaluated at 12 Chebyshev nodes on each of :math:`P = \\max(64, \\lceil N/64\\rceil)`
+    panels in batched Jacobian calls and read at the :math:`3N` collocation nodes from the panels'
+    interpolating polynomials (:func:`_panel_values`); doubling :math:`N` doubles :math:`P`, and the
+    Liouville grid's Jacobians are evaluated directly, so both gates also check the interpolation.  :math:`N = \\lceil T \\max_t \\varrho(A(t)) /`
     ``implicit_step_radius`` :math:`\\rceil` (at least 256) with :math:`\\varrho` the spectral radius on
     a probe grid: a stiff loop whose :math:`\\|A\\|` is large through non-normal coupling (an actuator
     lag's :math:`K \\partial c/\\partial x` rows) needs steps on the scale of its eigenvalues only,
@@ -545,19 +576,28 @@ def _implicit_factors(jacobian, states, T, options, probe=None) -> MonodromyFact
                 steps=N, max_jacobian_norm=float(np.max(np.linalg.norm(A_probe, ord=2, axis=(-2, -1)))))
     h = T / N
     g = max(1, int(options.group_range // max(h * spectral, 1e-300)))
-    # chunks of whole groups (bounded memory: the Jacobians of one chunk and its stage matrices)
+    # A(t) on panels: Chebyshev nodes, one batched Jacobian call (chunked); the Radau nodes read the
+    # interpolating polynomial (A varies on the orbit's time scale, not on the stiff one)
+    P = max(64, int(math.ceil(N / _STEPS_PER_PANEL)))
+    L = T / P
+    s_cheb, w_cheb = _chebyshev_nodes(_PANEL_NODES)
+    t_panel = ((np.arange(P)[:, None] + s_cheb[None, :]) * L).reshape(-1)
+    A_panel = np.concatenate([jacobian(t_panel[i:i + _JACOBIAN_CHUNK], states(t_panel[i:i + _JACOBIAN_CHUNK]))
+                              for i in range(0, len(t_panel), _JACOBIAN_CHUNK)])
+    n_jac += len(t_panel)
+    if not np.all(np.isfinite(A_panel)):
+        raise RuntimeError("the Jacobian of the vector field is not finite along the orbit")
+    max_norm = max(float(np.max(np.linalg.norm(A_probe, ord=2, axis=(-2, -1)))),
+                   float(np.max(np.linalg.norm(A_panel, ord=2, axis=(-2, -1)))))
+    A_panel = A_panel.reshape(P, _PANEL_NODES, n, n)
+    # chunks of whole groups (bounded memory: the stage matrices of one chunk)
     chunk = max(g, (_JACOBIAN_CHUNK // (3 * g)) * g)
     factors, bounds = [], [0.0]
-    max_norm = float(np.max(np.linalg.norm(A_probe, ord=2, axis=(-2, -1))))
     with _one_blas_thread():
         for c0 in range(0, N, chunk):
             c1 = min(N, c0 + chunk)
             t_nodes = ((np.arange(c0, c1)[:, None] + _RADAU_C[None, :]) * h).reshape(-1)
-            A_nodes = jacobian(t_nodes, states(t_nodes))
-            n_jac += len(t_nodes)
-            if not np.all(np.isfinite(A_nodes)):
-                raise RuntimeError("the Jacobian of the vector field is not finite along the orbit")
-            max_norm = max(max_norm, float(np.max(np.linalg.norm(A_nodes, ord=2, axis=(-2, -1)))))
+            A_nodes = _panel_values(A_panel, s_cheb, w_cheb, t_nodes / L)
             S = _radau_steps(A_nodes.reshape(c1 - c0, 3, n, n), h)
             for start in range(0, c1 - c0, g):
                 stop = min(c1 - c0, start + g)
@@ -567,8 +607,9 @@ def _implicit_factors(jacobian, states, T, options, probe=None) -> MonodromyFact
                 factors.append(F)
                 bounds.append((c0 + stop) * h)
     bounds[-1] = T
-    # Liouville grid: uniform, never on a collocation node (offset 1/7 of its step)
-    M_grid = max(64, N // 4)
+    # Liouville grid: uniform, direct Jacobians (never on a panel node: offset 1/7 of its step): it also
+    # checks the interpolation
+    M_grid = max(256, 2 * P)
     t_trace = (np.arange(M_grid) + 1.0 / 7.0) * (T / M_grid)
     A_trace = np.concatenate([jacobian(t_trace[i:i + _JACOBIAN_CHUNK], states(t_trace[i:i + _JACOBIAN_CHUNK]))
                               for i in range(0, M_grid, _JACOBIAN_CHUNK)])

@@ -543,7 +543,9 @@ class OrbitAnalysis:
                        f"residual {c['liouville_residual']:.2e} (relative {c['liouville_relative']:.2e})")
             if self.floquet.gates is not None:
                 out.append(self.floquet.gates.line())
-            out.append(f"numerics   {c['magnus_steps']} Magnus steps, {c['schur_passes']} periodic-QR passes, "
+            steps = (f"{c['implicit_steps']} Radau IIA steps (implicit route: the loop is stiff)" if c.get("implicit_steps")
+                     else f"{c['magnus_steps']} Magnus steps")
+            out.append(f"numerics   {steps}, {c['schur_passes']} periodic-QR passes, "
                        f"blocks {c['blocks']}")
             if "designed_max_error" in c:
                 out.append(f"designed   max |block mean - designed pole| = {c['designed_max_error']:.2e}")
@@ -795,6 +797,8 @@ def _checks(loop, fl, shoot, options, matched, internal_idx, n_internal_expected
         "liouville_residual": fl.liouville_residual,
         "liouville_relative": abs(fl.liouville_residual) / max(1.0, abs(fl.mean_trace)),
         "magnus_steps": fl.factors.magnus_steps,
+        "implicit_steps": fl.factors.implicit_steps,
+        "floquet_method": fl.factors.method,
         "schur_passes": fl.schur.passes,
         "blocks": [b - a for a, b in fl.blocks],
         "n_internal": len(internal_idx),
