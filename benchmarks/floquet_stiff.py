@@ -7,8 +7,9 @@ Two loops, both timed in the same run (monodromy factors + periodic Schur, witho
   its orbit shot from the undelayed one as :func:`mmctl.analysis.margins.delay_margins` does;
 * the rate-limited orbit ``orbit-circle-l0.5-rate-limit`` (K = 200 1/s).
 
-Magnus runs with the step rule of ``magnus_steps=None`` and the cap lifted (``max_magnus_steps``
-large enough), so both routes run on both loops; the exponents of the two routes are compared.
+Magnus runs with its step rule (``magnus_steps=None``) when that needs at most 2e5 steps, and with
+the fixed 512 steps of ``DelayOptions.magnus_steps`` (what the delay margin's family uses today);
+the exponents are compared with the implicit route's (all, and the 6 slowest).
 
 Run: ``python benchmarks/floquet_stiff.py [--skip-rate-limit]``.
 """
@@ -19,28 +20,50 @@ import time
 import numpy as np
 
 from mmctl.actuation import ActuatedLoop, PadeDelay
-from mmctl.analysis.floquet import FloquetOptions, _match_spread, _reported, floquet_analysis
+from mmctl.analysis.floquet import FloquetOptions, StiffVariationalEquation, _match_spread, _reported, floquet_analysis
 from mmctl.analysis.orbits import OrbitSpace, analyze_orbit, shoot_periodic_orbit
 from mmctl.run import run_scenario
 from mmctl.scenario import load_scenario
 
 
-def compare(label, field, T, x0, orbit):
-    rows = {}
-    for method in ("magnus", "implicit"):
-        opts = FloquetOptions(method=method, max_magnus_steps=10_000_000, check_doubling=False)
+def _line(name, wall, fl):
+    fac = fl.factors
+    steps = fac.implicit_steps if fac.method == "implicit" else fac.magnus_steps
+    return (f"  {name:24s} {wall:8.2f} s {steps:>9,} steps {fac.subintervals:>6} factors, "
+            f"Liouville rel {abs(fl.liouville_residual) / max(1, abs(fl.mean_trace)):.1e}, leading transverse "
+            f"{fl.max_transverse_real:+.9f} 1/s")
+
+
+def compare(label, field, T, x0, orbit, magnus_cap=200_000):
+    """Both routes on one orbit; Magnus with its own step rule when that needs at most ``magnus_cap`` steps,
+    else with the fixed 512 steps the delay margin's family uses (``DelayOptions.magnus_steps``)."""
+    runs = []
+    implicit = FloquetOptions(method="implicit", check_doubling=False)
+    start = time.perf_counter()
+    fi = floquet_analysis(field, T, x0, orbit=orbit, options=implicit)
+    runs.append(("implicit (default)", time.perf_counter() - start, fi))
+    for name, opts in (("magnus (step rule)", FloquetOptions(method="magnus", max_magnus_steps=magnus_cap, check_doubling=False)),
+                       ("magnus (512 steps)", FloquetOptions(method="magnus", magnus_steps=512, check_doubling=False))):
         start = time.perf_counter()
-        fl = floquet_analysis(field, T, x0, orbit=orbit, options=opts)
-        rows[method] = (time.perf_counter() - start, fl)
-    (tm, fm), (ti, fi) = rows["magnus"], rows["implicit"]
-    spread = _match_spread(_reported(fm.exponents, fm.blocks), _reported(fi.exponents, fi.blocks), T) \
-        if fm.blocks == fi.blocks else _match_spread(fm.exponents, fi.exponents, T)
-    print(f"{label}: n = {fm.n}, max||A|| = {fm.factors.max_jacobian_norm:.3g} 1/s")
-    print(f"  magnus   {tm:8.2f} s  {fm.factors.magnus_steps:>9,} steps, {fm.factors.subintervals:>6} factors, "
-          f"Liouville rel {abs(fm.liouville_residual) / max(1, abs(fm.mean_trace)):.1e}, leading {fm.max_transverse_real:+.9f}")
-    print(f"  implicit {ti:8.2f} s  {fi.factors.implicit_steps:>9,} steps, {fi.factors.subintervals:>6} factors, "
-          f"Liouville rel {abs(fi.liouville_residual) / max(1, abs(fi.mean_trace)):.1e}, leading {fi.max_transverse_real:+.9f}")
-    print(f"  ratio magnus / implicit {tm / ti:.2f}; largest difference of a reported exponent {spread:.2e} 1/s", flush=True)
+        try:
+            fl = floquet_analysis(field, T, x0, orbit=orbit, options=opts)
+        except StiffVariationalEquation as exc:
+            runs.append((name, None, exc))
+            continue
+        runs.append((name, time.perf_counter() - start, fl))
+    print(f"{label}: n = {fi.n}, max||A|| = {fi.factors.max_jacobian_norm:.3g} 1/s")
+    for name, wall, fl in runs:
+        if wall is None:
+            print(f"  {name:24s} not run: needs {fl.steps:,} steps (cap {magnus_cap:,})")
+            continue
+        print(_line(name, wall, fl))
+        if fl is not fi:
+            spread = (_match_spread(_reported(fl.exponents, fl.blocks), _reported(fi.exponents, fi.blocks), T)
+                      if fl.blocks == fi.blocks else _match_spread(fl.exponents, fi.exponents, T))
+            slow = _match_spread(*(np.sort_complex(e[np.argsort(-e.real)][:6]) for e in (fl.exponents, fi.exponents)), T)
+            print(f"  {'':24s} time / implicit {wall / runs[0][1]:.2f}; largest difference to the implicit exponents "
+                  f"{spread:.2e} 1/s (the 6 slowest: {slow:.2e})")
+    sys.stdout.flush()
 
 
 def delay_loop(d=0.05, order=8):

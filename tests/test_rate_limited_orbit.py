@@ -62,7 +62,7 @@ def test_a_stiff_variational_equation_is_refused_and_a_larger_cap_computes_it():
     def f(t, X):
         return np.einsum("ij,...j->...i", A, X)
 
-    opts = FloquetOptions(max_magnus_steps=5000)
+    opts = FloquetOptions(max_magnus_steps=5000, method="magnus")
     with pytest.raises(StiffVariationalEquation, match="too stiff") as info:
         monodromy_factors(f, 1.0, np.ones(3), orbit=lambda t: np.zeros((3, np.size(t))),
                           jacobian=lambda t, X: np.broadcast_to(A, (len(t), 3, 3)), options=opts)
@@ -75,6 +75,11 @@ def test_a_stiff_variational_equation_is_refused_and_a_larger_cap_computes_it():
     M = fac.matrix()
     np.testing.assert_allclose(np.diag(M)[1:], np.exp([-1.0, 0.5]), rtol=1e-12)
     assert abs(M[0, 0]) <= 1e-300 and linalg.expm(A)[0, 0] == 0.0
+    # with the default method ("auto") the same cap takes the implicit route instead of refusing
+    imp = monodromy_factors(f, 1.0, np.ones(3), orbit=lambda t: np.zeros((3, np.size(t))),
+                            jacobian=lambda t, X: np.broadcast_to(A, (len(t), 3, 3)), options=FloquetOptions(max_magnus_steps=5000))
+    assert imp.method == "implicit" and imp.magnus_steps == 0
+    np.testing.assert_allclose(np.diag(imp.matrix())[1:], np.exp([-1.0, 0.5]), rtol=1e-10)
 
 
 def test_max_magnus_steps_is_validated():
@@ -84,13 +89,17 @@ def test_max_magnus_steps_is_validated():
 
 
 @pytest.mark.slow
-def test_margins_on_the_rate_limited_orbit_refuse_by_name(tmp_path, capsys):
+def test_the_rate_limited_orbit_is_refused_by_name_only_when_magnus_is_forced():
     # the rate limiter's 5 ms lag makes the variational equation stiff (max ||A|| ~ 4.8e4 1/s: ~6e5 Magnus steps);
-    # the gain margins need the Floquet exponents: one line naming the field, exit 2, nothing written
-    from mmctl.cli import main
+    # the default (floquet.method = "auto") takes the implicit route (tests/test_floquet_implicit.py); forcing the
+    # Magnus product keeps the refusal naming the scenario field
+    from dataclasses import replace
 
-    out = tmp_path / "m"
-    assert main(["margins", NAME, "--set", "sim.t_final=4", "--out", str(out)]) == 2
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "actuators.rate_bandwidth" in err[0] and "stiff" in err[0], err
-    assert not out.exists()
+    from mmctl.analysis.orbits import OrbitOptions, analyze_orbit
+
+    run = run_scenario(load_scenario(NAME, ["sim.t_final=4"]))
+    opts = OrbitOptions()
+    opts = replace(opts, floquet=replace(opts.floquet, method="magnus"))
+    with pytest.raises(StiffVariationalEquation, match="stiff") as info:
+        analyze_orbit(run.loop, run.x0, transient=run.result, sim_options=run.options, options=opts, name=run.name)
+    assert info.value.field == "actuators.rate_bandwidth" and "floquet.max_magnus_steps" in info.value.message

@@ -470,6 +470,8 @@ def monodromy_factors(f, T, x0=None, *, orbit=None, jacobian=None, options: Floq
 #: Implicit route: Radau steps per interpolation panel of A(t), and Chebyshev nodes per panel.
 _STEPS_PER_PANEL = 64
 _PANEL_NODES = 12
+#: Entries of the stage matrices held at once by the implicit route (8e6 doubles: 64 MB).
+_STAGE_CHUNK_ENTRIES = 8_000_000
 
 
 def _chebyshev_nodes(m: int):
@@ -591,7 +593,7 @@ def _implicit_factors(jacobian, states, T, options, probe=None) -> MonodromyFact
                    float(np.max(np.linalg.norm(A_panel, ord=2, axis=(-2, -1)))))
     A_panel = A_panel.reshape(P, _PANEL_NODES, n, n)
     # chunks of whole groups (bounded memory: the stage matrices of one chunk)
-    chunk = max(g, (_JACOBIAN_CHUNK // (3 * g)) * g)
+    chunk = max(g, (max(1, _STAGE_CHUNK_ENTRIES // (9 * n * n)) // g) * g)
     factors, bounds = [], [0.0]
     with _one_blas_thread():
         for c0 in range(0, N, chunk):

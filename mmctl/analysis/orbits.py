@@ -873,7 +873,8 @@ def _stiff_loop_error(loop, exc: StiffVariationalEquation) -> StiffVariationalEq
     An :class:`~mmctl.actuation.ActuatedLoop` adds actuator states on the actuator's time scale
     (a rate limiter's bandwidth K: its Jacobian rows are K times the command's sensitivity):
     the field named is ``actuators.rate_bandwidth`` (a rate limiter) or ``actuators`` (other
-    actuator dynamics); a plain loop keeps ``floquet.max_magnus_steps``.
+    actuator dynamics); a plain loop keeps the refusing option's field (``floquet.max_magnus_steps``
+    with ``floquet.method = "magnus"``, ``floquet.max_implicit_steps`` beyond the implicit route's cap).
     """
     dynamics = getattr(loop, "dynamics", None)
     if dynamics is None:
@@ -886,7 +887,7 @@ def _stiff_loop_error(loop, exc: StiffVariationalEquation) -> StiffVariationalEq
     else:
         field_name, why = "actuators", f"the actuator dynamics ({type(dynamics).__name__}) make the loop stiff"
     return StiffVariationalEquation(
-        field_name, f"no Floquet analysis of this loop: {why}; {exc.message} (floquet.max_magnus_steps); "
+        field_name, f"no Floquet analysis of this loop: {why}; {exc.message} ({exc.field}); "
                     "the initial-offset margins (by simulation: mmctl margins --channels none) still apply",
         steps=exc.steps, max_jacobian_norm=exc.max_jacobian_norm)
 
