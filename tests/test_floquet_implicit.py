@@ -124,33 +124,39 @@ def test_implicit_route_gives_the_magnus_exponents_on_a_robot_orbit():
 
 
 @pytest.mark.slow
-def test_rate_limited_orbit_exponents_match_a_finite_difference_monodromy():
-    # the stiff loop (K = 200 1/s, max||A|| ~ 5e4 1/s): auto takes the implicit route; an independent monodromy:
-    # central differences of the full nonlinear actuated loop's flow over one period (columns of Phi)
+def test_rate_limited_orbit_transition_matrix_matches_finite_differences():
+    # the stiff loop (K = 200 1/s, max||A|| ~ 5e4 1/s): auto takes the implicit route.  The scenario starts ON its
+    # orbit (T = 2 pi, periodic to 1e-9: tests/test_rate_limited_orbit.py), so the orbit is integrated from there.
+    # Independent route: central differences of the full nonlinear actuated loop's flow (columns of Phi) over the
+    # first factors (about T/8: over a whole period the slow multipliers e^{-10} ... e^{-39} are below what the
+    # differences resolve)
     from mmctl.analysis.floquet import integrate_orbit
-    from mmctl.analysis.orbits import analyze_orbit
-    from mmctl.run import run_scenario
+    from mmctl.analysis.orbits import OrbitSpace
+    from mmctl.assemble import build_closed_loop, initial_state
     from mmctl.scenario import load_scenario
 
-    run = run_scenario(load_scenario("orbit-circle-l0.5-rate-limit", ["sim.t_final=4"]))
-    res = analyze_orbit(run.loop, run.x0, transient=run.result, sim_options=run.options, name=run.name)
-    assert res.has_orbit, res.verdict
-    fl = res.floquet
+    sc = load_scenario("orbit-circle-l0.5-rate-limit")
+    loop = build_closed_loop(sc)
+    X0 = initial_state(sc, loop)
+    space = OrbitSpace.from_loop(loop, X0)
+    x0, T = space.reduce(X0), TWO_PI
+    orbit, _ = integrate_orbit(space.field, T, x0)
+    fl = floquet_analysis(space.field, T, x0, orbit=orbit)
     assert fl.factors.method == "implicit" and fl.gates.method == "implicit"
-    assert fl.gates.hold, fl.gates.line()
+    assert fl.gates.doubled and fl.gates.trivial_distance <= 1e-6, fl.gates.line()
     assert fl.stability == "stable"
-    T, x0, n = res.period, res.x0, res.x0.size
+    n = x0.size
+    k = int(np.searchsorted(fl.factors.boundaries, T / 8))
+    tb = float(fl.factors.boundaries[k])
+    Phi = np.eye(n)
+    for F in fl.factors.factors[:k]:
+        Phi = F @ Phi
     eps = 1e-6
-    M = np.empty((n, n))
+    fd = np.empty((n, n))
     for j in range(n):
         e = np.zeros(n)
         e[j] = eps
-        xp = integrate_orbit(res.space.field, T, x0 + e, rtol=1e-13, atol=1e-13)[0](T)
-        xm = integrate_orbit(res.space.field, T, x0 - e, rtol=1e-13, atol=1e-13)[0](T)
-        M[:, j] = (xp - xm) / (2 * eps)
-    mu = np.linalg.eigvals(M)
-    # the multipliers the finite differences resolve (|mu| > 1e-4: the slow modes; the actuator's e^{-190 T} are not)
-    fd = np.log(mu[np.abs(mu) > 1e-4].astype(complex)) / T
-    ours = fl.exponents[fl.exponents.real * T > np.log(1e-4)]
-    assert fd.size == ours.size >= 5
-    assert _match_spread(fd, ours, T) <= 1e-5
+        xp = integrate_orbit(space.field, tb, x0 + e, rtol=1e-13, atol=1e-13)[0](tb)
+        xm = integrate_orbit(space.field, tb, x0 - e, rtol=1e-13, atol=1e-13)[0](tb)
+        fd[:, j] = (xp - xm) / (2 * eps)
+    assert np.max(np.abs(fd - Phi)) <= 1e-5 * np.max(np.abs(Phi)), np.max(np.abs(fd - Phi))
