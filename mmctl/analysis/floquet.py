@@ -9,7 +9,10 @@ Given a field :math:`\\dot x = f(t, x)` (BATCHED: ``f(t, X)`` with ``X`` of shap
   of the orbit (:func:`central_difference_jacobian`);
 * the monodromy :math:`M = \\Phi(T)` as a product of well-conditioned factors, one per
   sub-interval, each integrated by the sixth-order Magnus method (Gauss-Legendre nodes;
-  Blanes, Casas & Ros, BIT 40 (2000) 434-450) (:func:`monodromy_factors`);
+  Blanes, Casas & Ros, BIT 40 (2000) 434-450) (:func:`monodromy_factors`); a STIFF equation
+  (Magnus would need more than ``max_magnus_steps``: actuator dynamics) takes the implicit route
+  instead, fixed Radau IIA steps sized by the spectral radius of A (:func:`_implicit_factors`,
+  ``FloquetOptions.method``);
 * the Floquet multipliers and exponents from the PERIODIC Schur decomposition of that
   product, computed by periodic QR (simultaneous subspace) iteration over the factors
   (:func:`periodic_schur`).  The monodromy matrix itself is useless for strongly stable
