@@ -11,7 +11,7 @@ Magnus runs with its step rule (``magnus_steps=None``) when that needs at most 2
 the fixed 512 steps of ``DelayOptions.magnus_steps`` (what the delay margin's family uses today);
 the exponents are compared with the implicit route's (all, and the 6 slowest).
 
-Run: ``python benchmarks/floquet_stiff.py [--skip-rate-limit]``.
+Run: ``python benchmarks/floquet_stiff.py [--skip-delay] [--skip-rate-limit]``.
 """
 
 import sys
@@ -81,13 +81,23 @@ def delay_loop(d=0.05, order=8):
 
 
 def rate_limited_loop():
-    run = run_scenario(load_scenario("orbit-circle-l0.5-rate-limit", ["sim.t_final=4"]))
-    res = analyze_orbit(run.loop, run.x0, transient=run.result, sim_options=run.options, name=run.name)
-    assert res.has_orbit, res.verdict
-    return res.space.field, res.period, res.x0, res.shooting.orbit
+    # the scenario starts ON its orbit (T = 2 pi, periodic to 1e-9: tests/test_rate_limited_orbit.py)
+    import math
+
+    from mmctl.analysis.floquet import integrate_orbit
+    from mmctl.assemble import build_closed_loop, initial_state
+
+    sc = load_scenario("orbit-circle-l0.5-rate-limit")
+    loop = build_closed_loop(sc)
+    X0 = initial_state(sc, loop)
+    space = OrbitSpace.from_loop(loop, X0)
+    x0 = space.reduce(X0)
+    orbit, _ = integrate_orbit(space.field, 2 * math.pi, x0)
+    return space.field, 2 * math.pi, x0, orbit
 
 
 if __name__ == "__main__":
-    compare("Padé-8 input delay d = 0.05 s on orbit-circle-l0.5", *delay_loop())
+    if "--skip-delay" not in sys.argv:
+        compare("Padé-8 input delay d = 0.05 s on orbit-circle-l0.5", *delay_loop())
     if "--skip-rate-limit" not in sys.argv:
         compare("orbit-circle-l0.5-rate-limit", *rate_limited_loop())
