@@ -42,6 +42,7 @@ def compare(label, field, T, x0, orbit, magnus_cap=200_000):
     start = time.perf_counter()
     fi = floquet_analysis(field, T, x0, orbit=orbit, options=implicit)
     runs.append(("implicit (default)", time.perf_counter() - start, fi))
+    print(label + ":", _line("implicit (default)", runs[0][1], fi).strip(), flush=True)
     for name, opts in (("magnus (step rule)", FloquetOptions(method="magnus", max_magnus_steps=magnus_cap, check_doubling=False)),
                        ("magnus (512 steps)", FloquetOptions(method="magnus", magnus_steps=512, check_doubling=False))):
         start = time.perf_counter()
@@ -50,11 +51,17 @@ def compare(label, field, T, x0, orbit, magnus_cap=200_000):
         except StiffVariationalEquation as exc:
             runs.append((name, None, exc))
             continue
+        except (RuntimeError, FloatingPointError, np.linalg.LinAlgError, ValueError) as exc:
+            runs.append((name, -1.0, exc))
+            continue
         runs.append((name, time.perf_counter() - start, fl))
     print(f"{label}: n = {fi.n}, max||A|| = {fi.factors.max_jacobian_norm:.3g} 1/s")
     for name, wall, fl in runs:
         if wall is None:
             print(f"  {name:24s} not run: needs {fl.steps:,} steps (cap {magnus_cap:,})")
+            continue
+        if wall < 0:
+            print(f"  {name:24s} failed: {type(fl).__name__}: {fl}")
             continue
         print(_line(name, wall, fl))
         if fl is not fi:
