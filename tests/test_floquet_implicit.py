@@ -143,7 +143,10 @@ def test_rate_limited_orbit_transition_matrix_matches_finite_differences():
     orbit, _ = integrate_orbit(space.field, T, x0)
     fl = floquet_analysis(space.field, T, x0, orbit=orbit)
     assert fl.factors.method == "implicit" and fl.gates.method == "implicit"
-    assert fl.gates.doubled and fl.gates.trivial_distance <= 1e-6, fl.gates.line()
+    assert fl.gates.doubled and fl.gates.hold, fl.gates.line()
+    # the bundled orbits' doubling gate (tests/test_floquet_gates.py, Magnus): doubling the Radau steps changes no
+    # reported exponent by more than 1e-8 here too (measured 8.1e-9 with 24357 -> 48714 steps)
+    assert fl.gates.doubling_spread <= 1e-8, fl.gates.line()
     assert fl.stability == "stable"
     n = x0.size
     k = int(np.searchsorted(fl.factors.boundaries, T / 8))
