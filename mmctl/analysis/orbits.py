@@ -543,7 +543,9 @@ class OrbitAnalysis:
                        f"residual {c['liouville_residual']:.2e} (relative {c['liouville_relative']:.2e})")
             if self.floquet.gates is not None:
                 out.append(self.floquet.gates.line())
-            out.append(f"numerics   {c['magnus_steps']} Magnus steps, {c['schur_passes']} periodic-QR passes, "
+            steps = (f"{c['implicit_steps']} Radau IIA steps (implicit route: the loop is stiff)" if c.get("implicit_steps")
+                     else f"{c['magnus_steps']} Magnus steps")
+            out.append(f"numerics   {steps}, {c['schur_passes']} periodic-QR passes, "
                        f"blocks {c['blocks']}")
             if "designed_max_error" in c:
                 out.append(f"designed   max |block mean - designed pole| = {c['designed_max_error']:.2e}")
@@ -844,6 +846,8 @@ def _checks(loop, fl, shoot, options, matched, internal_idx, n_internal_expected
         "liouville_residual": fl.liouville_residual,
         "liouville_relative": abs(fl.liouville_residual) / max(1.0, abs(fl.mean_trace)),
         "magnus_steps": fl.factors.magnus_steps,
+        "implicit_steps": fl.factors.implicit_steps,
+        "floquet_method": fl.factors.method,
         "schur_passes": fl.schur.passes,
         "blocks": [b - a for a, b in fl.blocks],
         "n_internal": len(internal_idx),
@@ -918,7 +922,8 @@ def _stiff_loop_error(loop, exc: StiffVariationalEquation) -> StiffVariationalEq
     An :class:`~mmctl.actuation.ActuatedLoop` adds actuator states on the actuator's time scale
     (a rate limiter's bandwidth K: its Jacobian rows are K times the command's sensitivity):
     the field named is ``actuators.rate_bandwidth`` (a rate limiter) or ``actuators`` (other
-    actuator dynamics); a plain loop keeps ``floquet.max_magnus_steps``.
+    actuator dynamics); a plain loop keeps the refusing option's field (``floquet.max_magnus_steps``
+    with ``floquet.method = "magnus"``, ``floquet.max_implicit_steps`` beyond the implicit route's cap).
     """
     dynamics = getattr(loop, "dynamics", None)
     if dynamics is None:
@@ -931,7 +936,7 @@ def _stiff_loop_error(loop, exc: StiffVariationalEquation) -> StiffVariationalEq
     else:
         field_name, why = "actuators", f"the actuator dynamics ({type(dynamics).__name__}) make the loop stiff"
     return StiffVariationalEquation(
-        field_name, f"no Floquet analysis of this loop: {why}; {exc.message} (floquet.max_magnus_steps); "
+        field_name, f"no Floquet analysis of this loop: {why}; {exc.message} ({exc.field}); "
                     "the initial-offset margins (by simulation: mmctl margins --channels none) still apply",
         steps=exc.steps, max_jacobian_norm=exc.max_jacobian_norm)
 
