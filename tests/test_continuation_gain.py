@@ -127,23 +127,17 @@ def test_cli_continue_in_the_gain_finds_the_torus(tmp_path, capsys):
 
 
 @pytest.mark.slow
-def test_cli_continue_in_the_delay_refuses_cleanly_or_finds_the_delay_margin(tmp_path, capsys):
-    """Today the Floquet analysis refuses the Padé loop as too stiff: one line naming actuators.delay, exit 2,
-    nothing written.  With a stiff-capable monodromy the continuation must instead find the orbit lost near the
+def test_cli_continue_in_the_delay_finds_the_delay_margin(tmp_path, capsys):
+    """Continuation in actuators.delay (the Padé-8 loop, a fixed Magnus product) loses the orbit near the
     physical-input delay margin (0.0587 s, mmctl margins --delay input; docs/robustness.md)."""
     import pandas as pd
 
     from mmctl.cli import main
 
     out = tmp_path / "d"
-    rc = main(["continue", BASE, "--param", "actuators.delay", "--from", "0.03", "--to", "0.07", "--step", "0.005",
-               "--step-max", "0.01", "--out", str(out)])
+    rc = main(["continue", BASE, "--param", "actuators.delay", "--from", "0.05", "--to", "0.065", "--step", "0.005",
+               "--step-max", "0.005", "--out", str(out)])
     captured = capsys.readouterr()
-    if rc == 2:
-        err = captured.err.strip().splitlines()
-        assert len(err) == 1 and "actuators.delay" in err[0] and "stiff" in err[0] and "Traceback" not in captured.err, err
-        assert not out.exists()
-        return
     assert rc == 0, captured.err
     b = pd.read_csv(out / "boundaries.csv")
     lost = b[b["type"].isin(["torus", "fold", "branch point", "period doubling"])]

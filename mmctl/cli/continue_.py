@@ -72,7 +72,9 @@ def register(subparsers) -> None:
 def run(args) -> int:
     """Run ``mmctl continue``."""
     from mmctl.analysis.continuation import ContinuationOptions, continue_orbit, loop_family_orbits
-    from mmctl.analysis.floquet import StiffVariationalEquation
+    from dataclasses import replace
+
+    from mmctl.analysis.floquet import FloquetOptions, StiffVariationalEquation
     from mmctl.analysis.orbits import OrbitOptions
     from mmctl.columns import write_columns
     from mmctl.families import ScenarioFamily, parse_fields
@@ -96,16 +98,25 @@ def run(args) -> int:
     family.scenario(p_to)  # the end value must be a valid scenario too (one line naming the field if not)
     start_scenario = family.scenario(p_from)
     section = parse_float(args.section, "--section")
+    orbit_options = OrbitOptions(section=section)
     if family.ties_delay or family.has_delay:
-        # the least stiff member: the Padé block's Jacobian entries scale as 1/d, so when the largest delay
-        # of the range is refused every member with d > 0 is (and the branch cannot leave d = 0)
-        with _stiff_names(family, StiffVariationalEquation):
-            _probe_pade_floquet(family, max(p_from, p_to) if family.ties_delay else p_from, section)
+        # The Padé states make the norm-based Magnus step rule ask for 1e7 steps (entries ~1/d) and the implicit
+        # route 1e5 Radau steps (17 min a point at order 8); on the orbit A(t) varies slowly, and a FIXED Magnus
+        # product is exact for constant A at any step: the delay margins' 512 steps, the doubling gate (1024)
+        # reporting the spread at every point (benchmarks/floquet_stiff.py: 512 steps agree with the implicit
+        # route to 2.5e-5 1/s on the Padé-8 loop at d = 0.05 s).
+        from mmctl.analysis.margins import DelayOptions
+
+        steps = DelayOptions().magnus_steps
+        fixed = FloquetOptions(magnus_steps=steps)
+        options = replace(options, floquet=fixed, magnus_steps=steps)
+        orbit_options = replace(orbit_options, floquet=fixed)
+        console.status(f"floquet    a loop with a Padé delay: {steps} Magnus steps per period (doubling gate: {2 * steps})")
     with output_folder(args) as folder, _stiff_names(family, StiffVariationalEquation):
         try:
             problem_of, start, beyond = loop_family_orbits(
                 family.loop, p_from, family.initial_state(p_from), sim_options=family.sim_options(p_from),
-                orbit_options=OrbitOptions(section=section), parameter_name=family.name)
+                orbit_options=orbit_options, parameter_name=family.name)
         except MmctlInputError as exc:
             if exc.field == "continuation.start":
                 raise MmctlInputError("--from", exc.message) from None
@@ -156,47 +167,3 @@ class _stiff_names:
         return False
 
 
-def _probe_pade_floquet(family, p, section: float) -> None:
-    """The Floquet analysis of the Padé loop at ``p`` on the PLAIN loop's orbit with the Padé states at rest
-    (:meth:`~mmctl.actuation.ActuatedLoop.augment`), before the continuation's own start (``p``: the
-    largest delay of the range, the least stiff member).
-
-    The start (a transient, Poincaré returns and shooting of the stiff Padé loop) takes minutes; the
-    Floquet analysis that follows it refuses a variational equation too stiff for its Magnus product
-    from the Jacobian's norm along the orbit.  On the plain orbit (exact for the circle, where the
-    delay does not move the orbit; close elsewhere) the same analysis gives that verdict in seconds:
-    :class:`~mmctl.analysis.floquet.StiffVariationalEquation` propagates (the caller names
-    ``actuators.delay``).  When it is not refused the result is discarded and the continuation starts
-    as usual.  Without a plain orbit nothing is probed.
-    """
-    import numpy as np
-
-    from mmctl.analysis.floquet import floquet_analysis
-    from mmctl.analysis.orbits import OrbitOptions, OrbitSpace, analyze_orbit
-
-    sc = family.scenario(p)
-    aloop = family.loop(p)
-    plain = getattr(aloop, "loop", aloop)
-    try:
-        nominal = analyze_orbit(plain, plain.initial_state(sc.initial.q, sc.initial.v), sim_options=family.sim_options(p),
-                                options=OrbitOptions(section=section))
-    except MmctlInputError:
-        return
-    if not nominal.has_orbit or aloop is plain:
-        return
-    template = aloop.augment(nominal.space.full(nominal.x0))
-    space = OrbitSpace.from_loop(aloop, template)
-
-    def orbit(t):
-        x_plain = nominal.space.full(np.asarray(nominal.shooting.orbit(t), dtype=float).T)
-        return space.reduce(aloop.augment(x_plain)).T
-
-    x0 = space.reduce(template)
-    from mmctl.analysis.floquet import StiffVariationalEquation
-
-    try:
-        floquet_analysis(space.field, nominal.period, x0, orbit=orbit)
-    except StiffVariationalEquation:
-        raise
-    except (MmctlInputError, RuntimeError, ValueError, np.linalg.LinAlgError):
-        return  # only the stiffness verdict is wanted here; the continuation's own start decides the rest
