@@ -757,7 +757,7 @@ def _actuator_share(space, fl, x0) -> np.ndarray:
     share = np.full(fl.n, np.nan)
     loop = space.loop
     dynamics = getattr(loop, "dynamics", None)
-    if dynamics is None or not hasattr(loop, "n_base_states"):
+    if dynamics is None:  # a plain loop: no actuator states
         return share
     nb = loop.n_base_states
     X = space.full(x0)
