@@ -103,3 +103,26 @@ def test_the_rate_limited_orbit_is_refused_by_name_only_when_magnus_is_forced():
     with pytest.raises(StiffVariationalEquation, match="stiff") as info:
         analyze_orbit(run.loop, run.x0, transient=run.result, sim_options=run.options, options=opts, name=run.name)
     assert info.value.field == "actuators.rate_bandwidth" and "floquet.max_magnus_steps" in info.value.message
+
+
+@pytest.mark.slow
+def test_the_actuator_modes_of_the_rate_limited_orbit_are_attributed_to_it():
+    # the limiter adds four modes near -K = -200 1/s (its lag, the plant barely moving): attributed to the actuator,
+    # not counted as internal; the internal (zero-dynamics) mode stays the one expected.  A fixed Magnus product
+    # (512 steps, the delay margins' choice: on this orbit it agrees with the implicit route to 2.4e-8 1/s,
+    # benchmarks/floquet_stiff.py) keeps the test short.
+    from dataclasses import replace
+
+    from mmctl.analysis.orbits import OrbitOptions, analyze_orbit
+
+    run = run_scenario(load_scenario(NAME, ["sim.t_final=4"]))
+    opts = OrbitOptions()
+    opts = replace(opts, floquet=replace(opts.floquet, magnus_steps=512))
+    res = analyze_orbit(run.loop, run.x0, transient=run.result, sim_options=run.options, options=opts, name=run.name)
+    assert res.has_orbit and res.floquet.gates.hold
+    modes = res.modes
+    actuator = modes[modes["attribution"].str.startswith("actuator")]
+    assert len(actuator) == run.loop.n_actuator_states == 4
+    assert np.all(actuator["exponent_real"] < -150.0)  # near -K: the limiter's lag
+    assert np.all(modes.loc[~modes.index.isin(actuator.index), "exponent_real"] > -60.0)  # the rest are the plant's
+    assert res.checks["n_internal"] == res.checks["n_internal_expected"] == 1

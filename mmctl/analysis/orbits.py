@@ -752,7 +752,9 @@ def _actuator_share(space, fl, x0) -> np.ndarray:
     \\delta z_{rest}\\| + \\|\\delta z_{rest}\\|)` compares two forces (no unit mix): near 1 for a mode of
     the actuator (the plant barely moves, the actuator relaxes to its command), near 0 for a plant
     mode the actuator follows (a first-order lag of bandwidth :math:`K` under a mode of exponent
-    :math:`\\lambda`: about :math:`|\\lambda| / K`).
+    :math:`\\lambda`: about :math:`|\\lambda| / K`).  A mode whose eigenvector underflows (a multiplier
+    like :math:`e^{-200 T}`) is the actuator's when its exponent lies within 25 % of one of the actuator's
+    own poles (the eigenvalues of :math:`\\partial \\dot z / \\partial z` at the orbit point).
     """
     share = np.full(fl.n, np.nan)
     loop = space.loop
@@ -767,9 +769,21 @@ def _actuator_share(space, fl, x0) -> np.ndarray:
         return np.asarray(dynamics.steady_state(loop.command(x)), dtype=float)
 
     h = 1e-6 * max(1.0, float(np.max(np.abs(xb))))
+    # the actuator's own poles at the orbit point (its rate's Jacobian in z): the fallback for a mode so
+    # fast that its eigenvector underflows (a multiplier e^{-200 T}: no finite eigenvector to read)
+    z0, c0 = X[nb:], loop.command(xb)
+    hz = 1e-6 * max(1.0, float(np.max(np.abs(z0))) if z0.size else 1.0)
+    Jz = np.column_stack([(dynamics.rate(z0 + hz * e, c0) - dynamics.rate(z0 - hz * e, c0)) / (2 * hz) for e in np.eye(z0.size)])
+    own = np.linalg.eigvals(Jz) if Jz.size else np.zeros(0)
+    own = own[np.abs(own) > 0]
     for i in range(fl.n):
         v = fl.eigenvectors[:, i]
-        if i == fl.trivial_index or not np.all(np.isfinite(v)):
+        if i == fl.trivial_index:
+            continue
+        if not np.all(np.isfinite(v)):
+            lam = complex(fl.exponents[i])
+            if own.size and float(np.min(np.abs(lam - own) / np.abs(own))) < 0.25:
+                share[i] = 1.0  # within 25 % of an actuator pole and far too fast to read: the actuator's
             continue
         V = np.zeros(loop.n_states, dtype=complex)
         V[space.dynamic] = v
