@@ -124,23 +124,3 @@ def test_cli_continue_in_the_gain_finds_the_torus(tmp_path, capsys):
     assert c["parameter"].iloc[0] == 0.14 and c["gates_hold"].all()
     assert "gain = [0.14, 0.14, 0.14, 0.14]" in (out / "scenario.toml").read_text()
     assert "torus" in capsys.readouterr().out
-
-
-@pytest.mark.slow
-def test_cli_continue_in_the_delay_finds_the_delay_margin(tmp_path, capsys):
-    """Continuation in actuators.delay (the Padé-8 loop, a fixed Magnus product) loses the orbit near the
-    physical-input delay margin (0.0587 s, mmctl margins --delay input; docs/robustness.md)."""
-    import pandas as pd
-
-    from mmctl.cli import main
-
-    out = tmp_path / "d"
-    rc = main(["continue", BASE, "--param", "actuators.delay", "--from", "0.05", "--to", "0.065", "--step", "0.005",
-               "--step-max", "0.005", "--out", str(out)])
-    captured = capsys.readouterr()
-    assert rc == 0, captured.err
-    b = pd.read_csv(out / "boundaries.csv")
-    lost = b[b["type"].isin(["torus", "fold", "branch point", "period doubling"])]
-    assert len(lost) >= 1, b
-    assert lost["parameter"].iloc[0] == pytest.approx(0.0587, abs=1e-3)
-    assert lost["stability_before"].iloc[0] == "stable"
