@@ -218,14 +218,21 @@ def run(args) -> int:
     from mmctl.actuation import ActuatedLoop
 
     delay_note = None
-    if isinstance(run_.loop, ActuatedLoop) and "linearized" in delay_points:
+    if isinstance(run_.loop, ActuatedLoop) and delay_points:
         # the actuator dynamics act on the physical input: a delay before them is taken there (ActuatorChain)
         if args.delay == "linearized":
             raise MmctlInputError("--delay", "a loop with actuator dynamics ([actuators] rate_max) takes the delay at the "
                                   "physical input, before them: use --delay input")
-        delay_points = tuple(p for p in delay_points if p != "linearized")
-        delay_note = ("input delay on the linearized input v: not computed (the loop's rate limit acts on the physical "
-                      "input u; the delay is taken there, before the limiter)")
+        if args.delay is None:
+            # not by default: measured on orbit-circle-l0.5-rate-limit, Padé order 2 alone took 8 min 50 s
+            delay_points = ()
+            delay_note = ("input delay: not computed by default on a rate-limited loop (minutes per Padé order: ask for "
+                          "it with --delay input, the delay taken before the limiter)")
+        else:
+            delay_points = tuple(p for p in delay_points if p != "linearized")
+            if args.delay == "both":
+                delay_note = ("input delay on the linearized input v: not computed (the loop's rate limit acts on the "
+                              "physical input u; the delay is taken there, before the limiter)")
     from mmctl.analysis.margins import rate_limits
 
     saturated = any(math.isfinite(u) for u in tuple(run_.loop.actuator.u_max) + rate_limits(run_.loop))
