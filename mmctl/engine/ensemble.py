@@ -49,12 +49,10 @@ _N_ACC = 17
 
 
 def output_grid(options: SimOptions) -> np.ndarray:
-    """The output times of a run, as :func:`mmctl.simulate.simulate` builds them."""
-    grid = np.arange(0.0, options.t_final + 0.5 * options.dt_output, options.dt_output)
-    grid = grid[grid <= options.t_final + 1e-12]
-    if grid[-1] < options.t_final - 1e-12:
-        grid = np.append(grid, options.t_final)
-    return grid
+    """The output times of a run, as :func:`mmctl.simulate.simulate` builds them (its ``_output_grid``)."""
+    from mmctl.simulate import _output_grid
+
+    return _output_grid(options)
 
 
 def _thresholds(options: SimOptions) -> np.ndarray:
