@@ -189,3 +189,45 @@ def test_bad_options(kwargs, field):
 def test_bad_period():
     with pytest.raises(MmctlInputError, match="period"):
         floquet_analysis(hopf, -1.0, np.array([1.0, 0.0]))
+
+
+def _identical_pade_channels(order: int, d: float = 0.03):
+    """A slow rotating plant driving four IDENTICAL Padé-delay channels that feed back weakly (the shape of
+    a loop with an input delay on four channels: equal multipliers, factors spanning e^{-50} .. 1)."""
+    from mmctl.actuation import PadeDelay
+
+    Ap, Bp, Cp, _ = PadeDelay(d, order).matrices()
+    m = Ap.shape[0]
+    A = np.zeros((2 + 4 * m, 2 + 4 * m))
+    A[:2, :2] = [[-0.3, 1.0], [-1.0, -0.3]]
+    for c in range(4):
+        s = 2 + c * m
+        A[s:s + m, s:s + m] = Ap
+        A[s:s + m, 0] = Bp
+        A[1, s:s + m] += 0.05 * Cp
+    return A
+
+
+def test_periodic_schur_stops_when_couplings_stall_at_the_rounding_floor(monkeypatch):
+    # Four identical Padé-4 channels: some couplings below block_tol stop decaying near 1e-10 (rounding), so the
+    # old rule (below 1e-4 block_tol, or a block above block_tol) never held and the iteration ran max_periods
+    # (a Padé-8 robot loop: 4000 passes, 247 s); the floor rule stops it with the exponents = eig(A).
+    from mmctl.analysis import floquet
+
+    A = _identical_pade_channels(4)
+    T, K = 2 * math.pi, 64
+    factors = np.repeat(expm(A * T / K)[None], K, axis=0)
+    opts = FloquetOptions(max_periods=200)
+    s = periodic_schur(factors, options=opts)
+    assert s.passes < opts.max_periods
+    stalled = s.coupling[(s.coupling < opts.block_tol) & (s.coupling > opts.block_tol * 1e-4)]
+    assert stalled.size >= 1  # the case exercises the rule
+    lam = np.linalg.eigvals(A)
+    ex = s.log_multipliers / T
+    # every exponent (the fastest near -190 1/s) matched one to one with an eigenvalue of A
+    assert floquet._match_spread(ex, lam, T) < 1e-6 * np.max(np.abs(lam))
+    slow = np.sort(ex.real)[-2:]
+    np.testing.assert_allclose(slow, np.sort(lam.real)[-2:], rtol=1e-10)
+    # without the floor rule the same product runs to max_periods
+    monkeypatch.setattr(floquet, "_FLOOR_WINDOW", 10**9)
+    assert periodic_schur(factors, options=opts).passes == opts.max_periods

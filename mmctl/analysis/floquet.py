@@ -690,6 +690,11 @@ class PeriodicSchur:
         return self.C @ P
 
 
+#: Passes over which a coupling below ``block_tol`` must halve, or count as settled at its rounding floor
+#: (:func:`periodic_schur`: a steady decay of at most 1.5 % a pass is still followed).
+_FLOOR_WINDOW = 50
+
+
 def _qr_pass(factors, Q):
     Rs = []
     for F in factors:
@@ -714,6 +719,11 @@ def periodic_schur(factors, *, options: FloquetOptions | None = None, Q0=None) -
     coupling stops decaying geometrically (equal moduli: repeated or defective poles,
     complex pairs) are kept as blocks, and their multipliers computed from the block's
     small matrix :math:`C_{bb} \\prod_k (R_k)_{bb}` with the scale kept as a logarithm.
+    The iteration stops when every coupling is below ``1e-4 * block_tol``, or above
+    ``block_tol`` and not halving in 10 passes (a block), or below ``block_tol`` and not
+    halving in ``_FLOOR_WINDOW`` passes (separated, at its rounding floor: in a Padé-delay
+    loop with four identical channels couplings stall near 1e-11 and, without this rule,
+    the iteration ran its ``max_periods``).
 
     Parameters
     ----------
@@ -749,10 +759,14 @@ def _periodic_schur(factors, options, Q0) -> PeriodicSchur:
         history.append(cpl)
         if passes >= options.min_periods and n > 1:
             old = history[-11] if len(history) > 10 else history[0]
-            settled = np.all(
-                (cpl < options.block_tol * 1e-4)
-                | ((cpl > options.block_tol) & (cpl > 0.5 * old))
-            )
+            settled = (cpl < options.block_tol * 1e-4) | ((cpl > options.block_tol) & (cpl > 0.5 * old))
+            if len(history) >= _FLOOR_WINDOW:
+                # a coupling below the cut that has stopped decaying sits at its rounding floor (e.g. 1e-11 in a
+                # 41-state Padé loop whose factors span e^{-500 h}..1): separated, and no pass will lower it
+                recent = np.min(history[-10:], axis=0)
+                earlier = np.min(history[-_FLOOR_WINDOW:-_FLOOR_WINDOW + 10], axis=0)
+                settled |= (cpl < options.block_tol) & (recent > 0.5 * earlier)
+            settled = np.all(settled)
             if settled:
                 break
         if n <= 1 and passes >= 1:
