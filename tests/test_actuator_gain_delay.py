@@ -240,18 +240,27 @@ def test_gain_margins_are_relative_to_the_loops_own_gain(monkeypatch):
     np.testing.assert_allclose(seen["u1"][0](2.0).actuator.gain, (1.0, 0.5, 0.5, 0.4), rtol=1e-15)
 
 
-def test_cli_continue_in_a_delay_is_refused_in_one_line_naming_the_field(tmp_path, capsys):
-    # measured: the Padé-8 loop's start (41 states) was still in its Floquet doubling gate after 13 min; refused
-    # at once instead, pointing to the delay margin
+def test_cli_continue_in_a_delay_takes_the_fixed_magnus_product(tmp_path, capsys, monkeypatch):
+    # the wiring only (the real continuation is tests/test_continuation_gain.py, slow): a family with a Padé
+    # delay runs its orbits' Floquet analysis with the delay margins' fixed Magnus steps (the norm-based rule
+    # would ask for 1e7 steps, the implicit route for 1e5 Radau steps per point)
+    from mmctl.analysis import continuation
+    from mmctl.analysis.margins import DelayOptions
     from mmctl.cli import main
 
-    for argv in (["--param", "actuators.delay", "--from", "0.03", "--to", "0.07"],
-                 ["--param", "robot.l1,robot.l2", "--from", "0.5", "--to", "0.6", "--set", "actuators.delay=0.02"]):
-        out = tmp_path / "d"
-        rc = main(["continue", BASE, *argv, "--out", str(out)])
-        err = capsys.readouterr().err.strip().splitlines()
-        assert rc == 2 and len(err) == 1 and "actuators.delay" in err[0] and "margins" in err[0], err
-        assert not out.exists()
+    seen = {}
+
+    def capture(loop_of, p, x0, *, orbit_options=None, **kwargs):
+        seen["loop"], seen["orbit_options"] = loop_of(p), orbit_options
+        raise MmctlInputError("captured", "stop here")
+
+    monkeypatch.setattr(continuation, "loop_family_orbits", capture)
+    out = tmp_path / "d"
+    rc = main(["continue", BASE, "--param", "actuators.delay", "--from", "0.03", "--to", "0.07", "--out", str(out)])
+    assert rc == 2 and "captured" in capsys.readouterr().err
+    assert seen["orbit_options"].floquet.magnus_steps == DelayOptions().magnus_steps
+    assert seen["orbit_options"].floquet.check_doubling
+    assert seen["loop"].dynamics.delay == 0.03
 
 
 def test_the_written_scenario_toml_round_trips(tmp_path):

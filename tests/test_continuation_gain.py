@@ -124,3 +124,36 @@ def test_cli_continue_in_the_gain_finds_the_torus(tmp_path, capsys):
     assert c["parameter"].iloc[0] == 0.14 and c["gates_hold"].all()
     assert "gain = [0.14, 0.14, 0.14, 0.14]" in (out / "scenario.toml").read_text()
     assert "torus" in capsys.readouterr().out
+
+
+@pytest.mark.slow
+def test_cli_continue_in_the_delay_finds_the_torus_of_the_delay_margins(tmp_path, capsys):
+    """Continuation in actuators.delay (the Padé-2 loop: 21 states; the delay margins' fixed 512-step Magnus
+    product, periodic Schur) loses the orbit in a torus, and the margins' own route (eigenvalues of the
+    monodromy matrix of the same Padé loop, shot again) confirms the sign change across it."""
+    import pandas as pd
+
+    from mmctl.analysis.margins import DelayOptions, _DelayFamily
+    from mmctl.cli import main
+    from mmctl.run import run_scenario
+
+    out = tmp_path / "d"
+    rc = main(["continue", BASE, "--param", "actuators.delay", "--set", "actuators.delay_order=2", "--from", "0.057",
+               "--to", "0.061", "--step", "0.002", "--step-max", "0.002", "--out", str(out)])
+    captured = capsys.readouterr()
+    assert rc == 0, captured.err
+    b = pd.read_csv(out / "boundaries.csv")
+    lost = b[b["type"] == "torus"]
+    assert len(lost) == 1, b
+    d_star = float(lost["parameter"].iloc[0])
+    assert 0.057 < d_star < 0.061 and lost["stability_before"].iloc[0] == "stable"
+    c = pd.read_csv(out / "continuation.csv")
+    assert c["gates_hold"].all() and (c["floquet_method"] == "magnus").all()
+    assert "delay = 0.057" in (out / "scenario.toml").read_text()
+    # the delay margins' route on either side of the boundary: 0.2 % inside stable, 0.2 % outside unstable
+    run = run_scenario(load_scenario(BASE))
+    start = analyze_orbit(run.loop, run.x0, transient=run.result, sim_options=run.options)
+    fam = _DelayFamily(run.loop, "input", start, DelayOptions(orders=(2,)))
+    inside, outside = fam.evaluate(0.998 * d_star, 2), fam.evaluate(1.002 * d_star, 2)
+    assert inside["converged"] and outside["converged"]
+    assert inside["leading"] < 0 < outside["leading"], (inside["leading"], outside["leading"])

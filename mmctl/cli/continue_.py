@@ -20,9 +20,8 @@ Any numeric scenario field can be the parameter, among them the actuator's:
 ``actuators.gain`` (the plant receives :math:`\\operatorname{sat}(k \\odot u)`, all four inputs),
 ``actuators.gain[i]`` (input ``i`` only, 0-based: ``[3]`` is u4; the others keep the scenario's
 gains) and ``actuators.delay`` [s] (a pure delay on the physical input, as its Padé approximant of
-order ``actuators.delay_order``, default 8; every point carries the Padé states) is refused today
-(one line naming the field: the Padé loop's Floquet analysis does not finish in reasonable time; the
-delay margin is ``mmctl margins --delay input``).  A Floquet
+order ``actuators.delay_order``, default 8; every point carries the Padé states; their Floquet analyses take
+the delay margins' fixed 512-step Magnus product, its doubling gate 1024 steps).  A Floquet
 analysis that refuses the loop as too stiff for its variational equation (the Padé states of a
 small delay) ends with one line naming the field (exit 2).
 """
@@ -74,10 +73,12 @@ def register(subparsers) -> None:
 def run(args) -> int:
     """Run ``mmctl continue``."""
     from mmctl.analysis.continuation import ContinuationOptions, continue_orbit, loop_family_orbits
-    from mmctl.analysis.floquet import StiffVariationalEquation
+    from dataclasses import replace
+
+    from mmctl.analysis.floquet import FloquetOptions, StiffVariationalEquation
     from mmctl.analysis.orbits import OrbitOptions
     from mmctl.columns import write_columns
-    from mmctl.families import DELAY_FIELD, ScenarioFamily, parse_fields
+    from mmctl.families import ScenarioFamily, parse_fields
     from mmctl.report.figures import stability_chart
     from mmctl.report.runfiles import write_figure
 
@@ -100,16 +101,18 @@ def run(args) -> int:
     section = parse_float(args.section, "--section")
     orbit_options = OrbitOptions(section=section)
     if family.ties_delay or family.has_delay:
-        # Measured (orbit-circle-l0.5, Padé order 8, 41 states): the norm-based Magnus step rule asks for 3.6e7
-        # steps per period, the implicit route for ~1e5 Radau steps (17 min), and with the delay margins'
-        # fixed 512-step product the start's Floquet analysis was still in the periodic QR iteration of its
-        # doubling gate after 13 min (the four channels' Padé modes have equal multipliers).  Refused rather
-        # than left running for an unknown time; the delay margin itself is mmctl margins --delay input.
-        raise MmctlInputError(
-            DELAY_FIELD, "continuation of the orbit with an input delay is not available yet: the Floquet analysis of "
-            "its Padé loop does not finish in reasonable time (4 channels x the Padé order of equal multipliers); "
-            "the input delay margin is `mmctl margins SCENARIO --delay input` (Padé-augmented Floquet in the delay, "
-            "verified by delay-differential simulation)")
+        # The Padé states make the norm-based Magnus step rule ask for 1e7 steps (entries ~1/d) and the implicit
+        # route 1e5 Radau steps (17 min a point at order 8); on the orbit A(t) varies slowly, and a FIXED Magnus
+        # product is exact for constant A at any step: the delay margins' 512 steps, the doubling gate (1024)
+        # reporting the spread at every point (benchmarks/floquet_stiff.py: 512 steps agree with the implicit
+        # route to 2.5e-5 1/s on the Padé-8 loop at d = 0.05 s).
+        from mmctl.analysis.margins import DelayOptions
+
+        steps = DelayOptions().magnus_steps
+        fixed = FloquetOptions(magnus_steps=steps)
+        options = replace(options, floquet=fixed, magnus_steps=steps)
+        orbit_options = replace(orbit_options, floquet=fixed)
+        console.status(f"floquet    a loop with a Padé delay: {steps} Magnus steps per period (doubling gate: {2 * steps})")
     with output_folder(args) as folder, _stiff_names(family, StiffVariationalEquation):
         try:
             problem_of, start, beyond = loop_family_orbits(
