@@ -797,8 +797,30 @@ def _parse_requirements(raw: Any, field: str, ctx: dict) -> RequirementsSection 
     return None if req == RequirementsSection() else req
 
 
-def _actuator_limit(value: Any, field: str) -> tuple[float, ...]:
-    """A limit for every input (4 entries) from a number or 4 entries, each > 0; ``inf``: that input is not limited."""
+def _per_input(value: Any, field: str, *, allow_inf: bool, what: str, hint: str) -> tuple[float, ...]:
+    """One value > 0 for every input (4 entries) from a number or 4 entries.
+
+    Parameters
+    ----------
+    value : Any
+        The raw value: a number (the same for all four inputs) or a list of 4 numbers.
+    field : str
+        The dotted key, named by every error.
+    allow_inf : bool
+        Whether an entry may be ``inf``.
+    what, hint : str
+        The plural noun and the parenthesised hint of the "must be > 0" message
+        (e.g. ``"limits"``, ``"inf: none"``).
+
+    Returns
+    -------
+    tuple of float, shape (4,)
+
+    Raises
+    ------
+    MmctlInputError
+        One line naming ``field`` (and the entry for a list).
+    """
     items = value if isinstance(value, list) else [value]
     if len(items) not in (1, 4):
         raise MmctlInputError(field, f"expected a number or 4 entries (one per input u1..u4), got {len(items)} entries")
@@ -806,32 +828,24 @@ def _actuator_limit(value: Any, field: str) -> tuple[float, ...]:
     for i, x in enumerate(items):
         where = f"entry {i}: " if isinstance(value, list) else ""
         try:
-            v = _number(x, field, allow_inf=True)
+            v = _number(x, field, allow_inf=allow_inf)
         except MmctlInputError as exc:
             raise MmctlInputError(field, where + exc.message) from None
         if not v > 0:
-            raise MmctlInputError(field, f"{where}limits must be > 0 (inf: none), got {x!r}")
+            raise MmctlInputError(field, f"{where}{what} must be > 0 ({hint}), got {x!r}")
         values.append(v)
     return tuple(values) * 4 if len(values) == 1 else tuple(values)
+
+
+def _actuator_limit(value: Any, field: str) -> tuple[float, ...]:
+    """A limit for every input (4 entries) from a number or 4 entries, each > 0; ``inf``: that input is not limited."""
+    return _per_input(value, field, allow_inf=True, what="limits", hint="inf: none")
 
 
 def _actuator_gain(value: Any, field: str) -> tuple[float, ...] | None:
     """The input gain of every input (4 entries) from a number or 4 entries, each > 0 and finite;
     all four equal to 1 (the default) is stored as ``None`` (omitted from the TOML, hash unchanged)."""
-    items = value if isinstance(value, list) else [value]
-    if len(items) not in (1, 4):
-        raise MmctlInputError(field, f"expected a number or 4 entries (one per input u1..u4), got {len(items)} entries")
-    values = []
-    for i, x in enumerate(items):
-        where = f"entry {i}: " if isinstance(value, list) else ""
-        try:
-            v = _number(x, field)
-        except MmctlInputError as exc:
-            raise MmctlInputError(field, where + exc.message) from None
-        if not v > 0:
-            raise MmctlInputError(field, f"{where}gains must be > 0 (1: nominal), got {x!r}")
-        values.append(v)
-    gains = tuple(values) * 4 if len(values) == 1 else tuple(values)
+    gains = _per_input(value, field, allow_inf=False, what="gains", hint="1: nominal")
     return None if gains == (1.0,) * 4 else gains
 
 
