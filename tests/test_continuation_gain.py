@@ -55,6 +55,23 @@ def _returns(problem, bd, k):
     return verify_orbit_convergence(problem(k), x, bd.side_before.period, laps=8)
 
 
+def _gain_torus(field, a, b):
+    """The family in ``field`` (e.g. ``"actuators.gain"``), its torus continued from ``a`` to ``b``
+    starting on the nominal orbit: ``(fam, sim, x_on, bd, problem_of)``."""
+    fam = ScenarioFamily(BASE, parse_fields(field))
+    sim = fam.sim_options(1.0)
+    x_on = _on_orbit(fam.loop, fam)
+    bd, problem_of = _torus(fam.loop, x_on, sim, a, b, fam.name)
+    return fam, sim, x_on, bd, problem_of
+
+
+def _assert_inside_not_outside(problem_of, bd):
+    """By simulation: 10 % above the boundary's gain the returns contract, 10 % below they do not."""
+    k = bd.parameter
+    inside, outside = _returns(problem_of, bd, 1.1 * k), _returns(problem_of, bd, 0.9 * k)
+    assert inside[0] and not outside[0], (inside[-1], outside[-1])
+
+
 def _margins_loop_of(loop, channel, monkeypatch):
     """The family gain_margins continues in (its ``loop_of``), captured."""
     from mmctl.analysis import margins
@@ -67,35 +84,26 @@ def _margins_loop_of(loop, channel, monkeypatch):
 
 @pytest.mark.slow
 def test_all_channel_gain_torus_is_the_margins_boundary(monkeypatch):
-    fam = ScenarioFamily(BASE, parse_fields("actuators.gain"))
-    sim = fam.sim_options(1.0)
-    x_on = _on_orbit(fam.loop, fam)
-    bd, problem_of = _torus(fam.loop, x_on, sim, 0.14, 0.125, fam.name)
+    _, sim, x_on, bd, problem_of = _gain_torus("actuators.gain", 0.14, 0.125)
     k = bd.parameter
     # the margins' family on a loop whose OWN gain is 0.5: relative k, the same absolute gain 0.5 k_rel
     half = build_closed_loop(load_scenario(BASE, ["actuators.gain=0.5"]))
     rel_of = _margins_loop_of(half, "all", monkeypatch)
     bd_rel, _ = _torus(rel_of, x_on, sim, 0.28, 0.25, "relative k")
     assert 0.5 * bd_rel.parameter == pytest.approx(k, abs=1e-8)
-    # by simulation: 10 % above the boundary the returns contract, 10 % below they do not
-    inside, outside = _returns(problem_of, bd, 1.1 * k), _returns(problem_of, bd, 0.9 * k)
-    assert inside[0] and not outside[0], (inside[-1], outside[-1])
+    _assert_inside_not_outside(problem_of, bd)
 
 
 @pytest.mark.slow
 def test_channel_4_gain_torus_is_the_per_channel_margin(monkeypatch):
-    fam = ScenarioFamily(BASE, parse_fields("actuators.gain[3]"))
-    sim = fam.sim_options(1.0)
-    x_on = _on_orbit(fam.loop, fam)
-    bd, problem_of = _torus(fam.loop, x_on, sim, 0.105, 0.098, fam.name)
+    fam, _, _, bd, problem_of = _gain_torus("actuators.gain[3]", 0.105, 0.098)
     k = bd.parameter
     assert fam.loop(k).actuator.gain[:3] == (1.0, 1.0, 1.0)
     # the margins' per-channel family is the same loop at every k (so the same continuation, the same boundary)
     loop_of = _margins_loop_of(build_closed_loop(load_scenario(BASE)), 3, monkeypatch)
     for kk in (0.098, k, 0.105):
         assert loop_of(kk) == fam.loop(kk)
-    inside, outside = _returns(problem_of, bd, 1.1 * k), _returns(problem_of, bd, 0.9 * k)
-    assert inside[0] and not outside[0], (inside[-1], outside[-1])
+    _assert_inside_not_outside(problem_of, bd)
     # the channel alone is less sensitive than all four together
     assert bd.parameter < 0.13
 
