@@ -126,3 +126,59 @@ def test_the_actuator_modes_of_the_rate_limited_orbit_are_attributed_to_it():
     assert np.all(actuator["exponent_real"] < -150.0)  # near -K: the limiter's lag
     assert np.all(modes.loc[~modes.index.isin(actuator.index), "exponent_real"] > -60.0)  # the rest are the plant's
     assert res.checks["n_internal"] == res.checks["n_internal_expected"] == 1
+
+
+class _LaggedChannels:
+    """A duck-typed actuated loop (what :func:`mmctl.analysis.orbits._actuator_share` reads of an
+    :class:`~mmctl.actuation.ActuatedLoop`): four scalar plants :math:`\\dot x_i = a_i x_i + b_i a_i^{app}`
+    commanding :math:`c = x` through the rate limiter (a first-order lag of bandwidth K in its linear
+    range), :math:`a^{app} = z`."""
+
+    n_base_states = 4
+    n_states = 8
+    state_names = tuple(f"x{i + 1}" for i in range(4)) + tuple(f"rate_z{i + 1}" for i in range(4))
+
+    def __init__(self, a, b, dynamics):
+        self.a, self.b, self.dynamics = np.asarray(a, dtype=float), np.asarray(b, dtype=float), dynamics
+
+    def command(self, x):
+        return np.asarray(x, dtype=float)[..., :4]
+
+    def field(self, t, X):
+        X = np.asarray(X, dtype=float)
+        x, z = X[..., :4], X[..., 4:]
+        c = self.command(x)
+        return np.concatenate([self.a * x + self.b * self.dynamics.output(z, c), self.dynamics.rate(z, c)], axis=-1)
+
+
+def test_the_actuator_share_of_a_first_order_lag_is_its_closed_form():
+    # channel i: A_i = [[a, b], [K, -K]].  An eigenvector (dx, dz) of exponent mu has K dx - (K + mu) dz = 0, so
+    # dz = K dx / (K + mu), while at rest under the command dz_rest = dx: the lag dz - dz_rest = -mu dx / (K + mu) and
+    # the share |mu| / (|mu| + |K + mu|), for any a, b (= |mu| / K for a real mu in (-K, 0): the docstring's "about
+    # |lambda| / K"; near 1 for mu near -K, the actuator's own mode).  The eigenvalues from each channel's
+    # characteristic polynomial mu^2 + (K - a) mu - K (a + b); the eigenvectors from the Floquet route on the LTI loop.
+    from mmctl.analysis.floquet import floquet_analysis
+    from mmctl.analysis.orbits import OrbitSpace, _actuator_share
+    from mmctl.ratelimit import RateLimiter
+
+    K = 20.0
+    a = [-1.0, -3.0, 0.5, -2.0]  # a cascade (b = 0), a feedback, an unstable plant, a complex pair
+    b = [0.0, 2.0, -1.5, -20.0]
+    loop = _LaggedChannels(a, b, RateLimiter(rate_max=1.0e3, bandwidth=K))
+    space = OrbitSpace(loop=loop, dynamic=np.arange(8), template=np.zeros(8), angle_period=np.zeros(8), names=loop.state_names)
+    T = 0.1  # 2 pi / T = 63 1/s above the pair's |Im mu| = 17.9: no aliasing of the exponents
+    fl = floquet_analysis(loop.field, T, np.zeros(8), orbit=lambda t: np.zeros((8, np.size(t))))
+    assert fl.trivial_index is None and np.all(np.isfinite(fl.eigenvectors))  # the eigenvector branch, every mode
+    share = _actuator_share(space, fl, np.zeros(8))
+    mus = np.concatenate([np.roots([1.0, K - ai, -K * (ai + bi)]) for ai, bi in zip(a, b)])
+    for i in range(fl.n):
+        j = int(np.argmin(np.abs(mus - fl.exponents[i])))
+        mu = mus[j]
+        assert abs(fl.exponents[i] - mu) < 1e-8 * K
+        assert share[i] == pytest.approx(abs(mu) / (abs(mu) + abs(K + mu)), rel=1e-6, abs=1e-9)
+        if abs(mu.imag) == 0.0 and -K < mu.real < 0.0:
+            assert share[i] == pytest.approx(-mu.real / K, rel=1e-6)  # |mu| / K (small for a plant mode the lag follows)
+        if abs(mu.imag) == 0.0 and abs(mu.real + K) < 0.15 * K:
+            assert share[i] > 0.9  # an actuator mode (near -K): attributed to the actuator (share > 1/2)
+    # the cascade's actuator mode (mu = -K exactly: the plant does not move) is all lag
+    assert share[int(np.argmin(np.abs(fl.exponents + K)))] == pytest.approx(1.0, abs=1e-9)
