@@ -183,7 +183,7 @@ COLUMNS: dict[str, tuple[str, str]] = {
     "rotation_number": ("turns/lap", "rotation number of the lap map"),
     "arm_length": ("m", "total arm length l1 + l2"),
     "fixed_points": ("count", "fixed points of the lap map"),
-    "explanation": ("text", "the evidence in words (delay_margins.csv: why the insertion point's margin is, or is not, the linear subsystems')"),
+    "explanation": ("text", "the evidence in words (delay_margins.csv: why the insertion point's margin is, or is not, the linear subsystems', and the lag of a rate limiter after the delay)"),
     "verdict": ("text", "the verdict in words"),
     "lam": ("rad", "curve parameter"),
     "x": ("m", "point of the curve, x"),

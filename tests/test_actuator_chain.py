@@ -130,3 +130,38 @@ def test_delay_then_rate_limit_matches_the_chained_pade_ode_at_a_small_delay():
     effect = np.max(np.abs(plain.y[:, -1] - x_dde))  # what the delay changes
     assert effect > 1e-4
     assert np.max(np.abs(x_ode - x_dde)) < 1e-2 * effect
+
+
+def test_the_delay_margins_explanation_names_the_rate_limiters_lag():
+    from mmctl.analysis.margins import DELAY_POINT_EXPLANATIONS, Margin, _rate_limiter_bandwidth, delay_explanation, delay_frame
+
+    # the bandwidth K is read from the loop's limiter, alone or after a delay in a chain; none without a rate limit
+    for K in (200.0, 50.0):
+        loop = build_closed_loop(load_scenario("orbit-circle-l0.5-rate-limit", [f"actuators.rate_bandwidth={K!r}"]))
+        assert _rate_limiter_bandwidth(loop.dynamics) == K
+        assert _rate_limiter_bandwidth(ActuatorChain(PadeDelay(0.01, 2), loop.dynamics)) == K
+        # what the text states: in its linear range the limiter is K / (s + K) per channel (its linearization), whose
+        # phase -atan(w/K) is that of a further delay 1/K well below w = K (0.03 % off at w = K/20)
+        A, B, C, D = _linearization(loop.dynamics)
+        np.testing.assert_allclose(A, -K * np.eye(4), rtol=1e-9)
+        np.testing.assert_allclose(B, K * np.eye(4), rtol=1e-9)
+        w = K / 20
+        H = C @ np.linalg.solve(1j * w * np.eye(4) - A, B) + D
+        np.testing.assert_allclose(np.angle(np.diag(H)), -w / K, rtol=1e-3)
+    assert _rate_limiter_bandwidth(PadeDelay(0.01, 2)) is None
+    assert _rate_limiter_bandwidth(RateLimiter()) is None  # no finite rate_max: every channel passes the command through
+    assert _rate_limiter_bandwidth(None) is None
+
+    def margin(K):
+        return Margin(margin="input delay", channel="input", nominal=0.0, lower=0.0, lower_type="none (d >= 0)",
+                      lower_bounded=False, upper=0.05, upper_type="torus", upper_bounded=True,
+                      details={"order": 2, "change_last_doubling": math.nan, "rate_bandwidth": K})
+
+    plain = delay_explanation(margin(None))
+    assert plain == DELAY_POINT_EXPLANATIONS["input"] and "limiter" not in plain
+    for K in (200.0, 50.0):
+        text = delay_explanation(margin(K))
+        assert text.startswith(plain) and "\n" not in text
+        assert "first-order lag" in text and f"time constant 1/K = {1.0 / K:.4g} s" in text and "margin is lower" in text
+    # delay_margins.csv's explanation is the same text
+    assert delay_frame([margin(200.0)], {"xi": 0.06})["explanation"].iloc[0] == delay_explanation(margin(200.0))

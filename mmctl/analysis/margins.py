@@ -979,6 +979,40 @@ DELAY_POINT_EXPLANATIONS = {
 }
 
 
+def _rate_limiter_bandwidth(dynamics) -> float | None:
+    """The bandwidth :math:`K` [1/s] of the rate limiter among a loop's actuator dynamics, None without one.
+
+    A part with a ``bandwidth`` and a finite ``rate_max`` on some channel (:class:`mmctl.ratelimit.RateLimiter`),
+    the dynamics themselves or a part of an :class:`~mmctl.actuation.ActuatorChain` (``first``, ``second``).
+    """
+    if dynamics is None:
+        return None
+    parts = [dynamics.first, dynamics.second] if hasattr(dynamics, "first") and hasattr(dynamics, "second") else [dynamics]
+    for part in parts:
+        if hasattr(part, "bandwidth") and any(math.isfinite(float(r)) for r in getattr(part, "rate_max", ())):
+            return float(part.bandwidth)
+    return None
+
+
+def delay_explanation(m) -> str:
+    """Why the delay margin ``m`` (from :func:`delay_margins`) is what it is, one line (``delay_margins.csv``'s
+    explanation, the CLI's ``why``): the insertion point's :data:`DELAY_POINT_EXPLANATIONS` and, when the loop
+    has a rate limiter after the delay (``m.details["rate_bandwidth"]``, :math:`K`), its lag.
+
+    In its linear range the limiter is the first-order lag :math:`1/(1 + s/K)` (:mod:`mmctl.ratelimit`), of phase
+    :math:`-\\arctan(\\omega/K) \\approx -\\omega/K` for :math:`\\omega \\ll K`: the phase of a further delay
+    :math:`1/K`, which adds to the delay's :math:`-\\omega d` at the crossing and lowers the margin.
+    """
+    text = DELAY_POINT_EXPLANATIONS[m.channel]
+    K = m.details.get("rate_bandwidth")
+    if K is not None and math.isfinite(K) and K > 0:
+        text += (f"; the rate limiter after the delay is, in its linear range, a first-order lag of time constant "
+                 f"1/K = {1.0 / K:.4g} s (K = {K:.4g} 1/s, actuators.rate_bandwidth): its phase -atan(w/K) ~ -w/K "
+                 f"(about {1.0 / K:.4g} s of further delay for w << K) adds to the delay's -w d, so the margin is lower "
+                 "than the same loop's without the limiter")
+    return text
+
+
 @dataclass(frozen=True)
 class DelayOptions:
     """Options of :func:`delay_margins` (keyword-only, all with defaults).
@@ -1333,7 +1367,8 @@ def delay_margins(loop, x0_full, *, point: str = "input", sim_options=None, opti
         circle), the verification runs; ``details``: ``order`` (the last order), ``scan`` (every
         evaluated d: order, leading exponent), ``convergence`` (per order: the margin, its change
         from the previous order, the dominant exponents at the bracket's unstable end),
-        ``change_last_doubling``.
+        ``change_last_doubling``, ``exponents_at_margin``, ``rate_bandwidth`` (the rate limiter's
+        :math:`K` [1/s] after the delay, None without one: :func:`delay_explanation`).
 
     Raises
     ------
@@ -1412,7 +1447,8 @@ def delay_margins(loop, x0_full, *, point: str = "input", sim_options=None, opti
                   verification=tuple(verifications),
                   details={"order": order_used, "scan": scan_frame, "convergence": convergence,
                            "change_last_doubling": change_last,
-                           "exponents_at_margin": (lo or {}).get("exponents", np.array([]))})
+                           "exponents_at_margin": (lo or {}).get("exponents", np.array([])),
+                           "rate_bandwidth": _rate_limiter_bandwidth(getattr(loop, "dynamics", None))})
 
 
 def _full_shift(fam: _DelayFamily) -> np.ndarray:
@@ -1439,5 +1475,5 @@ def delay_frame(delays, linear: dict) -> pd.DataFrame:
                      "pade_order": m.details.get("order"), "change_last_doubling": m.details.get("change_last_doubling"),
                      "linear_min_delay_margin": lin, "linear_subsystem": sub,
                      "ratio_to_linear": (m.upper / lin) if (m.upper_bounded and lin > 0) else math.nan,
-                     "verified": m.verified, "explanation": DELAY_POINT_EXPLANATIONS[m.channel]})
+                     "verified": m.verified, "explanation": delay_explanation(m)})
     return pd.DataFrame(rows, columns=list(DELAY_COLUMNS))

@@ -328,7 +328,7 @@ def run(args) -> int:
 
 
 def _delay_lines(m, linear) -> list:
-    from mmctl.analysis.margins import DELAY_POINT_EXPLANATIONS
+    from mmctl.analysis.margins import delay_explanation
 
     sub, lin = min(linear.items(), key=lambda kv: kv[1])
     val = f"{m.upper:.6g} s ({m.upper_type})" if m.upper_bounded else f"> {m.upper:g} s (none in range)"
@@ -338,7 +338,7 @@ def _delay_lines(m, linear) -> list:
              f"({change}); linear subsystems' smallest delay "
              f"margin {lin:.6g} s ({sub}), ratio {m.upper / lin:.4f}; "
              + ("verified by delay-differential simulation" if m.verified else ("NOT verified" if m.verification else "no bound to verify")),
-             f"  why      {DELAY_POINT_EXPLANATIONS[m.channel]}"]
+             f"  why      {delay_explanation(m)}"]
     for r in m.details["convergence"].itertuples():
         lines.append(f"  Padé     n = {r.pade_order}: margin {r.delay_margin:.8g} s, dominant exponent past the margin "
                      f"{r.exponent1_real:+.3e} {r.exponent1_imag:+.4f}j 1/s")
