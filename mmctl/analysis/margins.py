@@ -39,7 +39,7 @@ from mmctl.errors import MmctlInputError
 __all__ = ["orbit_input_peaks", "saturation_frame", "SATURATION_COLUMNS", "MarginOptions", "Verification", "Margin", "gain_margins", "mismatch_margins", "orbit_residual_distance",
            "MISMATCH_PARAMETERS", "verify_orbit_convergence", "MARGIN_COLUMNS",
            "VERIFICATION_COLUMNS", "DelayOptions", "delay_margins", "verify_delay_convergence",
-           "linear_delay_margins", "DELAY_COLUMNS", "DELAY_POINT_EXPLANATIONS", "delay_frame"]
+           "linear_delay_margins", "DELAY_COLUMNS", "DELAY_POINT_EXPLANATIONS", "delay_explanation", "delay_frame"]
 
 #: Columns of ``margins.csv``.
 MARGIN_COLUMNS = ("quantity", "channel", "nominal", "lower", "lower_type", "lower_bounded", "upper", "upper_type",
