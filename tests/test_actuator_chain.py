@@ -163,5 +163,40 @@ def test_the_delay_margins_explanation_names_the_rate_limiters_lag():
         text = delay_explanation(margin(K))
         assert text.startswith(plain) and "\n" not in text
         assert "first-order lag" in text and f"time constant 1/K = {1.0 / K:.4g} s" in text and "margin is lower" in text
-    # delay_margins.csv's explanation is the same text
+    # delay_margins.csv's explanation and the CLI's why line are the same text
     assert delay_frame([margin(200.0)], {"xi": 0.06})["explanation"].iloc[0] == delay_explanation(margin(200.0))
+    import pandas as pd
+
+    from mmctl.cli.margins import _delay_lines
+
+    m = margin(200.0)
+    m.details["convergence"] = pd.DataFrame(columns=["pade_order", "delay_margin", "exponent1_real", "exponent1_imag"])
+    assert f"  why      {delay_explanation(m)}" in _delay_lines(m, {"xi": 0.06})
+
+
+def test_delay_margins_records_the_loops_rate_limiter_bandwidth(monkeypatch):
+    # the wiring from the loop to the text: delay_margins stores its limiter's K in details (the family's Floquet
+    # search replaced by a stub: no orbit is computed)
+    from mmctl.analysis import margins
+
+    class _Stub:
+        det_min = margin_min = 0.0
+
+        def __init__(self, loop, *a):
+            pass
+
+        def margin(self, n, **k):
+            return 0.05, "torus", None, None
+
+    monkeypatch.setattr(margins, "_DelayFamily", _Stub)
+
+    class _Start:
+        has_orbit = True
+
+    for K in (200.0, 50.0):
+        loop = build_closed_loop(load_scenario("orbit-circle-l0.5-rate-limit", [f"actuators.rate_bandwidth={K!r}"]))
+        m = margins.delay_margins(loop, None, point="input", start=_Start(), options=margins.DelayOptions(orders=(2,)))
+        assert m.details["rate_bandwidth"] == K and f"1/K = {1.0 / K:.4g} s" in margins.delay_explanation(m)
+    plain = build_closed_loop(load_scenario("orbit-circle-l0.5"))
+    m = margins.delay_margins(plain, None, point="input", start=_Start(), options=margins.DelayOptions(orders=(2,)))
+    assert m.details["rate_bandwidth"] is None and margins.delay_explanation(m) == margins.DELAY_POINT_EXPLANATIONS["input"]
