@@ -182,3 +182,24 @@ def test_the_actuator_share_of_a_first_order_lag_is_its_closed_form():
             assert share[i] > 0.9  # an actuator mode (near -K): attributed to the actuator (share > 1/2)
     # the cascade's actuator mode (mu = -K exactly: the plant does not move) is all lag
     assert share[int(np.argmin(np.abs(fl.exponents + K)))] == pytest.approx(1.0, abs=1e-9)
+
+
+def test_no_more_modes_are_the_actuators_than_it_has_states():
+    # a slow lag mixes with the loop: more modes than the actuator's states pass a share of 1/2 (measured at
+    # rate_bandwidth = 20 1/s: eight modes for a four-state limiter); the largest shares are its own
+    from types import SimpleNamespace
+
+    from mmctl.analysis.orbits import _attribute
+
+    n = 8
+    fl = SimpleNamespace(n=n, trivial_index=0, exponents=-np.arange(n, dtype=float))
+    labels = [None] * n
+    labels[1] = "designed"
+    share = np.zeros(n)  # every mode moves the designed coordinates: none internal
+    a_share = np.array([0.0, 0.99, 0.6, 0.95, 0.7, 0.9, 0.2, 0.8])
+    got = _attribute(fl, labels, share, 0, a_share, "actuator (X)", n_actuator=3)
+    assert got[0].startswith("phase") and got[1] == "designed"  # the designed label wins over the share
+    assert [i for i, a in enumerate(got) if a == "actuator (X)"] == [3, 5, 7]  # the three largest unlabelled
+    assert got[2] == got[4] == got[6] == "unattributed"
+    uncapped = _attribute(fl, labels, share, 0, a_share, "actuator (X)")
+    assert sum(a == "actuator (X)" for a in uncapped) == 5

@@ -802,20 +802,28 @@ def _actuator_share(space, fl, x0) -> np.ndarray:
     return share
 
 
-def _attribute(fl, labels, share, n_internal_expected, actuator_share=None, actuator_name="actuator"):
+def _attribute(fl, labels, share, n_internal_expected, actuator_share=None, actuator_name="actuator",
+               n_actuator=None):
     """Labels of every mode: designed poles matched by exponent; of the rest, the modes that are the
-    actuator's own motion (:func:`_actuator_share` above 1/2) are the actuator's, and of the others the
-    modes that move no designed coordinate (no xi, zeta, tracking-error part) are the internal ones."""
-    attrib = []
+    actuator's own motion (:func:`_actuator_share` above 1/2) are the actuator's, at most ``n_actuator``
+    of them (its state count; the largest shares: a slow lag, e.g. a rate limiter of bandwidth 20 1/s
+    under a loop with poles near -10 1/s, mixes with the loop, and more modes than it has states would
+    pass 1/2), and of the others the modes that move no designed coordinate (no xi, zeta,
+    tracking-error part) are the internal ones."""
+    attrib = [None] * fl.n
     for i in range(fl.n):
         if i == fl.trivial_index:
-            attrib.append("phase (trivial multiplier)")
+            attrib[i] = "phase (trivial multiplier)"
         elif labels[i] is not None:
-            attrib.append(labels[i])
-        elif actuator_share is not None and np.nan_to_num(actuator_share[i], nan=0.0) > 0.5:
-            attrib.append(actuator_name)
-        else:
-            attrib.append(None)
+            attrib[i] = labels[i]
+    if actuator_share is not None:
+        a_share = np.nan_to_num(np.asarray(actuator_share, dtype=float), nan=0.0)
+        candidates = [i for i in range(fl.n) if attrib[i] is None and a_share[i] > 0.5]
+        candidates.sort(key=lambda i: -a_share[i])
+        if n_actuator is not None:
+            candidates = candidates[: max(int(n_actuator), 0)]
+        for i in candidates:
+            attrib[i] = actuator_name
     rest = [i for i in range(fl.n) if attrib[i] is None]
     rest.sort(key=lambda i: (np.nan_to_num(share[i], nan=1.0), -fl.exponents[i].real))
     for rank, i in enumerate(rest):
@@ -1126,7 +1134,7 @@ def analyze_orbit(loop, x0=None, *, transient=None, sim_options: SimOptions | No
     n_internal_expected = fl.n - 1 - len(designed) - n_actuator
     actuator_share = _actuator_share(space, fl, shoot.x0) if n_actuator else None
     attrib = _attribute(fl, labels, share, n_internal_expected, actuator_share,
-                        f"actuator ({type(getattr(loop, 'dynamics', None)).__name__})")
+                        f"actuator ({type(getattr(loop, 'dynamics', None)).__name__})", n_actuator=n_actuator)
     internal_idx = [i for i in range(fl.n) if attrib[i].startswith("internal")]
     modes = _mode_table(fl, attrib, pole_of, share)
     internal_modes = tuple(
