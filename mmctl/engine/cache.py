@@ -20,7 +20,8 @@ def cache_is_warm() -> bool:
     try:
         from mmctl.engine import kernels
 
-        for disp in (kernels.integrate_ensemble, kernels.rhs_one, kernels.rhs_many):
+        for disp in (kernels.integrate_ensemble, kernels.rhs_one, kernels.rhs_many, kernels.rhs_actuated_one,
+                     kernels.rhs_actuated_many):
             if disp.signatures:  # compiled in this process already
                 continue
             index = disp._cache._cache_file._index_path  # numba FunctionCache (private: guarded)

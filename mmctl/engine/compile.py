@@ -21,7 +21,7 @@ from mmctl.engine import kernels as K
 from mmctl.errors import MmctlInputError
 from mmctl.outputs import CircleOutput, CurveOutput, OsculatingOutput
 
-__all__ = ["CompiledLoop", "compile_loop", "curve_reach", "supports"]
+__all__ = ["CompiledLoop", "compile_loop", "compile_actuator", "curve_reach", "supports"]
 
 #: Safety factor applied to a sampled (Federer) reach estimate.
 _REACH_SAFETY = 0.8
@@ -294,3 +294,58 @@ def compile_loop(loop, horizon: float | None = None) -> CompiledLoop:
     n = 9 + r + (ctrl.estimator.n_states if loop.adaptive else 0)
     flags[K.F_NSTATE] = n
     return CompiledLoop(flags=flags, params=params, n_states=n)
+
+
+def _actuator_stages(dynamics) -> list:
+    """The stages of an actuator model in series order: ``[(kind, params, n per channel, n states)]``."""
+    from mmctl.actuation import ActuatorChain, PadeDelay
+    from mmctl.ratelimit import RateLimiter
+
+    if isinstance(dynamics, ActuatorChain):
+        return _actuator_stages(dynamics.first) + _actuator_stages(dynamics.second)
+    if isinstance(dynamics, PadeDelay):
+        A, B, C, D = dynamics.matrices()
+        n = dynamics.order
+        return [(K.ACT_LTI, np.concatenate([np.asarray(A, dtype=float).ravel(), B, C, [D]]), n, 4 * n)]
+    if isinstance(dynamics, RateLimiter):
+        prm = np.concatenate([[dynamics.bandwidth], dynamics._r, dynamics._u, np.asarray(dynamics._limited, dtype=float)])
+        return [(K.ACT_RATE, prm, 1, 4)]
+    raise MmctlInputError("actuators", f"actuator dynamics {type(dynamics).__name__} have no compiled kernel "
+                          "(PadeDelay, RateLimiter and their ActuatorChain have)")
+
+
+def compile_actuator(dynamics) -> tuple[np.ndarray, np.ndarray]:
+    """Pack actuator dynamics (:mod:`mmctl.actuation`) into the ``aflags``, ``aprm`` of
+    :func:`mmctl.engine.kernels.rhs_actuated`.
+
+    Parameters
+    ----------
+    dynamics : PadeDelay, RateLimiter or ActuatorChain (of these, nested)
+
+    Returns
+    -------
+    aflags : ndarray of int64, shape (1 + 4 k,)
+        ``k`` stages, then per stage its kind (``ACT_LTI``, ``ACT_RATE``), the offset of its
+        parameters in ``aprm``, the offset of its states in the actuator state, its states per channel.
+    aprm : ndarray of float64
+        The stages' parameters (see :func:`mmctl.engine.kernels.actuator_stage`).
+
+    Raises
+    ------
+    MmctlInputError
+        ``actuators``: another actuator model (it keeps the numpy field).
+    """
+    stages = _actuator_stages(dynamics)
+    aflags = np.zeros(1 + K.A_STRIDE * len(stages), dtype=np.int64)
+    aflags[0] = len(stages)
+    blocks, offset, z_offset = [], 0, 0
+    for s, (kind, prm, n, n_states) in enumerate(stages):
+        b = 1 + K.A_STRIDE * s
+        aflags[b : b + 4] = kind, offset, z_offset, n
+        blocks.append(np.asarray(prm, dtype=float))
+        offset += blocks[-1].size
+        z_offset += n_states
+    if z_offset != int(dynamics.n_states):
+        raise MmctlInputError("actuators", f"the stages carry {z_offset} states, the model {dynamics.n_states}")
+    aprm = np.ascontiguousarray(np.concatenate(blocks) if blocks else np.zeros(1), dtype=np.float64)
+    return aflags, aprm

@@ -2,8 +2,9 @@
 
 :func:`fast_field` is what the orbit transient, the shooting and the variational equations
 call instead of ``ClosedLoop._rhs``: the compiled kernel (:func:`mmctl.engine.kernels.rhs_one`,
-batches by :func:`~mmctl.engine.kernels.rhs_many`) when the loop has one and the engine is
-enabled (:func:`engine_enabled`), else the loop's own numpy fast path.
+batches by :func:`~mmctl.engine.kernels.rhs_many`; for an :class:`mmctl.actuation.ActuatedLoop`
+:func:`~mmctl.engine.kernels.rhs_actuated_one` / ``rhs_actuated_many``) when the loop has one
+and the engine is enabled (:func:`engine_enabled`), else the loop's own numpy fast path.
 """
 
 from __future__ import annotations
@@ -13,10 +14,10 @@ import os
 import numpy as np
 
 from mmctl.engine import kernels as K
-from mmctl.engine.compile import compile_loop, supports
+from mmctl.engine.compile import compile_actuator, compile_loop, supports
 from mmctl.errors import MmctlInputError
 
-__all__ = ["CompiledField", "fast_field", "compiled_nlsys", "engine_enabled", "ENGINES"]
+__all__ = ["CompiledField", "ActuatedField", "fast_field", "compiled_nlsys", "engine_enabled", "ENGINES"]
 
 #: Values of ``engine`` (and of the environment variable ``MMCTL_ENGINE``).
 ENGINES = ("auto", "compiled", "numpy")
@@ -66,17 +67,24 @@ class CompiledField:
         self.compiled = compile_loop(loop)
         self._ws = np.zeros(8)
 
+    def _one(self, t, x, ws):
+        c = self.compiled
+        return K.rhs_one(t, x, c.flags, c.params, ws)
+
+    def _many(self, times, X, UD):
+        c = self.compiled
+        return K.rhs_many(times, X, c.flags, c.params, UD)
+
     def __call__(self, t, x, u_d=None):
         """:math:`f(t, x)`, or with a generalized-force disturbance ``u_d`` (..., 4) added to the plant
         input (as ``ClosedLoop._rhs(t, x, u_d)``)."""
         x = np.asarray(x, dtype=float)
-        c = self.compiled
         if x.ndim == 1 and (u_d is None or np.ndim(u_d) == 1):
             ws = self._ws
             if u_d is not None:
                 ws[4:8] = u_d
             try:
-                ok, out = K.rhs_one(float(t), np.ascontiguousarray(x), c.flags, c.params, ws)
+                ok, out = self._one(float(t), np.ascontiguousarray(x), ws)
             finally:
                 ws[4:8] = 0.0
             if not ok:
@@ -88,14 +96,74 @@ class CompiledField:
         ud = np.zeros((flat.shape[0], 4)) if u_d is None else np.ascontiguousarray(
             np.broadcast_to(np.asarray(u_d, dtype=float), batch + (4,)).reshape(-1, 4))
         x = flat.reshape(batch + x.shape[-1:])
-        ok, out = K.rhs_many(times, flat, c.flags, c.params, ud)
+        ok, out = self._many(times, flat, ud)
         if not ok.all():
             raise np.linalg.LinAlgError("Singular matrix")
         return out.reshape(x.shape)
 
 
+class ActuatedField(CompiledField):
+    """``f(t, x)`` of an :class:`mmctl.actuation.ActuatedLoop` (point ``"input"``) by the compiled kernels.
+
+    The plain loop's parameters (:func:`~mmctl.engine.compile.compile_loop` of ``loop.loop``: its
+    controller, plant, static actuator) and the actuator stages
+    (:func:`~mmctl.engine.compile.compile_actuator`: :class:`~mmctl.actuation.PadeDelay`,
+    :class:`~mmctl.ratelimit.RateLimiter`, their :class:`~mmctl.actuation.ActuatorChain`) go to
+    :func:`mmctl.engine.kernels.rhs_actuated` (one state: ``rhs_actuated_one``, a batch:
+    ``rhs_actuated_many``), the twin of ``ActuatedLoop._rhs``.  A disturbance ``u_d`` is added
+    to the force the plant receives (after the static actuator), as for :class:`CompiledField`.
+
+    Raises
+    ------
+    MmctlInputError
+        ``actuator.point`` for the ``"linearized"`` point (its field stays numpy), ``actuators``
+        for another actuator model, ``sensor.hold`` for a held sensor.
+    """
+
+    def __init__(self, loop):
+        from mmctl.actuation import ActuatedLoop
+
+        if not isinstance(loop, ActuatedLoop):
+            raise MmctlInputError("loop", f"expected an mmctl.actuation.ActuatedLoop, got {type(loop).__name__}")
+        if loop.point != "input":
+            raise MmctlInputError("actuator.point", f"the compiled actuated field covers the point 'input', not {loop.point!r}")
+        super().__init__(loop.loop)
+        self.loop = loop
+        self.aflags, self.aprm = compile_actuator(loop.dynamics)
+
+    def _one(self, t, x, ws):
+        c = self.compiled
+        return K.rhs_actuated_one(t, x, c.flags, c.params, self.aflags, self.aprm, ws)
+
+    def _many(self, times, X, UD):
+        c = self.compiled
+        return K.rhs_actuated_many(times, X, c.flags, c.params, self.aflags, self.aprm, UD)
+
+
+def _compiled_actuated(loop):
+    """An :class:`ActuatedField` of ``loop`` when it has one, else None (no engine switch here)."""
+    from mmctl.actuation import ActuatedLoop
+
+    if not isinstance(loop, ActuatedLoop) or loop.point != "input" or not supports(loop.loop):
+        return None
+    try:
+        return ActuatedField(loop)
+    except MmctlInputError:  # another actuator model, a held sensor
+        return None
+
+
 def fast_field(loop, engine: str = "auto"):
-    """The fastest available ``f(t, x)`` of ``loop``: :class:`CompiledField` or ``loop._rhs``."""
+    """The fastest available ``f(t, x)`` of ``loop``: :class:`CompiledField`, :class:`ActuatedField`
+    (an :class:`~mmctl.actuation.ActuatedLoop` at the point ``"input"`` with Padé delays and rate
+    limiters) or ``loop._rhs``.  ``engine`` as :func:`engine_enabled` (``"numpy"``: ``loop._rhs``)."""
+    from mmctl.actuation import ActuatedLoop
+
+    if isinstance(loop, ActuatedLoop):
+        if loop.point == "input" and supports(loop.loop) and engine_enabled(engine):
+            field = _compiled_actuated(loop)
+            if field is not None:
+                return field
+        return loop._rhs
     if supports(loop) and engine_enabled(engine):
         try:
             return CompiledField(loop)

@@ -1,8 +1,10 @@
 """Compile the engine's kernels (numba, ``cache=True``) once per machine, and know whether that happened.
 
-:func:`warm_up` runs one tiny compiled run of a PF1 ellipse loop and one field evaluation, which
-compiles (or loads from the cache) the entry points :func:`mmctl.engine.kernels.integrate_ensemble`,
-:func:`~mmctl.engine.kernels.rhs_one` and :func:`~mmctl.engine.kernels.rhs_many`.
+:func:`warm_up` runs one tiny compiled run of a PF1 ellipse loop and one field evaluation (plain and
+with actuator dynamics), which compiles (or loads from the cache) the entry points
+:func:`mmctl.engine.kernels.integrate_ensemble`, :func:`~mmctl.engine.kernels.rhs_one`,
+:func:`~mmctl.engine.kernels.rhs_many`, :func:`~mmctl.engine.kernels.rhs_actuated_one` and
+:func:`~mmctl.engine.kernels.rhs_actuated_many`.
 (:mod:`mmctl.engine.cache` tells whether that happened and starts it in the background.)
 """
 
@@ -34,3 +36,12 @@ def warm_up() -> None:
     field = CompiledField(loop)
     field(0.0, x0)
     field(0.0, x0[None, :])
+    from mmctl.actuation import ActuatedLoop, ActuatorChain, PadeDelay
+    from mmctl.engine.field import ActuatedField
+    from mmctl.ratelimit import RateLimiter
+
+    actuated = ActuatedLoop(loop, ActuatorChain(PadeDelay(0.01, 2), RateLimiter(rate_max=100.0)))
+    xa = actuated.augment(x0)
+    field = ActuatedField(actuated)
+    field(0.0, xa)
+    field(0.0, xa[None, :])
