@@ -38,8 +38,12 @@ whose phase space keeps the actuator states), shooting, Floquet and continuation
 closed loop: ``n_states``, ``state_names``, ``initial_state``, ``split``, ``vector_field`` /
 ``_rhs`` (batched over leading axes), ``controller_signals``, ``signals``, ``_domain_single``,
 ``curve``, ``controller``, ``plant``, the timing-law properties.  Its ``actuator`` property
-reports a non-static actuator so that the compiled kernels (which know only the plain field)
-are never used for it: simulation takes the numpy route.
+reports a non-static actuator so that the compiled kernels of the PLAIN field are never used
+for it: simulation takes the numpy route.  Its vector field has a compiled twin at the point
+``"input"`` for :class:`PadeDelay`, :class:`mmctl.ratelimit.RateLimiter` and their
+:class:`ActuatorChain` (:class:`mmctl.engine.field.ActuatedField`, what
+:func:`mmctl.engine.field.fast_field` returns, used by the orbit space, shooting and Floquet);
+the point ``"linearized"`` and other actuator models keep :meth:`ActuatedLoop._rhs`.
 """
 
 from __future__ import annotations
@@ -318,7 +322,8 @@ class DynamicActuator:
     """What :attr:`ActuatedLoop.actuator` reports: the base loop's static actuator and the dynamics.
 
     ``static_identity`` and ``identity`` are False (the actuator has a state), which keeps the
-    compiled kernels of the plain field away from the wrapped loop.
+    compiled kernels of the plain field away from the wrapped loop (its own compiled field:
+    :class:`mmctl.engine.field.ActuatedField`).
     """
 
     static: Actuator

@@ -314,19 +314,22 @@ def _actuator_stages(dynamics) -> list:
                           "(PadeDelay, RateLimiter and their ActuatorChain have)")
 
 
-def compile_actuator(dynamics) -> tuple[np.ndarray, np.ndarray]:
-    """Pack actuator dynamics (:mod:`mmctl.actuation`) into the ``aflags``, ``aprm`` of
-    :func:`mmctl.engine.kernels.rhs_actuated`.
+def compile_actuator(dynamics, offset: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """Pack actuator dynamics (:mod:`mmctl.actuation`) into the flags and parameters that
+    :func:`mmctl.engine.kernels.rhs_actuated` reads after the plain loop's (``flags[F_LEN:]``,
+    ``prm[offset:]``).
 
     Parameters
     ----------
     dynamics : PadeDelay, RateLimiter or ActuatorChain (of these, nested)
+    offset : int
+        Where ``aprm`` starts in the kernel's parameter array (the plain loop's ``params.size``).
 
     Returns
     -------
     aflags : ndarray of int64, shape (1 + 4 k,)
         ``k`` stages, then per stage its kind (``ACT_LTI``, ``ACT_RATE``), the offset of its
-        parameters in ``aprm``, the offset of its states in the actuator state, its states per channel.
+        parameters (``offset`` + its place in ``aprm``), the offset of its states in the actuator state, its states per channel.
     aprm : ndarray of float64
         The stages' parameters (see :func:`mmctl.engine.kernels.actuator_stage`).
 
@@ -336,9 +339,10 @@ def compile_actuator(dynamics) -> tuple[np.ndarray, np.ndarray]:
         ``actuators``: another actuator model (it keeps the numpy field).
     """
     stages = _actuator_stages(dynamics)
+    offset = int(offset)
     aflags = np.zeros(1 + K.A_STRIDE * len(stages), dtype=np.int64)
     aflags[0] = len(stages)
-    blocks, offset, z_offset = [], 0, 0
+    blocks, z_offset = [], 0
     for s, (kind, prm, n, n_states) in enumerate(stages):
         b = 1 + K.A_STRIDE * s
         aflags[b : b + 4] = kind, offset, z_offset, n

@@ -129,15 +129,17 @@ class ActuatedField(CompiledField):
             raise MmctlInputError("actuator.point", f"the compiled actuated field covers the point 'input', not {loop.point!r}")
         super().__init__(loop.loop)
         self.loop = loop
-        self.aflags, self.aprm = compile_actuator(loop.dynamics)
+        c = self.compiled
+        aflags, aprm = compile_actuator(loop.dynamics, offset=c.params.size)
+        # the actuator's flags and parameters after the plain loop's (fewer arguments: a cheaper call)
+        self.flags = np.ascontiguousarray(np.concatenate([c.flags, aflags]))
+        self.params = np.ascontiguousarray(np.concatenate([c.params, aprm]))
 
     def _one(self, t, x, ws):
-        c = self.compiled
-        return K.rhs_actuated_one(t, x, c.flags, c.params, self.aflags, self.aprm, ws)
+        return K.rhs_actuated_one(t, x, self.flags, self.params, ws)
 
     def _many(self, times, X, UD):
-        c = self.compiled
-        return K.rhs_actuated_many(times, X, c.flags, c.params, self.aflags, self.aprm, UD)
+        return K.rhs_actuated_many(times, X, self.flags, self.params, UD)
 
 
 def _compiled_actuated(loop):

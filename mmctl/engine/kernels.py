@@ -813,29 +813,30 @@ def rhs(t, x, ws, flags, prm, out, scratch):
 
 
 # ================================================================== actuator dynamics (mmctl.actuation)
-#: Kinds of an actuator stage in ``aflags`` (:func:`mmctl.engine.compile.compile_actuator`).
+#: Kinds of an actuator stage (:func:`mmctl.engine.compile.compile_actuator`).
 ACT_LTI = 0  # PadeDelay: the same (A, B, C, D) on each channel, n states per channel
 ACT_RATE = 1  # RateLimiter: clip(K (sat(c) - z), -r, r), a = z (limited) or c
-#: ``aflags`` layout: [n_stages, (kind, prm offset, state offset, states per channel) per stage]
+#: The actuator's flags follow the plain loop's in ``flags`` from ``F_LEN`` on: [n_stages, (kind, offset of
+#: its parameters in ``prm``, offset of its states in the actuator state, states per channel) per stage]
 A_STRIDE = 4
 
 
 @njit(cache=True)
-def actuator_stage(z0, x, cin, aout, kind, o, n, aprm, out):
+def actuator_stage(z0, x, cin, aout, kind, o, n, prm, out):
     """One actuator stage: input ``cin`` (4,) -> output ``aout`` (4,), its state rate into ``out[z0:]``.
 
     ``ACT_LTI`` (:class:`mmctl.actuation.PadeDelay`), per channel :math:`i` with
     :math:`z_i` = ``x[z0 + i n : z0 + (i + 1) n]``: :math:`\\dot z_i = A z_i + B c_i`,
-    :math:`a_i = C z_i + D c_i`; ``aprm[o:]`` = A (n x n row-major), B (n), C (n), D.
+    :math:`a_i = C z_i + D c_i`; ``prm[o:]`` = A (n x n row-major), B (n), C (n), D.
     ``ACT_RATE`` (:class:`mmctl.ratelimit.RateLimiter`): :math:`\\dot z_i =
     \\operatorname{clip}(K(\\operatorname{sat}_{u_{max,i}}(c_i) - z_i), -r_i, r_i)`,
-    :math:`a_i = z_i` on a limited channel, :math:`c_i` on the others; ``aprm[o:]`` = K, r (4),
+    :math:`a_i = z_i` on a limited channel, :math:`c_i` on the others; ``prm[o:]`` = K, r (4),
     u_max (4), limited (4, 1.0/0.0).
     """
     if kind == ACT_LTI:
         oa, ob = o, o + n * n
         oc = ob + n
-        d = aprm[oc + n]
+        d = prm[oc + n]
         for i in range(4):
             zi = z0 + i * n
             ci = cin[i]
@@ -843,32 +844,32 @@ def actuator_stage(z0, x, cin, aout, kind, o, n, aprm, out):
             for k in range(n):
                 s = 0.0
                 for j in range(n):
-                    s += aprm[oa + k * n + j] * x[zi + j]
-                out[zi + k] = s + aprm[ob + k] * ci
-                acc += aprm[oc + k] * x[zi + k]
+                    s += prm[oa + k * n + j] * x[zi + j]
+                out[zi + k] = s + prm[ob + k] * ci
+                acc += prm[oc + k] * x[zi + k]
             aout[i] = acc + d * ci
     else:
-        K = aprm[o]
+        K = prm[o]
         for i in range(4):
-            lim = aprm[o + 5 + i]
+            lim = prm[o + 5 + i]
             ci = cin[i]
             cs = ci
             if cs > lim:
                 cs = lim
             elif cs < -lim:
                 cs = -lim
-            r = aprm[o + 1 + i]
+            r = prm[o + 1 + i]
             zd = K * (cs - x[z0 + i])
             if zd > r:
                 zd = r
             elif zd < -r:
                 zd = -r
             out[z0 + i] = zd
-            aout[i] = x[z0 + i] if aprm[o + 9 + i] != 0.0 else ci
+            aout[i] = x[z0 + i] if prm[o + 9 + i] != 0.0 else ci
 
 
 @njit(cache=True)
-def rhs_actuated(t, x, ws, flags, prm, aflags, aprm, out, scratch):
+def rhs_actuated(t, x, ws, flags, prm, out, scratch):
     """Vector field of an actuated loop at one state into ``out`` (``ActuatedLoop._rhs``, point ``"input"``).
 
     ``x`` = (q, v, w, z), the plain loop's ``flags[F_NSTATE]`` states then the actuator's.  The
@@ -877,7 +878,8 @@ def rhs_actuated(t, x, ws, flags, prm, aflags, aprm, out, scratch):
     output is the next one's input) give :math:`\\dot z` and the applied :math:`a`; the plant
     receives :math:`\\operatorname{sat}_{u_{max}}(k \\odot a)` (:func:`apply_actuator`) plus the
     disturbance ``ws[4:8]``: :math:`\\dot v = M(q)^{-1}(u - m(q, v))` (2.17) with the PLANT's
-    parameters; :math:`\\dot q = G(q) v`, :math:`\\dot w = S w` (3.6a).  ``scratch``: float64 (40,).
+    parameters; :math:`\\dot q = G(q) v`, :math:`\\dot w = S w` (3.6a).  ``flags``, ``prm``: the plain
+    loop's, the actuator's appended (:func:`mmctl.engine.compile.compile_actuator`).  ``scratch``: float64 (40,).
     Returns False when the plant's linear solve is singular.
     """
     tau1, tau2, tau3, tau4, _pl, _e1 = controller_tau(t, x, ws, flags, prm)
@@ -897,10 +899,10 @@ def rhs_actuated(t, x, ws, flags, prm, aflags, aprm, out, scratch):
     preliminary_feedback(x, tau, prm, u, M, mv)  # the command c, Eq. (2.27)
     nb = flags[F_NSTATE]
     src = u
-    for s in range(aflags[0]):
-        b = 1 + A_STRIDE * s
+    for s in range(flags[F_LEN]):
+        b = F_LEN + 1 + A_STRIDE * s
         dst = buf0 if s % 2 == 0 else buf1
-        actuator_stage(nb + aflags[b + 2], x, src, dst, aflags[b], aflags[b + 1], aflags[b + 3], aprm, out)
+        actuator_stage(nb + flags[b + 2], x, src, dst, flags[b], flags[b + 1], flags[b + 3], prm, out)
         src = dst
     for i in range(4):
         u[i] = src[i]  # the applied a (the command itself without stages)
@@ -1478,16 +1480,16 @@ def rhs_many(T, X, flags, prm, UD):
 
 
 @njit(cache=True)
-def rhs_actuated_one(t, x, flags, prm, aflags, aprm, ws):
+def rhs_actuated_one(t, x, flags, prm, ws):
     """:func:`rhs_actuated` at time ``t``, one state ``x`` (n,), warm start and u_d in ``ws`` (8,); ``(ok, xdot)``."""
     out = np.empty(x.size)
     scratch = np.zeros(40)
-    ok = rhs_actuated(t, x, ws, flags, prm, aflags, aprm, out, scratch)
+    ok = rhs_actuated(t, x, ws, flags, prm, out, scratch)
     return ok, out
 
 
 @njit(cache=True)
-def rhs_actuated_many(T, X, flags, prm, aflags, aprm, UD):
+def rhs_actuated_many(T, X, flags, prm, UD):
     """:func:`rhs_actuated` at times ``T`` (M,), rows of ``X`` (M, n), disturbances ``UD`` (M, 4), cold
     projections; returns ``(ok (M,), Xdot (M, n))``."""
     M, n = X.shape
@@ -1499,5 +1501,5 @@ def rhs_actuated_many(T, X, flags, prm, aflags, aprm, UD):
         ws[1] = 0.0
         for j in range(4):
             ws[4 + j] = UD[i, j]
-        ok[i] = rhs_actuated(T[i], X[i], ws, flags, prm, aflags, aprm, out[i], scratch)
+        ok[i] = rhs_actuated(T[i], X[i], ws, flags, prm, out[i], scratch)
     return ok, out
