@@ -822,8 +822,8 @@ A_STRIDE = 4
 
 
 @njit(cache=True)
-def actuator_stage(z0, x, cin, aout, kind, o, n, prm, out):
-    """One actuator stage: input ``cin`` (4,) -> output ``aout`` (4,), its state rate into ``out[z0:]``.
+def actuator_stage(z0, x, cin, aout, stage, o, n, prm, out):
+    """One actuator stage (``stage``: ``ACT_LTI`` or ``ACT_RATE``): input ``cin`` (4,) -> output ``aout`` (4,), its state rate into ``out[z0:]``.
 
     ``ACT_LTI`` (:class:`mmctl.actuation.PadeDelay`), per channel :math:`i` with
     :math:`z_i` = ``x[z0 + i n : z0 + (i + 1) n]``: :math:`\\dot z_i = A z_i + B c_i`,
@@ -833,7 +833,7 @@ def actuator_stage(z0, x, cin, aout, kind, o, n, prm, out):
     :math:`a_i = z_i` on a limited channel, :math:`c_i` on the others; ``prm[o:]`` = K, r (4),
     u_max (4), limited (4, 1.0/0.0).
     """
-    if kind == ACT_LTI:
+    if stage == ACT_LTI:
         oa, ob = o, o + n * n
         oc = ob + n
         d = prm[oc + n]
