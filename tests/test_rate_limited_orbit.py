@@ -75,10 +75,17 @@ def test_a_stiff_variational_equation_is_refused_and_a_larger_cap_computes_it():
     M = fac.matrix()
     np.testing.assert_allclose(np.diag(M)[1:], np.exp([-1.0, 0.5]), rtol=1e-12)
     assert abs(M[0, 0]) <= 1e-300 and linalg.expm(A)[0, 0] == 0.0
-    # with the default method ("auto") the same cap takes the implicit route instead of refusing
-    imp = monodromy_factors(f, 1.0, np.ones(3), orbit=lambda t: np.zeros((3, np.size(t))),
+    # with the default method ("auto") the same cap does not refuse: the doubling step rule (a Magnus step is exact
+    # for a constant A, so 512 -> 1024 steps agree; tests/test_floquet_doubling_rule.py) ...
+    dbl = monodromy_factors(f, 1.0, np.ones(3), orbit=lambda t: np.zeros((3, np.size(t))),
                             jacobian=lambda t, X: np.broadcast_to(A, (len(t), 3, 3)), options=FloquetOptions(max_magnus_steps=5000))
-    assert imp.method == "implicit" and imp.magnus_steps == 0
+    assert dbl.method == "magnus-doubling" and dbl.doubling_steps == (512, 1024) and dbl.magnus_steps == 1024
+    np.testing.assert_allclose(np.diag(dbl.matrix())[1:], np.exp([-1.0, 0.5]), rtol=1e-12)
+    # ... and with the doubling rule off (its cap below 2 x its start) the implicit route, as before the rule
+    imp = monodromy_factors(f, 1.0, np.ones(3), orbit=lambda t: np.zeros((3, np.size(t))),
+                            jacobian=lambda t, X: np.broadcast_to(A, (len(t), 3, 3)),
+                            options=FloquetOptions(max_magnus_steps=5000, max_doubling_magnus_steps=512))
+    assert imp.method == "implicit" and imp.magnus_steps == 0 and imp.doubling_steps == ()
     np.testing.assert_allclose(np.diag(imp.matrix())[1:], np.exp([-1.0, 0.5]), rtol=1e-10)
 
 

@@ -41,7 +41,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy import integrate, linalg
@@ -117,7 +117,23 @@ class FloquetOptions:
         integrated from the identity by an implicit stiff integrator
         (:func:`_implicit_factors`); ``"auto"`` (default): Magnus, unless ``magnus_steps`` is
         None and the steps it would need exceed ``max_magnus_steps`` (exactly the equations
-        ``"magnus"`` refuses): then implicit.
+        ``"magnus"`` refuses): then the DOUBLING step rule first (``doubling_start``), the implicit
+        route only where that does not hold.
+    doubling_start : int
+        First Magnus step count of the doubling step rule (``method="auto"`` where the norm rule above
+        refuses, i.e. would need more than ``max_magnus_steps``): the exponents at :math:`N` and
+        :math:`2N` steps are compared (:func:`_match_spread` of the reported values, as the doubling
+        gate) and :math:`N` doubled until their spread is at most ``doubling_gate``; the result is
+        the :math:`2N` product and that last pair is its doubling gate (``method`` =
+        ``"magnus-doubling"``).  A stiff loop whose :math:`\\|A\\|` is large through non-normal
+        coupling (an actuator lag) on an orbit where :math:`A(t)` varies slowly is resolved by
+        far fewer Magnus steps than :math:`h\\|A\\|` small asks for (a Magnus step is exact for
+        constant :math:`A` at any length).
+    max_doubling_magnus_steps : int
+        Largest Magnus step count of the doubling step rule (further bounded by
+        ``max_magnus_steps``, the memory bound); when no pair up to it holds, the implicit route
+        takes over.  Below ``2 * doubling_start`` the doubling rule is off (auto goes implicit
+        at once where the norm rule refuses).
     implicit_steps : int or None
         Steps per period of the implicit route; ``None`` chooses
         :math:`\\lceil T \\max_t \\varrho(A(t)) / \\text{implicit\\_step\\_radius}\\rceil` (at least 256),
@@ -150,6 +166,8 @@ class FloquetOptions:
     implicit_steps: int | None = None
     implicit_step_radius: float = 0.05
     max_implicit_steps: int = 2_000_000
+    doubling_start: int = 512
+    max_doubling_magnus_steps: int = 16384
 
     def __post_init__(self):
         for name in ("rtol", "atol", "step_norm", "group_range", "block_tol", "stability_tol",
@@ -164,6 +182,10 @@ class FloquetOptions:
             raise MmctlInputError("floquet.max_magnus_steps", f"must be a positive integer, got {self.max_magnus_steps!r}")
         if self.method not in METHODS:
             raise MmctlInputError("floquet.method", f"expected one of {', '.join(METHODS)}, got {self.method!r}")
+        for name in ("doubling_start", "max_doubling_magnus_steps"):
+            k = getattr(self, name)
+            if not (isinstance(k, int) and not isinstance(k, bool) and k >= 1):
+                raise MmctlInputError(f"floquet.{name}", f"must be a positive integer, got {k!r}")
         for name in ("implicit_steps", "max_implicit_steps"):
             k = getattr(self, name)
             if (k is not None or name == "max_implicit_steps") and not (isinstance(k, int) and not isinstance(k, bool) and k >= 1):
@@ -305,10 +327,25 @@ class MonodromyFactors:
         :math:`\\max_t \\|A(t)\\|_2` over the nodes.
     n_jacobians : int
         Jacobians evaluated (each costs ``2n`` batched field evaluations).
-    method : {"magnus", "implicit"}
-        The route that computed the factors (``magnus_steps`` is 0 for the implicit one).
+    method : {"magnus", "magnus-doubling", "implicit"}
+        The route that computed the factors (``magnus_steps`` is 0 for the implicit one):
+        ``"magnus"`` with the step count given or from the norm rule, ``"magnus-doubling"`` with the
+        step count from the doubling step rule (``FloquetOptions.doubling_start``: a stiff loop that
+        the norm rule refuses), ``"implicit"`` the Radau IIA route.
     implicit_steps : int
         Radau IIA steps per period of the implicit route (0 for Magnus).
+    doubling_steps : tuple of int
+        The Magnus step counts the doubling step rule computed, in order (empty when it did not
+        run); for ``"magnus-doubling"`` the last is ``magnus_steps``; for ``"implicit"`` after the
+        rule: the rule did not hold up to the last.
+    doubling_spreads : tuple of float
+        The doubling spread [1/s] of each consecutive pair of ``doubling_steps`` (reported values
+        matched as in the doubling gate; ``inf`` where a product was not finite).
+    doubling_within : float
+        The spread of all exponents (inside blocks too) of the last pair (NaN without the rule).
+    schur : PeriodicSchur or None
+        The periodic Schur decomposition of ``factors``, when the doubling step rule computed it
+        (:func:`floquet_analysis` reuses it); None otherwise.
     """
 
     period: float
@@ -320,6 +357,10 @@ class MonodromyFactors:
     n_jacobians: int
     method: str = "magnus"
     implicit_steps: int = 0
+    doubling_steps: tuple = ()
+    doubling_spreads: tuple = ()
+    doubling_within: float = float("nan")
+    schur: PeriodicSchur | None = field(default=None, repr=False, compare=False)
 
     @property
     def subintervals(self) -> int:
@@ -414,8 +455,8 @@ def monodromy_factors(f, T, x0=None, *, orbit=None, jacobian=None, options: Floq
         rho = float(np.max(np.linalg.norm(A_probe, ord=2, axis=(-2, -1))))
         N = max(256, int(math.ceil(T * rho / options.step_norm)))
         if N > options.max_magnus_steps and options.method == "auto":
-            # where "magnus" refuses: the implicit route
-            return _implicit_factors(jacobian, states, T, options, probe=(probe_t, A_probe))
+            # where "magnus" refuses: the doubling step rule, then the implicit route
+            return _doubling_or_implicit(jacobian, states, T, options, (probe_t, A_probe))
         if N > options.max_magnus_steps:
             i, j = np.unravel_index(int(np.argmax(np.max(np.abs(A_probe), axis=0))), A_probe.shape[-2:])
             raise StiffVariationalEquation(
@@ -425,6 +466,22 @@ def monodromy_factors(f, T, x0=None, *, orbit=None, jacobian=None, options: Floq
                 steps=N, max_jacobian_norm=rho)
     else:
         N = options.magnus_steps
+    fac = _magnus_factors(jacobian, states, T, N, options)
+    return replace(fac, n_jacobians=fac.n_jacobians + n_jac)
+
+
+def _magnus_factors(jacobian, states, T, N, options) -> MonodromyFactors:
+    """The monodromy factors by ``N`` equal sixth-order Magnus steps (:func:`_magnus6`), grouped.
+
+    ``jacobian(t, X)`` batched, ``states(ts) -> (len(ts), n)`` the orbit; returns
+    :class:`MonodromyFactors` (``n_jacobians`` counts the Jacobians evaluated here).  Consecutive
+    steps are multiplied into one factor while :math:`g \\max_k\\|\\Omega_k\\|_2 \\le` ``group_range``.  (The
+    doubling step rule keeps this grouping although a non-normal stiff :math:`A` makes it one step per
+    factor: grouping by :math:`h\\max\\varrho(A)` as the implicit route does was measured on the
+    rate-limited orbit to leave the Schur couplings at 1e-12 instead of 1e-13, where the periodic QR
+    iteration's stop test does not settle and runs ``max_periods`` passes.)
+    """
+    n_jac = 0
     h = T / N
     t_left = h * np.arange(N)
     t_nodes = (t_left[:, None] + h * _GL3[None, :]).reshape(-1)
@@ -468,6 +525,67 @@ def monodromy_factors(f, T, x0=None, *, orbit=None, jacobian=None, options: Floq
         max_jacobian_norm=max_norm,
         n_jacobians=n_jac,
     )
+
+
+def _doubling_or_implicit(jacobian, states, T, options, probe) -> MonodromyFactors:
+    """``method="auto"`` where the norm step rule refuses Magnus: the doubling step rule, else the implicit route.
+
+    The Magnus product (:func:`_magnus_factors`) at :math:`N_0 =` ``doubling_start`` steps and
+    :math:`2N_0, 4N_0, \\dots`; after each doubling the exponents of the pair are compared as the
+    doubling gate compares them (:func:`_pair_spread`: the reported values, single modes and block
+    means, matched one to one).  The first pair :math:`(N, 2N)` whose spread is at most
+    ``doubling_gate`` gives the result: the :math:`2N` product, its periodic Schur decomposition
+    (kept in :attr:`MonodromyFactors.schur`) and that pair as its doubling gate (nothing is computed
+    again in :func:`_gates`).  Its accuracy claim is the gate's: for a method of order 6 the
+    :math:`2N` product's own error is about the spread / 63 once in the asymptotic range; the gate
+    reports the spread itself.  The counts are bounded by
+    :math:`\\min(` ``max_doubling_magnus_steps``, ``max_magnus_steps`` :math:`)` (the memory bound of the
+    Jacobians held at once); when no pair holds up to it, :func:`_implicit_factors` (as before the
+    rule), its result recording the counts and spreads tried.
+
+    Why it helps: the norm rule asks :math:`h\\|A\\|_2 \\le` ``step_norm`` (the Magnus series' convergence
+    bound), which a non-normal stiff :math:`A` (an actuator lag, :math:`\\|A\\| \\gg \\varrho(A)`) violates by
+    orders of magnitude at any practical :math:`N`, yet the Magnus step's error is
+    :math:`O(h^7)` in the commutators of :math:`A` at different times, which stay small where
+    :math:`A(t)` varies slowly along the orbit; the doubling measures that error instead of bounding it.
+    """
+    cap = min(options.max_doubling_magnus_steps, options.max_magnus_steps)
+    N = options.doubling_start
+    tried, spreads, n_jac = [], [], len(probe[0])
+    prev = None  # (factors, schur, exponents) at the last count
+    while N <= cap and (prev is not None or 2 * N <= cap):  # a first count only when its double fits too
+        fac = _magnus_factors(jacobian, states, T, N, options)
+        n_jac += fac.n_jacobians
+        tried.append(N)
+        if np.all(np.isfinite(fac.factors)):
+            schur = periodic_schur(fac.factors, options=options)
+            e = schur.log_multipliers / T
+            if not np.all(np.isfinite(e)):
+                schur = None
+        else:
+            schur = None
+        if prev is not None:
+            if schur is None or prev[1] is None:
+                spread = within = math.inf
+            else:
+                spread, within = _pair_spread(prev[2], prev[1].blocks, e, schur.blocks, T)
+            spreads.append(spread)
+            if spread <= options.doubling_gate:
+                return replace(fac, method="magnus-doubling", n_jacobians=n_jac, doubling_steps=tuple(tried),
+                               doubling_spreads=tuple(spreads), doubling_within=float(within), schur=schur)
+        prev = (fac, schur, None if schur is None else e)
+        N *= 2
+    try:
+        imp = _implicit_factors(jacobian, states, T, options, probe=probe)
+    except StiffVariationalEquation as exc:
+        if len(tried) > 1:
+            exc = StiffVariationalEquation(
+                exc.field, f"{exc.message}; the Magnus doubling step rule did not hold either ({tried[0]:,} -> {tried[-1]:,} "
+                           f"steps, last spread {spreads[-1]:.2e} 1/s > floquet.doubling_gate = {options.doubling_gate:.0e})",
+                steps=exc.steps, max_jacobian_norm=exc.max_jacobian_norm)
+        raise exc from None
+    return replace(imp, n_jacobians=imp.n_jacobians + n_jac - len(probe[0]), doubling_steps=tuple(tried),
+                   doubling_spreads=tuple(spreads))
 
 
 #: Implicit route: Radau steps per interpolation panel of A(t), and Chebyshev nodes per panel.
@@ -805,13 +923,21 @@ class FloquetGates:
         Magnus steps of the computations compared (one entry: not doubled; zeros for the implicit route).
     tolerances : dict
         ``trivial``, ``liouville``, ``doubling``.
-    method : {"magnus", "implicit"}
+    method : {"magnus", "magnus-doubling", "implicit"}
         The monodromy route (:attr:`MonodromyFactors.method`).  For ``"implicit"`` the doubling
         compares the result with one computed with twice the Radau IIA steps (a fixed-step method:
         the step is its only accuracy parameter; the error of order 5 drops 32-fold):
-        ``implicit_steps`` holds both.
+        ``implicit_steps`` holds both.  For ``"magnus-doubling"`` (the doubling step rule of a loop
+        the norm rule refuses, ``FloquetOptions.doubling_start``) the gate is the rule's last pair
+        :math:`(N/2, N)`, the result being the :math:`N`-step product (``magnus_steps[-1]``):
+        reported also with ``check_doubling=False`` (it is how :math:`N` was chosen).
     implicit_steps : tuple of int
         Radau IIA steps of the computations compared (zeros for Magnus).
+    rule_steps : tuple of int
+        The Magnus step counts of the doubling step rule (empty when it did not run; with
+        ``method="implicit"``: the rule ran up to its cap without holding).
+    rule_spreads : tuple of float
+        The spread [1/s] of each consecutive pair of ``rule_steps``.
     """
 
     trivial_distance: float
@@ -822,6 +948,8 @@ class FloquetGates:
     tolerances: dict
     method: str = "magnus"
     implicit_steps: tuple = ()
+    rule_steps: tuple = ()
+    rule_spreads: tuple = ()
 
     @property
     def doubled(self) -> bool:
@@ -865,7 +993,12 @@ class FloquetGates:
 
     def _doubling_words(self) -> str:
         if self.method == "implicit":
-            return f"doubling {self.implicit_steps[0]} -> {self.implicit_steps[-1]} Radau IIA steps (implicit route)"
+            tried = (f"; the Magnus doubling step rule did not hold {self.rule_steps[0]} -> {self.rule_steps[-1]} steps, "
+                     f"last spread {self.rule_spreads[-1]:.2e}" if len(self.rule_steps) > 1 else "")
+            return f"doubling {self.implicit_steps[0]} -> {self.implicit_steps[-1]} Radau IIA steps (implicit route{tried})"
+        if self.method == "magnus-doubling":
+            return (f"doubling {self.magnus_steps[0]} -> {self.magnus_steps[-1]} Magnus steps (the doubling step rule from "
+                    f"{self.rule_steps[0]}: the loop is too stiff for the norm rule; result at {self.magnus_steps[-1]})")
         return f"doubling {self.magnus_steps[0]} -> {self.magnus_steps[-1]} Magnus steps"
 
     def line(self) -> str:
@@ -1081,7 +1214,8 @@ def floquet_analysis(f, T, x0, *, orbit=None, jacobian=None, options: FloquetOpt
     start = time.perf_counter()
     x0 = np.asarray(x0, dtype=float)
     fac = monodromy_factors(f, T, x0, orbit=orbit, jacobian=jacobian, options=options)
-    schur = periodic_schur(fac.factors, options=options)
+    # the doubling step rule decomposed its result already
+    schur = fac.schur if fac.schur is not None else periodic_schur(fac.factors, options=options)
     log_mu = schur.log_multipliers
     T = fac.period
     exponents = log_mu / T
@@ -1146,8 +1280,27 @@ def _match_spread(e1, e2, T):
     return float(np.max(D[r, c]))
 
 
+def _pair_spread(e1, blocks1, e2, blocks2, T):
+    """``(spread, within)`` of two computations of the same exponents (the doubling gate's comparison).
+
+    ``spread``: :func:`_match_spread` of the :func:`_reported` values (single modes, block means) when
+    both have the same blocks, else of every exponent (the conservative reading); ``within``: every
+    exponent, inside blocks too.
+    """
+    if blocks2 == blocks1:
+        spread = _match_spread(_reported(e1, blocks1), _reported(e2, blocks2), T)
+    else:
+        spread = _match_spread(e1, e2, T)
+    return spread, _match_spread(e1, e2, T)
+
+
 def _gates(f, T, x0, orbit, jacobian, options, fac, schur, exponents, block, trivial_index, lsum) -> FloquetGates:
-    """The accuracy gates: trivial multiplier, Liouville, spread on doubling the Magnus steps."""
+    """The accuracy gates: trivial multiplier, Liouville, spread on doubling the Magnus steps.
+
+    For factors from the doubling step rule (``fac.method == "magnus-doubling"``) the doubling gate is the
+    rule's last pair (:attr:`MonodromyFactors.doubling_steps`), computed already: nothing runs again,
+    whatever ``check_doubling``.
+    """
     if trivial_index is not None:
         trivial = float(abs(np.exp(exponents[trivial_index] * T) - 1.0))
     else:
@@ -1156,26 +1309,24 @@ def _gates(f, T, x0, orbit, jacobian, options, fac, schur, exponents, block, tri
     steps = (fac.magnus_steps,)
     isteps = (fac.implicit_steps,)
     spread = within = float("nan")
-    if options.check_doubling:
-        from dataclasses import replace as _replace
-
+    if fac.method == "magnus-doubling":
+        steps = tuple(fac.doubling_steps[-2:])
+        isteps = (0, 0)
+        spread, within = float(fac.doubling_spreads[-1]), float(fac.doubling_within)
+    elif options.check_doubling:
         if fac.method == "implicit":
-            fine_opts = _replace(options, method="implicit", implicit_steps=2 * fac.implicit_steps)
+            fine_opts = replace(options, method="implicit", implicit_steps=2 * fac.implicit_steps)
         else:
-            fine_opts = _replace(options, magnus_steps=2 * fac.magnus_steps)
+            fine_opts = replace(options, magnus_steps=2 * fac.magnus_steps)
         fac2 = monodromy_factors(f, T, x0, orbit=orbit, jacobian=jacobian, options=fine_opts)
         schur2 = periodic_schur(fac2.factors, options=fine_opts)
         e2 = schur2.log_multipliers / T
         steps = (fac.magnus_steps, fac2.magnus_steps)
         isteps = (fac.implicit_steps, fac2.implicit_steps)
-        if schur2.blocks == schur.blocks:
-            spread = _match_spread(_reported(exponents, schur.blocks), _reported(e2, schur2.blocks), T)
-        else:
-            # the blocks differ: compare every exponent (the conservative reading)
-            spread = _match_spread(exponents, e2, T)
-        within = _match_spread(exponents, e2, T)
+        spread, within = _pair_spread(exponents, schur.blocks, e2, schur2.blocks, T)
     return FloquetGates(trivial_distance=trivial, liouville_relative=float(liouville), doubling_spread=spread,
                         doubling_spread_within_blocks=within, magnus_steps=steps, method=fac.method,
-                        implicit_steps=isteps,
+                        implicit_steps=isteps, rule_steps=tuple(fac.doubling_steps),
+                        rule_spreads=tuple(float(x) for x in fac.doubling_spreads),
                         tolerances={"trivial": options.trivial_gate, "liouville": options.liouville_gate,
                                     "doubling": options.doubling_gate})
