@@ -125,7 +125,8 @@ def test_implicit_route_gives_the_magnus_exponents_on_a_robot_orbit():
 
 @pytest.mark.slow
 def test_rate_limited_orbit_transition_matrix_matches_finite_differences():
-    # the stiff loop (K = 200 1/s, max||A|| ~ 5e4 1/s): auto takes the implicit route.  The scenario starts ON its
+    # the stiff loop (K = 200 1/s, max||A|| ~ 5e4 1/s): the implicit route, forced (auto takes the Magnus doubling
+    # step rule there: tests/test_floquet_doubling_rule.py).  The scenario starts ON its
     # orbit (T = 2 pi, periodic to 1e-9: tests/test_rate_limited_orbit.py), so the orbit is integrated from there.
     # Independent route: central differences of the full nonlinear actuated loop's flow (columns of Phi) over the
     # first factors (about T/8: over a whole period the slow multipliers e^{-10} ... e^{-39} are below what the
@@ -141,7 +142,7 @@ def test_rate_limited_orbit_transition_matrix_matches_finite_differences():
     space = OrbitSpace.from_loop(loop, X0)
     x0, T = space.reduce(X0), TWO_PI
     orbit, _ = integrate_orbit(space.field, T, x0)
-    fl = floquet_analysis(space.field, T, x0, orbit=orbit)
+    fl = floquet_analysis(space.field, T, x0, orbit=orbit, options=FloquetOptions(method="implicit"))
     assert fl.factors.method == "implicit" and fl.gates.method == "implicit"
     assert fl.gates.doubled and fl.gates.hold, fl.gates.line()
     # the bundled orbits' doubling gate (tests/test_floquet_gates.py, Magnus): doubling the Radau steps changes no
