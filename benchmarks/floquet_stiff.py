@@ -11,7 +11,13 @@ Magnus runs with its step rule (``magnus_steps=None``) when that needs at most 2
 the fixed 512 steps of ``DelayOptions.magnus_steps`` (what the delay margin's family uses today);
 the exponents are compared with the implicit route's (all, and the 6 slowest).
 
-Run: ``python benchmarks/floquet_stiff.py [--skip-delay] [--skip-rate-limit]``.
+Then the default ``method="auto"`` twice, WITH its doubling gate (what ``mmctl orbit`` and the
+margins run): as it is (the norm rule refuses Magnus, so the doubling step rule from
+``doubling_start`` = 512, the implicit route only where no pair holds), and with the doubling rule
+off (``max_doubling_magnus_steps=1``: the implicit route and its doubling, the baseline before the
+rule) unless ``--skip-baseline``.
+
+Run: ``python benchmarks/floquet_stiff.py [--skip-delay] [--skip-rate-limit] [--skip-baseline]``.
 """
 
 import sys
@@ -71,6 +77,27 @@ def compare(label, field, T, x0, orbit, magnus_cap=200_000):
             print(f"  {'':24s} time / implicit {wall / runs[0][1]:.2f}; largest difference to the implicit exponents "
                   f"{spread:.2e} 1/s (the 6 slowest: {slow:.2e})")
     sys.stdout.flush()
+    # the default route with its gates, and the baseline (doubling rule off)
+    autos = [("auto (default, gated)", FloquetOptions())]
+    if "--skip-baseline" not in sys.argv:
+        autos.append(("auto, rule off (gated)", FloquetOptions(max_doubling_magnus_steps=1)))
+    for name, opts in autos:
+        start = time.perf_counter()
+        try:
+            fl = floquet_analysis(field, T, x0, orbit=orbit, options=opts)
+        except (StiffVariationalEquation, RuntimeError, FloatingPointError, np.linalg.LinAlgError, ValueError) as exc:
+            print(f"  {name:24s} failed: {type(exc).__name__}: {exc}")
+            continue
+        wall = time.perf_counter() - start
+        fac = fl.factors
+        rule = (f"rule {' -> '.join(str(k) for k in fac.doubling_steps)} steps, spreads "
+                f"{', '.join(f'{x:.1e}' for x in fac.doubling_spreads)}" if fac.doubling_steps else "no doubling rule")
+        spread = (_match_spread(_reported(fl.exponents, fl.blocks), _reported(fi.exponents, fi.blocks), T)
+                  if fl.blocks == fi.blocks else _match_spread(fl.exponents, fi.exponents, T))
+        print(_line(name, wall, fl))
+        print(f"  {'':24s} route {fac.method} ({rule}); {fl.gates.line()}")
+        print(f"  {'':24s} largest difference to the implicit exponents {spread:.2e} 1/s")
+        sys.stdout.flush()
 
 
 def delay_loop(d=0.05, order=8):

@@ -232,7 +232,9 @@ COLUMNS: dict[str, tuple[str, str]] = {
     "gate_doubling_spread_within_blocks": ("1/s", "the same within defective blocks (not gated: members split by sqrt(error))"),
     "gates_hold": ("bool", "all accuracy gates hold"),
     "gates_failed": ("text", "the gates that fail, joined by +"),
-    "floquet_method": ("text", "monodromy route: magnus (sixth-order Magnus product) or implicit (Radau IIA, stiff loops)"),
+    "floquet_method": ("text", "monodromy route: magnus (sixth-order Magnus product, steps by the norm rule or given), "
+                               "magnus-doubling (Magnus, steps by the doubling rule: a stiff loop the norm rule refuses) "
+                               "or implicit (Radau IIA, stiff loops where the doubling rule does not hold)"),
     "type": ("text", "boundary type: fold, branch-point, period-doubling, torus, domain, lost"),
     "bracket_low": ("param", "lower end of the bracket localising the boundary (unit of the parameter)"),
     "bracket_high": ("param", "upper end of the bracket localising the boundary (unit of the parameter)"),

@@ -544,7 +544,9 @@ class OrbitAnalysis:
             if self.floquet.gates is not None:
                 out.append(self.floquet.gates.line())
             steps = (f"{c['implicit_steps']} Radau IIA steps (implicit route: the loop is stiff)" if c.get("implicit_steps")
-                     else f"{c['magnus_steps']} Magnus steps")
+                     else f"{c['magnus_steps']} Magnus steps" + (
+                         " (doubling step rule: the loop is too stiff for the norm rule)"
+                         if c.get("floquet_method") == "magnus-doubling" else ""))
             out.append(f"numerics   {steps}, {c['schur_passes']} periodic-QR passes, "
                        f"blocks {c['blocks']}")
             if "designed_max_error" in c:
