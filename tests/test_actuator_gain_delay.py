@@ -240,12 +240,11 @@ def test_gain_margins_are_relative_to_the_loops_own_gain(monkeypatch):
     np.testing.assert_allclose(seen["u1"][0](2.0).actuator.gain, (1.0, 0.5, 0.5, 0.4), rtol=1e-15)
 
 
-def test_cli_continue_in_a_delay_takes_the_fixed_magnus_product(tmp_path, capsys, monkeypatch):
+def test_cli_continue_in_a_delay_takes_the_doubling_step_rule(tmp_path, capsys, monkeypatch):
     # the wiring only (the real continuation is tests/test_continuation_gain.py, slow): a family with a Padé
-    # delay runs its orbits' Floquet analysis with the delay margins' fixed Magnus steps (the norm-based rule
-    # would ask for 1e7 steps, the implicit route for 1e5 Radau steps per point)
+    # delay leaves its orbits' Magnus steps to Floquet's auto route (the norm rule refuses the Padé states, the
+    # doubling rule then picks the steps; a fixed 512-step product failed the gates at Padé order 8)
     from mmctl.analysis import continuation
-    from mmctl.analysis.margins import DelayOptions
     from mmctl.cli import main
 
     seen = {}
@@ -258,8 +257,8 @@ def test_cli_continue_in_a_delay_takes_the_fixed_magnus_product(tmp_path, capsys
     out = tmp_path / "d"
     rc = main(["continue", BASE, "--param", "actuators.delay", "--from", "0.03", "--to", "0.07", "--out", str(out)])
     assert rc == 2 and "captured" in capsys.readouterr().err
-    assert seen["orbit_options"].floquet.magnus_steps == DelayOptions().magnus_steps
-    assert seen["orbit_options"].floquet.check_doubling
+    fl = seen["orbit_options"].floquet
+    assert fl.magnus_steps is None and fl.method == "auto" and fl.check_doubling
     assert seen["loop"].dynamics.delay == 0.03
 
 

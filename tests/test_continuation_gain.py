@@ -136,8 +136,8 @@ def test_cli_continue_in_the_gain_finds_the_torus(tmp_path, capsys):
 
 @pytest.mark.slow
 def test_cli_continue_in_the_delay_finds_the_torus_of_the_delay_margins(tmp_path, capsys):
-    """Continuation in actuators.delay (the Padé-2 loop: 21 states; the delay margins' fixed 512-step Magnus
-    product, periodic Schur) loses the orbit in a torus, and the margins' own route (eigenvalues of the
+    """Continuation in actuators.delay (the Padé-2 loop: 21 states; Magnus steps by the doubling rule, periodic
+    Schur) loses the orbit in a torus, and the margins' own route (eigenvalues of the
     monodromy matrix of the same Padé loop, shot again) confirms the sign change across it."""
     import pandas as pd
 
@@ -156,7 +156,7 @@ def test_cli_continue_in_the_delay_finds_the_torus_of_the_delay_margins(tmp_path
     d_star = float(lost["parameter"].iloc[0])
     assert 0.057 < d_star < 0.061 and lost["stability_before"].iloc[0] == "stable"
     c = pd.read_csv(out / "continuation.csv")
-    assert c["gates_hold"].all() and (c["floquet_method"] == "magnus").all()
+    assert c["gates_hold"].all() and (c["floquet_method"] == "magnus-doubling").all()
     assert "delay = 0.057" in (out / "scenario.toml").read_text()
     # the delay margins' route on either side of the boundary: 0.2 % inside stable, 0.2 % outside unstable
     run = run_scenario(load_scenario(BASE))

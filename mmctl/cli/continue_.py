@@ -21,7 +21,7 @@ Any numeric scenario field can be the parameter, among them the actuator's:
 ``actuators.gain[i]`` (input ``i`` only, 0-based: ``[3]`` is u4; the others keep the scenario's
 gains) and ``actuators.delay`` [s] (a pure delay on the physical input, as its Padé approximant of
 order ``actuators.delay_order``, default 8; every point carries the Padé states; their Floquet analyses take
-the delay margins' fixed 512-step Magnus product, its doubling gate 1024 steps).  A Floquet
+the doubling step rule: Magnus steps doubled from 512 until the doubling spread holds).  A Floquet
 analysis that refuses the loop as too stiff for its variational equation (the Padé states of a
 small delay) ends with one line naming the field (exit 2).
 """
@@ -75,7 +75,7 @@ def run(args) -> int:
     from mmctl.analysis.continuation import ContinuationOptions, continue_orbit, loop_family_orbits
     from dataclasses import replace
 
-    from mmctl.analysis.floquet import FloquetOptions, StiffVariationalEquation
+    from mmctl.analysis.floquet import StiffVariationalEquation
     from mmctl.analysis.orbits import OrbitOptions
     from mmctl.columns import write_columns
     from mmctl.families import ScenarioFamily, parse_fields
@@ -101,18 +101,16 @@ def run(args) -> int:
     section = parse_float(args.section, "--section")
     orbit_options = OrbitOptions(section=section)
     if family.ties_delay or family.has_delay:
-        # The Padé states make the norm-based Magnus step rule ask for 1e7 steps (entries ~1/d) and the implicit
-        # route 1e5 Radau steps (17 min a point at order 8); on the orbit A(t) varies slowly, and a FIXED Magnus
-        # product is exact for constant A at any step: the delay margins' 512 steps, the doubling gate (1024)
-        # reporting the spread at every point (benchmarks/floquet_stiff.py: 512 steps agree with the implicit
-        # route to 2.5e-5 1/s on the Padé-8 loop at d = 0.05 s).
+        # The Padé states make the norm-based Magnus step rule ask for 1e7 steps (entries ~1/d): Floquet's auto
+        # route then takes its doubling step rule (Magnus at 512, 1024, ... steps until the doubling spread holds).
+        # A FIXED 512-step product fails the gates at Padé order 8 (measured on orbit-circle-l0.5 at d = 0.05 s:
+        # |mu_triv - 1| 7.5e-5, spread 2.5e-5; the rule holds at 1024 -> 2048 steps: 6.8e-9, 1.9e-7).  The
+        # Newton chord of the corrector only needs an approximate monodromy: the delay margins' 512 steps.
         from mmctl.analysis.margins import DelayOptions
 
-        steps = DelayOptions().magnus_steps
-        fixed = FloquetOptions(magnus_steps=steps)
-        options = replace(options, floquet=fixed, magnus_steps=steps)
-        orbit_options = replace(orbit_options, floquet=fixed)
-        console.status(f"floquet    a loop with a Padé delay: {steps} Magnus steps per period (doubling gate: {2 * steps})")
+        options = replace(options, magnus_steps=DelayOptions().magnus_steps)
+        console.status("floquet    a loop with a Padé delay: Magnus steps by the doubling rule (512, 1024, ... until "
+                       "the doubling spread holds)")
     with output_folder(args) as folder, _stiff_names(family, StiffVariationalEquation):
         try:
             problem_of, start, beyond = loop_family_orbits(
