@@ -14,38 +14,16 @@ import pytest
 from mmctl.analysis.floquet import (FloquetOptions, StiffVariationalEquation, _match_spread, _reported, floquet_analysis,
                                     monodromy_factors)
 from mmctl.errors import MmctlInputError
+from periodic_systems import TWO_PI, rotating_lag_system  # tests/periodic_systems.py
 
-TWO_PI = 2.0 * math.pi
 
 
 def lag_system(fast=-1.0e3, gain=1.0e5, turns=1, a0=(6.0, -8.0)):
-    """x' = A(t) x, A = [[R(t) A0 R(t)^T, 0], [-gain e1^T, fast]], R(t) the rotation by omega t, omega = 2 pi turns.
-
-    Over T = 1 (R(T) = I) the slow block's monodromy is expm((A0 - omega J) T) (x_s = R y: y' = (A0 - omega J) y, J
-    the rotation generator, which commutes with R): its exponents are the eigenvalues of A0 - omega J.  The row
-    z' = fast z - gain x_1 is an actuator lag with a large command gain: block triangular, so the third exponent is
-    ``fast``, while ||A|| ~ gain (1e5: the norm rule asks T ||A|| / 0.5 = 2e5 Magnus steps, more than the default
-    max_magnus_steps = 1e5) and the spectral radius is |fast| (the implicit route: 2e4 steps).
-    """
-    omega = TWO_PI * turns
-    A0 = np.diag(a0)
-    J = np.array([[0.0, -1.0], [1.0, 0.0]])
-
-    def A_of(t):
-        t = np.asarray(t, dtype=float)
-        c, s = np.cos(omega * t), np.sin(omega * t)
-        R = np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], -2)
-        A = np.zeros(t.shape + (3, 3))
-        A[..., :2, :2] = R @ A0 @ np.swapaxes(R, -1, -2)
-        A[..., 2, 2] = fast
-        A[..., 2, 0] = -gain
-        return A
-
-    def f(t, X):
-        return np.einsum("...ij,...j->...i", A_of(t), X)
-
-    slow = np.linalg.eigvals(A0 - omega * J)
-    return f, A_of, slow
+    """The rotating frame with a lag row of large command gain (:func:`periodic_systems.rotating_lag_system`,
+    omega = 2 pi turns, T = 1): the third exponent is ``fast``, while ||A|| ~ gain (1e5: the norm rule asks
+    T ||A|| / 0.5 = 2e5 Magnus steps, more than the default max_magnus_steps = 1e5) and the spectral radius is
+    |fast| (the implicit route: 2e4 steps)."""
+    return rotating_lag_system(fast, gain=gain, omega=TWO_PI * turns, a0=a0)
 
 
 def _analyse(f, A_of, **opts):

@@ -12,35 +12,14 @@ import pytest
 
 from mmctl.analysis.floquet import FloquetOptions, _match_spread, _reported, floquet_analysis, monodromy_factors
 from mmctl.errors import MmctlInputError
+from periodic_systems import TWO_PI, rotating_lag_system  # tests/periodic_systems.py
 
-TWO_PI = 2.0 * math.pi
 
 
 def rotating_system(fast, omega=TWO_PI, a0=(6.0, -8.0)):
-    """x' = A(t) x, A = [[R(t) A0 R(t)^T, 0], [-fast e1^T, fast]] with R(t) the rotation by omega t.
-
-    With x_s = R(t) y: y' = (A0 - omega J) y (J the rotation generator; J commutes with R), so the
-    slow block's monodromy over T = 2 pi / omega is expm((A0 - omega J) T) (R(T) = I): its exponents
-    are the eigenvalues of A0 - omega J.  The fast row z' = fast (z - x_1) (an actuator lag, 1/|fast|)
-    makes the system block triangular: the third exponent is ``fast``.
-    """
-    A0 = np.diag(a0)
-    J = np.array([[0.0, -1.0], [1.0, 0.0]])
-
-    def A_of(t):
-        t = np.asarray(t, dtype=float)
-        c, s = np.cos(omega * t), np.sin(omega * t)
-        R = np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], -2)
-        A = np.zeros(t.shape + (3, 3))
-        A[..., :2, :2] = R @ A0 @ np.swapaxes(R, -1, -2)
-        A[..., 2, 2] = fast
-        A[..., 2, 0] = -fast
-        return A
-
-    def f(t, X):
-        return np.einsum("...ij,...j->...i", A_of(t), X)
-
-    slow = np.linalg.eigvals(A0 - omega * J)
+    """The unit-gain lag z' = fast (z - x_1) on the rotating frame (:func:`periodic_systems.rotating_lag_system`):
+    the slow exponents sorted by real part, descending; the third exponent is ``fast``."""
+    f, A_of, slow = rotating_lag_system(fast, omega=omega, a0=a0)
     return f, A_of, np.sort(slow.real)[::-1]
 
 
