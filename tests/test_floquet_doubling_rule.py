@@ -6,8 +6,6 @@ norm step rule refuses Magnus); the implicit (Radau IIA) route; on the rate-limi
 implicit route.
 """
 
-import math
-
 import numpy as np
 import pytest
 
