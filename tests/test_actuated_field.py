@@ -182,3 +182,18 @@ def test_the_numpy_engine_and_the_linearized_point_keep_the_numpy_field():
 
     other = ActuatedLoop(base, Lag(), "input")
     assert fast_field(other, engine="compiled") == other._rhs
+
+
+def test_an_adaptive_loop_never_reaches_the_actuated_kernel():
+    """``rhs_actuated`` has no estimator rate (``rhs`` has: ``_estimator_rate``), so it is for known-path
+    loops only: an ActuatedLoop refuses an adaptive loop (``controller.kind``), the scenario layer too
+    (tests/test_actuators_scenario.py).  Lifting the refusal needs the estimator rate in ``rhs_actuated``."""
+    from mmctl.engine.compile import supports
+
+    sc = load_scenario("fig-4.2-unknown-circle")
+    adaptive = build_closed_loop(sc)
+    assert adaptive.adaptive and supports(adaptive)  # the plain adaptive loop is compiled (rhs, with its estimator)
+    with pytest.raises(MmctlInputError, match="controller.kind"):
+        ActuatedLoop(adaptive, PadeDelay(0.03, 2), "input")
+    with pytest.raises(MmctlInputError, match="controller.kind"):
+        ActuatedLoop(adaptive, RateLimiter(rate_max=200.0, u_max=(20.0,) * 4), "input")

@@ -55,10 +55,13 @@ _CURVES = (paths.Circle, paths.Ellipse, paths.FourierCurve, paths.SplineCurve)
 
 
 def _why_not(loop) -> tuple[str, str] | None:
-    """``(field, reason)`` when ``loop`` has no compiled kernel, else None."""
+    """``(field, reason)`` when :func:`compile_loop` cannot compile ``loop`` (so its runs are not
+    compiled), else None."""
     if not isinstance(loop, ClosedLoop):
-        # an ActuatedLoop (rate limit, Padé delay) carries actuator states the kernels do not know
-        return "actuators", f"an {type(loop).__name__} (actuator dynamics: rate limit or delay) has no compiled kernel"
+        # an ActuatedLoop (rate limit, Padé delay): the run kernels (integrate_ensemble) do not carry
+        # actuator states; its vector field has its own kernel (rhs_actuated, mmctl.engine.field.ActuatedField)
+        return "actuators", (f"runs of an {type(loop).__name__} (actuator dynamics: rate limit or delay) are not "
+                             "compiled (its vector field at the point 'input' is: ActuatedField)")
     ctrl = loop.controller
     if loop.adaptive:
         if not isinstance(ctrl, AdaptiveCircleController):

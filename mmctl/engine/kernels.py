@@ -752,28 +752,77 @@ def _estimator_rate(x, p0, p1, pd0, pd1, s, sdot, flags, prm, out):
 
 
 @njit(cache=True)
-def rhs(t, x, ws, flags, prm, out, scratch):
-    """Closed-loop vector field at one state into ``out`` (``ClosedLoop._rhs``).
-
-    :math:`\\dot q = G(q) v`; :math:`\\dot v = \\tau` (matched, (2.28)) or
-    :math:`M(q)^{-1}(u_a - m)` with the plant's :math:`M, m` (mismatch or a static actuator),
-    :math:`u_a = \\operatorname{sat}_{u_{max}}(k \\odot (\\hat m + \\hat M\\tau))` (:func:`apply_actuator`);
-    :math:`\\dot w = S w` (3.6a); a generalized-force disturbance :math:`u_d` = ``ws[4:8]`` is added
-    to :math:`u_a` (``ClosedLoop._rhs(t, x, u_d)``; zero in runs).  ``ws`` (8,): the projection's
-    warm start (0, 1), the held sensor sample (2, 3), :math:`u_d` (4-7).  ``scratch``: float64
-    (32,).  Returns False when the plant's linear solve is singular.
-    """
-    tau1, tau2, tau3, tau4, pl, _e1 = controller_tau(t, x, ws, flags, prm)
+def _kinematic_rate(x, out):
+    """:math:`\\dot q = G(q) v` of the reduced dynamics (2.16) (:math:`G` of (2.11)) into ``out[0:5]``."""
     thh, vb = x[4], x[7]
     out[0] = x[5]
     out[1] = x[6]
     out[2] = math.cos(thh) * vb
     out[3] = math.sin(thh) * vb
     out[4] = x[8]
+
+
+@njit(cache=True)
+def _disturbed(ws):
+    """True when the generalized-force disturbance :math:`u_d` = ``ws[4:8]`` is not zero."""
+    return ws[4] != 0.0 or ws[5] != 0.0 or ws[6] != 0.0 or ws[7] != 0.0
+
+
+@njit(cache=True)
+def _plant_rates(x, u, ws, flags, prm, M, mv, out):
+    """The plant's acceleration for the force ``u`` (4,) before the static actuator, into ``out[5:9]``.
+
+    :math:`u_a = \\operatorname{sat}_{u_{max}}(k \\odot u)` (:func:`apply_actuator`) plus the disturbance
+    :math:`u_d` = ``ws[4:8]``; :math:`\\dot v = M(q)^{-1}(u_a + u_d - m(q, v))`, Eq. (2.17), with the
+    PLANT's :math:`M` (2.25) and :math:`m` (2.26) (``prm[P_PLANT:]``).  Shared by :func:`rhs` (``u`` the
+    preliminary feedback (2.27)) and :func:`rhs_actuated` (``u`` the actuator stages' output).
+    ``u`` is overwritten; ``M`` (4, 4), ``mv`` (4,): scratch.  Returns False when the solve is singular.
+    """
+    apply_actuator(u, flags, prm)
+    if _disturbed(ws):
+        for i in range(4):
+            u[i] += ws[4 + i]
+    _reduced_inertia(x, prm, P_PLANT, M)
+    _reduced_bias(x, prm, P_PLANT, mv)
+    for i in range(4):
+        u[i] -= mv[i]
+    ok = _solve4(M, u)
+    out[5], out[6], out[7], out[8] = u[0], u[1], u[2], u[3]
+    return ok
+
+
+@njit(cache=True)
+def _exosystem_rate(x, flags, prm, out):
+    """:math:`\\dot w = S w`, Eq. (3.6a), into ``out[9:9 + r]``: ``w`` = ``x[9:9 + r]``, :math:`S` (r x r,
+    row-major) at ``prm[flags[F_OFF_EXO]:]``."""
+    r = flags[F_R]
+    oe = flags[F_OFF_EXO]
+    for i in range(r):
+        s = 0.0
+        for j in range(r):
+            s += prm[oe + i * r + j] * x[9 + j]
+        out[9 + i] = s
+
+
+@njit(cache=True)
+def rhs(t, x, ws, flags, prm, out, scratch):
+    """Closed-loop vector field at one state into ``out`` (``ClosedLoop._rhs``).
+
+    :math:`\\dot q = G(q) v` (:func:`_kinematic_rate`); :math:`\\dot v = \\tau` (matched, (2.28)) or
+    :math:`M(q)^{-1}(u_a - m)` (2.17) with the plant's :math:`M, m` (mismatch or a static actuator,
+    :func:`_plant_rates`), :math:`u_a = \\operatorname{sat}_{u_{max}}(k \\odot (\\hat m + \\hat M\\tau))`
+    ((2.27), :func:`apply_actuator`); :math:`\\dot w = S w` (3.6a, :func:`_exosystem_rate`); an adaptive
+    controller's estimator states by its law (Ch. 4, :func:`_estimator_rate`).  A generalized-force
+    disturbance :math:`u_d` = ``ws[4:8]`` is added
+    to :math:`u_a` (``ClosedLoop._rhs(t, x, u_d)``; zero in runs).  ``ws`` (8,): the projection's
+    warm start (0, 1), the held sensor sample (2, 3), :math:`u_d` (4-7).  ``scratch``: float64
+    (32,).  Returns False when the plant's linear solve is singular.
+    """
+    tau1, tau2, tau3, tau4, pl, _e1 = controller_tau(t, x, ws, flags, prm)
+    _kinematic_rate(x, out)
     ok = True
     # a generalized-force disturbance u_d in ws[4:8] (the python-control export's input; 0 in runs)
-    disturbed = ws[4] != 0.0 or ws[5] != 0.0 or ws[6] != 0.0 or ws[7] != 0.0
-    if flags[F_MATCHED] == 1 and not disturbed:
+    if flags[F_MATCHED] == 1 and not _disturbed(ws):
         out[5], out[6], out[7], out[8] = tau1, tau2, tau3, tau4
     else:
         M = scratch[:16].reshape((4, 4))
@@ -782,24 +831,10 @@ def rhs(t, x, ws, flags, prm, out, scratch):
         mv = scratch[24:28]
         tau[0], tau[1], tau[2], tau[3] = tau1, tau2, tau3, tau4
         preliminary_feedback(x, tau, prm, u, M, mv)
-        apply_actuator(u, flags, prm)
-        if disturbed:
-            for i in range(4):
-                u[i] += ws[4 + i]
-        _reduced_inertia(x, prm, P_PLANT, M)
-        _reduced_bias(x, prm, P_PLANT, mv)
-        for i in range(4):
-            u[i] -= mv[i]
-        ok = _solve4(M, u)
-        out[5], out[6], out[7], out[8] = u[0], u[1], u[2], u[3]
-    r = flags[F_R]
-    oe = flags[F_OFF_EXO]
-    for i in range(r):
-        s = 0.0
-        for j in range(r):
-            s += prm[oe + i * r + j] * x[9 + j]
-        out[9 + i] = s
+        ok = _plant_rates(x, u, ws, flags, prm, M, mv, out)
+    _exosystem_rate(x, flags, prm, out)
     if flags[F_CTRL] != CTRL_KNOWN:
+        thh, vb = x[4], x[7]
         l1, l2 = prm[P_CTRL], prm[P_CTRL + 1]
         th1, th2 = x[0], x[1]
         w1, w2 = x[5], x[6]
@@ -878,17 +913,17 @@ def rhs_actuated(t, x, ws, flags, prm, out, scratch):
     output is the next one's input) give :math:`\\dot z` and the applied :math:`a`; the plant
     receives :math:`\\operatorname{sat}_{u_{max}}(k \\odot a)` (:func:`apply_actuator`) plus the
     disturbance ``ws[4:8]``: :math:`\\dot v = M(q)^{-1}(u - m(q, v))` (2.17) with the PLANT's
-    parameters; :math:`\\dot q = G(q) v`, :math:`\\dot w = S w` (3.6a).  ``flags``, ``prm``: the plain
-    loop's, the actuator's appended (:func:`mmctl.engine.compile.compile_actuator`).  ``scratch``: float64 (40,).
+    parameters (:func:`_plant_rates`, shared with :func:`rhs`); :math:`\\dot q = G(q) v`, :math:`\\dot w = S w`
+    (3.6a).  ``flags``, ``prm``: the plain loop's, the actuator's appended
+    (:func:`mmctl.engine.compile.compile_actuator`).  ``scratch``: float64 (40,).
     Returns False when the plant's linear solve is singular.
+
+    Known-path loops only: no estimator rate, unlike :func:`rhs` (an :class:`mmctl.actuation.ActuatedLoop`
+    refuses an adaptive loop, ``controller.kind``, so :class:`mmctl.engine.field.ActuatedField` never
+    brings one here).
     """
     tau1, tau2, tau3, tau4, _pl, _e1 = controller_tau(t, x, ws, flags, prm)
-    thh, vb = x[4], x[7]
-    out[0] = x[5]
-    out[1] = x[6]
-    out[2] = math.cos(thh) * vb
-    out[3] = math.sin(thh) * vb
-    out[4] = x[8]
+    _kinematic_rate(x, out)
     M = scratch[:16].reshape((4, 4))
     tau = scratch[16:20]
     u = scratch[20:24]
@@ -906,22 +941,8 @@ def rhs_actuated(t, x, ws, flags, prm, out, scratch):
         src = dst
     for i in range(4):
         u[i] = src[i]  # the applied a (the command itself without stages)
-    apply_actuator(u, flags, prm)
-    for i in range(4):
-        u[i] += ws[4 + i]
-    _reduced_inertia(x, prm, P_PLANT, M)
-    _reduced_bias(x, prm, P_PLANT, mv)
-    for i in range(4):
-        u[i] -= mv[i]
-    ok = _solve4(M, u)
-    out[5], out[6], out[7], out[8] = u[0], u[1], u[2], u[3]
-    r = flags[F_R]
-    oe = flags[F_OFF_EXO]
-    for i in range(r):
-        s = 0.0
-        for j in range(r):
-            s += prm[oe + i * r + j] * x[9 + j]
-        out[9 + i] = s
+    ok = _plant_rates(x, u, ws, flags, prm, M, mv, out)
+    _exosystem_rate(x, flags, prm, out)
     return ok
 
 
