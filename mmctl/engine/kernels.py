@@ -751,7 +751,11 @@ def _estimator_rate(x, p0, p1, pd0, pd1, s, sdot, flags, prm, out):
     out[oz], out[oz + 1], out[oz + 2] = y0, y1, y2
 
 
-@njit(cache=True)
+# The four helpers below are the parts of the vector field that rhs and rhs_actuated share.  inline="always"
+# (numba-IR inlining into each caller): as separate calls, LLVM kept _plant_rates and _exosystem_rate out of
+# line and rhs_actuated_many cost 6-8 % more per state (Padé-2 / Padé-8 delays, best of 20 on a loaded machine;
+# a test "if u_d != 0" before the addition cost about as much).
+@njit(cache=True, inline="always")
 def _kinematic_rate(x, out):
     """:math:`\\dot q = G(q) v` of the reduced dynamics (2.16) (:math:`G` of (2.11)) into ``out[0:5]``."""
     thh, vb = x[4], x[7]
@@ -762,26 +766,26 @@ def _kinematic_rate(x, out):
     out[4] = x[8]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _disturbed(ws):
     """True when the generalized-force disturbance :math:`u_d` = ``ws[4:8]`` is not zero."""
     return ws[4] != 0.0 or ws[5] != 0.0 or ws[6] != 0.0 or ws[7] != 0.0
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _plant_rates(x, u, ws, flags, prm, M, mv, out):
     """The plant's acceleration for the force ``u`` (4,) before the static actuator, into ``out[5:9]``.
 
     :math:`u_a = \\operatorname{sat}_{u_{max}}(k \\odot u)` (:func:`apply_actuator`) plus the disturbance
-    :math:`u_d` = ``ws[4:8]``; :math:`\\dot v = M(q)^{-1}(u_a + u_d - m(q, v))`, Eq. (2.17), with the
-    PLANT's :math:`M` (2.25) and :math:`m` (2.26) (``prm[P_PLANT:]``).  Shared by :func:`rhs` (``u`` the
-    preliminary feedback (2.27)) and :func:`rhs_actuated` (``u`` the actuator stages' output).
-    ``u`` is overwritten; ``M`` (4, 4), ``mv`` (4,): scratch.  Returns False when the solve is singular.
+    :math:`u_d` = ``ws[4:8]`` (added without a test: zero in runs);
+    :math:`\\dot v = M(q)^{-1}(u_a + u_d - m(q, v))`, Eq. (2.17), with the PLANT's :math:`M` (2.25) and
+    :math:`m` (2.26) (``prm[P_PLANT:]``).  Shared by :func:`rhs` (``u`` the preliminary feedback (2.27))
+    and :func:`rhs_actuated` (``u`` the actuator stages' output).  ``u`` is overwritten; ``M`` (4, 4),
+    ``mv`` (4,): scratch.  Returns False when the solve is singular.
     """
     apply_actuator(u, flags, prm)
-    if _disturbed(ws):
-        for i in range(4):
-            u[i] += ws[4 + i]
+    for i in range(4):
+        u[i] += ws[4 + i]
     _reduced_inertia(x, prm, P_PLANT, M)
     _reduced_bias(x, prm, P_PLANT, mv)
     for i in range(4):
@@ -791,7 +795,7 @@ def _plant_rates(x, u, ws, flags, prm, M, mv, out):
     return ok
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _exosystem_rate(x, flags, prm, out):
     """:math:`\\dot w = S w`, Eq. (3.6a), into ``out[9:9 + r]``: ``w`` = ``x[9:9 + r]``, :math:`S` (r x r,
     row-major) at ``prm[flags[F_OFF_EXO]:]``."""
