@@ -67,6 +67,8 @@ class CompiledField:
         self.compiled = compile_loop(loop)
         self._ws = np.zeros(8)
 
+    # _one / _many: the kernels (ActuatedField overrides them).  The extra method call costs ~20-40 ns of a
+    # ~2.6 us single-state call (timeit against binding the kernel in __init__, orbit-circle-l0.5): kept.
     def _one(self, t, x, ws):
         c = self.compiled
         return K.rhs_one(t, x, c.flags, c.params, ws)
