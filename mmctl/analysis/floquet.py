@@ -291,15 +291,62 @@ def central_difference_jacobian(f, t, x, *, rel_step: float | None = None, order
 # ----------------------------------------------------------------------------- orbit
 
 
-def integrate_orbit(f, T, x0, *, rtol=1e-12, atol=1e-12, t_eval=None):
+def integrate_orbit(f, T, x0, *, rtol=1e-12, atol=1e-12, t_eval=None, engine: str = "auto"):
     """Integrate :math:`\\dot x = f(t, x)` over :math:`[0, T]` with DOP853 and dense output.
 
-    ``f`` is called with ONE state of shape (n,) (its fast path).  Returns the
-    ``scipy.integrate.OdeSolution`` (callable, ``sol(t)`` of shape (n, ...)) and the
-    number of evaluations.
+    Parameters
+    ----------
+    f : callable
+        ``f(t, x)`` called with ONE state of shape (n,) (its fast path).  When ``f`` offers
+        ``f.orbit_flow(T, x0, rtol=, atol=)`` returning a solution (e.g.
+        :class:`mmctl.analysis.orbits.PhaseField` of a loop with compiled kernels: the compiled
+        DOP853 flow :func:`mmctl.engine.flow.orbit_flow`, SciPy's steps to rounding), that is
+        taken; else (None, or no such attribute) ``scipy.integrate.solve_ivp(method="DOP853")``.
+    T : float
+        Period, positive and finite.
+    x0 : array_like, shape (n,)
+        Finite start.
+    rtol, atol : float
+    t_eval : array_like, optional
+        Passed to ``solve_ivp`` (the SciPy route only).
+    engine : {"auto", "compiled", "numpy"}
+        ``"numpy"``: the SciPy route whatever ``f`` offers; otherwise ``f``'s flow when it has one
+        (whether ``f`` is compiled is decided where it was built, ``MMCTL_ENGINE`` included).
+
+    Returns
+    -------
+    sol : callable
+        ``sol(t)`` of shape (n,) for a scalar, (n, k) for k times (``scipy.integrate.OdeSolution``
+        or :class:`mmctl.engine.flow.DenseOrbit`).
+    nfev : int
+        Evaluations of the field.
+
+    Raises
+    ------
+    MmctlInputError
+        ``period`` not positive and finite, ``x0`` not finite, ``engine`` unknown.
+    RuntimeError
+        ``"orbit integration failed: ..."``.
+    numpy.linalg.LinAlgError
+        A singular plant solve (the compiled fields).
     """
+    from mmctl.engine.field import ENGINES
+
+    if engine not in ENGINES:
+        raise MmctlInputError("engine", f"unknown engine {engine!r}; expected one of {', '.join(ENGINES)}")
+    T = float(T)
+    if not (T > 0 and math.isfinite(T)):
+        raise MmctlInputError("period", f"must be positive and finite, got {T!r}")
     x0 = np.asarray(x0, dtype=float)
-    sol = integrate.solve_ivp(f, (0.0, float(T)), x0, method="DOP853", rtol=rtol, atol=atol, dense_output=True, t_eval=t_eval)
+    if x0.ndim != 1 or not np.all(np.isfinite(x0)):
+        raise MmctlInputError("x0", f"the orbit's start must be a finite vector (n,), got shape {x0.shape} "
+                              f"with {int(np.sum(~np.isfinite(x0)))} non-finite entries")
+    flow = getattr(f, "orbit_flow", None) if (engine != "numpy" and t_eval is None) else None
+    if flow is not None:
+        sol = flow(T, x0, rtol=rtol, atol=atol)
+        if sol is not None:
+            return sol, int(sol.nfev)
+    sol = integrate.solve_ivp(f, (0.0, T), x0, method="DOP853", rtol=rtol, atol=atol, dense_output=True, t_eval=t_eval)
     if sol.status != 0:
         raise RuntimeError(f"orbit integration failed: {sol.message}")
     return sol.sol, int(sol.nfev)

@@ -59,6 +59,7 @@ from mmctl.simulate import TIMESERIES_COLUMNS, SimOptions, simulate
 __all__ = [
     "OrbitOptions",
     "OrbitSpace",
+    "PhaseField",
     "ShootingResult",
     "InternalMode",
     "OrbitAnalysis",
@@ -233,24 +234,20 @@ class OrbitSpace:
         """Phase-space part of full state(s)."""
         return np.asarray(x_full, dtype=float)[..., self.dynamic]
 
-    def field(self, t, x) -> np.ndarray:
-        """The closed-loop field on the phase space: one state (fast path) or a batch.
+    @property
+    def field(self) -> "PhaseField":
+        """The closed-loop field on the phase space, ``field(t, x)`` (:class:`PhaseField`, one per space).
 
         Through the compiled kernels when the loop has them (:func:`mmctl.engine.field.fast_field`),
-        else ``ClosedLoop._rhs`` / ``ClosedLoop.vector_field``.
+        else ``ClosedLoop._rhs`` / ``ClosedLoop.vector_field``; with the compiled kernels it also
+        offers the compiled DOP853 flow (:meth:`PhaseField.orbit_flow`, taken by
+        :func:`~mmctl.analysis.floquet.integrate_orbit`).
         """
-        x = np.asarray(x, dtype=float)
-        fast = self.__dict__.get("_fast")
-        if fast is None:
-            from mmctl.engine.field import fast_field
-
-            fast = fast_field(self.loop)
-            object.__setattr__(self, "_fast", fast)
-        if x.ndim == 1:
-            return fast(t, self.full(x))[self.dynamic]
-        if getattr(fast, "compiled", None) is None:  # the numpy fast path takes one state only
-            return self.loop.vector_field(t, self.full(x))[..., self.dynamic]
-        return fast(t, self.full(x))[..., self.dynamic]
+        f = self.__dict__.get("_field")
+        if f is None:
+            f = PhaseField(self)
+            object.__setattr__(self, "_field", f)
+        return f
 
     def lam_star(self, x) -> np.ndarray:
         """Closest-point parameter :math:`\\lambda^*` at state(s) ``x`` (batched)."""
@@ -283,6 +280,65 @@ class OrbitSpace:
         per = self.angle_period
         k = np.where(per > 0, np.round(dx / np.where(per > 0, per, 1.0)), 0.0)
         return k * per
+
+
+class PhaseField:
+    """:math:`f(t, x)` of an :class:`OrbitSpace` (the loop's field at the dynamic indices), and its compiled flow.
+
+    Parameters
+    ----------
+    space : OrbitSpace
+
+    Notes
+    -----
+    ``field(t, x)``: one state ``x`` (n,) -> (n,) by the loop's fastest single-state field
+    (:func:`mmctl.engine.field.fast_field`), a batch (..., n) -> (..., n).  :meth:`orbit_flow`
+    is the compiled DOP853 flow over one period when that field is compiled
+    (:class:`~mmctl.engine.field.CompiledField` or :class:`~mmctl.engine.field.ActuatedField`),
+    else None: the protocol :func:`mmctl.analysis.floquet.integrate_orbit` looks for.
+    """
+
+    def __init__(self, space: OrbitSpace):
+        self.space = space
+        self._fast = None
+
+    @property
+    def fast(self):
+        """The loop's single-state field on full states (built on first use)."""
+        if self._fast is None:
+            from mmctl.engine.field import fast_field
+
+            self._fast = fast_field(self.space.loop)
+        return self._fast
+
+    def __call__(self, t, x) -> np.ndarray:
+        space = self.space
+        x = np.asarray(x, dtype=float)
+        fast = self.fast
+        if x.ndim == 1:
+            return fast(t, space.full(x))[space.dynamic]
+        if getattr(fast, "compiled", None) is None:  # the numpy fast path takes one state only
+            return space.loop.vector_field(t, space.full(x))[..., space.dynamic]
+        return fast(t, space.full(x))[..., space.dynamic]
+
+    def orbit_flow(self, T, x0, *, rtol: float, atol: float):
+        """:math:`x(t)` on :math:`[0, T]` from ``x0`` (n,) by the compiled DOP853 flow, or None without compiled kernels.
+
+        Returns
+        -------
+        mmctl.engine.flow.DenseOrbit or None
+            ``sol(t)`` of shape (n,) / (n, k) as ``scipy.integrate.OdeSolution``; ``sol.nfev``.
+        """
+        from mmctl.engine.field import ActuatedField, CompiledField
+
+        fast = self.fast
+        if not isinstance(fast, CompiledField):  # ActuatedField is one too
+            return None
+        from mmctl.engine.flow import orbit_flow
+
+        actuated = isinstance(fast, ActuatedField)
+        flags, prm = (fast.flags, fast.params) if actuated else (fast.compiled.flags, fast.compiled.params)
+        return orbit_flow(flags, prm, actuated, fast._ws, self.space.dynamic, self.space.template, T, x0, rtol=rtol, atol=atol)
 
 
 # ----------------------------------------------------------------------------- shooting

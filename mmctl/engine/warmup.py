@@ -3,8 +3,8 @@
 :func:`warm_up` runs one tiny compiled run of a PF1 ellipse loop and one field evaluation (plain and
 with actuator dynamics), which compiles (or loads from the cache) the entry points
 :func:`mmctl.engine.kernels.integrate_ensemble`, :func:`~mmctl.engine.kernels.rhs_one`,
-:func:`~mmctl.engine.kernels.rhs_many`, :func:`~mmctl.engine.kernels.rhs_actuated_one` and
-:func:`~mmctl.engine.kernels.rhs_actuated_many`.
+:func:`~mmctl.engine.kernels.rhs_many`, :func:`~mmctl.engine.kernels.rhs_actuated_one`,
+:func:`~mmctl.engine.kernels.rhs_actuated_many` and :func:`mmctl.engine.flow.flow_dop853`.
 (:mod:`mmctl.engine.cache` tells whether that happened and starts it in the background.)
 """
 
@@ -14,7 +14,9 @@ __all__ = ["warm_up"]
 
 
 def warm_up() -> None:
-    """Compile (or load) the kernels by one 0.01 s run of a PF1 ellipse loop."""
+    """Compile (or load) the kernels by one 0.01 s run of a PF1 ellipse loop (and one 0.01 s orbit flow, plain and actuated)."""
+    import numpy as np
+
     from mmctl import model, paths
     from mmctl.closedloop import ClosedLoop
     from mmctl.control.linear import Gains
@@ -36,6 +38,10 @@ def warm_up() -> None:
     field = CompiledField(loop)
     field(0.0, x0)
     field(0.0, x0[None, :])
+    from mmctl.engine.flow import orbit_flow
+
+    c = field.compiled
+    orbit_flow(c.flags, c.params, False, field._ws, np.arange(x0.size), x0, 0.01, x0, rtol=1e-6, atol=1e-6)
     from mmctl.actuation import ActuatedLoop, ActuatorChain, PadeDelay
     from mmctl.engine.field import ActuatedField
     from mmctl.ratelimit import RateLimiter
@@ -45,3 +51,4 @@ def warm_up() -> None:
     field = ActuatedField(actuated)
     field(0.0, xa)
     field(0.0, xa[None, :])
+    orbit_flow(field.flags, field.params, True, field._ws, np.arange(xa.size), xa, 0.01, xa, rtol=1e-6, atol=1e-6)
