@@ -312,6 +312,7 @@ class PhaseField:
         return self._fast
 
     def __call__(self, t, x) -> np.ndarray:
+        """:math:`f(t, x)`: ``x`` (n,) -> (n,) or (..., n) -> (..., n)."""
         space = self.space
         x = np.asarray(x, dtype=float)
         fast = self.fast
