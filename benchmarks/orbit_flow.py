@@ -14,7 +14,7 @@ the orbit's start: ``orbit-circle-l0.5`` (plain, 9 states) and the same loop wit
 input delay, d = 0.05 s (an ``ActuatedLoop``, 41 states, from the plain orbit with the actuator
 at rest).  For each: the best of ``REPEATS`` wall times of each route, the ratio, the accepted
 steps and evaluations, the largest deviation of x(T) and of the dense output at 200 interior
-times (relative to max |x|).
+times (relative to max |x|), and the time of one evaluation of each dense output at 4096 times.
 
 With ``--family``: one point of the delay margin's family (``mmctl.analysis.margins._DelayFamily.evaluate``
 at d = 0.05 s, Padé order 8: the shooting and the monodromy factors, default ``DelayOptions``)
@@ -64,6 +64,11 @@ def bench(label, space, x0, T, repeats=REPEATS):
     print(f"  SciPy route    {t_s:8.3f} s  ({sol_s.n_segments:,} steps, {n_s:,} evaluations)")
     print(f"  compiled flow  {t_c:8.3f} s  ({sol_c.n_steps:,} steps, {n_c:,} evaluations)   ratio {t_s / t_c:6.1f}")
     print(f"  max deviation  x(T) {dev_T:.2e}, dense output (200 times) {dev_dense:.2e}  (relative to max |x| = {scale:.3g})",
+          flush=True)
+    many = np.linspace(0.0, T, 4097)[:-1]  # e.g. the Magnus nodes of a 1024-step monodromy
+    e_s, _ = _best(lambda: sol_s(many), 5)
+    e_c, _ = _best(lambda: sol_c(many), 5)
+    print(f"  dense output at {many.size} times: OdeSolution {e_s * 1e3:.2f} ms, DenseOrbit {e_c * 1e3:.2f} ms, ratio {e_s / e_c:.1f}",
           flush=True)
 
 
