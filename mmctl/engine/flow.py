@@ -22,7 +22,9 @@ cache checks only the source file of the function it compiles (see :mod:`mmctl.e
 a change of ``kernels.py`` would leave a stale cached flow.  :func:`_tie_cache_to_sources` makes
 the cache index's source stamp that of this file AND of ``kernels.py`` and
 ``dop853_coefficients.py`` (a private numba attribute, guarded: on another numba layout the
-stamp stays this file's alone).
+stamp stays this file's alone).  Checked by hand on numba 0.68.1 in a copy of the package:
+cold run a cache miss, second run a hit, after appending a comment to ``kernels.py`` a miss
+(the flow recompiled); ``tests/test_orbit_flow.py`` checks the stamp holds ``kernels.py``'s hash.
 """
 
 from __future__ import annotations
