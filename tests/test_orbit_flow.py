@@ -42,11 +42,20 @@ from mmctl.scenario import load_scenario
 
 
 @pytest.fixture(scope="module")
-def circle():
+def compiled_engine():
+    """The compiled engine whatever numba's cache holds (``engine="auto"`` takes numpy on a cold cache)."""
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("MMCTL_ENGINE", "compiled")
+        yield
+
+
+@pytest.fixture(scope="module")
+def circle(compiled_engine):
     """The orbit-circle-l0.5 orbit: its phase space (plain compiled loop), start and period."""
     run = run_scenario(load_scenario("orbit-circle-l0.5"))
     res = analyze_orbit(run.loop, run.x0, transient=run.result, sim_options=run.options, name=run.name)
     assert res.shooting is not None and res.shooting.converged
+    assert isinstance(res.space.field.fast, CompiledField)  # built under MMCTL_ENGINE=compiled, kept
     return res.space, res.x0, res.period
 
 
@@ -57,6 +66,7 @@ def pade(circle):
     loop = ActuatedLoop(space.loop, PadeDelay(0.05, 8), "input")
     x_full = loop.augment(space.full(x0))
     aspace = OrbitSpace.from_loop(loop, x_full)
+    assert type(aspace.field.fast).__name__ == "ActuatedField"
     return aspace, aspace.reduce(x_full), 1.0  # 1 s of the delayed loop (a period costs SciPy ~4 s)
 
 
