@@ -51,18 +51,12 @@ FLOW_NONFINITE_STEP = 4  # the step size is not a number (a non-finite field at 
 #: Default budget of attempted steps (accepted + rejected) of one flow.
 MAX_FLOW_STEPS = 200_000
 
-_NS = _dc.N_STAGES
-_NX = _dc.N_STAGES_EXTENDED
-_A = np.ascontiguousarray(_dc.A)
-_B = np.ascontiguousarray(_dc.B)
-_C = np.ascontiguousarray(_dc.C)
-_E3 = np.ascontiguousarray(_dc.E3)
-_E5 = np.ascontiguousarray(_dc.E5)
-_D = np.ascontiguousarray(_dc.D)
-_SAFETY = 0.9
-_MIN_FACTOR = 0.2
-_MAX_FACTOR = 10.0
-_ERR_EXP = -1.0 / 8.0  # -1 / (error_estimator_order + 1), order 7
+# DOP853's constants: the engine's run integrator's (mmctl.engine.kernels, from SciPy's rk.py)
+_NS = K._N_STAGES
+_NX = K._N_EXT
+_A, _B, _C, _E3, _E5, _D = K._A, K._B, K._C, K._E3, K._E5, K._D
+_SAFETY, _MIN_FACTOR, _MAX_FACTOR = K.SAFETY, K.MIN_FACTOR, K.MAX_FACTOR
+_ERR_EXP = K._ERR_EXP  # -1 / (error_estimator_order + 1), order 7
 
 
 @njit(cache=True)
@@ -77,6 +71,17 @@ def _phase_field(t, y, full, dyn, ws, flags, prm, actuated, fout, scratch, out):
     for i in range(dyn.size):
         out[i] = fout[dyn[i]]
     return ok
+
+
+@njit(cache=True, inline="always")
+def _stage_state(Kst, s, y, h, out):
+    """The state of DOP853 stage ``s`` into ``out``: :math:`y + h \sum_{q<s} a_{sq} k_q` (SciPy's ``rk_step``
+    and ``_dense_output_impl``, summed in turn)."""
+    for j in range(y.size):
+        acc = 0.0
+        for q in range(s):
+            acc += Kst[q, j] * _A[s, q]
+        out[j] = y[j] + acc * h
 
 
 @njit(cache=True)
@@ -210,11 +215,7 @@ def flow_dop853(x0, dyn, template, T, rtol, atol, flags, prm, actuated, ws, max_
             for j in range(n):
                 Kst[0, j] = f[j]
             for s in range(1, _NS):
-                for j in range(n):
-                    acc = 0.0
-                    for q in range(s):
-                        acc += Kst[q, j] * _A[s, q]
-                    tmp[j] = y[j] + acc * h
+                _stage_state(Kst, s, y, h, tmp)
                 ok = _phase_field(t + _C[s] * h, tmp, full, dyn, ws, flags, prm, actuated, fout, scratch, Kst[s])
                 nfev += 1
                 if not ok:
@@ -260,11 +261,7 @@ def flow_dop853(x0, dyn, template, T, rtol, atol, flags, prm, actuated, ws, max_
                 rejected = True
         # the accepted step's dense output (DOP853._dense_output_impl): 3 extra stages
         for s in range(_NS + 1, _NX):
-            for j in range(n):
-                acc = 0.0
-                for q in range(s):
-                    acc += Kst[q, j] * _A[s, q]
-                tmp[j] = y[j] + acc * h
+            _stage_state(Kst, s, y, h, tmp)
             ok = _phase_field(t + _C[s] * h, tmp, full, dyn, ws, flags, prm, actuated, fout, scratch, Kst[s])
             nfev += 1
             if not ok:
