@@ -75,7 +75,7 @@ def _phase_field(t, y, full, dyn, ws, flags, prm, actuated, fout, scratch, out):
 
 @njit(cache=True, inline="always")
 def _stage_state(Kst, s, y, h, out):
-    """The state of DOP853 stage ``s`` into ``out``: :math:`y + h \sum_{q<s} a_{sq} k_q` (SciPy's ``rk_step``
+    """The state of DOP853 stage ``s`` into ``out``: :math:`y + h \\sum_{q<s} a_{sq} k_q` (SciPy's ``rk_step``
     and ``_dense_output_impl``, summed in turn)."""
     for j in range(y.size):
         acc = 0.0
