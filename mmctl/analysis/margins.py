@@ -26,18 +26,18 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
-from typing import Callable
+from typing import Callable, NamedTuple
 
 import numpy as np
 import pandas as pd
-from scipy import integrate
 
 from mmctl.analysis.continuation import (BoundaryType, ContinuationOptions, ContinuationResult, classify_crossing, continue_orbit,
                                          loop_family_orbits)
 from mmctl.errors import MmctlInputError
 
 __all__ = ["orbit_input_peaks", "saturation_frame", "SATURATION_COLUMNS", "MarginOptions", "Verification", "Margin", "gain_margins", "mismatch_margins", "orbit_residual_distance",
-           "MISMATCH_PARAMETERS", "verify_orbit_convergence", "MARGIN_COLUMNS",
+           "MISMATCH_PARAMETERS", "verify_orbit_convergence", "MARGIN_COLUMNS", "ReturnCheck", "oscillation_window",
+           "return_trend",
            "VERIFICATION_COLUMNS", "DelayOptions", "delay_margins", "verify_delay_convergence",
            "linear_delay_margins", "DELAY_COLUMNS", "DELAY_POINT_EXPLANATIONS", "delay_explanation", "delay_frame"]
 
@@ -45,8 +45,9 @@ __all__ = ["orbit_input_peaks", "saturation_frame", "SATURATION_COLUMNS", "Margi
 MARGIN_COLUMNS = ("quantity", "channel", "nominal", "lower", "lower_type", "lower_bounded", "upper", "upper_type",
                   "upper_bounded", "residual_distance_nominal", "residual_distance_max", "verified", "evidence")
 #: Columns of ``verification.csv``.
-VERIFICATION_COLUMNS = ("quantity", "channel", "bound", "value", "factor", "side", "expected", "converged", "agrees",
-                        "ratio", "first_return_distance", "last_return_distance", "laps_watched", "evidence")
+VERIFICATION_COLUMNS = ("quantity", "channel", "bound", "value", "factor", "side", "expected", "converged", "decided",
+                        "agrees", "ratio", "first_return_distance", "last_return_distance", "laps_watched", "window",
+                        "evidence")
 
 #: Columns of ``saturation.csv``.
 SATURATION_COLUMNS = ("input", "max_abs_u_on_orbit", "u_max", "saturation_margin", "saturates")
@@ -72,8 +73,13 @@ class MarginOptions:
         ``"all"`` and/or channel indices 0..3 (the four generalized forces).
     verify_factors : (float, float)
         The simulations' values relative to the margin (0.95x and 1.05x).
-    laps : int
-        Poincaré returns watched by each verification run.
+    laps, laps_max : int
+        Poincaré returns watched by each verification run: at least ``laps`` (and two windows),
+        doubled while the trend is undecided, at most ``laps_max``
+        (:func:`verify_orbit_convergence`).
+    decisive : float
+        Factor by which the last window's largest return distance must be below (contracts) or
+        above (grows) the first window's for a verdict (:func:`return_trend`).
     mismatch_range : (float, float)
         Plant-parameter values searched relative to the nominal value: the continuation runs
         from the nominal value ``p0`` down to ``mismatch_range[0] * p0`` and up to
@@ -87,6 +93,8 @@ class MarginOptions:
     channels: tuple = ("all", 0, 1, 2, 3)
     verify_factors: tuple = (0.95, 1.05)
     laps: int = 8
+    laps_max: int = 64
+    decisive: float = 4.0
     mismatch_range: tuple = (0.2, 5.0)
     residual_samples: int = 128
     continuation: ContinuationOptions = field(default_factory=lambda: ContinuationOptions(step=0.1, step_max=0.5, easy_iterations=4,
@@ -102,8 +110,7 @@ class MarginOptions:
         mlo, mhi = self.mismatch_range
         if not (0 < mlo < 1 < mhi and math.isfinite(mhi)):
             raise MmctlInputError("margins.mismatch_range", f"need 0 < low < 1 < high (finite), got {self.mismatch_range!r}")
-        if not (isinstance(self.laps, int) and self.laps >= 3):
-            raise MmctlInputError("margins.laps", f"must be an integer >= 3, got {self.laps!r}")
+        _check_laps("margins", self.laps, self.laps_max, self.decisive)
 
 
 @dataclass(frozen=True)
@@ -123,11 +130,13 @@ class Verification:
     last_return_distance: float
     laps: int
     evidence: str
+    decided: bool = True
+    window: int = 1
 
     @property
     def agrees(self) -> bool:
-        """True when the run did what the margin says (converged inside, not outside)."""
-        return self.converged == self.expected
+        """True when the run decided and did what the margin says (converged inside, not outside)."""
+        return self.decided and self.converged == self.expected
 
     def row(self) -> dict:
         d = {k: getattr(self, k) for k in VERIFICATION_COLUMNS if k not in ("agrees", "quantity", "laps_watched")}
@@ -185,7 +194,8 @@ class Margin:
         return bool(self.verification) and all(v.agrees for v in self.verification)
 
     def row(self) -> dict:
-        ev = "; ".join(f"{v.bound} {v.side} at {v.value:.6g}: {'converges' if v.converged else 'does not converge'}"
+        ev = "; ".join(f"{v.bound} {v.side} at {v.value:.6g}: "
+                       f"{'converges' if v.converged else 'does not converge' if v.decided else 'undecided'}"
                        f" (ratio {v.ratio:.4g})" for v in self.verification)
         return {"quantity": self.margin, "channel": self.channel, "nominal": self.nominal, "lower": self.lower,
                 "lower_type": self.lower_type, "lower_bounded": self.lower_bounded, "upper": self.upper,
@@ -198,63 +208,233 @@ class Margin:
 # ----------------------------------------------------------------------------- verification by simulation
 
 
-def verify_orbit_convergence(problem, x_start, period, *, laps: int = 8, rtol: float = 1e-10, atol: float = 1e-10):
-    """Start on ``x_start`` and watch ``laps`` Poincaré returns of ``problem`` (a :class:`PeriodicProblem`).
+def _verification(chk: ReturnCheck, *, margin, channel, bound, value, factor, inside) -> Verification:
+    """A :class:`Verification` row from a run's :class:`ReturnCheck`."""
+    return Verification(margin=margin, channel=channel, bound=bound, value=value, factor=factor,
+                        side="inside" if inside else "outside", expected=inside, converged=chk.converged, ratio=chk.ratio,
+                        first_return_distance=chk.first, last_return_distance=chk.last, laps=chk.laps,
+                        evidence=chk.evidence, decided=chk.decided, window=chk.window)
+
+
+def _check_laps(prefix: str, laps, laps_max, decisive) -> None:
+    """Validate a verification's ``laps``, ``laps_max`` and ``decisive`` (fields ``<prefix>.laps`` ...)."""
+    if isinstance(laps, bool) or not (isinstance(laps, int) and laps >= 3):
+        raise MmctlInputError(f"{prefix}.laps", f"must be an integer >= 3, got {laps!r}")
+    if isinstance(laps_max, bool) or not (isinstance(laps_max, int) and laps <= laps_max <= MAX_VERIFICATION_LAPS):
+        raise MmctlInputError(f"{prefix}.laps_max", f"must be an integer in [laps = {laps}, {MAX_VERIFICATION_LAPS}], "
+                                                    f"got {laps_max!r}")
+    if isinstance(decisive, bool) or not (isinstance(decisive, (int, float)) and 1.0 < decisive < math.inf):
+        raise MmctlInputError(f"{prefix}.decisive", f"must be a finite number > 1, got {decisive!r}")
+
+
+#: Most laps a verification run may watch (``laps_max``).
+MAX_VERIFICATION_LAPS = 1024
+#: Longest window of :func:`oscillation_window` (a slower rotation is compared over this many returns).
+MAX_WINDOW = 16
+
+
+class ReturnCheck(NamedTuple):
+    """What a verification run saw (:func:`verify_orbit_convergence`, :func:`verify_delay_convergence`).
+
+    Attributes
+    ----------
+    converged : bool
+        The returns contract towards the orbit (decided), or closed to 1e-11.
+    ratio : float
+        Geometric-mean change per lap of the window maxima,
+        :math:`(d_\\mathrm{last} / d_\\mathrm{first})^{1/(n - w)}` (NaN when the run failed).
+    first, last : float
+        Largest distance between consecutive returns in the first and in the last window.
+    laps : int
+        Laps integrated (the last attempt).
+    window : int
+        Returns per window.
+    decided : bool
+        False when ``laps_max`` laps did not settle the trend (then ``converged`` is False).
+    evidence : str
+    """
+
+    converged: bool
+    ratio: float
+    first: float
+    last: float
+    laps: int
+    window: int
+    decided: bool
+    evidence: str
+
+
+def oscillation_window(multiplier, *, cap: int = MAX_WINDOW) -> int:
+    """Returns per window over which the distance between consecutive returns is compared.
+
+    Along a complex pair :math:`\\mu = |\\mu| e^{i\\theta}` whose eigenvectors are far from
+    orthogonal (an eccentric mode), the deviation after :math:`j` laps is
+    :math:`|\\mu|^j E R(j\\theta) c` (:math:`R` a rotation, :math:`E` the real eigenbasis); any
+    norm of it is :math:`|\\mu|^j` times a factor of period :math:`\\pi` in :math:`j\\theta`, i.e.
+    one that repeats every :math:`P = 2\\pi / \\mathrm{dist}(2\\theta, 2\\pi\\mathbb{Z})` laps and
+    can vary by the eccentricity within one repetition.  Window maxima over :math:`\\lceil P \\rceil`
+    consecutive returns follow the envelope :math:`|\\mu|^j`; single returns (or too short windows)
+    can read a decaying mode as growing (measured on the rate-limited loop: docs/robustness.md).
+
+    Parameters
+    ----------
+    multiplier : complex
+        The leading transverse Floquet multiplier (NaN: unknown).
+    cap : int
+        Longest window.
 
     Returns
     -------
-    converged : bool
-        The returns contract: the distance between consecutive returns (modulo whole turns)
-        shrinks by the geometric-mean ratio ``ratio < 1`` and the run stays in the domain.
-    ratio, first, last : float
-    evidence : str
+    int
+        1 for a real multiplier (no rotation) or an unknown one, else
+        :math:`\\min(\\lceil P \\rceil, \\mathrm{cap})`.
     """
-    x_start = np.asarray(x_start, dtype=float)
-    s = problem.section
-    f0 = np.asarray(problem.field(0.0, x_start), dtype=float)
-    from mmctl.analysis.floquet import central_difference_jacobian
+    mu = complex(multiplier)
+    if not (math.isfinite(mu.real) and math.isfinite(mu.imag)) or mu == 0:
+        return 1
+    two = (2.0 * abs(math.atan2(mu.imag, mu.real))) % (2.0 * math.pi)
+    dist = min(two, 2.0 * math.pi - two)
+    if dist < 1e-6:  # a real multiplier, positive or negative: the max norm is monotone
+        return 1
+    return int(min(cap, math.ceil(2.0 * math.pi / dist - 1e-9)))
 
-    gs = central_difference_jacobian(lambda t, X: np.asarray(s(X))[..., None], 0.0, x_start)[0]
-    direction = 1.0 if float(gs @ f0) > 0 else -1.0
 
-    shift = np.zeros(x_start.size) if problem.shift is None else np.asarray(problem.shift, dtype=float)
-    try:
-        sol = integrate.solve_ivp(problem.field, (0.0, (laps + 0.5) * period), x_start, method="DOP853", rtol=rtol, atol=atol,
-                                  dense_output=True)
-    except (RuntimeError, ValueError, np.linalg.LinAlgError, MmctlInputError) as exc:
-        return False, float("nan"), float("nan"), float("nan"), f"the run failed: {exc}"
-    if not sol.success:
-        return False, float("nan"), float("nan"), float("nan"), f"the run stopped: {sol.message}"
-    # the returns: each step's crossing of the section, located on the dense output (the helper simulate_delay uses)
+def return_trend(distances, window: int = 1, *, decisive: float = 4.0) -> tuple:
+    """The trend of the distances between consecutive Poincaré returns over windows of ``window`` returns.
+
+    Parameters
+    ----------
+    distances : array_like, shape (n,)
+        :math:`d_j = \\|x_{j+1} - x_j - \\mathrm{shift}\\|_\\infty`, in lap order; ``n >= 2 window``.
+    window : int
+        Returns per window (:func:`oscillation_window`).
+    decisive : float
+        ``"contracts"`` when the last window's maximum is at most the first's divided by it and
+        below the previous window's; ``"grows"`` when it is at least the first's times it and
+        above the previous window's; else ``"undecided"``.
+
+    Returns
+    -------
+    verdict : str
+    ratio : float
+        :math:`(d_\\mathrm{last} / d_\\mathrm{first})^{1/(n - w)}` of the window maxima.
+    first, last, previous : float
+        Window maxima: the first, the last and the one before the last window.
+    """
+    d = np.asarray(distances, dtype=float).reshape(-1)
+    w = int(window)
+    if w < 1 or d.size < 2 * w:
+        raise MmctlInputError("distances", f"need at least 2 windows of {w} returns, got {d.size}")
+    first, last, previous = float(d[:w].max()), float(d[-w:].max()), float(d[-2 * w:-w].max())
+    ratio = (last / first) ** (1.0 / (d.size - w)) if first > 0 else math.inf
+    if last <= first / decisive and last < previous:
+        verdict = "contracts"
+    elif last >= first * decisive and last > previous:
+        verdict = "grows"
+    else:
+        verdict = "undecided"
+    return verdict, float(ratio), first, last, previous
+
+
+def _return_distances(points, shift) -> np.ndarray:
+    pts = np.asarray(points, dtype=float)
+    return np.max(np.abs(pts[1:] - pts[:-1] - shift), axis=1)
+
+
+def _judge(dist, laps, laps_max, window, decisive, what):
+    """A :class:`ReturnCheck` from the return distances so far, or None to watch more laps."""
+    n = dist.size
+    if n and not np.all(np.isfinite(dist)):
+        return ReturnCheck(False, math.nan, float(dist[0]), float(dist[-1]), laps, window, True, f"{what}: non-finite returns")
+    if n >= 1 and dist[-1] <= 1e-11:
+        return ReturnCheck(True, 0.0, float(dist[0]), float(dist[-1]), laps, window, True,
+                           f"{what}: the returns closed to {dist[-1]:.1e} (max norm)")
+    if n < 2 * window:
+        if laps >= laps_max:
+            return ReturnCheck(False, math.nan, float(dist[0]) if n else math.nan, float(dist[-1]) if n else math.nan, laps,
+                               window, True, f"{what}: only {n} return(s) to the section in {laps} periods")
+        return None
+    verdict, ratio, first, last, previous = return_trend(dist, window, decisive=decisive)
+    if verdict == "undecided" and laps < laps_max:
+        return None
+    text = (f"{what}: {n} returns in {laps} periods, windows of {window}: largest distance between consecutive returns "
+            f"{first:.3e} (first window) -> {previous:.3e} -> {last:.3e} (last), geometric ratio per lap {ratio:.4g}: ")
+    if verdict == "undecided":
+        text += f"undecided after {laps} laps (laps_max; the factor {decisive:g} not reached)"
+    else:
+        text += verdict
+    return ReturnCheck(verdict == "contracts", ratio, first, last, laps, window, verdict != "undecided", text)
+
+
+def verify_orbit_convergence(problem, x_start, period, *, laps: int = 8, laps_max: int = 64, window: int = 1,
+                             decisive: float = 4.0, rtol: float = 1e-10, atol: float = 1e-10,
+                             engine: str = "auto") -> ReturnCheck:
+    """Start on ``x_start`` and watch the Poincaré returns of ``problem`` (a :class:`PeriodicProblem`).
+
+    The run lasts ``max(laps, 2 window) + 1/2`` periods and is extended (doubled) while
+    :func:`return_trend` of the distances between consecutive returns is undecided, up to
+    ``laps_max``.  The field is integrated by :func:`mmctl.analysis.floquet.integrate_orbit`
+    (DOP853: the compiled flow when the field offers one); the field is autonomous.
+
+    Parameters
+    ----------
+    problem : PeriodicProblem
+    x_start : array_like, shape (n,)
+    period : float
+        The orbit's period near which the run is watched (its returns are taken after half of it).
+    laps, laps_max, window, decisive
+        As :class:`MarginOptions` (``window``: :func:`oscillation_window` of the leading multiplier).
+    rtol, atol : float
+    engine : {"auto", "compiled", "numpy"}
+
+    Returns
+    -------
+    ReturnCheck
+        ``converged``: the returns contract (:func:`return_trend`) and the run stays in the domain.
+    """
+    from mmctl.analysis.floquet import central_difference_jacobian, integrate_orbit
     from mmctl.simulate import section_crossing
 
-    s_ends = np.asarray(s(sol.y.T), dtype=float).reshape(-1)
-    te, ye = [], []
-    for j in range(len(sol.t) - 1):
-        tc = section_crossing(lambda tt: float(np.asarray(s(np.asarray(sol.sol(tt))[None]))[0]), sol.t[j], sol.t[j + 1],
-                              s_ends[j], s_ends[j + 1], direction)
-        if tc is not None and tc > 0.5 * period:
-            te.append(tc)
-            ye.append(np.asarray(sol.sol(tc), dtype=float))
-    ye = np.asarray(ye, dtype=float).reshape(-1, x_start.size)
-    if problem.domain is not None:
-        margin, what = problem.domain(sol.sol, sol.t[-1])
-        if margin <= 0:
-            return False, float("nan"), float("nan"), float("nan"), f"the run left the domain ({what})"
-    pts = np.vstack([x_start[None], ye])
-    if len(pts) < 3:
-        return False, float("nan"), float("nan"), float("nan"), f"only {len(ye)} return(s) to the section in {laps} periods"
-    d = np.array([float(np.max(np.abs(pts[j + 1] - pts[j] - shift))) for j in range(len(pts) - 1)])
-    first, last = float(d[0]), float(d[-1])
-    if not (np.all(np.isfinite(d))):
-        return False, float("nan"), first, last, "non-finite returns"
-    if last <= 1e-11:
-        return True, 0.0, first, last, f"the returns closed to {last:.1e} (max norm)"
-    ratio = (last / first) ** (1.0 / (len(d) - 1)) if first > 0 else float("inf")
-    converged = bool(ratio < 1.0)
-    return converged, float(ratio), first, last, (
-        f"{len(d)} returns: distance between consecutive returns {first:.3e} -> {last:.3e}, geometric ratio per lap "
-        f"{ratio:.4g}")
+    x_start = np.asarray(x_start, dtype=float)
+    window = int(window)
+    s = problem.section
+    f0 = np.asarray(problem.field(0.0, x_start), dtype=float)
+    gs = central_difference_jacobian(lambda t, X: np.asarray(s(X))[..., None], 0.0, x_start)[0]
+    direction = 1.0 if float(gs @ f0) > 0 else -1.0
+    shift = np.zeros(x_start.size) if problem.shift is None else np.asarray(problem.shift, dtype=float)
+    target = max(int(laps), 2 * window)
+    laps_max = max(int(laps_max), target)
+    t_done, x, pts = 0.0, x_start, [x_start]
+
+    def fail(text):
+        return ReturnCheck(False, math.nan, math.nan, math.nan, target, window, True, text)
+
+    while True:
+        span = (target + 0.5) * period - t_done
+        try:
+            sol, _ = integrate_orbit(problem.field, span, x, rtol=rtol, atol=atol, engine=engine)
+        except (RuntimeError, ValueError, np.linalg.LinAlgError, MmctlInputError) as exc:
+            return fail(f"the run failed: {exc}")
+        ts = np.asarray(sol.ts, dtype=float)
+        ys = np.asarray(sol(ts), dtype=float).T.reshape(ts.size, x_start.size)
+        if not np.all(np.isfinite(ys)):
+            return fail("the run stopped: non-finite states")
+        # the returns: each step's crossing of the section, located on the dense output (the helper simulate_delay uses)
+        s_ends = np.asarray(s(ys), dtype=float).reshape(-1)
+        for j in range(ts.size - 1):
+            tc = section_crossing(lambda tt: float(np.asarray(s(np.asarray(sol(tt))[None]))[0]), ts[j], ts[j + 1],
+                                  s_ends[j], s_ends[j + 1], direction)
+            if tc is not None and t_done + tc > 0.5 * period:
+                pts.append(np.asarray(sol(tc), dtype=float))
+        if problem.domain is not None:
+            margin, what = problem.domain(sol, ts[-1])
+            if margin <= 0:
+                return fail(f"the run left the domain ({what}) after {target} laps")
+        t_done, x = t_done + float(ts[-1]), ys[-1]
+        check = _judge(_return_distances(pts, shift), target, laps_max, window, decisive, "orbit run")
+        if check is not None:
+            return check
+        target = min(2 * target, laps_max)
 
 
 # ----------------------------------------------------------------------------- gain margins
@@ -353,15 +533,16 @@ def _margin_by_continuation(loop_of, p0, low, high, *, margin, label, x0_full, s
     for bound, (value, typ, bounded, b) in ends.items():
         if not bounded:
             continue
-        x_start = (b.before or b.side_before).x0
+        # started on the boundary's orbit (its stable side), watched near ITS period, windows from ITS leading multiplier
+        pt = b.before if b.before is not None else b.side_before
+        window = oscillation_window(np.exp(pt.exponents[pt.leading()] * pt.period) if pt.exponents.size > 1 else math.nan)
         for factor in options.verify_factors:
             v = value * factor
             inside = (v > value) if bound == "lower" else (v < value)
-            conv, ratio, first, last, ev = verify_orbit_convergence(problem_of(v), x_start, start.period, laps=options.laps)
-            verifications.append(Verification(
-                margin=margin, channel=label, bound=bound, value=float(v), factor=float(factor),
-                side="inside" if inside else "outside", expected=inside, converged=conv, ratio=ratio,
-                first_return_distance=first, last_return_distance=last, laps=options.laps, evidence=ev))
+            chk = verify_orbit_convergence(problem_of(v), pt.x0, pt.period, laps=options.laps, laps_max=options.laps_max,
+                                           window=window, decisive=options.decisive)
+            verifications.append(_verification(chk, margin=margin, channel=label, bound=bound, value=float(v),
+                                               factor=float(factor), inside=inside))
     return Margin(margin=margin, channel=label, nominal=float(p0), lower=float(lo[0]), lower_type=lo[1],
                   lower_bounded=lo[2], upper=float(up[0]), upper_type=up[1], upper_bounded=up[2],
                   residual_distance_nominal=res_nominal, residual_distance_max=res_max,
@@ -1036,8 +1217,12 @@ class DelayOptions:
     magnus_steps : int
         Magnus steps of the monodromy (variational equation) per period.
     verify_factors : (float, float)
-    laps : int
-        Poincaré returns watched by each delay-differential verification run.
+    laps, laps_max : int
+        Poincaré returns watched by each delay-differential verification run: at least ``laps``
+        (and two windows), doubled while the trend is undecided, at most ``laps_max``
+        (:func:`verify_delay_convergence`).
+    decisive : float
+        As :class:`MarginOptions` (:func:`return_trend`).
     perturbation : float
         Added to each pseudo-velocity of the verification runs' start on the orbit (on the
         circle the orbit does not move with the delay: the runs must be perturbed off it).
@@ -1054,6 +1239,8 @@ class DelayOptions:
     magnus_steps: int = 512
     verify_factors: tuple = (0.95, 1.05)
     laps: int = 8
+    laps_max: int = 64
+    decisive: float = 4.0
     perturbation: float = 1e-4
     rtol: float = 1e-10
     atol: float = 1e-10
@@ -1081,8 +1268,7 @@ class DelayOptions:
             raise MmctlInputError("delay.growth", f"must be > 1 and finite, got {self.growth!r}")
         if not (isinstance(self.magnus_steps, int) and self.magnus_steps >= 16):
             raise MmctlInputError("delay.magnus_steps", f"must be an integer >= 16, got {self.magnus_steps!r}")
-        if not (isinstance(self.laps, int) and self.laps >= 3):
-            raise MmctlInputError("delay.laps", f"must be an integer >= 3, got {self.laps!r}")
+        _check_laps("delay", self.laps, self.laps_max, self.decisive)
 
 
 def _check_point(point):
@@ -1247,10 +1433,12 @@ class _DelayFamily:
 
 
 def verify_delay_convergence(loop, delay, point, x_start, period, shift, *, section: float = 0.0, laps: int = 8,
+                             laps_max: int = 64, window: int = 1, decisive: float = 4.0,
                              rtol: float = 1e-10, atol: float = 1e-10, det_min: float = 1e-3, margin_min: float = 1e-3,
-                             max_rhs: int = 1_000_000):
+                             max_rhs: int = 1_000_000) -> ReturnCheck:
     """Simulate the delay-differential loop (:func:`mmctl.delay.simulate_delay`, constant history) from ``x_start``
-    and watch ``laps`` Poincaré returns.
+    and watch its Poincaré returns: ``max(laps, 2 window)`` laps, the run repeated with twice the laps
+    while :func:`return_trend` is undecided, up to ``laps_max`` (as :func:`verify_orbit_convergence`).
 
     Parameters
     ----------
@@ -1263,12 +1451,15 @@ def verify_delay_convergence(loop, delay, point, x_start, period, shift, *, sect
     shift : array_like, shape (n_plain,)
         Whole turns of the angles per lap.
     max_rhs : int
-        Field-evaluation budget (a growing oscillation makes the steps short): a run stopped by
+        Field-evaluation budget of ``laps`` laps, scaled with the laps of each attempt (a growing oscillation makes the steps short): a run stopped by
         it, by leaving the domain or by growing beyond 100x the start's magnitude does not converge.
+
+    laps_max, window, decisive
+        As :func:`verify_orbit_convergence`.
 
     Returns
     -------
-    converged, ratio, first, last, evidence
+    ReturnCheck
         As :func:`verify_orbit_convergence`.
     """
     from mmctl import model
@@ -1293,27 +1484,24 @@ def verify_delay_convergence(loop, delay, point, x_start, period, shift, *, sect
     direction = 1.0 if float(gs @ f0) > 0 else -1.0
     # a run that grows away from the orbit is stopped early: |x| beyond 100 x the start's, or the evaluation budget
     bound = 100.0 * max(1.0, float(np.max(np.abs(x_start))))
-    run = simulate_delay(loop, x_start, float(delay), point=point, t_final=(laps + 0.5) * period, section=s,
-                         direction=direction, section_check=on_section, rtol=rtol, atol=atol, det_min=det_min,
-                         margin_min=margin_min, diverge=bound, max_rhs=max_rhs)
-    if not run.stop_reason.completed:
-        return False, float("nan"), float("nan"), float("nan"), f"the delay-differential run stopped: {run.message}"
-    te, ye = run.section_times, run.section_states
-    keep = te > 0.5 * period
-    pts = np.vstack([x_start[None], ye[keep]])
-    if len(pts) < 3:
-        return False, float("nan"), float("nan"), float("nan"), f"only {len(pts) - 1} return(s) to the section in {laps} periods"
     shift = np.asarray(shift, dtype=float)
-    dist = np.array([float(np.max(np.abs(pts[j + 1] - pts[j] - shift))) for j in range(len(pts) - 1)])
-    first, last = float(dist[0]), float(dist[-1])
-    if not np.all(np.isfinite(dist)):
-        return False, float("nan"), first, last, "non-finite returns"
-    if last <= 1e-11:
-        return True, 0.0, first, last, f"delay-differential run: the returns closed to {last:.1e} (max norm)"
-    ratio = (last / first) ** (1.0 / (len(dist) - 1)) if first > 0 else float("inf")
-    return bool(ratio < 1.0), float(ratio), first, last, (
-        f"delay-differential run ({run.n_rhs} field evaluations): {len(dist)} returns, distance between consecutive "
-        f"returns {first:.3e} -> {last:.3e}, geometric ratio per lap {ratio:.4g}")
+    window = int(window)
+    target = max(int(laps), 2 * window)
+    laps_max = max(int(laps_max), target)
+    while True:
+        run = simulate_delay(loop, x_start, float(delay), point=point, t_final=(target + 0.5) * period, section=s,
+                             direction=direction, section_check=on_section, rtol=rtol, atol=atol, det_min=det_min,
+                             margin_min=margin_min, diverge=bound, max_rhs=int(max_rhs * max(1.0, target / laps)))
+        if not run.stop_reason.completed:
+            return ReturnCheck(False, math.nan, math.nan, math.nan, target, window, True,
+                               f"the delay-differential run stopped: {run.message}")
+        keep = run.section_times > 0.5 * period
+        pts = np.vstack([x_start[None], run.section_states[keep]])
+        check = _judge(_return_distances(pts, shift), target, laps_max, window, decisive,
+                       f"delay-differential run ({run.n_rhs} field evaluations)")
+        if check is not None:
+            return check
+        target = min(2 * target, laps_max)
 
 
 def linear_delay_margins(loop) -> dict:
@@ -1425,19 +1613,20 @@ def delay_margins(loop, x0_full, *, point: str = "input", sim_options=None, opti
         # start on the orbit at the bracket's stable end, the velocities perturbed by options.perturbation
         x_start = fam.plain_space.full(lo["plain_x0"])
         x_start[5:9] += options.perturbation
+        window = oscillation_window(np.exp(complex(lo.get("leading_log_mu", math.nan))))
         for factor in options.verify_factors:
             v = value * factor
             inside = v < value
-            conv, ratio, first, last, ev = verify_delay_convergence(
+            chk = verify_delay_convergence(
                 loop, v, point, x_start, lo["period"], _full_shift(fam),
-                section=fam.section_value, laps=options.laps, rtol=options.rtol, atol=options.atol,
-                det_min=fam.det_min, margin_min=fam.margin_min)
-            verifications.append(Verification(
-                margin="input delay", channel=point, bound="upper", value=float(v), factor=float(factor),
-                side="inside" if inside else "outside", expected=inside, converged=conv, ratio=ratio,
-                first_return_distance=first, last_return_distance=last, laps=options.laps, evidence=ev))
+                section=fam.section_value, laps=options.laps, laps_max=options.laps_max, window=window,
+                decisive=options.decisive, rtol=options.rtol, atol=options.atol, det_min=fam.det_min,
+                margin_min=fam.margin_min)
+            verifications.append(_verification(chk, margin="input delay", channel=point, bound="upper", value=float(v),
+                                               factor=float(factor), inside=inside))
             if progress:
-                progress(f"input delay [{point}]: DDE at {v:.6g} s: {'converges' if conv else 'does not converge'}")
+                progress(f"input delay [{point}]: DDE at {v:.6g} s: "
+                         + ("converges" if chk.converged else "does not converge" if chk.decided else "undecided"))
     scan_frame = pd.DataFrame([{"delay": p["delay"], "pade_order": p["order"], "converged": p["converged"],
                                 "leading_exponent_real": p["leading"],
                                 "leading_exponent_imag": (complex(p["leading_log_mu"]).imag / p["period"]

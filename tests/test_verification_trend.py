@@ -1,0 +1,130 @@
+"""The margins' verification by simulation on an eccentric, slowly decaying complex mode (issue 12).
+
+A planar normal form with a closed-form Poincaré map: phase :math:`\\theta' = 1` (section
+:math:`\\sin\\theta = 0` upwards, shift :math:`2\\pi`), radius :math:`r' = -(r - 1)` and a transverse
+pair :math:`y' = (aI + bJ_s) y`, :math:`J_s = [[0, s], [-1/s, 0]]` (eigenvalues :math:`a \\pm ib`,
+eigenvectors of eccentricity :math:`s`).  One lap multiplies :math:`y` by
+:math:`\\Phi = e^{2\\pi a} R_s(2\\pi b)`, so :math:`|\\mu| = e^{2\\pi a}` per lap, while the distance
+between consecutive returns oscillates by up to the eccentricity: single returns over a few laps
+read a decaying mode as growing (the rate-limited loop's 1.05x run, docs/robustness.md).
+"""
+
+import math
+
+import numpy as np
+import pytest
+from scipy.linalg import expm
+
+from mmctl.analysis.continuation import PeriodicProblem
+from mmctl.analysis.margins import (DelayOptions, MarginOptions, Verification, oscillation_window, return_trend,
+                                    verify_orbit_convergence)
+from mmctl.errors import MmctlInputError
+
+B = 0.3813  # the rate-limited loop's leading pair's frequency at k = 0.1397 [1/s]
+A = 0.0106  # its decay rate there [1/s]
+PHASES = np.linspace(0.26, 1.6, 5)
+
+
+def _generator(a, s):
+    return a * np.eye(2) + B * np.array([[0.0, s], [-1.0 / s, 0.0]])
+
+
+def _problem(a, s):
+    gen = _generator(a, s)
+
+    def field(t, X):
+        X = np.asarray(X, dtype=float)
+        out = np.empty_like(X)
+        out[..., 0] = 1.0
+        out[..., 1] = -(X[..., 1] - 1.0)
+        out[..., 2:] = X[..., 2:] @ gen.T
+        return out
+
+    return PeriodicProblem(field=field, section=lambda X: np.sin(np.asarray(X)[..., 0]),
+                           shift=np.array([2 * math.pi, 0.0, 0.0, 0.0]))
+
+
+def _start(s, phase, eps=1e-3):
+    return np.array([0.0, 1.0, eps * s * math.cos(phase), eps * math.sin(phase) / s])
+
+
+def _closed_form_distances(a, s, phase, laps):
+    """d_j = |(Phi - I) Phi^j y0|_inf, j = 0..laps-1, from the lap map alone."""
+    phi = expm(2 * math.pi * _generator(a, s))
+    y, out = _start(s, phase)[2:], []
+    for _ in range(laps):
+        y_next = phi @ y
+        out.append(float(np.max(np.abs(y_next - y))))
+        y = y_next
+    return np.array(out)
+
+
+def test_oscillation_window_closed_forms():
+    """P = 2 pi / dist(2 theta, 2 pi Z) laps, rounded up; real multipliers need no window; slow rotations the cap."""
+    assert oscillation_window(0.9) == 1 and oscillation_window(-0.9) == 1 and oscillation_window(complex("nan")) == 1
+    assert oscillation_window(0.9j) == 2  # theta = pi/2: the norm repeats every other lap
+    assert oscillation_window(np.exp(2.596j)) == 6  # the rate-limited loop: P = 5.76 laps (observed ~5.8)
+    assert oscillation_window(np.exp(2j * math.pi / 3)) == 3
+    assert oscillation_window(np.exp(0.01j)) == 16 and oscillation_window(np.exp(0.01j), cap=9) == 9
+
+
+def test_the_normal_form_defeats_single_return_ratios():
+    """The trap is real: over 8 laps the first-to-last single-return ratio reads growth for a decaying mode."""
+    mu = math.exp(2 * math.pi * -A)
+    old = [(_closed_form_distances(-A, s, ph, 8)[-1] / _closed_form_distances(-A, s, ph, 8)[0]) ** (1 / 7)
+           for s in (4, 8) for ph in PHASES]
+    assert mu < 0.94 and max(old) > 1.0
+
+
+@pytest.mark.parametrize("s", [4, 8])
+def test_windowed_verification_reads_the_envelope(s):
+    """Windows of one oscillation (from the multiplier): decaying -> converges, growing -> does not, both
+    decided, the ratio per lap within 1 % of |mu| = exp(+-2 pi a); the returns equal the lap map's."""
+    window = oscillation_window(np.exp(2 * math.pi * complex(-A, B)))
+    assert window == 5
+    for sign, expected in ((-1, True), (+1, False)):
+        mu = math.exp(2 * math.pi * sign * A)
+        for ph in PHASES:
+            chk = verify_orbit_convergence(_problem(sign * A, s), _start(s, ph), 2 * math.pi, window=window,
+                                           rtol=1e-11, atol=1e-13)
+            assert chk.decided and chk.converged is expected, chk.evidence
+            assert chk.window == window and chk.laps <= 64
+            assert chk.ratio == pytest.approx(mu, rel=0.01), chk.evidence
+            d = _closed_form_distances(sign * A, s, ph, chk.laps)
+            assert chk.first == pytest.approx(d[:window].max(), rel=1e-6)
+            assert chk.last == pytest.approx(d[-window:].max(), rel=1e-6)
+
+
+def test_undecided_at_laps_max_is_not_agreement():
+    """A neutral pair (a = 0) never reaches the decisive factor: undecided at laps_max, which agrees with
+    neither side (a verification that cannot decide does not verify)."""
+    chk = verify_orbit_convergence(_problem(0.0, 4), _start(4, 0.6), 2 * math.pi, window=5, laps_max=24)
+    assert not chk.decided and not chk.converged and chk.laps == 24 and "undecided" in chk.evidence
+    v = Verification(margin="input gain", channel="all", bound="lower", value=1.0, factor=1.05, side="outside",
+                     expected=False, converged=chk.converged, ratio=chk.ratio, first_return_distance=chk.first,
+                     last_return_distance=chk.last, laps=chk.laps, evidence=chk.evidence, decided=chk.decided,
+                     window=chk.window)
+    assert not v.agrees and v.row()["decided"] is False and v.row()["window"] == 5
+
+
+def test_return_trend_rules():
+    """Contracts / grows need the decisive factor AND the last window beyond the previous one."""
+    decay = 0.8 ** np.arange(20)
+    assert return_trend(decay, 2)[0] == "contracts"
+    assert return_trend(decay[::-1], 2)[0] == "grows"
+    assert return_trend(np.ones(20), 2)[0] == "undecided"
+    # a fast mode that died out, then a slow one growing: contracted overall, but the last windows grow
+    mixed = np.concatenate([10.0 * 0.3 ** np.arange(8), 1e-3 * 1.05 ** np.arange(12)])
+    assert return_trend(mixed, 2)[0] == "undecided"
+    with pytest.raises(MmctlInputError):
+        return_trend(np.ones(3), 2)
+
+
+@pytest.mark.parametrize("cls, prefix", [(MarginOptions, "margins"), (DelayOptions, "delay")])
+@pytest.mark.parametrize("kw, field", [({"laps_max": 4}, "laps_max"), ({"laps_max": 10 ** 6}, "laps_max"),
+                                       ({"decisive": 1.0}, "decisive"), ({"decisive": float("inf")}, "decisive"),
+                                       ({"laps": True}, "laps")])
+def test_verification_options_are_validated(cls, prefix, kw, field):
+    with pytest.raises(MmctlInputError) as err:
+        cls(**kw)
+    assert err.value.field == f"{prefix}.{field}"
