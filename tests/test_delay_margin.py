@@ -443,7 +443,7 @@ def test_cli_margins_writes_the_delay_rows(tmp_path, capsys):
 
     out = tmp_path / "m"
     assert main(["margins", "orbit-circle-l0.5", "--channels", "none", "--delay", "linearized", "--delay-order", "2",
-                 "--out", str(out), "--quiet"]) == 0
+                 "--verify-laps", "6,32", "--out", str(out), "--quiet"]) == 0
     delays = pd.read_csv(out / "delay_margins.csv")
     assert list(delays["insertion_point"]) == ["linearized"] and delays["pade_order"].iloc[0] == 2
     # order 2 is within 1 % of pi/56 (the [2/2] phase error at w d = pi/2)
@@ -452,7 +452,10 @@ def test_cli_margins_writes_the_delay_rows(tmp_path, capsys):
     margins = pd.read_csv(out / "margins.csv")
     assert (margins["quantity"] == "input delay").sum() == 1
     verification = pd.read_csv(out / "verification.csv")
-    assert len(verification[verification["quantity"] == "input delay"]) == 2
+    runs = verification[verification["quantity"] == "input delay"]
+    assert len(runs) == 2 and runs["decided"].all() and runs["agrees"].all()
+    # --verify-laps reaches the runs: at least 6 laps (and two windows), at most 32
+    assert ((runs["laps_watched"] >= np.maximum(6, 2 * runs["window"])) & (runs["laps_watched"] <= 32)).all()
     assert "input delay [linearized]" in (out / "report.txt").read_text()
     columns = pd.read_csv(out / "columns.csv")
     assert not (columns["unit"] == "?").any()

@@ -79,7 +79,10 @@ def test_margin_options_bad_input():
 
 
 @pytest.mark.parametrize("argv, field", [(["--channels", "5"], "--channels"), (["--gain-range", "0.5"], "--gain-range"),
-                                         (["--gain-range", "2,5"], "--gain-range")])
+                                         (["--gain-range", "2,5"], "--gain-range"),
+                                         (["--verify-laps", "8"], "--verify-laps"), (["--verify-laps", "2,64"], "--verify-laps"),
+                                         (["--verify-laps", "8,4"], "--verify-laps"),
+                                         (["--verify-laps", "8,5000"], "--verify-laps")])
 def test_cli_margins_bad_input(tmp_path, capsys, argv, field):
     assert main(["margins", "orbit-circle-l0.5", "--out", str(tmp_path)] + argv) == 2
     err = capsys.readouterr().err.strip().splitlines()

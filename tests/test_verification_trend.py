@@ -66,6 +66,8 @@ def test_oscillation_window_closed_forms():
     assert oscillation_window(np.exp(2.596j)) == 6  # the rate-limited loop: P = 5.76 laps (observed ~5.8)
     assert oscillation_window(np.exp(2j * math.pi / 3)) == 3
     assert oscillation_window(np.exp(0.01j)) == 16 and oscillation_window(np.exp(0.01j), cap=9) == 9
+    # a rotation too slow to matter over the watch (2 theta laps_max < 0.5 rad): none (the linearized delay's torus)
+    assert oscillation_window(np.exp(0.003j)) == 1 and oscillation_window(np.exp(0.003j), laps_max=128) == 16
 
 
 def test_the_normal_form_defeats_single_return_ratios():
@@ -79,7 +81,7 @@ def test_the_normal_form_defeats_single_return_ratios():
 @pytest.mark.parametrize("s", [4, 8])
 def test_windowed_verification_reads_the_envelope(s):
     """Windows of one oscillation (from the multiplier): decaying -> converges, growing -> does not, both
-    decided, the ratio per lap within 1 % of |mu| = exp(+-2 pi a); the returns equal the lap map's."""
+    decided, the ratio per lap |mu| = exp(+-2 pi a) to the windows' sampling bound; the returns equal the lap map's."""
     window = oscillation_window(np.exp(2 * math.pi * complex(-A, B)))
     assert window == 5
     for sign, expected in ((-1, True), (+1, False)):
@@ -89,7 +91,9 @@ def test_windowed_verification_reads_the_envelope(s):
                                            rtol=1e-11, atol=1e-13)
             assert chk.decided and chk.converged is expected, chk.evidence
             assert chk.window == window and chk.laps <= 64
-            assert chk.ratio == pytest.approx(mu, rel=0.01), chk.evidence
+            # window maxima miss the envelope by at most sqrt(2) (return_trend): the ratio per lap by its (n - w)-th root
+            bound = (math.log(math.sqrt(2)) + (window - 1) * abs(math.log(mu))) / (chk.laps - window)
+            assert abs(math.log(chk.ratio / mu)) <= bound, chk.evidence
             d = _closed_form_distances(sign * A, s, ph, chk.laps)
             assert chk.first == pytest.approx(d[:window].max(), rel=1e-6)
             assert chk.last == pytest.approx(d[-window:].max(), rel=1e-6)
@@ -122,9 +126,36 @@ def test_return_trend_rules():
 
 @pytest.mark.parametrize("cls, prefix", [(MarginOptions, "margins"), (DelayOptions, "delay")])
 @pytest.mark.parametrize("kw, field", [({"laps_max": 4}, "laps_max"), ({"laps_max": 10 ** 6}, "laps_max"),
-                                       ({"decisive": 1.0}, "decisive"), ({"decisive": float("inf")}, "decisive"),
+                                       ({"decisive": 1.0}, "decisive"), ({"decisive": 1.4}, "decisive"), ({"decisive": float("inf")}, "decisive"),
                                        ({"laps": True}, "laps")])
 def test_verification_options_are_validated(cls, prefix, kw, field):
     with pytest.raises(MmctlInputError) as err:
         cls(**kw)
     assert err.value.field == f"{prefix}.{field}"
+
+
+def test_window_maxima_miss_the_envelope_by_at_most_sqrt2():
+    """The bound behind ``decisive > sqrt(2)``: for random eccentric planar lap maps |mu| V R(theta) V^-1 and
+    windows of oscillation_window(mu), the window-max ratio per lap is |mu| within (sqrt(2) |mu|^+-(w-1))^(1/(n - w)), so a
+    decaying mode never reads 'grows' and a growing one never 'contracts' (closed-form returns, 600 draws)."""
+    rng = np.random.default_rng(12)
+    for _ in range(600):
+        theta = rng.uniform(0.05, math.pi - 0.05)
+        modulus = math.exp(rng.uniform(-0.08, 0.08))
+        V = rng.normal(size=(2, 2)) @ np.diag([1.0, 10.0 ** rng.uniform(-1.5, 1.5)])
+        if abs(np.linalg.det(V)) < 1e-3:
+            continue
+        c, s_ = math.cos(theta), math.sin(theta)
+        M = modulus * V @ np.array([[c, -s_], [s_, c]]) @ np.linalg.inv(V)
+        mu = modulus * complex(c, s_)
+        w = oscillation_window(mu, cap=10 ** 6, laps_max=10 ** 6)
+        n = max(4 * w, 24)
+        y, d = rng.normal(size=2), []
+        for _ in range(n):
+            y_next = M @ y
+            d.append(float(np.max(np.abs(y_next - y))))
+            y = y_next
+        verdict, ratio, *_ = return_trend(d, w, decisive=math.sqrt(2) * 1.0001)
+        # the peak sample can sit anywhere in its window: (w - 1) laps of |mu| on top of sqrt(2)
+        assert abs(math.log(ratio / modulus)) <= (math.log(math.sqrt(2)) + (w - 1) * abs(math.log(modulus))) / (n - w) + 1e-12
+        assert verdict != ("grows" if modulus < 1 else "contracts")

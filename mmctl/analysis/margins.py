@@ -94,7 +94,7 @@ class MarginOptions:
     verify_factors: tuple = (0.95, 1.05)
     laps: int = 8
     laps_max: int = 64
-    decisive: float = 4.0
+    decisive: float = 2.0
     mismatch_range: tuple = (0.2, 5.0)
     residual_samples: int = 128
     continuation: ContinuationOptions = field(default_factory=lambda: ContinuationOptions(step=0.1, step_max=0.5, easy_iterations=4,
@@ -223,8 +223,9 @@ def _check_laps(prefix: str, laps, laps_max, decisive) -> None:
     if isinstance(laps_max, bool) or not (isinstance(laps_max, int) and laps <= laps_max <= MAX_VERIFICATION_LAPS):
         raise MmctlInputError(f"{prefix}.laps_max", f"must be an integer in [laps = {laps}, {MAX_VERIFICATION_LAPS}], "
                                                     f"got {laps_max!r}")
-    if isinstance(decisive, bool) or not (isinstance(decisive, (int, float)) and 1.0 < decisive < math.inf):
-        raise MmctlInputError(f"{prefix}.decisive", f"must be a finite number > 1, got {decisive!r}")
+    if isinstance(decisive, bool) or not (isinstance(decisive, (int, float)) and math.sqrt(2.0) < decisive < math.inf):
+        raise MmctlInputError(f"{prefix}.decisive", f"must be finite and exceed sqrt(2) (the most by which a window's maximum "
+                                                    f"can miss the envelope, return_trend), got {decisive!r}")
 
 
 #: Most laps a verification run may watch (``laps_max``).
@@ -264,7 +265,7 @@ class ReturnCheck(NamedTuple):
     evidence: str
 
 
-def oscillation_window(multiplier, *, cap: int = MAX_WINDOW) -> int:
+def oscillation_window(multiplier, *, cap: int = MAX_WINDOW, laps_max: int = 64) -> int:
     """Returns per window over which the distance between consecutive returns is compared.
 
     Along a complex pair :math:`\\mu = |\\mu| e^{i\\theta}` whose eigenvectors are far from
@@ -282,24 +283,27 @@ def oscillation_window(multiplier, *, cap: int = MAX_WINDOW) -> int:
         The leading transverse Floquet multiplier (NaN: unknown).
     cap : int
         Longest window.
+    laps_max : int
+        The longest watch: a rotation whose phase :math:`2\\theta j` moves by less than 0.5 rad over
+        it leaves the factor nearly constant, and needs no window.
 
     Returns
     -------
     int
-        1 for a real multiplier (no rotation) or an unknown one, else
-        :math:`\\min(\\lceil P \\rceil, \\mathrm{cap})`.
+        1 for a real multiplier (no rotation), an unknown one or a rotation too slow to matter
+        within ``laps_max`` laps, else :math:`\\min(\\lceil P \\rceil, \\mathrm{cap})`.
     """
     mu = complex(multiplier)
     if not (math.isfinite(mu.real) and math.isfinite(mu.imag)) or mu == 0:
         return 1
     two = (2.0 * abs(math.atan2(mu.imag, mu.real))) % (2.0 * math.pi)
     dist = min(two, 2.0 * math.pi - two)
-    if dist < 1e-6:  # a real multiplier, positive or negative: the max norm is monotone
+    if dist * laps_max < 0.5:  # a real multiplier (or nearly): the max norm is monotone over the watch
         return 1
     return int(min(cap, math.ceil(2.0 * math.pi / dist - 1e-9)))
 
 
-def return_trend(distances, window: int = 1, *, decisive: float = 4.0) -> tuple:
+def return_trend(distances, window: int = 1, *, decisive: float = 2.0) -> tuple:
     """The trend of the distances between consecutive Poincaré returns over windows of ``window`` returns.
 
     Parameters
@@ -311,7 +315,14 @@ def return_trend(distances, window: int = 1, *, decisive: float = 4.0) -> tuple:
     decisive : float
         ``"contracts"`` when the last window's maximum is at most the first's divided by it and
         below the previous window's; ``"grows"`` when it is at least the first's times it and
-        above the previous window's; else ``"undecided"``.
+        above the previous window's; else ``"undecided"``.  It must exceed :math:`\\sqrt 2`: a
+        window of at least one oscillation holds a return within a quarter of the rotation's
+        half-period of the envelope's peak, so its maximum is at least :math:`1/\\sqrt 2` of the
+        envelope (the max norm is a maximum of rectified sinusoids of the rotation angle).  For
+        one mode of modulus :math:`|\\mu|` the last-to-first ratio is then within
+        :math:`\\sqrt 2\\, |\\mu|^{\\pm(w - 1)}` of :math:`|\\mu|^{n - w}` (the peak sample anywhere in
+        its window), so with ``n >= 2 window`` a decaying mode cannot read "grows" (nor a growing
+        one "contracts"); tested on random eccentric planar maps.
 
     Returns
     -------
@@ -367,7 +378,7 @@ def _judge(dist, laps, laps_max, window, decisive, what):
 
 
 def verify_orbit_convergence(problem, x_start, period, *, laps: int = 8, laps_max: int = 64, window: int = 1,
-                             decisive: float = 4.0, rtol: float = 1e-10, atol: float = 1e-10,
+                             decisive: float = 2.0, rtol: float = 1e-10, atol: float = 1e-10,
                              engine: str = "auto") -> ReturnCheck:
     """Start on ``x_start`` and watch the Poincaré returns of ``problem`` (a :class:`PeriodicProblem`).
 
@@ -535,7 +546,8 @@ def _margin_by_continuation(loop_of, p0, low, high, *, margin, label, x0_full, s
             continue
         # started on the boundary's orbit (its stable side), watched near ITS period, windows from ITS leading multiplier
         pt = b.before if b.before is not None else b.side_before
-        window = oscillation_window(np.exp(pt.exponents[pt.leading()] * pt.period) if pt.exponents.size > 1 else math.nan)
+        window = oscillation_window(np.exp(pt.exponents[pt.leading()] * pt.period) if pt.exponents.size > 1 else math.nan,
+                                    laps_max=options.laps_max)
         for factor in options.verify_factors:
             v = value * factor
             inside = (v > value) if bound == "lower" else (v < value)
@@ -1240,7 +1252,7 @@ class DelayOptions:
     verify_factors: tuple = (0.95, 1.05)
     laps: int = 8
     laps_max: int = 64
-    decisive: float = 4.0
+    decisive: float = 2.0
     perturbation: float = 1e-4
     rtol: float = 1e-10
     atol: float = 1e-10
@@ -1433,7 +1445,7 @@ class _DelayFamily:
 
 
 def verify_delay_convergence(loop, delay, point, x_start, period, shift, *, section: float = 0.0, laps: int = 8,
-                             laps_max: int = 64, window: int = 1, decisive: float = 4.0,
+                             laps_max: int = 64, window: int = 1, decisive: float = 2.0,
                              rtol: float = 1e-10, atol: float = 1e-10, det_min: float = 1e-3, margin_min: float = 1e-3,
                              max_rhs: int = 1_000_000) -> ReturnCheck:
     """Simulate the delay-differential loop (:func:`mmctl.delay.simulate_delay`, constant history) from ``x_start``
@@ -1452,7 +1464,8 @@ def verify_delay_convergence(loop, delay, point, x_start, period, shift, *, sect
         Whole turns of the angles per lap.
     max_rhs : int
         Field-evaluation budget of ``laps`` laps, scaled with the laps of each attempt (a growing oscillation makes the steps short): a run stopped by
-        it, by leaving the domain or by growing beyond 100x the start's magnitude does not converge.
+        it, by leaving the domain or by growing beyond 100x the start's magnitude (plus the angles' whole turns)
+        does not converge.
 
     laps_max, window, decisive
         As :func:`verify_orbit_convergence`.
@@ -1483,12 +1496,13 @@ def verify_delay_convergence(loop, delay, point, x_start, period, shift, *, sect
     gs = central_difference_jacobian(lambda t, X: np.asarray(s(X))[..., None], 0.0, x_start)[0]
     direction = 1.0 if float(gs @ f0) > 0 else -1.0
     # a run that grows away from the orbit is stopped early: |x| beyond 100 x the start's, or the evaluation budget
-    bound = 100.0 * max(1.0, float(np.max(np.abs(x_start))))
     shift = np.asarray(shift, dtype=float)
     window = int(window)
     target = max(int(laps), 2 * window)
     laps_max = max(int(laps_max), target)
     while True:
+        # the angles advance by whole turns each lap: the bound allows them, on top of 100 x the start's magnitude
+        bound = 100.0 * max(1.0, float(np.max(np.abs(x_start)))) + (target + 1) * float(np.max(np.abs(shift), initial=0.0))
         run = simulate_delay(loop, x_start, float(delay), point=point, t_final=(target + 0.5) * period, section=s,
                              direction=direction, section_check=on_section, rtol=rtol, atol=atol, det_min=det_min,
                              margin_min=margin_min, diverge=bound, max_rhs=int(max_rhs * max(1.0, target / laps)))
@@ -1613,7 +1627,7 @@ def delay_margins(loop, x0_full, *, point: str = "input", sim_options=None, opti
         # start on the orbit at the bracket's stable end, the velocities perturbed by options.perturbation
         x_start = fam.plain_space.full(lo["plain_x0"])
         x_start[5:9] += options.perturbation
-        window = oscillation_window(np.exp(complex(lo.get("leading_log_mu", math.nan))))
+        window = oscillation_window(np.exp(complex(lo.get("leading_log_mu", math.nan))), laps_max=options.laps_max)
         for factor in options.verify_factors:
             v = value * factor
             inside = v < value

@@ -54,7 +54,22 @@ _OPTION_FLAGS = {
     "offsets.distance_max": "--offset-distance",
     "offsets.heading_max": "--offset-heading",
     "offsets.tolerance": "--offset-tolerance",
+    "margins.laps": "--verify-laps", "margins.laps_max": "--verify-laps", "delay.laps": "--verify-laps",
+    "delay.laps_max": "--verify-laps",
 }
+
+
+def _verdict(v) -> str:
+    """A verification run's outcome in words."""
+    return "converges" if v.converged else ("does not converge" if v.decided else "undecided")
+
+
+def _verify_laps(text) -> tuple:
+    """``--verify-laps MIN,MAX``: the laps a verification run watches at least and at most (integers)."""
+    values = parse_floats(text, "--verify-laps")
+    if len(values) != 2 or any(v != int(v) for v in values):
+        raise MmctlInputError("--verify-laps", f"expected two integers MIN,MAX, got {text!r}")
+    return int(values[0]), int(values[1])
 
 
 def _build(cls, **kwargs):
@@ -112,6 +127,9 @@ def register(subparsers) -> None:
     p.add_argument("--delay-order", type=int, default=8, help="Padé order n of the delay's Floquet side (default 8; "
                    "the margin is first located with n = 2, then refined with 4, ..., n: the convergence table)")
     p.add_argument("--delay-max", type=float, default=1.0, help="largest delay searched [s] (default 1)")
+    p.add_argument("--verify-laps", default="8,64", metavar="MIN,MAX",
+                   help="Poincare returns each verification run watches: at least MIN (and two windows of one oscillation "
+                        "of the leading multiplier), doubled while the trend is undecided, at most MAX (default 8,64)")
     p.set_defaults(func=run)
 
 
@@ -198,7 +216,9 @@ def run(args) -> int:
     mrng = parse_floats(args.mismatch_range, "--mismatch-range")
     if len(mrng) != 2:
         raise MmctlInputError("--mismatch-range", f"expected two numbers LOW,HIGH, got {args.mismatch_range!r}")
-    options = _build(MarginOptions, gain_range=(rng[0], rng[1]), channels=channels, mismatch_range=(mrng[0], mrng[1]))
+    laps, laps_max = _verify_laps(args.verify_laps)
+    options = _build(MarginOptions, gain_range=(rng[0], rng[1]), channels=channels, mismatch_range=(mrng[0], mrng[1]),
+                     laps=laps, laps_max=laps_max)
     if args.offsets not in OFFSET_MODES:
         raise MmctlInputError("--offsets", f"expected one of {', '.join(OFFSET_MODES)}, got {args.offsets!r}")
     offset_options = _build(OffsetOptions, distance_max=parse_float(args.offset_distance, "--offset-distance"),
@@ -212,7 +232,7 @@ def run(args) -> int:
     orders = tuple(o for o in (2, 4, 8, 16) if o < args.delay_order) + (args.delay_order,)
     if not (args.delay_max > 0 and args.delay_max <= 100):
         raise MmctlInputError("--delay-max", f"must be in (0, 100] s, got {args.delay_max}")
-    delay_options = DelayOptions(orders=orders, delay_max=args.delay_max)
+    delay_options = _build(DelayOptions, orders=orders, delay_max=args.delay_max, laps=laps, laps_max=laps_max)
     scenario = load_scenario(args.scenario, args.set or ())
     run_ = run_scenario(scenario)
     from mmctl.actuation import ActuatedLoop
@@ -311,7 +331,7 @@ def run(args) -> int:
                          + ("verified by simulation" if m.verified else ("NOT verified" if m.verification else "no bound to verify")))
             for v in m.verification:
                 lines.append(f"  verify   {'k' if m.margin == 'input gain' else m.channel} = {v.value:.6g} ({v.factor:g} x the "
-                             f"{v.bound} margin, {v.side}): {'converges' if v.converged else 'does not converge'} "
+                             f"{v.bound} margin, {v.side}): {_verdict(v)} "
                              f"({'agrees' if v.agrees else 'DISAGREES'}): {v.evidence}")
         folder.write_text("report.txt", "\n".join(lines) + "\n")
         folder.write_scenario(scenario)
@@ -344,5 +364,5 @@ def _delay_lines(m, linear) -> list:
                      f"{r.exponent1_real:+.3e} {r.exponent1_imag:+.4f}j 1/s")
     for v in m.verification:
         lines.append(f"  verify   d = {v.value:.6g} s ({v.factor:g} x the margin, {v.side}): "
-                     f"{'converges' if v.converged else 'does not converge'} ({'agrees' if v.agrees else 'DISAGREES'}): {v.evidence}")
+                     f"{_verdict(v)} ({'agrees' if v.agrees else 'DISAGREES'}): {v.evidence}")
     return lines

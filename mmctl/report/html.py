@@ -428,7 +428,8 @@ def _robustness_tables(rv) -> list[Table]:
         return offsets
     mcols = [c for c in ("quantity", "channel", "nominal", "lower", "lower_type", "upper", "upper_type",
                          "residual_distance_nominal", "residual_distance_max", "verified") if c in f["robustness_margins.csv"]]
-    vcols = [c for c in ("quantity", "channel", "bound", "value", "factor", "side", "converged", "agrees", "ratio", "evidence")
+    vcols = [c for c in ("quantity", "channel", "bound", "value", "factor", "side", "converged", "decided", "agrees", "ratio",
+                                         "laps_watched", "window", "evidence")
              if c in f["robustness_verification.csv"]]
     return [
         html_table(f["robustness_margins.csv"], "robustness_margins.csv", id="table-robustness-margins",
