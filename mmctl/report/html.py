@@ -441,8 +441,12 @@ def _robustness_tables(rv) -> list[Table]:
         html_table(f["robustness_verification.csv"], "robustness_verification.csv", id="table-robustness-verification",
                    caption="Verification runs: the loop at 0.95x and 1.05x of each margin, started on the orbit at the boundary",
                    columns=vcols,
-                   note="converged: the Poincaré returns contract (geometric ratio per lap < 1); agrees: converged inside "
-                        "the margin and not outside. The input delay's runs are delay-differential (constant initial history)."),
+                   note="converged: the largest distance between consecutive Poincaré returns over a window of one "
+                        "oscillation of the leading multiplier (window returns) falls at least 2x from the first window to the "
+                        "last; does not converge: it grows 2x, or the run leaves the domain; laps doubled while undecided "
+                        "(decided = false after the most laps agrees with neither side); ratio: per lap, of the window maxima. "
+                        "agrees: decided, converged inside the margin and not outside. The input delay's runs are "
+                        "delay-differential (constant initial history)."),
     ] + ([html_table(f["robustness_delay.csv"], "robustness_delay.csv", id="table-robustness-delay",
                      caption="Input delay margins of the orbit beside the linear subsystems' smallest delay margin",
                      columns=[c for c in ("insertion_point", "delay_margin", "type", "pade_order", "change_last_doubling",
