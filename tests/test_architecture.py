@@ -105,3 +105,14 @@ def test_analyses_take_no_scenario():
                 if "scenario" in args:
                     bad.append(f"{path.name}: {node.name}({', '.join(args)})")
     assert not bad, "\n".join(bad)
+
+
+def test_no_module_reads_a_compiled_fields_workspace():
+    """The field's workspace ``_ws`` is read by the field itself only; others ask ``CompiledField.flow_args()``."""
+    bad = []
+    for path in sorted(ROOT.rglob("*.py")):
+        rel = path.relative_to(ROOT)
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            if isinstance(node, ast.Attribute) and node.attr == "_ws" and not (_own(node) and str(rel) == "engine/field.py"):
+                bad.append(f"{rel}:{node.lineno}: {ast.unparse(node)}")
+    assert not bad, "the compiled field's private workspace read outside it:\n" + "\n".join(bad)

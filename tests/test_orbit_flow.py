@@ -259,3 +259,30 @@ def test_cached_flow_is_tied_to_the_kernels_source():
     stamp = flow_dop853._cache._cache_file._source_stamp
     with open(K.__file__, "rb") as fh:
         assert stamp[1] == hashlib.sha256(fh.read()).digest()
+
+
+@pytest.mark.parametrize("which", ["circle", "pade"])
+def test_flow_args_are_the_fields_own_loop_and_workspace(which, request, monkeypatch):
+    """``CompiledField.flow_args()``: the kernel's arrays and the workspace the field's own calls pass to it."""
+    space, x0, _ = request.getfixturevalue(which)
+    fast = space.field.fast
+    flags, prm, actuated, ws = fast.flow_args()
+    assert actuated == (which == "pade")
+    if actuated:
+        assert flags is fast.flags and prm is fast.params
+        assert flags.size > fast.compiled.flags.size and prm.size > fast.compiled.params.size
+    else:
+        assert flags is fast.compiled.flags and prm is fast.compiled.params
+    assert ws.shape == (8,) and fast.flow_args()[3] is ws
+    seen = []
+    one = fast._one
+    monkeypatch.setattr(fast, "_one", lambda t, x, w: (seen.append((w, w[4:8].copy())), one(t, x, w))[1])
+    u_d = np.array([0.1, -0.2, 0.3, -0.4])
+    fast(0.0, space.full(x0), u_d)  # one state: the kernel gets the workspace, the disturbance in ws[4:8]
+    assert seen[0][0] is ws and np.array_equal(seen[0][1], u_d)
+    assert np.all(ws[4:] == 0.0)  # the disturbance slot is cleared after the call
+    monkeypatch.undo()
+    # the flow from these arguments is the phase field's flow
+    a = orbit_flow(*fast.flow_args(), space.dynamic, space.template, 0.1, x0, rtol=1e-10, atol=1e-10)
+    b = space.field.orbit_flow(0.1, x0, rtol=1e-10, atol=1e-10)
+    assert np.max(np.abs(a(0.1) - b(0.1))) <= 1e-12 * np.max(np.abs(b(0.1)))

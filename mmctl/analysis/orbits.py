@@ -330,16 +330,14 @@ class PhaseField:
         mmctl.engine.flow.DenseOrbit or None
             ``sol(t)`` of shape (n,) / (n, k) as ``scipy.integrate.OdeSolution``; ``sol.nfev``.
         """
-        from mmctl.engine.field import ActuatedField, CompiledField
+        from mmctl.engine.field import CompiledField
 
         fast = self.fast
         if not isinstance(fast, CompiledField):  # ActuatedField is one too
             return None
         from mmctl.engine.flow import orbit_flow
 
-        actuated = isinstance(fast, ActuatedField)
-        flags, prm = (fast.flags, fast.params) if actuated else (fast.compiled.flags, fast.compiled.params)
-        return orbit_flow(flags, prm, actuated, fast._ws, self.space.dynamic, self.space.template, T, x0, rtol=rtol, atol=atol)
+        return orbit_flow(*fast.flow_args(), self.space.dynamic, self.space.template, T, x0, rtol=rtol, atol=atol)
 
 
 # ----------------------------------------------------------------------------- shooting

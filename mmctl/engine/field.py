@@ -67,6 +67,23 @@ class CompiledField:
         self.compiled = compile_loop(loop)
         self._ws = np.zeros(8)
 
+    def flow_args(self) -> tuple:
+        """The compiled loop as the kernels' orbit flow takes it: ``(flags, params, actuated, ws)``.
+
+        The first four arguments of :func:`mmctl.engine.flow.orbit_flow` (and of
+        :func:`~mmctl.engine.flow.flow_dop853`): ``flags`` (int64) and ``params`` (float) the compiled
+        loop's (``compiled.flags`` / ``compiled.params``; for an :class:`ActuatedField` the plain
+        loop's followed by the actuator stages'), ``actuated`` False here (True for an
+        :class:`ActuatedField`: its kernel is :func:`~mmctl.engine.kernels.rhs_actuated`), and ``ws``
+        the field's workspace, shape (8,): ``ws[0:2]`` the projection's warm start (the previous
+        :math:`\\lambda^*` and its flag), carried from call to call (the flow updates it in place, as
+        a call of the field does), ``ws[2:4]`` a held sample's slot (unused: a held sensor has no
+        field), ``ws[4:8]`` the disturbance :math:`u_d` (zero between calls).  The arrays are the
+        field's own, not copies.
+        """
+        c = self.compiled
+        return c.flags, c.params, False, self._ws
+
     # _one / _many: the kernels (ActuatedField overrides them).  The extra method call costs ~20-40 ns of a
     # ~2.6 us single-state call (timeit against binding the kernel in __init__, orbit-circle-l0.5): kept.
     def _one(self, t, x, ws):
@@ -136,6 +153,10 @@ class ActuatedField(CompiledField):
         # the actuator's flags and parameters after the plain loop's (fewer arguments: a cheaper call)
         self.flags = np.ascontiguousarray(np.concatenate([c.flags, aflags]))
         self.params = np.ascontiguousarray(np.concatenate([c.params, aprm]))
+
+    def flow_args(self) -> tuple:
+        """``(flags, params, True, ws)``: the actuated loop's arrays (:meth:`CompiledField.flow_args`)."""
+        return self.flags, self.params, True, self._ws
 
     def _one(self, t, x, ws):
         return K.rhs_actuated_one(t, x, self.flags, self.params, ws)

@@ -395,7 +395,8 @@ def orbit_flow(flags, prm, actuated: bool, ws, dynamic, template, T, x0, *, rtol
     actuated : bool
         True for an :class:`~mmctl.engine.field.ActuatedField` (:func:`~mmctl.engine.kernels.rhs_actuated`).
     ws : ndarray, shape (8,)
-        The field's workspace (``field._ws``: the projection's warm start, carried on).
+        The field's workspace (the projection's warm start, carried on).  ``field.flow_args()``
+        (:meth:`mmctl.engine.field.CompiledField.flow_args`) gives ``(flags, prm, actuated, ws)``.
     dynamic : array_like of int, shape (n,)
         Indices of the phase-space state in the full state.
     template : array_like, shape (N,)

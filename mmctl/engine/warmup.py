@@ -40,8 +40,7 @@ def warm_up() -> None:
     field(0.0, x0[None, :])
     from mmctl.engine.flow import orbit_flow
 
-    c = field.compiled
-    orbit_flow(c.flags, c.params, False, field._ws, np.arange(x0.size), x0, 0.01, x0, rtol=1e-6, atol=1e-6)
+    orbit_flow(*field.flow_args(), np.arange(x0.size), x0, 0.01, x0, rtol=1e-6, atol=1e-6)
     from mmctl.actuation import ActuatedLoop, ActuatorChain, PadeDelay
     from mmctl.engine.field import ActuatedField
     from mmctl.ratelimit import RateLimiter
@@ -51,4 +50,4 @@ def warm_up() -> None:
     field = ActuatedField(actuated)
     field(0.0, xa)
     field(0.0, xa[None, :])
-    orbit_flow(field.flags, field.params, True, field._ws, np.arange(xa.size), xa, 0.01, xa, rtol=1e-6, atol=1e-6)
+    orbit_flow(*field.flow_args(), np.arange(xa.size), xa, 0.01, xa, rtol=1e-6, atol=1e-6)
