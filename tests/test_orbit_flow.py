@@ -286,3 +286,38 @@ def test_flow_args_are_the_fields_own_loop_and_workspace(which, request, monkeyp
     a = orbit_flow(*fast.flow_args(), space.dynamic, space.template, 0.1, x0, rtol=1e-10, atol=1e-10)
     b = space.field.orbit_flow(0.1, x0, rtol=1e-10, atol=1e-10)
     assert np.max(np.abs(a(0.1) - b(0.1))) <= 1e-12 * np.max(np.abs(b(0.1)))
+
+
+def test_compiled_engine_without_a_flow_is_an_input_error(circle, monkeypatch):
+    """``engine="compiled"`` takes the compiled flow or refuses, naming ``engine`` and why (as ``simulate`` does)."""
+    from mmctl.engine.field import why_no_compiled_field
+
+    space, x0, _ = circle
+    sol, _ = integrate_orbit(space.field, 0.1, x0, engine="compiled")
+    assert isinstance(sol, DenseOrbit)
+    assert space.field.no_flow_reason is None and why_no_compiled_field(space.loop) is None
+    cases = [
+        # a plain callable: no orbit_flow
+        ((lambda t, x: space.field(t, x)), {}, "offers no compiled flow"),
+        # t_eval: SciPy's route only
+        (space.field, {"t_eval": [0.0, 0.05]}, "t_eval"),
+    ]
+    # a linearized actuator point: the loop has no compiled field whatever the engine
+    lin = ActuatedLoop(space.loop, PadeDelay(0.05, 2), "linearized")
+    lin_x = lin.augment(space.full(x0))
+    lin_space = OrbitSpace.from_loop(lin, lin_x)
+    assert why_no_compiled_field(lin).startswith("actuator.point:")
+    cases.append((lin_space.field, {}, "actuator.point"))
+    monkeypatch.setenv("MMCTL_ENGINE", "numpy")
+    numpy_space = OrbitSpace.from_loop(space.loop, space.template)  # a loop with kernels, its field on numpy
+    cases.append((numpy_space.field, {}, "numpy route"))
+    for f, kw, why in cases:
+        start = lin_space.reduce(lin_x) if f is lin_space.field else x0
+        with pytest.raises(MmctlInputError) as exc:
+            integrate_orbit(f, 0.1, start, engine="compiled", **kw)
+        assert exc.value.field == "engine"
+        assert exc.value.message.startswith("engine 'compiled' unavailable: ") and why in exc.value.message
+        assert "\n" not in exc.value.message
+        # "auto" falls back to SciPy's route on the same field
+        sol, _ = integrate_orbit(f, 0.1, start, engine="auto", **kw)
+        assert isinstance(sol, OdeSolution)

@@ -310,8 +310,13 @@ def integrate_orbit(f, T, x0, *, rtol=1e-12, atol=1e-12, t_eval=None, engine: st
     t_eval : array_like, optional
         Passed to ``solve_ivp`` (the SciPy route only).
     engine : {"auto", "compiled", "numpy"}
-        ``"numpy"``: the SciPy route whatever ``f`` offers; otherwise ``f``'s flow when it has one
-        (whether ``f`` is compiled is decided where it was built, ``MMCTL_ENGINE`` included).
+        ``"numpy"``: the SciPy route whatever ``f`` offers; ``"auto"`` (default): ``f``'s flow when
+        it has one, else the SciPy route; ``"compiled"``: ``f``'s flow, and an
+        :class:`~mmctl.errors.MmctlInputError` naming ``engine`` when there is none (``f`` without
+        ``orbit_flow``, a flow that returns None: the reason from ``f.no_flow_reason`` where ``f``
+        has it, as :class:`mmctl.analysis.orbits.PhaseField`; or ``t_eval`` given), as
+        :func:`mmctl.simulate.simulate` refuses ``"compiled"`` for a loop without kernels.  Whether
+        ``f`` is compiled is decided where it was built (``MMCTL_ENGINE`` included).
 
     Returns
     -------
@@ -324,7 +329,8 @@ def integrate_orbit(f, T, x0, *, rtol=1e-12, atol=1e-12, t_eval=None, engine: st
     Raises
     ------
     MmctlInputError
-        ``period`` not positive and finite, ``x0`` not finite, ``engine`` unknown.
+        ``period`` not positive and finite, ``x0`` not finite, ``engine`` unknown, or ``"compiled"``
+        without a compiled flow (``"engine 'compiled' unavailable: <why>"``).
     RuntimeError
         ``"orbit integration failed: ..."``.
     numpy.linalg.LinAlgError
@@ -346,6 +352,14 @@ def integrate_orbit(f, T, x0, *, rtol=1e-12, atol=1e-12, t_eval=None, engine: st
         sol = flow(T, x0, rtol=rtol, atol=atol)
         if sol is not None:
             return sol, int(sol.nfev)
+    if engine == "compiled":
+        if t_eval is not None:
+            why = "t_eval is served by SciPy's route only (evaluate the flow's dense output at the times instead)"
+        elif flow is None:
+            why = f"{type(f).__name__} offers no compiled flow (orbit_flow: e.g. mmctl.analysis.orbits.PhaseField)"
+        else:
+            why = getattr(f, "no_flow_reason", None) or f"{type(f).__name__}.orbit_flow offered no flow"
+        raise MmctlInputError("engine", f"engine 'compiled' unavailable: {why}")
     sol = integrate.solve_ivp(f, (0.0, T), x0, method="DOP853", rtol=rtol, atol=atol, dense_output=True, t_eval=t_eval)
     if sol.status != 0:
         raise RuntimeError(f"orbit integration failed: {sol.message}")

@@ -322,6 +322,24 @@ class PhaseField:
             return space.loop.vector_field(t, space.full(x))[..., space.dynamic]
         return fast(t, space.full(x))[..., space.dynamic]
 
+    @property
+    def no_flow_reason(self) -> str | None:
+        """Why :meth:`orbit_flow` returns None (one line), or None when it gives the compiled flow.
+
+        The loop's own reason (:func:`mmctl.engine.field.why_no_compiled_field`: no kernel for its
+        controller or path, a held sensor, ...), else the engine's: the field was built on the
+        numpy route (:func:`mmctl.engine.field.engine_enabled`).
+        """
+        from mmctl.engine.field import CompiledField, why_no_compiled_field
+
+        if isinstance(self.fast, CompiledField):
+            return None
+        why = why_no_compiled_field(self.space.loop)
+        if why is not None:
+            return why
+        return ("the loop's field was built on the numpy route (MMCTL_ENGINE=numpy, or engine 'auto' with numba's "
+                "cache cold: `python -m mmctl.engine` warms it)")
+
     def orbit_flow(self, T, x0, *, rtol: float, atol: float):
         """:math:`x(t)` on :math:`[0, T]` from ``x0`` (n,) by the compiled DOP853 flow, or None without compiled kernels.
 

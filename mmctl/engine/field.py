@@ -17,7 +17,8 @@ from mmctl.engine import kernels as K
 from mmctl.engine.compile import compile_actuator, compile_loop, supports
 from mmctl.errors import MmctlInputError
 
-__all__ = ["CompiledField", "ActuatedField", "fast_field", "compiled_nlsys", "engine_enabled", "ENGINES"]
+__all__ = ["CompiledField", "ActuatedField", "fast_field", "why_no_compiled_field", "compiled_nlsys", "engine_enabled",
+           "ENGINES"]
 
 #: Values of ``engine`` (and of the environment variable ``MMCTL_ENGINE``).
 ENGINES = ("auto", "compiled", "numpy")
@@ -175,6 +176,20 @@ def _compiled_actuated(loop):
         return ActuatedField(loop)
     except MmctlInputError:  # another actuator model, a held sensor
         return None
+
+
+def why_no_compiled_field(loop) -> str | None:
+    """Why :func:`fast_field` gives ``loop`` no compiled field whatever the engine: one line
+    ``"<field>: <reason>"`` (the :class:`~mmctl.errors.MmctlInputError` that building
+    :class:`CompiledField` / :class:`ActuatedField` raises: no kernel for the controller or path, a
+    held or noisy sensor, an actuator point or model without one), else None (the engine decides)."""
+    from mmctl.actuation import ActuatedLoop
+
+    try:
+        (ActuatedField if isinstance(loop, ActuatedLoop) else CompiledField)(loop)
+    except MmctlInputError as exc:
+        return str(exc)
+    return None
 
 
 def fast_field(loop, engine: str = "auto"):
