@@ -321,3 +321,64 @@ def test_compiled_engine_without_a_flow_is_an_input_error(circle, monkeypatch):
         # "auto" falls back to SciPy's route on the same field
         sol, _ = integrate_orbit(f, 0.1, start, engine="auto", **kw)
         assert isinstance(sol, OdeSolution)
+
+
+def _returns_by_solve_ivp_events(space, x_start, T_est, direction, section, laps, rtol, atol):
+    """The Poincaré returns as ``_returns`` computed them before: ``solve_ivp`` with a section event."""
+    from scipy import integrate
+
+    from mmctl import model
+
+    s = space.section_function(section)
+
+    def event(t, x):
+        return float(s(x[None])[0])
+
+    event.direction = direction
+    sol = integrate.solve_ivp(space.field, (0.0, (laps + 1.5) * T_est), x_start, method="DOP853", rtol=rtol, atol=atol,
+                              events=event)
+    te, ye = sol.t_events[0], sol.y_events[0]
+    keep = [i for i in range(len(te)) if te[i] > 1e-9
+            and abs(float(model.wrap_angle(space.lam_star(ye[i][None])[0] - section))) < 1e-3]
+    return te[keep][:laps + 1], ye[keep][:laps + 1]
+
+
+def test_poincare_returns_by_the_orbit_flow_equal_solve_ivps_events(circle, monkeypatch):
+    """``orbits._returns`` (integrate_orbit + located crossings) against solve_ivp's events, from off the orbit."""
+    from mmctl.analysis import orbits
+
+    space, x0, T = circle
+    orbit, _ = integrate_orbit(space.field, T, x0)
+    x_start = orbit(T / 3) + 1e-3 * np.sign(np.arange(space.n) % 2 - 0.5)  # off the orbit, off the section
+    section, laps, rtol, atol = 0.0, 2, 1e-10, 1e-12  # OrbitOptions' defaults
+    direction = 1.0 if float(space.lam_star(orbit(0.01)[None])[0] - space.lam_star(x0[None])[0]) > 0 else -1.0
+    te_ref, ye_ref = _returns_by_solve_ivp_events(space, x_start, T, direction, section, laps, rtol, atol)
+    assert te_ref.size == laps + 1
+    calls = []
+    monkeypatch.setattr(orbits, "integrate_orbit", lambda *a, **k: calls.append(1) or integrate_orbit(*a, **k))
+    te, ye, note = orbits._returns(space, x_start, T, direction, section, laps, rtol, atol)
+    assert calls and note == ""
+    assert te.shape == (laps + 1,) and ye.shape == (laps + 1, space.n)
+    assert np.max(np.abs(te - te_ref)) <= 1e-10 * T
+    assert np.max(np.abs(ye - ye_ref)) <= 1e-10 * np.max(np.abs(ye_ref))
+    # on the section, one lap apart
+    assert np.max(np.abs(space.section_function(section)(ye))) < 1e-12
+    assert np.all(np.abs(np.diff(te) / T - 1.0) < 1e-2)
+    # on SciPy's route (the same steps, the same Brent search on the same dense output): solve_ivp's events to the bit
+    monkeypatch.setattr(orbits, "integrate_orbit", lambda *a, **k: integrate_orbit(*a, **{**k, "engine": "numpy"}))
+    te_s, ye_s, _ = orbits._returns(space, x_start, T, direction, section, laps, rtol, atol)
+    assert np.array_equal(te_s, te_ref) and np.array_equal(ye_s, ye_ref)
+
+
+def test_poincare_returns_of_a_failed_run_say_why(circle, monkeypatch):
+    from mmctl.analysis import orbits
+
+    space, x0, T = circle
+
+    def fail(*a, **k):
+        raise RuntimeError("orbit integration failed: more than 5 attempted steps")
+
+    monkeypatch.setattr(orbits, "integrate_orbit", fail)
+    te, ye, note = orbits._returns(space, x0, T, 1.0, 0.0, 2, 1e-10, 1e-12)
+    assert te.shape == (0,) and ye.shape == (0, space.n)
+    assert note == "the run failed: orbit integration failed: more than 5 attempted steps"

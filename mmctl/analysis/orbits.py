@@ -40,7 +40,6 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 import pandas as pd
-from scipy import integrate
 
 from mmctl import model, paths, progress
 from mmctl.analysis.attribution import attribute_eigenvalues, designed_poles
@@ -54,7 +53,7 @@ from mmctl.analysis.zerodynamics import (
     trailer_circle_exponents,
 )
 from mmctl.errors import MmctlInputError
-from mmctl.simulate import TIMESERIES_COLUMNS, SimOptions, simulate
+from mmctl.simulate import TIMESERIES_COLUMNS, SimOptions, section_crossing, simulate
 
 __all__ = [
     "OrbitOptions",
@@ -668,22 +667,47 @@ class _ShiftedOrbit:
 
 
 def _returns(space: OrbitSpace, x_start, T_est, direction, section, laps, rtol, atol):
-    """Integrate from ``x_start`` and collect ``laps + 1`` section crossings."""
+    """Integrate from ``x_start`` over ``laps + 1.5`` estimated periods and collect ``laps + 1`` section crossings.
+
+    The run is :func:`~mmctl.analysis.floquet.integrate_orbit` (DOP853: the compiled flow when the
+    field offers one, else SciPy's ``solve_ivp``, the same steps to rounding).  The crossings are
+    SciPy's events: a step whose end values of the section function change sign in ``direction``,
+    the crossing located on the step's dense output by Brent's method with ``solve_ivp``'s event
+    tolerances (:func:`mmctl.simulate.section_crossing`), the state there the dense output's.
+
+    Returns
+    -------
+    te : ndarray, shape (k,)
+        Crossing times (k <= laps + 1).
+    ye : ndarray, shape (k, n)
+        States at the crossings.
+    note : str
+        Empty, or why the run stopped early (``"the run failed: ..."``: no crossings then).
+    """
     s = space.section_function(section)
-
-    def event(t, x):
-        return float(s(x[None])[0])
-
-    event.direction = direction
     want = laps + 1
     t_end = (want + 0.5) * T_est
-    sol = integrate.solve_ivp(space.field, (0.0, t_end), np.asarray(x_start, dtype=float), method="DOP853",
-                              rtol=rtol, atol=atol, events=event)
-    te, ye = sol.t_events[0], sol.y_events[0]
-    # keep the crossings where lambda* is the section's (not where the normal line meets the curve again)
-    keep = [i for i in range(len(te)) if te[i] > 1e-9
-            and abs(float(model.wrap_angle(space.lam_star(ye[i][None])[0] - section))) < 1e-3]
-    return te[keep][:want], ye[keep][:want], sol
+    x_start = np.asarray(x_start, dtype=float)
+    try:
+        sol, _ = integrate_orbit(space.field, t_end, x_start, rtol=rtol, atol=atol)
+    except RuntimeError as exc:  # "orbit integration failed: ..."
+        return np.zeros(0), np.zeros((0, x_start.size)), f"the run failed: {exc}"
+    ts = np.asarray(sol.ts, dtype=float)
+    s_ends = np.asarray(s(np.asarray(sol(ts), dtype=float).T), dtype=float).reshape(-1)
+    te, ye = [], []
+    for j in range(ts.size - 1):
+        tc = section_crossing(lambda tt: float(np.asarray(s(np.asarray(sol(tt))[None]))[0]), ts[j], ts[j + 1],
+                              s_ends[j], s_ends[j + 1], direction)
+        if tc is None:
+            continue
+        y = np.asarray(sol(tc), dtype=float)
+        # keep the crossings where lambda* is the section's (not where the normal line meets the curve again)
+        if tc > 1e-9 and abs(float(model.wrap_angle(space.lam_star(y[None])[0] - section))) < 1e-3:
+            te.append(tc)
+            ye.append(y)
+            if len(te) == want:
+                break
+    return np.asarray(te, dtype=float), np.asarray(ye, dtype=float).reshape(len(te), x_start.size), ""
 
 
 def _reading(space: OrbitSpace, x, section):
@@ -1122,13 +1146,14 @@ def analyze_orbit(loop, x0=None, *, transient=None, sim_options: SimOptions | No
 
     # 2. Poincaré returns after the transient
     with _Timer(timings, "returns"):
-        te, ye, _ = _returns(space, space.reduce(transient.states[-1]), T_est, direction, options.section, options.laps,
-                             options.returns_rtol, options.atol)
+        te, ye, note = _returns(space, space.reduce(transient.states[-1]), T_est, direction, options.section, options.laps,
+                                options.returns_rtol, options.atol)
     if len(te) < 2:
         return OrbitAnalysis(
             status="no-orbit",
             verdict="no periodic orbit: fewer than two returns to the section after the transient",
-            explanation=(f"{len(te)} crossing(s) of lambda* = {options.section:g} in {(options.laps + 1.5) * T_est:.4g} s",), **common)
+            explanation=(f"{len(te)} crossing(s) of lambda* = {options.section:g} in {(options.laps + 1.5) * T_est:.4g} s"
+                         + (f" ({note})" if note else ""),), **common)
     shift = space.lap_shift(ye[1] - ye[0])
     returns = _returns_frame(space, te, ye)
     common["returns"] = returns
