@@ -25,6 +25,7 @@ The machine this was measured on is shared (2 cores, other jobs running): the fi
 best of a few runs, ratios more trustworthy than absolute times.
 
 Run: ``python benchmarks/orbit_flow.py [--family]`` (numba's cache warm: ``python -m mmctl.engine``).
+The loops and the timing: ``benchmarks/_setup.py`` (shared with ``benchmarks/simulate.py``).
 """
 
 import os
@@ -33,30 +34,19 @@ import time
 
 import numpy as np
 
-from mmctl.actuation import ActuatedLoop, PadeDelay
 from mmctl.analysis import continuation, floquet, orbits
 from mmctl.analysis.floquet import integrate_orbit
-from mmctl.analysis.orbits import OrbitSpace, analyze_orbit
-from mmctl.run import run_scenario
-from mmctl.scenario import load_scenario
+
+from _setup import best_of, pade_orbit_space, scenario_orbit  # benchmarks/_setup.py
 
 REPEATS = 3
-
-
-def _best(fn, repeats=REPEATS):
-    best, out = np.inf, None
-    for _ in range(repeats):
-        start = time.perf_counter()
-        out = fn()
-        best = min(best, time.perf_counter() - start)
-    return best, out
 
 
 def bench(label, space, x0, T, repeats=REPEATS):
     print(f"{label}: n = {space.n}, T = {T:.9f} s, rtol = atol = 1e-12", flush=True)
     integrate_orbit(space.field, min(T, 0.01), x0)  # load the kernel from numba's cache
-    t_c, (sol_c, n_c) = _best(lambda: integrate_orbit(space.field, T, x0), repeats)
-    t_s, (sol_s, n_s) = _best(lambda: integrate_orbit(space.field, T, x0, engine="numpy"), repeats)
+    t_c, (sol_c, n_c) = best_of(lambda: integrate_orbit(space.field, T, x0), repeats)
+    t_s, (sol_s, n_s) = best_of(lambda: integrate_orbit(space.field, T, x0, engine="numpy"), repeats)
     scale = float(np.max(np.abs(sol_s(T))))
     tt = np.linspace(0.0, T, 202)[1:-1]
     dev_T = float(np.max(np.abs(sol_c(T) - sol_s(T)))) / scale
@@ -66,8 +56,8 @@ def bench(label, space, x0, T, repeats=REPEATS):
     print(f"  max deviation  x(T) {dev_T:.2e}, dense output (200 times) {dev_dense:.2e}  (relative to max |x| = {scale:.3g})",
           flush=True)
     many = np.linspace(0.0, T, 4097)[:-1]  # e.g. the Magnus nodes of a 1024-step monodromy
-    e_s, _ = _best(lambda: sol_s(many), 5)
-    e_c, _ = _best(lambda: sol_c(many), 5)
+    e_s, _ = best_of(lambda: sol_s(many), 5)
+    e_c, _ = best_of(lambda: sol_c(many), 5)
     print(f"  dense output at {many.size} times: OdeSolution {e_s * 1e3:.2f} ms, DenseOrbit {e_c * 1e3:.2f} ms, ratio {e_s / e_c:.1f}",
           flush=True)
 
@@ -104,14 +94,11 @@ def family_point(run, start, d=0.05, order=8):
 def main():
     print(f"machine: {os.cpu_count()} cores, shared with other jobs (load average {os.getloadavg()[0]:.2f}); best of {REPEATS}",
           flush=True)
-    run = run_scenario(load_scenario("orbit-circle-l0.5"))
-    start = analyze_orbit(run.loop, run.x0, transient=run.result, sim_options=run.options, name=run.name)
+    run, start = scenario_orbit("orbit-circle-l0.5")
     space, x0, T = start.space, start.x0, start.period
     bench("orbit-circle-l0.5 (plain loop)", space, x0, T)
-    loop = ActuatedLoop(run.loop, PadeDelay(0.05, 8), "input")
-    x_full = loop.augment(space.full(x0))
-    aspace = OrbitSpace.from_loop(loop, x_full)
-    bench("orbit-circle-l0.5 with a Padé-8 input delay d = 0.05 s", aspace, aspace.reduce(x_full), T)
+    aspace, ax0 = pade_orbit_space(run.loop, space, x0, 0.05, 8)
+    bench("orbit-circle-l0.5 with a Padé-8 input delay d = 0.05 s", aspace, ax0, T)
     if "--family" in sys.argv:
         family_point(run, start)
 

@@ -21,6 +21,7 @@ empty cache, in a subprocess) against loading the cache.
 
 All routes run with BLAS limited to one thread (as the CLI does).
 Run: ``python benchmarks/simulate.py``.  The machine may be shared: ratios within one run are what count.
+The loops and the timing: ``benchmarks/_setup.py`` (shared with ``benchmarks/orbit_flow.py``).
 """
 
 import inspect
@@ -35,12 +36,12 @@ from scipy import integrate
 from threadpoolctl import threadpool_limits
 
 from mmctl import model
-from mmctl.assemble import build_closed_loop, initial_state
 from mmctl.engine import kernels as K
 from mmctl.engine.compile import compile_loop
 from mmctl.engine.ensemble import integrate_compiled
-from mmctl.scenario import load_scenario
 from mmctl.simulate import SimOptions, simulate
+
+from _setup import best_of, scenario_loop  # benchmarks/_setup.py
 
 RTOL, ATOL, T_FINAL = 1e-9, 1e-10, 20.0
 SCENARIO = "fig-3.4-known-ellipse-pf1"
@@ -60,15 +61,6 @@ def numpy_simulate(loop, x0, options):
     if "engine" in inspect.signature(simulate).parameters:
         return simulate(loop, x0, options=options, engine="numpy")
     return simulate(loop, x0, options=options)
-
-
-def best_of(fn, repeat):
-    best, out = np.inf, None
-    for _ in range(repeat):
-        start = time.perf_counter()
-        out = fn()
-        best = min(best, time.perf_counter() - start)
-    return best, out
 
 
 JIT_SNIPPET = """
@@ -100,9 +92,8 @@ def held_sampled_data():
     from mmctl.assemble import sim_options
     from mmctl.simulate import simulate_sampled
 
-    sc = load_scenario(HELD_SCENARIO, HELD_SETS)
-    loop = build_closed_loop(sc)
-    x0, opt = initial_state(sc, loop), sim_options(sc)
+    sc, loop, x0 = scenario_loop(HELD_SCENARIO, HELD_SETS)
+    opt = sim_options(sc)
     integrate_compiled(loop, x0, options=SimOptions(t_final=0.1))  # cache load outside the timings
     t_comp, run = best_of(lambda: integrate_compiled(loop, x0, options=opt), 5)
     t_sim, res_sim = best_of(lambda: simulate(loop, x0, options=opt), 3)
@@ -121,9 +112,7 @@ def held_sampled_data():
 
 
 def main():
-    scenario = load_scenario(SCENARIO)
-    loop = build_closed_loop(scenario)
-    x0 = initial_state(scenario, loop)
+    _, loop, x0 = scenario_loop(SCENARIO)
     options = SimOptions(t_final=T_FINAL, rtol=RTOL, atol=ATOL)
     t = np.arange(0.0, T_FINAL + 1e-9, 0.01)
     compiled = compile_loop(loop)
