@@ -259,3 +259,126 @@ def test_cached_flow_is_tied_to_the_kernels_source():
     stamp = flow_dop853._cache._cache_file._source_stamp
     with open(K.__file__, "rb") as fh:
         assert stamp[1] == hashlib.sha256(fh.read()).digest()
+
+
+@pytest.mark.parametrize("which", ["circle", "pade"])
+def test_flow_args_are_the_fields_own_loop_and_workspace(which, request, monkeypatch):
+    """``CompiledField.flow_args()``: the kernel's arrays and the workspace the field's own calls pass to it."""
+    space, x0, _ = request.getfixturevalue(which)
+    fast = space.field.fast
+    flags, prm, actuated, ws = fast.flow_args()
+    assert actuated == (which == "pade")
+    if actuated:
+        assert flags is fast.flags and prm is fast.params
+        assert flags.size > fast.compiled.flags.size and prm.size > fast.compiled.params.size
+    else:
+        assert flags is fast.compiled.flags and prm is fast.compiled.params
+    assert ws.shape == (8,) and fast.flow_args()[3] is ws
+    seen = []
+    one = fast._one
+    monkeypatch.setattr(fast, "_one", lambda t, x, w: (seen.append((w, w[4:8].copy())), one(t, x, w))[1])
+    u_d = np.array([0.1, -0.2, 0.3, -0.4])
+    fast(0.0, space.full(x0), u_d)  # one state: the kernel gets the workspace, the disturbance in ws[4:8]
+    assert seen[0][0] is ws and np.array_equal(seen[0][1], u_d)
+    assert np.all(ws[4:] == 0.0)  # the disturbance slot is cleared after the call
+    monkeypatch.undo()
+    # the flow from these arguments is the phase field's flow
+    a = orbit_flow(*fast.flow_args(), space.dynamic, space.template, 0.1, x0, rtol=1e-10, atol=1e-10)
+    b = space.field.orbit_flow(0.1, x0, rtol=1e-10, atol=1e-10)
+    assert np.max(np.abs(a(0.1) - b(0.1))) <= 1e-12 * np.max(np.abs(b(0.1)))
+
+
+def test_compiled_engine_without_a_flow_is_an_input_error(circle, monkeypatch):
+    """``engine="compiled"`` takes the compiled flow or refuses, naming ``engine`` and why (as ``simulate`` does)."""
+    from mmctl.engine.field import why_no_compiled_field
+
+    space, x0, _ = circle
+    sol, _ = integrate_orbit(space.field, 0.1, x0, engine="compiled")
+    assert isinstance(sol, DenseOrbit)
+    assert space.field.no_flow_reason is None and why_no_compiled_field(space.loop) is None
+    cases = [
+        # a plain callable: no orbit_flow
+        ((lambda t, x: space.field(t, x)), {}, "offers no compiled flow"),
+        # t_eval: SciPy's route only
+        (space.field, {"t_eval": [0.0, 0.05]}, "t_eval"),
+    ]
+    # a linearized actuator point: the loop has no compiled field whatever the engine
+    lin = ActuatedLoop(space.loop, PadeDelay(0.05, 2), "linearized")
+    lin_x = lin.augment(space.full(x0))
+    lin_space = OrbitSpace.from_loop(lin, lin_x)
+    assert why_no_compiled_field(lin).startswith("actuator.point:")
+    cases.append((lin_space.field, {}, "actuator.point"))
+    monkeypatch.setenv("MMCTL_ENGINE", "numpy")
+    numpy_space = OrbitSpace.from_loop(space.loop, space.template)  # a loop with kernels, its field on numpy
+    cases.append((numpy_space.field, {}, "numpy route"))
+    for f, kw, why in cases:
+        start = lin_space.reduce(lin_x) if f is lin_space.field else x0
+        with pytest.raises(MmctlInputError) as exc:
+            integrate_orbit(f, 0.1, start, engine="compiled", **kw)
+        assert exc.value.field == "engine"
+        assert exc.value.message.startswith("engine 'compiled' unavailable: ") and why in exc.value.message
+        assert "\n" not in exc.value.message
+        # "auto" falls back to SciPy's route on the same field
+        sol, _ = integrate_orbit(f, 0.1, start, engine="auto", **kw)
+        assert isinstance(sol, OdeSolution)
+
+
+def _returns_by_solve_ivp_events(space, x_start, T_est, direction, section, laps, rtol, atol):
+    """The Poincaré returns as ``_returns`` computed them before: ``solve_ivp`` with a section event."""
+    from scipy import integrate
+
+    from mmctl import model
+
+    s = space.section_function(section)
+
+    def event(t, x):
+        return float(s(x[None])[0])
+
+    event.direction = direction
+    sol = integrate.solve_ivp(space.field, (0.0, (laps + 1.5) * T_est), x_start, method="DOP853", rtol=rtol, atol=atol,
+                              events=event)
+    te, ye = sol.t_events[0], sol.y_events[0]
+    keep = [i for i in range(len(te)) if te[i] > 1e-9
+            and abs(float(model.wrap_angle(space.lam_star(ye[i][None])[0] - section))) < 1e-3]
+    return te[keep][:laps + 1], ye[keep][:laps + 1]
+
+
+def test_poincare_returns_by_the_orbit_flow_equal_solve_ivps_events(circle, monkeypatch):
+    """``orbits._returns`` (integrate_orbit + located crossings) against solve_ivp's events, from off the orbit."""
+    from mmctl.analysis import orbits
+
+    space, x0, T = circle
+    orbit, _ = integrate_orbit(space.field, T, x0)
+    x_start = orbit(T / 3) + 1e-3 * np.sign(np.arange(space.n) % 2 - 0.5)  # off the orbit, off the section
+    section, laps, rtol, atol = 0.0, 2, 1e-10, 1e-12  # OrbitOptions' defaults
+    direction = 1.0 if float(space.lam_star(orbit(0.01)[None])[0] - space.lam_star(x0[None])[0]) > 0 else -1.0
+    te_ref, ye_ref = _returns_by_solve_ivp_events(space, x_start, T, direction, section, laps, rtol, atol)
+    assert te_ref.size == laps + 1
+    calls = []
+    monkeypatch.setattr(orbits, "integrate_orbit", lambda *a, **k: calls.append(1) or integrate_orbit(*a, **k))
+    te, ye, note = orbits._returns(space, x_start, T, direction, section, laps, rtol, atol)
+    assert calls and note == ""
+    assert te.shape == (laps + 1,) and ye.shape == (laps + 1, space.n)
+    assert np.max(np.abs(te - te_ref)) <= 1e-10 * T
+    assert np.max(np.abs(ye - ye_ref)) <= 1e-10 * np.max(np.abs(ye_ref))
+    # on the section, one lap apart
+    assert np.max(np.abs(space.section_function(section)(ye))) < 1e-12
+    assert np.all(np.abs(np.diff(te) / T - 1.0) < 1e-2)
+    # on SciPy's route (the same steps, the same Brent search on the same dense output): solve_ivp's events to the bit
+    monkeypatch.setattr(orbits, "integrate_orbit", lambda *a, **k: integrate_orbit(*a, **{**k, "engine": "numpy"}))
+    te_s, ye_s, _ = orbits._returns(space, x_start, T, direction, section, laps, rtol, atol)
+    assert np.array_equal(te_s, te_ref) and np.array_equal(ye_s, ye_ref)
+
+
+def test_poincare_returns_of_a_failed_run_say_why(circle, monkeypatch):
+    from mmctl.analysis import orbits
+
+    space, x0, T = circle
+
+    def fail(*a, **k):
+        raise RuntimeError("orbit integration failed: more than 5 attempted steps")
+
+    monkeypatch.setattr(orbits, "integrate_orbit", fail)
+    te, ye, note = orbits._returns(space, x0, T, 1.0, 0.0, 2, 1e-10, 1e-12)
+    assert te.shape == (0,) and ye.shape == (0, space.n)
+    assert note == "the run failed: orbit integration failed: more than 5 attempted steps"
