@@ -159,3 +159,42 @@ def test_window_maxima_miss_the_envelope_by_at_most_sqrt2():
         # the peak sample can sit anywhere in its window: (w - 1) laps of |mu| on top of sqrt(2)
         assert abs(math.log(ratio / modulus)) <= (math.log(math.sqrt(2)) + (w - 1) * abs(math.log(modulus))) / (n - w) + 1e-12
         assert verdict != ("grows" if modulus < 1 else "contracts")
+
+
+def _pitchfork_problem(a):
+    """Phase theta' = 1 and a transverse z' = a z - z^3: for a > 0 the cycle z = 0 is unstable (multiplier
+    e^{2 pi a}) and the cycles z = +-sqrt(a) are stable (e^{-4 pi a}).  A unit circle (c, s) turning with the
+    phase keeps the integrator's steps shorter than a lap (the section is found between step ends)."""
+
+    def field(t, X):
+        X = np.asarray(X, dtype=float)
+        out = np.empty_like(X)
+        out[..., 0] = 1.0
+        out[..., 1] = a * X[..., 1] - X[..., 1] ** 3
+        out[..., 2] = -X[..., 3]
+        out[..., 3] = X[..., 2]
+        return out
+
+    return PeriodicProblem(field=field, section=lambda X: np.sin(np.asarray(X)[..., 0]),
+                           shift=np.array([2 * math.pi, 0.0, 0.0, 0.0]))
+
+
+def test_a_run_that_settles_on_another_cycle_does_not_converge():
+    """Started 1e-6 off the unstable cycle z = 0 (a = 0.3), the run leaves it (6.6 per lap) and settles on
+    z = sqrt(a) within the first window: the consecutive-return distances grow to ~0.3, then contract.  With a long window (8, as a
+    slowly rotating pair gives) the window trend alone reads "contracts"; the departure test says why not."""
+    from mmctl.analysis import margins
+
+    x = np.array([0.0, 1e-6, 1.0, 0.0])
+    chk = verify_orbit_convergence(_pitchfork_problem(0.3), x, 2 * math.pi, window=8, laps=16)
+    assert chk.decided and not chk.converged and "left the orbit's neighbourhood" in chk.evidence
+    # the trap is real: without the departure test the same run "converges"
+    import pytest as _pytest
+
+    with _pytest.MonkeyPatch.context() as mp:
+        mp.setattr(margins, "DEPARTURE", math.inf)
+        trapped = verify_orbit_convergence(_pitchfork_problem(0.3), x, 2 * math.pi, window=8, laps=16)
+    assert trapped.converged
+    # the stable side (a < 0) converges, the departure test silent
+    ok = verify_orbit_convergence(_pitchfork_problem(-0.1), np.array([0.0, 1e-3, 1.0, 0.0]), 2 * math.pi, window=1)
+    assert ok.decided and ok.converged

@@ -232,6 +232,14 @@ def _check_laps(prefix: str, laps, laps_max, decisive) -> None:
 MAX_VERIFICATION_LAPS = 1024
 #: Longest window of :func:`oscillation_window` (a slower rotation is compared over this many returns).
 MAX_WINDOW = 16
+#: A verification run whose distance between consecutive returns grows beyond this many times its first one
+#: (and beyond :data:`DEPARTURE_FLOOR`) has left the orbit's neighbourhood: it does not converge to the orbit, even
+#: when it settles afterwards (on another cycle: measured on the rate-limited loop's 1.05x delay run, 1e-4 -> 13).
+#: A linear mode's distances vary within one rotation by at most its eccentricity squared (64 for the
+#: eccentricity 8 of tests/test_verification_trend.py), far below it.
+DEPARTURE = 1e3
+#: Distances below this are integration noise for the departure test.
+DEPARTURE_FLOOR = 1e-6
 
 
 class ReturnCheck(NamedTuple):
@@ -357,6 +365,13 @@ def _judge(dist, laps, laps_max, window, decisive, what):
     n = dist.size
     if n and not np.all(np.isfinite(dist)):
         return ReturnCheck(False, math.nan, float(dist[0]), float(dist[-1]), laps, window, True, f"{what}: non-finite returns")
+    if n >= 2:
+        j = int(np.argmax(dist))
+        if dist[j] > DEPARTURE * dist[0] and dist[j] > DEPARTURE_FLOOR:
+            # a run that contracts afterwards has found ANOTHER motion (a different cycle), not the orbit
+            return ReturnCheck(False, math.nan, float(dist[0]), float(dist[-1]), laps, window, True,
+                               f"{what}: the run left the orbit's neighbourhood: the distance between consecutive returns "
+                               f"reached {dist[j]:.3e} at return {j + 1}, more than {DEPARTURE:g} x the first ({dist[0]:.3e})")
     if n >= 1 and dist[-1] <= 1e-11:
         return ReturnCheck(True, 0.0, float(dist[0]), float(dist[-1]), laps, window, True,
                            f"{what}: the returns closed to {dist[-1]:.1e} (max norm)")
@@ -401,7 +416,9 @@ def verify_orbit_convergence(problem, x_start, period, *, laps: int = 8, laps_ma
     Returns
     -------
     ReturnCheck
-        ``converged``: the returns contract (:func:`return_trend`) and the run stays in the domain.
+        ``converged``: the returns contract (:func:`return_trend`), the run stays in the domain and
+        near the orbit (no distance between consecutive returns beyond :data:`DEPARTURE` times the
+        first: a run that settles on another cycle does not converge to this one).
     """
     from mmctl.analysis.floquet import central_difference_jacobian, integrate_orbit
     from mmctl.simulate import section_crossing
