@@ -860,7 +860,60 @@ class PeriodicSchur:
 _FLOOR_WINDOW = 50
 
 
-def _qr_pass(factors, Q):
+def _qr_pass(factors, Q, engine: str = "auto"):
+    """One pass of the periodic QR iteration (Bojanczyk, Golub, Van Dooren 1992): :math:`F_k Q_k = Q_{k+1} R_k`.
+
+    The compiled pass (:func:`mmctl.engine.periodic_qr.periodic_qr_pass`, all factors in one call) when
+    the engine is enabled (:func:`mmctl.engine.field.engine_enabled`: ``MMCTL_ENGINE``, or numba's
+    cache warm), else :func:`_qr_pass_numpy`; the two agree to rounding (the same Householder QR and
+    sign normalisation).  A non-finite product (the compiled QR refuses it) takes the numpy loop.
+
+    Parameters
+    ----------
+    factors : ndarray, shape (K, n, n)
+    Q : ndarray, shape (n, n)
+        Orthogonal start :math:`Q_0`.
+    engine : {"auto", "compiled", "numpy"}
+
+    Returns
+    -------
+    Q : ndarray, shape (n, n)
+        :math:`Q_K`.
+    Rs : ndarray, shape (K, n, n)
+        Upper triangular, non-negative diagonals.
+    """
+    if factors.shape[0] >= 1 and factors.shape[-1] >= 1 and _compiled_qr_enabled(engine):
+        from mmctl.engine.periodic_qr import periodic_qr_pass
+
+        try:
+            return periodic_qr_pass(factors, Q)
+        except np.linalg.LinAlgError:  # non-finite entries: numpy's QR returns its NaNs, as before
+            pass
+    return _qr_pass_numpy(factors, Q)
+
+
+def _compiled_qr_enabled(engine: str) -> bool:
+    """Whether :func:`_qr_pass` takes the compiled pass (False without numba)."""
+    try:
+        from mmctl.engine.field import engine_enabled
+    except ImportError:
+        return False
+    return engine_enabled(engine)
+
+
+def _qr_pass_numpy(factors, Q):
+    """:func:`_qr_pass` by ``numpy.linalg.qr`` one factor at a time (the fallback and the benchmark's baseline).
+
+    Parameters
+    ----------
+    factors : ndarray, shape (K, n, n)
+    Q : ndarray, shape (n, n)
+
+    Returns
+    -------
+    Q : ndarray, shape (n, n)
+    Rs : ndarray, shape (K, n, n)
+    """
     Rs = []
     for F in factors:
         Qn, R = np.linalg.qr(F @ Q)
@@ -875,7 +928,7 @@ def _couplings(C):
     return np.array([np.linalg.norm(C[i + 1:, : i + 1]) for i in range(n - 1)])
 
 
-def periodic_schur(factors, *, options: FloquetOptions | None = None, Q0=None) -> PeriodicSchur:
+def periodic_schur(factors, *, options: FloquetOptions | None = None, Q0=None, engine: str = "auto") -> PeriodicSchur:
     """Periodic Schur decomposition of :math:`M = F_{K-1}\\cdots F_0` by periodic QR iteration.
 
     Each pass runs the QR accumulation once round the period
@@ -898,18 +951,29 @@ def periodic_schur(factors, *, options: FloquetOptions | None = None, Q0=None) -
         Starting basis (default: a fixed pseudo-random orthogonal matrix, so that no
         starting vector is orthogonal to a left eigenvector, as coordinate vectors can be;
         then the modes come out in decreasing modulus).
+    engine : {"auto", "compiled", "numpy"}
+        The route of the QR passes (:func:`_qr_pass`), decided once: ``"compiled"`` the compiled pass
+        (:mod:`mmctl.engine.periodic_qr`), ``"numpy"`` the numpy loop, ``"auto"`` (default, or the
+        environment's ``MMCTL_ENGINE``) compiled when numba's cache holds the kernels
+        (:func:`mmctl.engine.field.engine_enabled`).  Both routes give the same result to rounding.
 
     Returns
     -------
     PeriodicSchur
+
+    Raises
+    ------
+    MmctlInputError
+        ``engine`` (or ``MMCTL_ENGINE``) unknown.
     """
     options = options or FloquetOptions()
+    route = "compiled" if _compiled_qr_enabled(engine) else "numpy"
     with _one_blas_thread():
-        return _periodic_schur(factors, options, Q0)
+        return _periodic_schur(factors, options, Q0, route)
 
 
-def _periodic_schur(factors, options, Q0) -> PeriodicSchur:
-    factors = np.asarray(factors, dtype=float)
+def _periodic_schur(factors, options, Q0, engine: str = "auto") -> PeriodicSchur:
+    factors = np.ascontiguousarray(factors, dtype=float)
     n = factors.shape[-1]
     start = np.random.default_rng(20240611).normal(size=(n, n)) if Q0 is None else np.asarray(Q0, dtype=float)
     Q = np.linalg.qr(start)[0]
@@ -917,7 +981,7 @@ def _periodic_schur(factors, options, Q0) -> PeriodicSchur:
     passes = 0
     while True:
         Q_start = Q
-        Q, Rs = _qr_pass(factors, Q)
+        Q, Rs = _qr_pass(factors, Q, engine)
         passes += 1
         C = Q_start.T @ Q
         cpl = _couplings(C) if n > 1 else np.zeros(0)

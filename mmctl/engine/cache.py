@@ -18,10 +18,10 @@ __all__ = ["cache_is_warm", "warm_up_in_background"]
 def cache_is_warm() -> bool:
     """True when numba's on-disk cache has an entry for the engine's entry point (no compilation)."""
     try:
-        from mmctl.engine import flow, kernels
+        from mmctl.engine import flow, kernels, periodic_qr
 
         for disp in (kernels.integrate_ensemble, kernels.rhs_one, kernels.rhs_many, kernels.rhs_actuated_one,
-                     kernels.rhs_actuated_many, flow.flow_dop853):
+                     kernels.rhs_actuated_many, flow.flow_dop853, periodic_qr.qr_pass_kernel):
             if disp.signatures:  # compiled in this process already
                 continue
             index = disp._cache._cache_file._index_path  # numba FunctionCache (private: guarded)

@@ -4,7 +4,8 @@
 with actuator dynamics), which compiles (or loads from the cache) the entry points
 :func:`mmctl.engine.kernels.integrate_ensemble`, :func:`~mmctl.engine.kernels.rhs_one`,
 :func:`~mmctl.engine.kernels.rhs_many`, :func:`~mmctl.engine.kernels.rhs_actuated_one`,
-:func:`~mmctl.engine.kernels.rhs_actuated_many` and :func:`mmctl.engine.flow.flow_dop853`.
+:func:`~mmctl.engine.kernels.rhs_actuated_many`, :func:`mmctl.engine.flow.flow_dop853` and
+:func:`mmctl.engine.periodic_qr.qr_pass_kernel` (one periodic QR pass of two 3 x 3 factors).
 (:mod:`mmctl.engine.cache` tells whether that happened and starts it in the background.)
 """
 
@@ -14,7 +15,8 @@ __all__ = ["warm_up"]
 
 
 def warm_up() -> None:
-    """Compile (or load) the kernels by one 0.01 s run of a PF1 ellipse loop (and one 0.01 s orbit flow, plain and actuated)."""
+    """Compile (or load) the kernels by one 0.01 s run of a PF1 ellipse loop (and one 0.01 s orbit flow, plain and
+    actuated, and one periodic QR pass)."""
     import numpy as np
 
     from mmctl import model, paths
@@ -52,3 +54,6 @@ def warm_up() -> None:
     field(0.0, xa)
     field(0.0, xa[None, :])
     orbit_flow(field.flags, field.params, True, field._ws, np.arange(xa.size), xa, 0.01, xa, rtol=1e-6, atol=1e-6)
+    from mmctl.engine.periodic_qr import periodic_qr_pass
+
+    periodic_qr_pass(np.stack([np.eye(3), 2.0 * np.eye(3)]), np.eye(3))
