@@ -59,7 +59,7 @@ PACKAGE_ORDER = {
                         "poles": 4, "lqr": 4, "lmi": 4, "spec": 5, "__init__": 6},
     "mmctl.scenario": {"schema": 0, "validation": 1, "overrides": 2, "io": 3, "describe": 3, "__init__": 4},
     "mmctl.cli": {"_common": 0, "*": 1, "__init__": 2, "__main__": 3},
-    "mmctl.engine": {"dop853_coefficients": 0, "kernels": 1, "compile": 2, "cache": 2, "flow": 2, "field": 3, "ensemble": 3, "warmup": 4, "__init__": 5, "__main__": 6},
+    "mmctl.engine": {"dop853_coefficients": 0, "kernels": 1, "periodic_qr": 1, "compile": 2, "cache": 2, "flow": 2, "field": 3, "ensemble": 3, "warmup": 4, "__init__": 5, "__main__": 6},
 }
 
 
