@@ -19,7 +19,7 @@ Inputs, measured in the same run:
   :func:`mmctl.analysis.floquet.periodic_schur` on them by both routes (``engine="numpy"`` /
   ``"compiled"``): wall time, passes and the largest difference of the multipliers (of the log
   multipliers, relative to the largest).  Without the file the whole ``periodic_schur`` runs on the
-  synthetic factors.
+  synthetic factors (354 passes: about 2.5 min for both routes on the 2-core machine).
 
 Per pass: the best of ``REPEATS`` wall times of each route (one BLAS thread, as ``periodic_schur``
 runs), the ratio, and the largest difference of Q and of the R's between the routes.  The machine is
