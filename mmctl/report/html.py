@@ -443,7 +443,8 @@ def _robustness_tables(rv) -> list[Table]:
                    columns=vcols,
                    note="converged: the largest distance between consecutive Poincaré returns over a window of one "
                         "oscillation of the leading multiplier (window returns) falls at least 2x from the first window to the "
-                        "last; does not converge: it grows 2x, or the run leaves the domain; laps doubled while undecided "
+                        "last; does not converge: it grows 2x, a distance exceeds 1000x the first (the run left the orbit), or "
+                        "the run leaves the domain; laps doubled while undecided "
                         "(decided = false after the most laps agrees with neither side); ratio: per lap, of the window maxima. "
                         "agrees: decided, converged inside the margin and not outside. The input delay's runs are "
                         "delay-differential (constant initial history)."),
