@@ -198,3 +198,16 @@ def test_a_run_that_settles_on_another_cycle_does_not_converge():
     # the stable side (a < 0) converges, the departure test silent
     ok = verify_orbit_convergence(_pitchfork_problem(-0.1), np.array([0.0, 1e-3, 1.0, 0.0]), 2 * math.pi, window=1)
     assert ok.decided and ok.converged
+
+
+def test_falling_window_maxima_far_above_the_first_distance_do_not_converge():
+    """A run that jumps away in its first laps (0.05 -> 13) and then wanders lower (6.6) has falling window
+    maxima but returns no nearer each other than at the start: not 'converges' (the rate-limited 1.05x delay run)."""
+    from mmctl.analysis.margins import _judge
+
+    d = np.array([0.05, 13.0, 12.5, 11.0, 10.2, 9.0, 8.1, 7.5, 7.0, 6.6])
+    chk = _judge(d, 10, 10, 2, 2.0, "run")
+    assert not chk.converged and not chk.decided and "undecided" in chk.evidence
+    # the same fall from a start that was the largest distance converges
+    d0 = np.array([13.5, 13.0, 12.5, 11.0, 10.2, 9.0, 8.1, 7.5, 6.0, 5.5])
+    assert _judge(d0, 10, 10, 2, 2.0, "run").converged

@@ -381,6 +381,10 @@ def _judge(dist, laps, laps_max, window, decisive, what):
                                window, True, f"{what}: only {n} return(s) to the section in {laps} periods")
         return None
     verdict, ratio, first, last, previous = return_trend(dist, window, decisive=decisive)
+    if verdict == "contracts" and not last <= dist[0] / decisive:
+        # the window maxima fell, but the returns are not nearer each other than at the start: a run that
+        # jumped away in its first laps and wanders (measured: the rate-limited loop's 1.05x delay run, 13.4 -> 6.6)
+        verdict = "undecided"
     if verdict == "undecided" and laps < laps_max:
         return None
     text = (f"{what}: {n} returns in {laps} periods, windows of {window}: largest distance between consecutive returns "
