@@ -38,17 +38,10 @@ from scipy.linalg import expm
 from mmctl.analysis import floquet
 from mmctl.engine.periodic_qr import periodic_qr_pass
 
+from _setup import best_of  # benchmarks/_setup.py
+
 REPEATS = 3
 DEFAULT_FILE = "/work/scratch/pade8_factors.npz"
-
-
-def _best(fn, repeats=REPEATS):
-    best, out = np.inf, None
-    for _ in range(repeats):
-        start = time.perf_counter()
-        out = fn()
-        best = min(best, time.perf_counter() - start)
-    return best, out
 
 
 def synthetic_factors(K=2048, n=41, seed=7):
@@ -73,8 +66,8 @@ def bench_pass(label, factors):
     Q0 = np.linalg.qr(np.random.default_rng(20240611).normal(size=(n, n)))[0]
     periodic_qr_pass(factors[:2], Q0)  # load the kernel from numba's cache
     with floquet._one_blas_thread():
-        t_n, (Qn, Rn) = _best(lambda: floquet._qr_pass_numpy(factors, Q0))
-        t_c, (Qc, Rc) = _best(lambda: periodic_qr_pass(factors, Q0))
+        t_n, (Qn, Rn) = best_of(lambda: floquet._qr_pass_numpy(factors, Q0), REPEATS)
+        t_c, (Qc, Rc) = best_of(lambda: periodic_qr_pass(factors, Q0), REPEATS)
     dq = float(np.max(np.abs(Qc - Qn)))
     dr = float(np.max(np.linalg.norm(Rc - Rn, axis=(1, 2)) / np.linalg.norm(Rn, axis=(1, 2))))
     print(f"{label}: K = {K}, n = {n}: one pass numpy {t_n * 1e3:.1f} ms, compiled {t_c * 1e3:.1f} ms, "

@@ -211,3 +211,10 @@ def test_falling_window_maxima_far_above_the_first_distance_do_not_converge():
     # the same fall from a start that was the largest distance converges
     d0 = np.array([13.5, 13.0, 12.5, 11.0, 10.2, 9.0, 8.1, 7.5, 6.0, 5.5])
     assert _judge(d0, 10, 10, 2, 2.0, "run").converged
+
+
+@pytest.mark.parametrize("window", [0, -3, 2.5, True])
+def test_a_bad_window_names_the_field(window):
+    with pytest.raises(MmctlInputError) as err:
+        verify_orbit_convergence(_problem(-A, 4), _start(4, 0.6), 2 * math.pi, window=window)
+    assert err.value.field == "window"

@@ -355,6 +355,13 @@ def return_trend(distances, window: int = 1, *, decisive: float = 2.0) -> tuple:
     return verdict, float(ratio), first, last, previous
 
 
+def _check_window(window) -> int:
+    """``window`` as an int >= 1 (a verification's returns per window), else MmctlInputError naming it."""
+    if isinstance(window, bool) or not (isinstance(window, (int, np.integer)) and 1 <= window <= MAX_WINDOW * 64):
+        raise MmctlInputError("window", f"must be an integer >= 1, got {window!r}")
+    return int(window)
+
+
 def _return_distances(points, shift) -> np.ndarray:
     pts = np.asarray(points, dtype=float)
     return np.max(np.abs(pts[1:] - pts[:-1] - shift), axis=1)
@@ -428,7 +435,7 @@ def verify_orbit_convergence(problem, x_start, period, *, laps: int = 8, laps_ma
     from mmctl.simulate import section_crossing
 
     x_start = np.asarray(x_start, dtype=float)
-    window = int(window)
+    window = _check_window(window)
     s = problem.section
     f0 = np.asarray(problem.field(0.0, x_start), dtype=float)
     gs = central_difference_jacobian(lambda t, X: np.asarray(s(X))[..., None], 0.0, x_start)[0]
@@ -1518,7 +1525,7 @@ def verify_delay_convergence(loop, delay, point, x_start, period, shift, *, sect
     direction = 1.0 if float(gs @ f0) > 0 else -1.0
     # a run that grows away from the orbit is stopped early: |x| beyond 100 x the start's, or the evaluation budget
     shift = np.asarray(shift, dtype=float)
-    window = int(window)
+    window = _check_window(window)
     target = max(int(laps), 2 * window)
     laps_max = max(int(laps_max), target)
     while True:
