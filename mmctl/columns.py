@@ -285,9 +285,13 @@ COLUMNS: dict[str, tuple[str, str]] = {
     "decided": ("bool", "the run settled its trend (contracts / grows / left the domain) within laps_max laps; "
                         "an undecided run agrees with neither side"),
     "agrees": ("bool", "decided and converged (reaches, for an offset run) equals expected"),
-    "ratio": ("1", "geometric-mean ratio per lap of the window maxima of the distance between consecutive Poincare returns"),
-    "first_return_distance": ("mixed", "largest max-norm distance between consecutive returns in the first window (state units)"),
-    "last_return_distance": ("mixed", "largest max-norm distance between consecutive returns in the last window (state units)"),
+    "ratio": ("1", "geometric-mean ratio per lap of the window maxima of the distance (measured_from) of the Poincare returns"),
+    "measured_from": ("text", "what a verification run's distances are measured from: 'orbit at the value' (each return's distance "
+                              "from the orbit at the verified value, found by shooting) or 'consecutive returns' (no orbit there)"),
+    "start_distance": ("mixed", "the start's max-norm distance from the orbit at the verified value (state units; empty when "
+                                "measured between consecutive returns)"),
+    "first_return_distance": ("mixed", "largest max-norm distance (measured_from) in the first window (state units)"),
+    "last_return_distance": ("mixed", "largest max-norm distance (measured_from) in the last window (state units)"),
     "window": ("count", "consecutive returns per window: one oscillation 2 pi / dist(2 theta, 2 pi Z) of the leading multiplier's "
                         "angle theta at the boundary (1 for a real multiplier)"),
     "input": ("text", "plant input u1..u4 (generalized force)"),

@@ -481,6 +481,57 @@ def section_crossing(section_at: Callable[[float], float], t_a: float, t_b: floa
         return None
 
 
+def dense_section_crossings(sol, section: Callable, direction: float, *, after: float = -math.inf,
+                            accept: Callable | None = None, limit: int | None = None) -> tuple:
+    """The crossings of ``section`` along a dense solution, step by step (:func:`section_crossing` on each step).
+
+    SciPy's event location on a finished run: a step whose end values of the section function
+    change sign in ``direction`` holds a crossing, located on the step's dense output by Brent's
+    method with ``solve_ivp``'s event tolerances; the state there is the dense output's.  Used
+    for the Poincaré returns of :func:`mmctl.analysis.orbits.analyze_orbit` and of
+    :func:`mmctl.analysis.margins.verify_orbit_convergence`.
+
+    Parameters
+    ----------
+    sol : callable
+        Dense solution with step times ``sol.ts`` (shape (k,)); ``sol(t)`` is the state (n,) at
+        a scalar ``t``, (n, m) at m times (e.g. :func:`mmctl.analysis.floquet.integrate_orbit`'s).
+    section : callable
+        Batched ``s(X) -> (...)`` on states ``X.shape == (..., n)``.
+    direction : float
+        ``> 0``: upward crossings, else downward.
+    after : float
+        Only crossings at times strictly greater.
+    accept : callable, optional
+        ``accept(x) -> bool`` on a crossing's state: False drops it (e.g. where the section's
+        normal line meets the curve again far away).
+    limit : int, optional
+        Stop after this many crossings.
+
+    Returns
+    -------
+    times : ndarray, shape (m,)
+    states : ndarray, shape (m, n)
+    """
+    ts = np.asarray(sol.ts, dtype=float)
+    ys = np.asarray(sol(ts), dtype=float)
+    n = ys.shape[0]
+    s_ends = np.asarray(section(ys.T), dtype=float).reshape(-1)
+    times, states = [], []
+    for j in range(ts.size - 1):
+        if limit is not None and len(times) >= limit:
+            break
+        tc = section_crossing(lambda tt: float(np.asarray(section(np.asarray(sol(tt))[None]))[0]), ts[j], ts[j + 1],
+                              s_ends[j], s_ends[j + 1], direction)
+        if tc is None or not tc > after:
+            continue
+        y = np.asarray(sol(tc), dtype=float)
+        if accept is None or accept(y):
+            times.append(tc)
+            states.append(y)
+    return np.asarray(times, dtype=float), np.asarray(states, dtype=float).reshape(-1, n)
+
+
 def _metrics(loop: ClosedLoop, ts: pd.DataFrame, status, reason, n_rhs):
     if len(ts) == 0:
         # an empty run (not even the initial state's signals are finite): no number is

@@ -349,16 +349,18 @@ def test_delay_result_refuses_a_start_outside_the_domain():
 
 def test_section_crossing_is_one_helper_checked_against_scipy_events(circle):
     """mmctl.simulate.section_crossing: closed forms; the returns of simulate_delay at d = 0 equal the crossings
-    SciPy's own event location (solve_ivp events) finds; simulate_delay and verify_orbit_convergence both
-    call it (and neither has a Brent search of its own)."""
+    SciPy's own event location (solve_ivp events) finds, and so do dense_section_crossings' on the run's dense
+    solution; simulate_delay calls section_crossing, verify_orbit_convergence and the orbit's returns call
+    dense_section_crossings (and none has a Brent search or a step loop of its own)."""
     import inspect
 
     from scipy.integrate import solve_ivp
 
+    import mmctl.analysis.orbits
     import mmctl.delay
     from mmctl import model
     from mmctl.analysis.margins import verify_orbit_convergence
-    from mmctl.simulate import section_crossing
+    from mmctl.simulate import dense_section_crossings, section_crossing
 
     # closed forms: sin crosses upwards at 2 pi, downwards at pi
     assert section_crossing(math.sin, 5.0, 7.0, math.sin(5.0), math.sin(7.0), 1.0) == pytest.approx(2 * math.pi, abs=1e-14)
@@ -377,13 +379,21 @@ def test_section_crossing_is_one_helper_checked_against_scipy_events(circle):
     dde = mmctl.delay.simulate_delay(loop, x_on, 0.0, t_final=T, section=s, direction=1.0, rtol=1e-11, atol=1e-11)
     event = lambda t, x: float(s(x))  # noqa: E731
     event.direction = 1.0
-    ref = solve_ivp(loop._rhs, (0.0, T), x_on, method="DOP853", rtol=1e-11, atol=1e-11, events=event)
+    ref = solve_ivp(loop._rhs, (0.0, T), x_on, method="DOP853", rtol=1e-11, atol=1e-11, events=event, dense_output=True)
     te = ref.t_events[0][ref.t_events[0] > 1e-9]
     assert len(dde.section_times) == len(te) >= 2
     np.testing.assert_allclose(dde.section_times, te, atol=1e-7)
-    for fn in (mmctl.delay._run, verify_orbit_convergence):
+    # the same crossings located afterwards on the run's dense solution, step by step
+    tc, yc = dense_section_crossings(ref.sol, s, 1.0, after=1e-9)
+    np.testing.assert_allclose(tc, te, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(yc, ref.y_events[0][ref.t_events[0] > 1e-9], rtol=0, atol=1e-10)
+    assert dense_section_crossings(ref.sol, s, 1.0, after=te[0])[0].size == te.size - 1  # strictly after
+    assert dense_section_crossings(ref.sol, s, 1.0, after=1e-9, limit=1)[0].size == 1
+    assert dense_section_crossings(ref.sol, s, 1.0, after=1e-9, accept=lambda y: False)[0].size == 0
+    assert "section_crossing(" in inspect.getsource(mmctl.delay._run)
+    for fn in (verify_orbit_convergence, mmctl.analysis.orbits._returns):
         src = inspect.getsource(fn)
-        assert "section_crossing(" in src and "brentq" not in src
+        assert "dense_section_crossings(" in src and "section_crossing(" not in src and "brentq" not in src
     assert "brentq" not in inspect.getsource(mmctl.delay)
 
 

@@ -16,7 +16,8 @@ import pytest
 from scipy.linalg import expm
 
 from mmctl.analysis.continuation import PeriodicProblem
-from mmctl.analysis.margins import (DelayOptions, MarginOptions, Verification, oscillation_window, return_trend,
+from mmctl.analysis.margins import (FROM_ORBIT, FROM_RETURNS, DelayOptions, MarginOptions, Verification,
+                                    oscillation_window, reference_distances, reference_orbit, return_trend,
                                     verify_orbit_convergence)
 from mmctl.errors import MmctlInputError
 
@@ -218,3 +219,124 @@ def test_a_bad_window_names_the_field(window):
     with pytest.raises(MmctlInputError) as err:
         verify_orbit_convergence(_problem(-A, 4), _start(4, 0.6), 2 * math.pi, window=window)
     assert err.value.field == "window"
+
+
+# ----------------------------------------------------------------------------- against the orbit at the value
+
+ORBIT = np.array([0.0, 1.0, 0.0, 0.0])  # the normal form's orbit on the section sin(theta) = 0, exactly
+
+
+def test_reference_distances_take_the_turning_coordinates_modulo_their_turns():
+    """Whole turns (the shift) do not count; a coordinate that does not turn is compared as it is."""
+    shift = np.array([2 * math.pi, 0.0, 0.0, 0.0])
+    pts = np.array([[0.0, 1.0, 0.0, 0.0], [6 * math.pi + 1e-3, 1.0, 0.0, 0.0], [-4 * math.pi, 1.0, 0.0, 2e-3],
+                    [0.0, 1.0 + 2 * math.pi, 0.0, 0.0]])
+    np.testing.assert_allclose(reference_distances(pts, ORBIT, shift), [0.0, 1e-3, 2e-3, 2 * math.pi], atol=1e-12)
+
+
+def test_reference_orbit_is_found_by_shooting_on_both_sides():
+    """From a guess off the orbit (and off the period) the shooting finds the normal form's orbit, stable or not."""
+    for a in (-A, +A):
+        x0, period, note = reference_orbit(_problem(a, 4), ORBIT + np.array([0.01, 0.02, 1e-3, -1e-3]), 2 * math.pi + 0.05)
+        assert x0 is not None and "found by shooting" in note
+        np.testing.assert_allclose(x0, ORBIT, atol=1e-8)
+        assert period == pytest.approx(2 * math.pi, abs=1e-8)
+
+
+def test_reference_orbit_says_when_there_is_none():
+    """theta' = 1, r' = 1: no closed orbit (r grows by 2 pi a lap): None, and the note says what is judged instead."""
+    def field(t, X):
+        X = np.asarray(X, dtype=float)
+        out = np.zeros_like(X)
+        out[..., 0] = 1.0
+        out[..., 1] = 1.0
+        return out
+
+    prob = PeriodicProblem(field=field, section=lambda X: np.sin(np.asarray(X)[..., 0]), shift=np.array([2 * math.pi, 0.0]))
+    x0, period, note = reference_orbit(prob, np.array([0.0, 1.0]), 2 * math.pi)
+    assert x0 is None and math.isnan(period) and "consecutive returns" in note
+
+
+@pytest.mark.parametrize("s", [4, 8])
+def test_verification_against_the_orbit_reads_the_envelope(s):
+    """Measured from the orbit: decaying -> converges, growing -> does not, decided; the start's distance is
+    the start's; the window maxima are those of |Phi^j y0|_inf (the closed form)."""
+    window = oscillation_window(np.exp(2 * math.pi * complex(-A, B)))
+    phi = expm(2 * math.pi * _generator(-A, s))
+    for sign, expected in ((-1, True), (+1, False)):
+        for ph in PHASES:
+            x = _start(s, ph)
+            chk = verify_orbit_convergence(_problem(sign * A, s), x, 2 * math.pi, window=window, rtol=1e-11, atol=1e-13,
+                                           reference=ORBIT)
+            assert chk.decided and chk.converged is expected, chk.evidence
+            assert chk.measured_from == FROM_ORBIT and chk.start == pytest.approx(np.max(np.abs(x[2:])), rel=1e-12)
+            assert "from the orbit at the value" in chk.evidence
+            if sign < 0:
+                y, r = x[2:], [np.max(np.abs(x[2:]))]
+                for _ in range(chk.laps):
+                    y = phi @ y
+                    r.append(np.max(np.abs(y)))
+                assert chk.first == pytest.approx(max(r[:window]), rel=1e-6)
+                assert chk.last == pytest.approx(max(r[-window:]), rel=1e-6)
+
+
+def test_against_the_orbit_a_run_on_another_cycle_does_not_converge_even_without_the_departure_test():
+    """The pitchfork: measured from z = 0, the run that settles on z = sqrt(a) stays 0.55 away: never converges;
+    the departure test names it; without it the run is undecided (the consecutive-return trend read 'converges')."""
+    from mmctl.analysis import margins
+
+    x, ref = np.array([0.0, 1e-6, 1.0, 0.0]), np.array([0.0, 0.0, 1.0, 0.0])
+    chk = verify_orbit_convergence(_pitchfork_problem(0.3), x, 2 * math.pi, window=8, laps=16, reference=ref)
+    assert chk.decided and not chk.converged and "left the orbit's neighbourhood" in chk.evidence
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(margins, "DEPARTURE", math.inf)
+        wide = verify_orbit_convergence(_pitchfork_problem(0.3), x, 2 * math.pi, window=8, laps=16, laps_max=32,
+                                        reference=ref)
+    assert not wide.converged and wide.last == pytest.approx(math.sqrt(0.3), rel=1e-6)
+    ok = verify_orbit_convergence(_pitchfork_problem(-0.1), np.array([0.0, 1e-3, 1.0, 0.0]), 2 * math.pi, reference=ref)
+    assert ok.decided and ok.converged and ok.measured_from == FROM_ORBIT
+
+
+def test_against_the_orbit_a_jump_and_wander_does_not_converge():
+    """The rate-limited loop's 1.05x delay run (d = 0.0569861 s), measured: it starts 1e-4 from the Padé-8 orbit at
+    d, is 0.716 away at the first return and wanders 0.9-13 away.  Between consecutive returns it is undecided
+    (13.4 -> 6.6 over the first 16 laps; 64 laps did not settle it either); from the orbit it left the
+    neighbourhood (decided, does not converge)."""
+    from mmctl.analysis.margins import _judge
+
+    from_orbit = np.array([1e-4, 0.716, 6.901, 6.482, 5.604, 5.351, 4.567, 4.218, 3.53, 3.084, 2.494, 1.95, 1.458, 0.9,
+                           0.962, 1.061, 1.104])
+    consecutive = np.array([0.716, 7.617, 13.383, 12.086, 10.955, 9.918, 8.785, 7.748, 6.614, 5.578, 4.444, 3.408,
+                            2.274, 1.862, 2.023, 2.165])
+    old = _judge(consecutive, 16, 16, 8, 2.0, "run")
+    assert not old.decided and old.measured_from == FROM_RETURNS
+    chk = _judge(from_orbit, 16, 16, 8, 2.0, "run", reference=True, floor=1e-7)
+    assert chk.decided and not chk.converged and chk.measured_from == FROM_ORBIT and chk.start == 1e-4
+    assert "left the orbit's neighbourhood" in chk.evidence and "return 2" in chk.evidence
+
+
+def test_at_the_floor_the_noise_does_not_hold_the_verdict():
+    """Measured: the 0.95x delay run reaches the Padé orbit in 5 laps and then sits at 1e-11..8e-9 (integration noise):
+    windows at or below the floor count as contracted; with a floor below the noise the same run stays undecided."""
+    from mmctl.analysis.margins import _judge
+
+    r = np.concatenate([[1e-4, 1.36e-4, 2.9e-7, 9.9e-8], np.tile([4e-11, 7.97e-9, 5e-10, 1.2e-9], 4)])
+    assert r[-8:].max() >= r[-16:-8].max()  # the last window is not below the previous one
+    chk = _judge(r, 16, 16, 8, 2.0, "run", reference=True, floor=1e-7)
+    assert chk.decided and chk.converged and "accuracy" in chk.evidence
+    assert not _judge(r, 16, 16, 8, 2.0, "run", reference=True, floor=1e-12).decided
+    # a floor does not make a run that never came near converge
+    assert not _judge(np.full(17, 5e-8), 16, 16, 8, 2.0, "run", reference=True, floor=1e-7).converged
+
+
+def test_a_bad_reference_or_floor_names_the_field():
+    with pytest.raises(MmctlInputError) as err:
+        verify_orbit_convergence(_problem(-A, 4), _start(4, 0.6), 2 * math.pi, reference=np.zeros(3))
+    assert err.value.field == "reference"
+    with pytest.raises(MmctlInputError) as err:
+        verify_orbit_convergence(_problem(-A, 4), _start(4, 0.6), 2 * math.pi, reference=ORBIT, floor=0.0)
+    assert err.value.field == "floor"
+    with pytest.raises(MmctlInputError) as err:
+        MarginOptions(perturbation=-1.0)
+    assert err.value.field == "margins.perturbation"
+    assert verify_orbit_convergence(_problem(-A, 4), _start(4, 0.6), 2 * math.pi, window=5).measured_from == FROM_RETURNS

@@ -37,7 +37,7 @@ from mmctl.errors import MmctlInputError
 
 __all__ = ["orbit_input_peaks", "saturation_frame", "SATURATION_COLUMNS", "MarginOptions", "Verification", "Margin", "gain_margins", "mismatch_margins", "orbit_residual_distance",
            "MISMATCH_PARAMETERS", "verify_orbit_convergence", "MARGIN_COLUMNS", "ReturnCheck", "oscillation_window",
-           "return_trend",
+           "return_trend", "reference_orbit", "reference_distances", "REFERENCE_FLOOR",
            "VERIFICATION_COLUMNS", "DelayOptions", "delay_margins", "verify_delay_convergence",
            "linear_delay_margins", "DELAY_COLUMNS", "DELAY_POINT_EXPLANATIONS", "delay_explanation", "delay_frame"]
 
@@ -46,8 +46,8 @@ MARGIN_COLUMNS = ("quantity", "channel", "nominal", "lower", "lower_type", "lowe
                   "upper_bounded", "residual_distance_nominal", "residual_distance_max", "verified", "evidence")
 #: Columns of ``verification.csv``.
 VERIFICATION_COLUMNS = ("quantity", "channel", "bound", "value", "factor", "side", "expected", "converged", "decided",
-                        "agrees", "ratio", "first_return_distance", "last_return_distance", "laps_watched", "window",
-                        "evidence")
+                        "agrees", "ratio", "measured_from", "start_distance", "first_return_distance",
+                        "last_return_distance", "laps_watched", "window", "evidence")
 
 #: Columns of ``saturation.csv``.
 SATURATION_COLUMNS = ("input", "max_abs_u_on_orbit", "u_max", "saturation_margin", "saturates")
@@ -87,6 +87,10 @@ class MarginOptions:
     continuation : ContinuationOptions
     residual_samples : int
         Points of the orbit at which the residual distance is evaluated.
+    perturbation : float
+        A verification run starts on the boundary's orbit; when that is nearer than this (max
+        norm) to the orbit at the verified value, every coordinate is displaced by it (a run that
+        starts on the orbit it is checked against shows nothing).
     """
 
     gain_range: tuple = (0.05, 5.0)
@@ -97,6 +101,7 @@ class MarginOptions:
     decisive: float = 2.0
     mismatch_range: tuple = (0.2, 5.0)
     residual_samples: int = 128
+    perturbation: float = 1e-4
     continuation: ContinuationOptions = field(default_factory=lambda: ContinuationOptions(step=0.1, step_max=0.5, easy_iterations=4,
                                                                                             stop_after_fold=0))
 
@@ -111,6 +116,9 @@ class MarginOptions:
         if not (0 < mlo < 1 < mhi and math.isfinite(mhi)):
             raise MmctlInputError("margins.mismatch_range", f"need 0 < low < 1 < high (finite), got {self.mismatch_range!r}")
         _check_laps("margins", self.laps, self.laps_max, self.decisive)
+        if isinstance(self.perturbation, bool) or not (isinstance(self.perturbation, (int, float))
+                                                       and 0 < self.perturbation < math.inf):
+            raise MmctlInputError("margins.perturbation", f"must be a positive finite distance, got {self.perturbation!r}")
 
 
 @dataclass(frozen=True)
@@ -132,6 +140,8 @@ class Verification:
     evidence: str
     decided: bool = True
     window: int = 1
+    measured_from: str = "consecutive returns"
+    start_distance: float = float("nan")
 
     @property
     def agrees(self) -> bool:
@@ -213,7 +223,8 @@ def _verification(chk: ReturnCheck, *, margin, channel, bound, value, factor, in
     return Verification(margin=margin, channel=channel, bound=bound, value=value, factor=factor,
                         side="inside" if inside else "outside", expected=inside, converged=chk.converged, ratio=chk.ratio,
                         first_return_distance=chk.first, last_return_distance=chk.last, laps=chk.laps,
-                        evidence=chk.evidence, decided=chk.decided, window=chk.window)
+                        evidence=chk.evidence, decided=chk.decided, window=chk.window, measured_from=chk.measured_from,
+                        start_distance=chk.start)
 
 
 def _check_laps(prefix: str, laps, laps_max, decisive) -> None:
@@ -240,6 +251,12 @@ MAX_WINDOW = 16
 DEPARTURE = 1e3
 #: Distances below this are integration noise for the departure test.
 DEPARTURE_FLOOR = 1e-6
+#: A return within this (max norm) of the orbit at the verified value has reached it to the runs' accuracy: the
+#: rate-limited loop's delay-differential run at 0.95x its margin (rtol = atol = 1e-10) settles at 1e-11..8e-9 from
+#: the Padé-8 orbit (docs/robustness.md).  Windows at or below it count as contracted.
+REFERENCE_FLOOR = 1e-7
+#: The two measures of a verification run (``measured_from``).
+FROM_ORBIT, FROM_RETURNS = "orbit at the value", "consecutive returns"
 
 
 class ReturnCheck(NamedTuple):
@@ -261,6 +278,12 @@ class ReturnCheck(NamedTuple):
     decided : bool
         False when ``laps_max`` laps did not settle the trend (then ``converged`` is False).
     evidence : str
+    measured_from : str
+        :data:`FROM_ORBIT`: ``first``, ``last`` (and ``start``) are distances of the returns FROM
+        the orbit at the verified value; :data:`FROM_RETURNS`: between consecutive returns (no
+        orbit there: e.g. beyond a fold).
+    start : float
+        The start's distance from the orbit at the verified value (NaN: measured between returns).
     """
 
     converged: bool
@@ -271,6 +294,8 @@ class ReturnCheck(NamedTuple):
     window: int
     decided: bool
     evidence: str
+    measured_from: str = FROM_RETURNS
+    start: float = math.nan
 
 
 def oscillation_window(multiplier, *, cap: int = MAX_WINDOW, laps_max: int = 64) -> int:
@@ -363,55 +388,117 @@ def _check_window(window) -> int:
 
 
 def _return_distances(points, shift) -> np.ndarray:
+    """:math:`\\|x_{j+1} - x_j - \\mathrm{shift}\\|_\\infty` between consecutive points (shape (k - 1,))."""
     pts = np.asarray(points, dtype=float)
     return np.max(np.abs(pts[1:] - pts[:-1] - shift), axis=1)
 
 
-def _judge(dist, laps, laps_max, window, decisive, what):
-    """A :class:`ReturnCheck` from the return distances so far, or None to watch more laps."""
+def reference_distances(points, reference, shift) -> np.ndarray:
+    """Max-norm distances of ``points`` from ``reference``, the turning coordinates taken modulo their whole turns.
+
+    Parameters
+    ----------
+    points : array_like, shape (k, n)
+        The start and the Poincaré returns of a run.
+    reference : array_like, shape (n,)
+        The orbit's point on the section.
+    shift : array_like, shape (n,)
+        Whole turns per lap (:math:`2\\pi m`; 0 for the coordinates that do not turn): a coordinate
+        with a nonzero shift is compared modulo it, so the distance does not depend on the lap count.
+
+    Returns
+    -------
+    ndarray, shape (k,)
+    """
+    dx = np.asarray(points, dtype=float) - np.asarray(reference, dtype=float)
+    per = np.abs(np.asarray(shift, dtype=float))
+    dx = np.where(per > 0, dx - per * np.round(dx / np.where(per > 0, per, 1.0)), dx)
+    return np.max(np.abs(dx), axis=1)
+
+
+def _reference_start(reference, x_start, shift, floor) -> tuple:
+    """``(measured_from, start distance)`` of a verification run; MmctlInputError for a bad ``reference``/``floor``."""
+    if reference is None:
+        return FROM_RETURNS, math.nan
+    ref = np.asarray(reference, dtype=float)
+    if ref.shape != x_start.shape or not np.all(np.isfinite(ref)):
+        raise MmctlInputError("reference", f"must be a finite state of shape {x_start.shape}, got shape {ref.shape}")
+    if not (isinstance(floor, (int, float)) and not isinstance(floor, bool) and 0 < floor < math.inf):
+        raise MmctlInputError("floor", f"must be a positive finite distance, got {floor!r}")
+    return FROM_ORBIT, float(reference_distances(x_start[None], ref, shift)[0])
+
+
+def _judge(dist, laps, laps_max, window, decisive, what, *, reference: bool = False, floor: float = 1e-11):
+    """A :class:`ReturnCheck` from the distances so far, or None to watch more laps.
+
+    ``reference``: ``dist`` holds the start's and each return's distance from the orbit at the verified value
+    (:func:`reference_distances`); else the distances between consecutive returns (the first from the start).
+    ``floor``: distances at or below it are reached (the runs' accuracy).
+    """
+    measured = FROM_ORBIT if reference else FROM_RETURNS
+    noun = "distance from the orbit at the value" if reference else "distance between consecutive returns"
     n = dist.size
+    start = float(dist[0]) if (reference and n) else math.nan
+
+    def check(converged, ratio, first, last, decided, text):
+        return ReturnCheck(bool(converged), float(ratio), float(first), float(last), laps, window, bool(decided),
+                           f"{what}: {text}", measured, start)
+
     if n and not np.all(np.isfinite(dist)):
-        return ReturnCheck(False, math.nan, float(dist[0]), float(dist[-1]), laps, window, True, f"{what}: non-finite returns")
+        return check(False, math.nan, dist[0], dist[-1], True, "non-finite returns")
     if n >= 2:
         j = int(np.argmax(dist))
         if dist[j] > DEPARTURE * dist[0] and dist[j] > DEPARTURE_FLOOR:
             # a run that contracts afterwards has found ANOTHER motion (a different cycle), not the orbit
-            return ReturnCheck(False, math.nan, float(dist[0]), float(dist[-1]), laps, window, True,
-                               f"{what}: the run left the orbit's neighbourhood: the distance between consecutive returns "
-                               f"reached {dist[j]:.3e} at return {j + 1}, more than {DEPARTURE:g} x the first ({dist[0]:.3e})")
-    if n >= 1 and dist[-1] <= 1e-11:
-        return ReturnCheck(True, 0.0, float(dist[0]), float(dist[-1]), laps, window, True,
-                           f"{what}: the returns closed to {dist[-1]:.1e} (max norm)")
+            where = f"return {j}" if reference else f"return {j + 1}"
+            first = "the start's" if reference else "the first"
+            return check(False, math.nan, dist[0], dist[-1], True,
+                         f"the run left the orbit's neighbourhood: the {noun} reached {dist[j]:.3e} at {where}, more "
+                         f"than {DEPARTURE:g} x {first} ({dist[0]:.3e})")
+    if not reference and n >= 1 and dist[-1] <= floor:
+        return check(True, 0.0, dist[0], dist[-1], True, f"the returns closed to {dist[-1]:.1e} (max norm)")
     if n < 2 * window:
         if laps >= laps_max:
-            return ReturnCheck(False, math.nan, float(dist[0]) if n else math.nan, float(dist[-1]) if n else math.nan, laps,
-                               window, True, f"{what}: only {n} return(s) to the section in {laps} periods")
+            return check(False, math.nan, dist[0] if n else math.nan, dist[-1] if n else math.nan, True,
+                         f"only {max(n - 1, 0) if reference else n} return(s) to the section in {laps} periods")
         return None
     verdict, ratio, first, last, previous = return_trend(dist, window, decisive=decisive)
+    if verdict == "undecided" and reference and last <= floor and last <= first / decisive:
+        verdict = "contracts"  # at the runs' accuracy: the windows' noise cannot keep falling
     if verdict == "contracts" and not last <= dist[0] / decisive:
         # the window maxima fell, but the returns are not nearer each other than at the start: a run that
         # jumped away in its first laps and wanders (measured: the rate-limited loop's 1.05x delay run, 13.4 -> 6.6)
         verdict = "undecided"
     if verdict == "undecided" and laps < laps_max:
         return None
-    text = (f"{what}: {n} returns in {laps} periods, windows of {window}: largest distance between consecutive returns "
-            f"{first:.3e} (first window) -> {previous:.3e} -> {last:.3e} (last), geometric ratio per lap {ratio:.4g}: ")
+    lead = (f"start {dist[0]:.3e} from the orbit at the value, then {n - 1} returns" if reference else f"{n} returns")
+    text = (f"{lead} in {laps} periods, windows of {window}: largest {noun} {first:.3e} (first window) -> "
+            f"{previous:.3e} -> {last:.3e} (last), geometric ratio per lap {ratio:.4g}: ")
     if verdict == "undecided":
         text += f"undecided after {laps} laps (laps_max; the factor {decisive:g} not reached)"
+    elif verdict == "contracts" and reference and last <= floor:
+        text += f"contracts (to the runs' accuracy {floor:.0e})"
     else:
         text += verdict
-    return ReturnCheck(verdict == "contracts", ratio, first, last, laps, window, verdict != "undecided", text)
+    return check(verdict == "contracts", ratio, first, last, verdict != "undecided", text)
 
 
 def verify_orbit_convergence(problem, x_start, period, *, laps: int = 8, laps_max: int = 64, window: int = 1,
                              decisive: float = 2.0, rtol: float = 1e-10, atol: float = 1e-10,
-                             engine: str = "auto") -> ReturnCheck:
+                             engine: str = "auto", reference=None, floor: float = REFERENCE_FLOOR) -> ReturnCheck:
     """Start on ``x_start`` and watch the Poincaré returns of ``problem`` (a :class:`PeriodicProblem`).
 
     The run lasts ``max(laps, 2 window) + 1/2`` periods and is extended (doubled) while
-    :func:`return_trend` of the distances between consecutive returns is undecided, up to
-    ``laps_max``.  The field is integrated by :func:`mmctl.analysis.floquet.integrate_orbit`
-    (DOP853: the compiled flow when the field offers one); the field is autonomous.
+    :func:`return_trend` is undecided, up to ``laps_max``.  With ``reference`` (the orbit of
+    ``problem`` on the section, :func:`reference_orbit`) the trend is that of each return's
+    distance FROM that orbit (:func:`reference_distances`, the start's first): the run converges
+    to it when the window maxima fall by ``decisive`` below the first window's and the start's
+    (or to ``floor``), and does not when they grow by ``decisive`` or beyond :data:`DEPARTURE`
+    times the start's.  Without one (no orbit there, e.g. beyond a fold) the trend is that of the
+    distances between consecutive returns, which cannot tell a run that wanders far from any
+    orbit from one that slowly contracts (it is then often undecided).  The field is integrated by
+    :func:`mmctl.analysis.floquet.integrate_orbit` (DOP853: the compiled flow when the field
+    offers one); the field is autonomous.
 
     Parameters
     ----------
@@ -423,16 +510,20 @@ def verify_orbit_convergence(problem, x_start, period, *, laps: int = 8, laps_ma
         As :class:`MarginOptions` (``window``: :func:`oscillation_window` of the leading multiplier).
     rtol, atol : float
     engine : {"auto", "compiled", "numpy"}
+    reference : array_like, shape (n,), optional
+        The orbit's point on the section at the verified value.
+    floor : float
+        With ``reference``: distances at or below it count as reached (:data:`REFERENCE_FLOOR`).
 
     Returns
     -------
     ReturnCheck
-        ``converged``: the returns contract (:func:`return_trend`), the run stays in the domain and
-        near the orbit (no distance between consecutive returns beyond :data:`DEPARTURE` times the
-        first: a run that settles on another cycle does not converge to this one).
+        ``converged``: the distances contract (:func:`return_trend`), the run stays in the domain and
+        near the orbit (no distance beyond :data:`DEPARTURE` times the first: a run that settles on
+        another cycle does not converge to this one).
     """
     from mmctl.analysis.floquet import central_difference_jacobian, integrate_orbit
-    from mmctl.simulate import section_crossing
+    from mmctl.simulate import dense_section_crossings
 
     x_start = np.asarray(x_start, dtype=float)
     window = _check_window(window)
@@ -445,8 +536,10 @@ def verify_orbit_convergence(problem, x_start, period, *, laps: int = 8, laps_ma
     laps_max = max(int(laps_max), target)
     t_done, x, pts = 0.0, x_start, [x_start]
 
+    measured, start = _reference_start(reference, x_start, shift, floor)
+
     def fail(text):
-        return ReturnCheck(False, math.nan, math.nan, math.nan, target, window, True, text)
+        return ReturnCheck(False, math.nan, math.nan, math.nan, target, window, True, text, measured, start)
 
     while True:
         span = (target + 0.5) * period - t_done
@@ -458,22 +551,64 @@ def verify_orbit_convergence(problem, x_start, period, *, laps: int = 8, laps_ma
         ys = np.asarray(sol(ts), dtype=float).T.reshape(ts.size, x_start.size)
         if not np.all(np.isfinite(ys)):
             return fail("the run stopped: non-finite states")
-        # the returns: each step's crossing of the section, located on the dense output (the helper simulate_delay uses)
-        s_ends = np.asarray(s(ys), dtype=float).reshape(-1)
-        for j in range(ts.size - 1):
-            tc = section_crossing(lambda tt: float(np.asarray(s(np.asarray(sol(tt))[None]))[0]), ts[j], ts[j + 1],
-                                  s_ends[j], s_ends[j + 1], direction)
-            if tc is not None and t_done + tc > 0.5 * period:
-                pts.append(np.asarray(sol(tc), dtype=float))
+        # the returns: each step's crossing of the section, located on the dense output (simulate_delay's rule)
+        pts.extend(dense_section_crossings(sol, s, direction, after=0.5 * period - t_done)[1])
         if problem.domain is not None:
             margin, what = problem.domain(sol, ts[-1])
             if margin <= 0:
                 return fail(f"the run left the domain ({what}) after {target} laps")
         t_done, x = t_done + float(ts[-1]), ys[-1]
-        check = _judge(_return_distances(pts, shift), target, laps_max, window, decisive, "orbit run")
+        if reference is None:
+            check = _judge(_return_distances(pts, shift), target, laps_max, window, decisive, "orbit run")
+        else:
+            check = _judge(reference_distances(pts, reference, shift), target, laps_max, window, decisive, "orbit run",
+                           reference=True, floor=floor)
         if check is not None:
             return check
         target = min(2 * target, laps_max)
+
+
+def reference_orbit(problem, x_guess, period_guess, options: ContinuationOptions | None = None) -> tuple:
+    """The periodic orbit of ``problem`` near a guess: the reference of a verification run.
+
+    Shooting (:func:`mmctl.analysis.orbits.shoot_periodic_orbit`) from the boundary's orbit, with
+    the continuation's tolerances.  On both sides of a torus or period-doubling boundary the orbit
+    exists (stable inside, unstable outside); beyond a fold or where the orbit is lost it does
+    not, and the run is then judged by its consecutive returns.
+
+    Parameters
+    ----------
+    problem : PeriodicProblem
+        The loop at the verified value.
+    x_guess : array_like, shape (n,)
+    period_guess : float
+    options : ContinuationOptions, optional
+        ``tol``, ``max_newton``, ``rtol``, ``atol``, ``magnus_steps``.
+
+    Returns
+    -------
+    x0 : ndarray, shape (n,) or None
+        The orbit's point on the section (None: not found).
+    period : float
+    note : str
+        How it was found, or why not.
+    """
+    from mmctl.analysis.orbits import shoot_periodic_orbit
+
+    o = options or ContinuationOptions()
+    try:
+        sh = shoot_periodic_orbit(problem.field, x_guess, period_guess, problem.section, shift=problem.shift, tol=o.tol,
+                                  max_iter=o.max_newton, rtol=o.rtol, atol=o.atol, magnus_steps=o.magnus_steps)
+    except (RuntimeError, ValueError, np.linalg.LinAlgError, MmctlInputError) as exc:
+        return None, math.nan, f"no orbit found at the value ({exc}): judged by consecutive returns"
+    if not sh.converged:
+        return None, math.nan, f"no orbit found at the value (shooting {sh.message}): judged by consecutive returns"
+    return np.asarray(sh.x0, dtype=float), float(sh.period), (f"the orbit at the value found by shooting "
+                                                             f"(T = {sh.period:.9g}, residual {sh.residual:.1e})")
+
+
+def _with_note(chk: ReturnCheck, note: str) -> ReturnCheck:
+    return chk._replace(evidence=f"{chk.evidence} [{note}]") if note else chk
 
 
 # ----------------------------------------------------------------------------- gain margins
@@ -579,8 +714,17 @@ def _margin_by_continuation(loop_of, p0, low, high, *, margin, label, x0_full, s
         for factor in options.verify_factors:
             v = value * factor
             inside = (v > value) if bound == "lower" else (v < value)
-            chk = verify_orbit_convergence(problem_of(v), pt.x0, pt.period, laps=options.laps, laps_max=options.laps_max,
-                                           window=window, decisive=options.decisive)
+            prob = problem_of(v)
+            # judged against the orbit at v when there is one (shot from the boundary's orbit)
+            ref, _, note = reference_orbit(prob, pt.x0, pt.period, options.continuation)
+            x_start = np.asarray(pt.x0, dtype=float)
+            shift = np.zeros(x_start.size) if prob.shift is None else np.asarray(prob.shift, dtype=float)
+            if ref is not None and reference_distances(x_start[None], ref, shift)[0] < options.perturbation:
+                x_start = x_start + options.perturbation
+                note += f"; the start displaced by {options.perturbation:g} in every coordinate"
+            chk = _with_note(verify_orbit_convergence(prob, x_start, pt.period, laps=options.laps,
+                                                      laps_max=options.laps_max, window=window,
+                                                      decisive=options.decisive, reference=ref), note)
             verifications.append(_verification(chk, margin=margin, channel=label, bound=bound, value=float(v),
                                                factor=float(factor), inside=inside))
     return Margin(margin=margin, channel=label, nominal=float(p0), lower=float(lo[0]), lower_type=lo[1],
@@ -1475,7 +1619,7 @@ class _DelayFamily:
 def verify_delay_convergence(loop, delay, point, x_start, period, shift, *, section: float = 0.0, laps: int = 8,
                              laps_max: int = 64, window: int = 1, decisive: float = 2.0,
                              rtol: float = 1e-10, atol: float = 1e-10, det_min: float = 1e-3, margin_min: float = 1e-3,
-                             max_rhs: int = 1_000_000) -> ReturnCheck:
+                             max_rhs: int = 1_000_000, reference=None, floor: float = REFERENCE_FLOOR) -> ReturnCheck:
     """Simulate the delay-differential loop (:func:`mmctl.delay.simulate_delay`, constant history) from ``x_start``
     and watch its Poincaré returns: ``max(laps, 2 window)`` laps, the run repeated with twice the laps
     while :func:`return_trend` is undecided, up to ``laps_max`` (as :func:`verify_orbit_convergence`).
@@ -1494,9 +1638,14 @@ def verify_delay_convergence(loop, delay, point, x_start, period, shift, *, sect
         Field-evaluation budget of ``laps`` laps, scaled with the laps of each attempt (a growing oscillation makes the steps short): a run stopped by
         it, by leaving the domain or by growing beyond 100x the start's magnitude (plus the angles' whole turns)
         does not converge.
-
     laps_max, window, decisive
         As :func:`verify_orbit_convergence`.
+    reference : array_like, shape (n_plain,), optional
+        The delayed loop's orbit on the section at ``delay`` (the plain states of the Padé
+        orbit, :meth:`_DelayFamily.evaluate`): the returns' distances from it are judged (as
+        :func:`verify_orbit_convergence`), else the distances between consecutive returns.
+    floor : float
+        As :func:`verify_orbit_convergence` (it also absorbs the Padé orbit's approximation error).
 
     Returns
     -------
@@ -1528,6 +1677,7 @@ def verify_delay_convergence(loop, delay, point, x_start, period, shift, *, sect
     window = _check_window(window)
     target = max(int(laps), 2 * window)
     laps_max = max(int(laps_max), target)
+    measured, start = _reference_start(reference, x_start, shift, floor)
     while True:
         # the angles advance by whole turns each lap: the bound allows them, on top of 100 x the start's magnitude
         bound = 100.0 * max(1.0, float(np.max(np.abs(x_start)))) + (target + 1) * float(np.max(np.abs(shift), initial=0.0))
@@ -1536,11 +1686,15 @@ def verify_delay_convergence(loop, delay, point, x_start, period, shift, *, sect
                              margin_min=margin_min, diverge=bound, max_rhs=int(max_rhs * max(1.0, target / laps)))
         if not run.stop_reason.completed:
             return ReturnCheck(False, math.nan, math.nan, math.nan, target, window, True,
-                               f"the delay-differential run stopped: {run.message}")
+                               f"the delay-differential run stopped: {run.message}", measured, start)
         keep = run.section_times > 0.5 * period
         pts = np.vstack([x_start[None], run.section_states[keep]])
-        check = _judge(_return_distances(pts, shift), target, laps_max, window, decisive,
-                       f"delay-differential run ({run.n_rhs} field evaluations)")
+        what = f"delay-differential run ({run.n_rhs} field evaluations)"
+        if reference is None:
+            check = _judge(_return_distances(pts, shift), target, laps_max, window, decisive, what)
+        else:
+            check = _judge(reference_distances(pts, reference, shift), target, laps_max, window, decisive, what,
+                           reference=True, floor=floor)
         if check is not None:
             return check
         target = min(2 * target, laps_max)
@@ -1659,11 +1813,19 @@ def delay_margins(loop, x0_full, *, point: str = "input", sim_options=None, opti
         for factor in options.verify_factors:
             v = value * factor
             inside = v < value
-            chk = verify_delay_convergence(
+            # the reference: the Padé orbit at v (its plain states), shot from the bracket's stable end
+            fam.guess[int(lo['order'])] = (lo["x0"], lo["period"])
+            at_v = fam.evaluate(v, int(lo['order']))
+            if at_v["converged"]:
+                ref = fam.plain_space.full(at_v["plain_x0"])
+                note = f"the Padé-{int(lo['order'])} orbit at the value found by shooting (T = {at_v['period']:.9g})"
+            else:
+                ref, note = None, f"no Padé-{int(lo['order'])} orbit found at the value ({at_v['message']}): judged by consecutive returns"
+            chk = _with_note(verify_delay_convergence(
                 loop, v, point, x_start, lo["period"], _full_shift(fam),
                 section=fam.section_value, laps=options.laps, laps_max=options.laps_max, window=window,
                 decisive=options.decisive, rtol=options.rtol, atol=options.atol, det_min=fam.det_min,
-                margin_min=fam.margin_min)
+                margin_min=fam.margin_min, reference=ref), note)
             verifications.append(_verification(chk, margin="input delay", channel=point, bound="upper", value=float(v),
                                                factor=float(factor), inside=inside))
             if progress:

@@ -53,7 +53,7 @@ from mmctl.analysis.zerodynamics import (
     trailer_circle_exponents,
 )
 from mmctl.errors import MmctlInputError
-from mmctl.simulate import TIMESERIES_COLUMNS, SimOptions, section_crossing, simulate
+from mmctl.simulate import TIMESERIES_COLUMNS, SimOptions, dense_section_crossings, simulate
 
 __all__ = [
     "OrbitOptions",
@@ -673,7 +673,7 @@ def _returns(space: OrbitSpace, x_start, T_est, direction, section, laps, rtol, 
     field offers one, else SciPy's ``solve_ivp``, the same steps to rounding).  The crossings are
     SciPy's events: a step whose end values of the section function change sign in ``direction``,
     the crossing located on the step's dense output by Brent's method with ``solve_ivp``'s event
-    tolerances (:func:`mmctl.simulate.section_crossing`), the state there the dense output's.
+    tolerances (:func:`mmctl.simulate.dense_section_crossings`), the state there the dense output's.
 
     Returns
     -------
@@ -692,22 +692,10 @@ def _returns(space: OrbitSpace, x_start, T_est, direction, section, laps, rtol, 
         sol, _ = integrate_orbit(space.field, t_end, x_start, rtol=rtol, atol=atol)
     except RuntimeError as exc:  # "orbit integration failed: ..."
         return np.zeros(0), np.zeros((0, x_start.size)), f"the run failed: {exc}"
-    ts = np.asarray(sol.ts, dtype=float)
-    s_ends = np.asarray(s(np.asarray(sol(ts), dtype=float).T), dtype=float).reshape(-1)
-    te, ye = [], []
-    for j in range(ts.size - 1):
-        tc = section_crossing(lambda tt: float(np.asarray(s(np.asarray(sol(tt))[None]))[0]), ts[j], ts[j + 1],
-                              s_ends[j], s_ends[j + 1], direction)
-        if tc is None:
-            continue
-        y = np.asarray(sol(tc), dtype=float)
-        # keep the crossings where lambda* is the section's (not where the normal line meets the curve again)
-        if tc > 1e-9 and abs(float(model.wrap_angle(space.lam_star(y[None])[0] - section))) < 1e-3:
-            te.append(tc)
-            ye.append(y)
-            if len(te) == want:
-                break
-    return np.asarray(te, dtype=float), np.asarray(ye, dtype=float).reshape(len(te), x_start.size), ""
+    # keep the crossings where lambda* is the section's (not where the normal line meets the curve again)
+    te, ye = dense_section_crossings(sol, s, direction, after=1e-9, limit=want,
+                                     accept=lambda y: abs(float(model.wrap_angle(space.lam_star(y[None])[0] - section))) < 1e-3)
+    return te, ye, ""
 
 
 def _reading(space: OrbitSpace, x, section):
