@@ -429,7 +429,7 @@ def _robustness_tables(rv) -> list[Table]:
     mcols = [c for c in ("quantity", "channel", "nominal", "lower", "lower_type", "upper", "upper_type",
                          "residual_distance_nominal", "residual_distance_max", "verified") if c in f["robustness_margins.csv"]]
     vcols = [c for c in ("quantity", "channel", "bound", "value", "factor", "side", "converged", "decided", "agrees", "ratio",
-                                         "laps_watched", "window", "evidence")
+                         "measured_from", "start_distance", "laps_watched", "window", "evidence")
              if c in f["robustness_verification.csv"]]
     return [
         html_table(f["robustness_margins.csv"], "robustness_margins.csv", id="table-robustness-margins",
@@ -441,10 +441,13 @@ def _robustness_tables(rv) -> list[Table]:
         html_table(f["robustness_verification.csv"], "robustness_verification.csv", id="table-robustness-verification",
                    caption="Verification runs: the loop at 0.95x and 1.05x of each margin, started on the orbit at the boundary",
                    columns=vcols,
-                   note="converged: the largest distance between consecutive Poincaré returns over a window of one "
-                        "oscillation of the leading multiplier (window returns) falls at least 2x from the first window to the "
-                        "last; does not converge: it grows 2x, a distance exceeds 1000x the first (the run left the orbit), or "
-                        "the run leaves the domain; laps doubled while undecided "
+                   note="Each run is measured from the orbit at its value (measured_from 'orbit at the value': found by "
+                        "shooting from the boundary's orbit, the Padé orbit for the delay; the start's distance from it is "
+                        "start_distance), else between consecutive Poincaré returns (no orbit found there). converged: the "
+                        "largest distance over a window of one oscillation of the leading multiplier (window returns) falls "
+                        "at least 2x from the first window to the last and below the start's (or to the runs' accuracy, "
+                        "1e-7); does not converge: it grows 2x, a distance exceeds 1000x the first (the run left the "
+                        "orbit), or the run leaves the domain; laps doubled while undecided "
                         "(decided = false after the most laps agrees with neither side); ratio: per lap, of the window maxima. "
                         "agrees: decided, converged inside the margin and not outside. The input delay's runs are "
                         "delay-differential (constant initial history)."),
