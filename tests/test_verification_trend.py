@@ -235,26 +235,40 @@ def test_reference_distances_take_the_turning_coordinates_modulo_their_turns():
 
 
 def test_reference_orbit_is_found_by_shooting_on_both_sides():
-    """From a guess off the orbit (and off the period) the shooting finds the normal form's orbit, stable or not."""
-    for a in (-A, +A):
-        x0, period, note = reference_orbit(_problem(a, 4), ORBIT + np.array([0.01, 0.02, 1e-3, -1e-3]), 2 * math.pi + 0.05)
-        assert x0 is not None and "found by shooting" in note
-        np.testing.assert_allclose(x0, ORBIT, atol=1e-8)
-        assert period == pytest.approx(2 * math.pi, abs=1e-8)
+    """From a guess off the orbit (and off the period) the branch is followed from a = -A to +A (through the
+    neutral a = 0): the normal form's orbit, stable or not."""
+    x0, period, note = reference_orbit(lambda a: _problem(a, 4), -A, ORBIT + np.array([0.01, 0.02, 1e-3, -1e-3]),
+                                       2 * math.pi + 0.05, +A)
+    assert x0 is not None and "4 natural steps" in note
+    np.testing.assert_allclose(x0, ORBIT, atol=1e-8)
+    assert period == pytest.approx(2 * math.pi, abs=1e-8)
 
 
-def test_reference_orbit_says_when_there_is_none():
-    """theta' = 1, r' = 1: no closed orbit (r grows by 2 pi a lap): None, and the note says what is judged instead."""
+def _fold_problem(mu):
+    """r' = r (mu + 2 r^2 - r^4), theta' = 1 in the plane (x, y): cycles at r^2 = 1 +- sqrt(1 + mu) for
+    -1 < mu < 0 (the outer one stable), none below the fold mu = -1; the origin an equilibrium ON the section y = 0."""
     def field(t, X):
         X = np.asarray(X, dtype=float)
-        out = np.zeros_like(X)
-        out[..., 0] = 1.0
-        out[..., 1] = 1.0
+        r2 = X[..., 0] ** 2 + X[..., 1] ** 2
+        g = mu + 2 * r2 - r2 ** 2
+        out = np.empty_like(X)
+        out[..., 0] = X[..., 0] * g - X[..., 1]
+        out[..., 1] = X[..., 1] * g + X[..., 0]
         return out
 
-    prob = PeriodicProblem(field=field, section=lambda X: np.sin(np.asarray(X)[..., 0]), shift=np.array([2 * math.pi, 0.0]))
-    x0, period, note = reference_orbit(prob, np.array([0.0, 1.0]), 2 * math.pi)
-    assert x0 is None and math.isnan(period) and "consecutive returns" in note
+    return PeriodicProblem(field=field, section=lambda X: np.asarray(X)[..., 1])
+
+
+def test_reference_orbit_follows_the_branch_and_says_when_there_is_none():
+    """Inside the fold the outer cycle is found to its closed form; beyond it (mu = -1.05) no orbit: None, and the
+    note says what is judged instead (a step fails, or the shooting closes on the equilibrium, which is refused)."""
+    r_of = lambda mu: math.sqrt(1 + math.sqrt(1 + mu))  # noqa: E731
+    x0, period, note = reference_orbit(_fold_problem, -0.9, np.array([r_of(-0.9), 0.0]), 2 * math.pi, -0.95)
+    assert x0 is not None
+    np.testing.assert_allclose(x0, [r_of(-0.95), 0.0], atol=1e-8)
+    assert period == pytest.approx(2 * math.pi, abs=1e-8)
+    x0, period, note = reference_orbit(_fold_problem, -0.9, np.array([r_of(-0.9), 0.0]), 2 * math.pi, -1.05)
+    assert x0 is None and math.isnan(period) and "consecutive returns" in note, note
 
 
 @pytest.mark.parametrize("s", [4, 8])

@@ -37,7 +37,7 @@ from mmctl.errors import MmctlInputError
 
 __all__ = ["orbit_input_peaks", "saturation_frame", "SATURATION_COLUMNS", "MarginOptions", "Verification", "Margin", "gain_margins", "mismatch_margins", "orbit_residual_distance",
            "MISMATCH_PARAMETERS", "verify_orbit_convergence", "MARGIN_COLUMNS", "ReturnCheck", "oscillation_window",
-           "return_trend", "reference_orbit", "reference_distances", "REFERENCE_FLOOR",
+           "return_trend", "reference_orbit", "reference_distances", "REFERENCE_FLOOR", "REFERENCE_STEPS",
            "VERIFICATION_COLUMNS", "DelayOptions", "delay_margins", "verify_delay_convergence",
            "linear_delay_margins", "DELAY_COLUMNS", "DELAY_POINT_EXPLANATIONS", "delay_explanation", "delay_frame"]
 
@@ -568,43 +568,67 @@ def verify_orbit_convergence(problem, x_start, period, *, laps: int = 8, laps_ma
         target = min(2 * target, laps_max)
 
 
-def reference_orbit(problem, x_guess, period_guess, options: ContinuationOptions | None = None) -> tuple:
-    """The periodic orbit of ``problem`` near a guess: the reference of a verification run.
+#: Natural-parameter steps by which :func:`reference_orbit` follows the branch from the boundary to the value.
+REFERENCE_STEPS = 4
 
-    Shooting (:func:`mmctl.analysis.orbits.shoot_periodic_orbit`) from the boundary's orbit, with
-    the continuation's tolerances.  On both sides of a torus or period-doubling boundary the orbit
-    exists (stable inside, unstable outside); beyond a fold or where the orbit is lost it does
-    not, and the run is then judged by its consecutive returns.
+
+def reference_orbit(family, p_from: float, x_from, period_from: float, p_to: float,
+                    options: ContinuationOptions | None = None, *, steps: int = REFERENCE_STEPS) -> tuple:
+    """The periodic orbit at ``p_to`` on the branch through the boundary's orbit: a verification run's reference.
+
+    The branch is followed from ``(p_from, x_from, period_from)`` in ``steps`` equal natural-parameter
+    steps, each shot (:func:`mmctl.analysis.orbits.shoot_periodic_orbit`, the continuation's
+    tolerances) from the previous orbit, so a far-away cycle is not taken for the branch's.  On
+    both sides of a torus or period-doubling boundary the orbit exists (stable inside, unstable
+    outside); beyond a fold or where it is lost it does not (a step fails, or closes on an
+    equilibrium), and the run is then judged by its consecutive returns.
 
     Parameters
     ----------
-    problem : PeriodicProblem
-        The loop at the verified value.
-    x_guess : array_like, shape (n,)
-    period_guess : float
+    family : callable
+        ``family(p) -> PeriodicProblem``.
+    p_from : float
+        The boundary's parameter (its orbit's).
+    x_from : array_like, shape (n,)
+        The boundary's orbit on the section.
+    period_from : float
+    p_to : float
+        The verified value.
     options : ContinuationOptions, optional
         ``tol``, ``max_newton``, ``rtol``, ``atol``, ``magnus_steps``.
+    steps : int
 
     Returns
     -------
     x0 : ndarray, shape (n,) or None
-        The orbit's point on the section (None: not found).
+        The orbit's point on the section at ``p_to`` (None: not found).
     period : float
     note : str
         How it was found, or why not.
     """
+    from mmctl.analysis.continuation import _at_equilibrium
     from mmctl.analysis.orbits import shoot_periodic_orbit
 
     o = options or ContinuationOptions()
-    try:
-        sh = shoot_periodic_orbit(problem.field, x_guess, period_guess, problem.section, shift=problem.shift, tol=o.tol,
-                                  max_iter=o.max_newton, rtol=o.rtol, atol=o.atol, magnus_steps=o.magnus_steps)
-    except (RuntimeError, ValueError, np.linalg.LinAlgError, MmctlInputError) as exc:
-        return None, math.nan, f"no orbit found at the value ({exc}): judged by consecutive returns"
-    if not sh.converged:
-        return None, math.nan, f"no orbit found at the value (shooting {sh.message}): judged by consecutive returns"
-    return np.asarray(sh.x0, dtype=float), float(sh.period), (f"the orbit at the value found by shooting "
-                                                             f"(T = {sh.period:.9g}, residual {sh.residual:.1e})")
+    x, T = np.asarray(x_from, dtype=float), float(period_from)
+    sh = None
+    for k in range(1, int(steps) + 1):
+        p = float(p_from) + (float(p_to) - float(p_from)) * k / int(steps)
+        problem = family(p)
+        try:
+            sh = shoot_periodic_orbit(problem.field, x, T, problem.section, shift=problem.shift, tol=o.tol,
+                                      max_iter=o.max_newton, rtol=o.rtol, atol=o.atol, magnus_steps=o.magnus_steps)
+        except (RuntimeError, ValueError, np.linalg.LinAlgError, MmctlInputError) as exc:
+            return None, math.nan, f"no orbit found at {p:.6g} on the way to the value ({exc}): judged by consecutive returns"
+        if not sh.converged:
+            return None, math.nan, (f"no orbit found at {p:.6g} on the way to the value (shooting {sh.message}): judged "
+                                    f"by consecutive returns")
+        if _at_equilibrium(problem, sh.x0):
+            return None, math.nan, (f"the shooting closed on an equilibrium at {p:.6g}, not an orbit: judged by "
+                                    f"consecutive returns")
+        x, T = np.asarray(sh.x0, dtype=float), float(sh.period)
+    return x, T, (f"the orbit at the value followed from the boundary's in {int(steps)} natural steps "
+                  f"(T = {T:.9g}, residual {sh.residual:.1e})")
 
 
 def _with_note(chk: ReturnCheck, note: str) -> ReturnCheck:
@@ -715,8 +739,8 @@ def _margin_by_continuation(loop_of, p0, low, high, *, margin, label, x0_full, s
             v = value * factor
             inside = (v > value) if bound == "lower" else (v < value)
             prob = problem_of(v)
-            # judged against the orbit at v when there is one (shot from the boundary's orbit)
-            ref, _, note = reference_orbit(prob, pt.x0, pt.period, options.continuation)
+            # judged against the orbit at v on the boundary's branch, when there is one
+            ref, _, note = reference_orbit(problem_of, pt.parameter, pt.x0, pt.period, v, options.continuation)
             x_start = np.asarray(pt.x0, dtype=float)
             shift = np.zeros(x_start.size) if prob.shift is None else np.asarray(prob.shift, dtype=float)
             if ref is not None and reference_distances(x_start[None], ref, shift)[0] < options.perturbation:
@@ -1813,14 +1837,7 @@ def delay_margins(loop, x0_full, *, point: str = "input", sim_options=None, opti
         for factor in options.verify_factors:
             v = value * factor
             inside = v < value
-            # the reference: the Padé orbit at v (its plain states), shot from the bracket's stable end
-            fam.guess[int(lo['order'])] = (lo["x0"], lo["period"])
-            at_v = fam.evaluate(v, int(lo['order']))
-            if at_v["converged"]:
-                ref = fam.plain_space.full(at_v["plain_x0"])
-                note = f"the Padé-{int(lo['order'])} orbit at the value found by shooting (T = {at_v['period']:.9g})"
-            else:
-                ref, note = None, f"no Padé-{int(lo['order'])} orbit found at the value ({at_v['message']}): judged by consecutive returns"
+            ref, note = _delay_reference(fam, lo, v)
             chk = _with_note(verify_delay_convergence(
                 loop, v, point, x_start, lo["period"], _full_shift(fam),
                 section=fam.section_value, laps=options.laps, laps_max=options.laps_max, window=window,
@@ -1842,6 +1859,21 @@ def delay_margins(loop, x0_full, *, point: str = "input", sim_options=None, opti
                            "change_last_doubling": change_last,
                            "exponents_at_margin": (lo or {}).get("exponents", np.array([])),
                            "rate_bandwidth": _rate_limiter_bandwidth(getattr(loop, "dynamics", None))})
+
+
+def _delay_reference(fam: _DelayFamily, lo: dict, d: float, *, steps: int = REFERENCE_STEPS) -> tuple:
+    """The Padé orbit at delay ``d`` (its plain loop's full state on the section), followed from the bracket's stable
+    end ``lo`` in ``steps`` natural steps (as :func:`reference_orbit`): ``(state or None, note)``."""
+    order = int(lo["order"])
+    fam.guess[order] = (lo["x0"], lo["period"])
+    for k in range(1, int(steps) + 1):
+        dk = lo["delay"] + (float(d) - lo["delay"]) * k / int(steps)
+        at = fam.evaluate(dk, order)
+        if not at["converged"]:
+            return None, (f"no Padé-{order} orbit found at {dk:.6g} s on the way to the value ({at['message']}): judged "
+                          f"by consecutive returns")
+    return fam.plain_space.full(at["plain_x0"]), (f"the Padé-{order} orbit at the value followed from the bracket's "
+                                                  f"stable end in {int(steps)} natural steps (T = {at['period']:.9g})")
 
 
 def _full_shift(fam: _DelayFamily) -> np.ndarray:
