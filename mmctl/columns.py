@@ -219,6 +219,7 @@ COLUMNS: dict[str, tuple[str, str]] = {
     "wn": ("text", "natural frequencies [rad/s] as a list (display form)"),
     # continuation.csv / boundaries.csv (mmctl continue, mmctl margins; mmctl.analysis.continuation)
     "point": ("1", "index of the point along the continued branch"),
+    "branch": ("text", "which continuation from the nominal value the row belongs to: lower (downwards) or upper (upwards)"),
     "arclength": ("mixed", "pseudo-arclength along the branch (parameter and scaled state)"),
     "stability": ("text", "stable / unstable / neutral / undecided (undecided: the accuracy gates fail near |mu| = 1)"),
     "max_transverse_real": ("1/s", "largest real part of the transverse Floquet exponents"),
@@ -290,6 +291,8 @@ COLUMNS: dict[str, tuple[str, str]] = {
                               "from the orbit at the verified value, found by shooting) or 'consecutive returns' (no orbit there)"),
     "start_distance": ("mixed", "the start's max-norm distance from the orbit at the verified value (state units; empty when "
                                 "measured between consecutive returns)"),
+    "run_distance": ("mixed", "max-norm distance a verification run judged at that lap (state units): from the orbit at the value "
+                              "(lap 0: the start) or from the previous return, as measured_from says"),
     "first_return_distance": ("mixed", "largest max-norm distance (measured_from) in the first window (state units)"),
     "last_return_distance": ("mixed", "largest max-norm distance (measured_from) in the last window (state units)"),
     "window": ("count", "consecutive returns per window: one oscillation 2 pi / dist(2 theta, 2 pi Z) of the leading multiplier's "

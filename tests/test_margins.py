@@ -199,3 +199,32 @@ def test_saturation_margin_of_the_orbit_matches_a_simulation():
     frame = saturation_frame(limited, nominal, samples=2000)
     np.testing.assert_allclose(frame["saturation_margin"].to_numpy()[:3], 2.0, rtol=1e-3)
     assert list(frame["saturates"]) == [False, False, False, True]
+
+
+@pytest.mark.slow
+def test_cli_margins_writes_every_verification_distance_and_its_figure(tmp_path, capsys):
+    """verification_returns.csv holds every distance each run judged: its window maxima, start and ratio are
+    verification.csv's (recomputed here from the lap-by-lap rows); the figure of them is a real SVG and PNG."""
+    import xml.etree.ElementTree as ET
+
+    import pandas as pd
+
+    out = tmp_path / "u4"
+    assert main(["margins", "orbit-circle-l0.5", "--channels", "4", "--gain-range", "0.08,1.5", "--offsets", "off",
+                 "--delay", "none", "--out", str(out), "--quiet"]) == 0
+    runs = pd.read_csv(out / "verification.csv")
+    laps = pd.read_csv(out / "verification_returns.csv")
+    assert len(runs) == 2 and runs["agrees"].all()
+    for r in runs.itertuples():
+        d = laps[(laps["bound"] == r.bound) & (laps["factor"] == r.factor)].sort_values("lap")
+        assert set(d["measured_from"]) == {r.measured_from} == {"orbit at the value"}
+        x, w = d["run_distance"].to_numpy(), int(r.window)
+        assert list(d["lap"]) == list(range(len(x))) and len(x) == r.laps_watched + 1  # the start, then one per lap
+        assert x[0] == pytest.approx(r.start_distance, rel=1e-9)
+        assert x[:w].max() == pytest.approx(r.first_return_distance, rel=1e-9)
+        assert x[-w:].max() == pytest.approx(r.last_return_distance, rel=1e-9)
+        assert (x[-w:].max() / x[:w].max()) ** (1.0 / (len(x) - w)) == pytest.approx(r.ratio, rel=1e-9)
+    assert ET.parse(out / "verification.svg").getroot().tag.endswith("svg")
+    assert (out / "verification.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    columns = pd.read_csv(out / "columns.csv")
+    assert not (columns["unit"] == "?").any()

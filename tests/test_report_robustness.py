@@ -148,3 +148,13 @@ def test_report_robustness_section(tmp_path, capsys):
     report = parse_report(out / "index.html")
     html = (out / "index.html").read_text(encoding="utf-8")
     assert 'id="robustness"' in html and 'id="table-robustness-margins"' in html and 'id="table-robustness-verification"' in html
+    # the stability chart (both branches of the all-channel gain) and the verification runs lap by lap, in that section
+    branches = pd.read_csv(out / "robustness_continuation.csv")
+    assert set(branches["branch"]) == {"lower", "upper"} and branches["parameter"].is_monotonic_increasing
+    assert branches["parameter"].min() <= gm.lower and 1.0 in set(branches["parameter"].round(12))
+    laps = pd.read_csv(out / "robustness_verification_returns.csv")
+    assert len(laps.groupby(["quantity", "channel", "bound", "factor"])) == len(verification)
+    section = html[html.index('<section id="robustness">'):html.index('<section id="provenance">')]
+    for fid in ("fig-robustness-stability", "fig-robustness-verification"):
+        assert f'<figure id="{fid}"' in section and report.figures[fid]["svg"]
+        assert (out / f"{fid}.svg").is_file() and (out / f"{fid}.png").is_file()

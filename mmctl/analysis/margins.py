@@ -38,6 +38,7 @@ from mmctl.errors import MmctlInputError
 __all__ = ["orbit_input_peaks", "saturation_frame", "SATURATION_COLUMNS", "MarginOptions", "Verification", "Margin", "gain_margins", "mismatch_margins", "orbit_residual_distance",
            "MISMATCH_PARAMETERS", "verify_orbit_convergence", "MARGIN_COLUMNS", "ReturnCheck", "oscillation_window",
            "return_trend", "reference_orbit", "reference_distances", "REFERENCE_FLOOR", "REFERENCE_STEPS",
+           "VERIFICATION_RETURN_COLUMNS", "verification_returns_frame",
            "VERIFICATION_COLUMNS", "DelayOptions", "delay_margins", "verify_delay_convergence",
            "linear_delay_margins", "DELAY_COLUMNS", "DELAY_POINT_EXPLANATIONS", "delay_explanation", "delay_frame"]
 
@@ -48,6 +49,10 @@ MARGIN_COLUMNS = ("quantity", "channel", "nominal", "lower", "lower_type", "lowe
 VERIFICATION_COLUMNS = ("quantity", "channel", "bound", "value", "factor", "side", "expected", "converged", "decided",
                         "agrees", "ratio", "measured_from", "start_distance", "first_return_distance",
                         "last_return_distance", "laps_watched", "window", "evidence")
+
+#: Columns of ``verification_returns.csv``.
+VERIFICATION_RETURN_COLUMNS = ("quantity", "channel", "bound", "factor", "value", "side", "measured_from", "lap",
+                               "run_distance")
 
 #: Columns of ``saturation.csv``.
 SATURATION_COLUMNS = ("input", "max_abs_u_on_orbit", "u_max", "saturation_margin", "saturates")
@@ -142,6 +147,8 @@ class Verification:
     window: int = 1
     measured_from: str = "consecutive returns"
     start_distance: float = float("nan")
+    #: every distance judged, in lap order (:attr:`ReturnCheck.distances`): ``verification_returns.csv``
+    distances: tuple = field(default=(), repr=False, compare=False)
 
     @property
     def agrees(self) -> bool:
@@ -224,7 +231,7 @@ def _verification(chk: ReturnCheck, *, margin, channel, bound, value, factor, in
                         side="inside" if inside else "outside", expected=inside, converged=chk.converged, ratio=chk.ratio,
                         first_return_distance=chk.first, last_return_distance=chk.last, laps=chk.laps,
                         evidence=chk.evidence, decided=chk.decided, window=chk.window, measured_from=chk.measured_from,
-                        start_distance=chk.start)
+                        start_distance=chk.start, distances=tuple(chk.distances))
 
 
 def _check_laps(prefix: str, laps, laps_max, decisive) -> None:
@@ -284,6 +291,9 @@ class ReturnCheck(NamedTuple):
         orbit there: e.g. beyond a fold).
     start : float
         The start's distance from the orbit at the verified value (NaN: measured between returns).
+    distances : tuple of float
+        Every distance judged, in lap order (:data:`FROM_ORBIT`: the start's first, then each
+        return's; :data:`FROM_RETURNS`: between return j - 1 and j, the start being return 0).
     """
 
     converged: bool
@@ -296,6 +306,7 @@ class ReturnCheck(NamedTuple):
     evidence: str
     measured_from: str = FROM_RETURNS
     start: float = math.nan
+    distances: tuple = ()
 
 
 def oscillation_window(multiplier, *, cap: int = MAX_WINDOW, laps_max: int = 64) -> int:
@@ -428,6 +439,14 @@ def _reference_start(reference, x_start, shift, floor) -> tuple:
     return FROM_ORBIT, float(reference_distances(x_start[None], ref, shift)[0])
 
 
+def _distances_so_far(points, reference, shift) -> tuple:
+    """The distances a run's returns so far give (from ``reference``, or between consecutive ones) as floats."""
+    pts = np.asarray(points, dtype=float).reshape(len(points), -1)
+    if reference is not None:
+        return tuple(float(x) for x in reference_distances(pts, reference, shift))
+    return tuple(float(x) for x in _return_distances(pts, shift)) if len(pts) > 1 else ()
+
+
 def _judge(dist, laps, laps_max, window, decisive, what, *, reference: bool = False, floor: float = 1e-11):
     """A :class:`ReturnCheck` from the distances so far, or None to watch more laps.
 
@@ -442,7 +461,7 @@ def _judge(dist, laps, laps_max, window, decisive, what, *, reference: bool = Fa
 
     def check(converged, ratio, first, last, decided, text):
         return ReturnCheck(bool(converged), float(ratio), float(first), float(last), laps, window, bool(decided),
-                           f"{what}: {text}", measured, start)
+                           f"{what}: {text}", measured, start, tuple(float(x) for x in dist))
 
     if n and not np.all(np.isfinite(dist)):
         return check(False, math.nan, dist[0], dist[-1], True, "non-finite returns")
@@ -538,8 +557,9 @@ def verify_orbit_convergence(problem, x_start, period, *, laps: int = 8, laps_ma
 
     measured, start = _reference_start(reference, x_start, shift, floor)
 
-    def fail(text):
-        return ReturnCheck(False, math.nan, math.nan, math.nan, target, window, True, text, measured, start)
+    def fail(text):  # the distances of the returns found so far are kept (verification_returns.csv)
+        return ReturnCheck(False, math.nan, math.nan, math.nan, target, window, True, text, measured, start,
+                           _distances_so_far(pts, reference, shift))
 
     while True:
         span = (target + 0.5) * period - t_done
@@ -886,6 +906,30 @@ def saturation_frame(loop, orbit_analysis, *, samples: int = 512) -> pd.DataFram
 def margins_frame(margins) -> pd.DataFrame:
     """``margins.csv`` (:data:`MARGIN_COLUMNS`)."""
     return pd.DataFrame([m.row() for m in margins], columns=list(MARGIN_COLUMNS))
+
+
+def verification_returns_frame(margins) -> pd.DataFrame:
+    """``verification_returns.csv`` (:data:`VERIFICATION_RETURN_COLUMNS`): every distance each verification run judged.
+
+    Parameters
+    ----------
+    margins : list of Margin
+
+    Returns
+    -------
+    pandas.DataFrame
+        One row per run and lap: ``lap`` 0 is the start (its distance from the orbit at the value;
+        no row when measured between consecutive returns, whose first distance is lap 1's).
+    """
+    rows = []
+    for m in margins:
+        for v in m.verification:
+            first_lap = 0 if v.measured_from == FROM_ORBIT else 1
+            for j, dist in enumerate(v.distances):
+                rows.append({"quantity": m.margin, "channel": m.channel, "bound": v.bound, "factor": v.factor,
+                             "value": v.value, "side": v.side, "measured_from": v.measured_from, "lap": first_lap + j,
+                             "run_distance": dist})
+    return pd.DataFrame(rows, columns=list(VERIFICATION_RETURN_COLUMNS))
 
 
 def verification_frame(margins) -> pd.DataFrame:
@@ -1708,11 +1752,12 @@ def verify_delay_convergence(loop, delay, point, x_start, period, shift, *, sect
         run = simulate_delay(loop, x_start, float(delay), point=point, t_final=(target + 0.5) * period, section=s,
                              direction=direction, section_check=on_section, rtol=rtol, atol=atol, det_min=det_min,
                              margin_min=margin_min, diverge=bound, max_rhs=int(max_rhs * max(1.0, target / laps)))
-        if not run.stop_reason.completed:
-            return ReturnCheck(False, math.nan, math.nan, math.nan, target, window, True,
-                               f"the delay-differential run stopped: {run.message}", measured, start)
         keep = run.section_times > 0.5 * period
         pts = np.vstack([x_start[None], run.section_states[keep]])
+        if not run.stop_reason.completed:
+            return ReturnCheck(False, math.nan, math.nan, math.nan, target, window, True,
+                               f"the delay-differential run stopped: {run.message}", measured, start,
+                               _distances_so_far(pts, reference, shift))
         what = f"delay-differential run ({run.n_rhs} field evaluations)"
         if reference is None:
             check = _judge(_return_distances(pts, shift), target, laps_max, window, decisive, what)

@@ -16,7 +16,8 @@ fixed) the same way, from its nominal value p0 down to 0.2 p0 and up to 5 p0 (``
 and the residual distance of the true end effector to the path on the orbit is reported (at p0
 and the largest over the stable interval).  Writes
 ``margins.csv`` (one row per margin: the interval, the boundary types, verified), ``verification.csv``
-(every verification run with its evidence), ``nominal_floquet.csv`` (the exponents at k = 1:
+(every verification run with its evidence), ``verification_returns.csv`` (every distance each run judged, lap by
+lap) and the figure ``verification.svg`` / ``.png`` of them, ``nominal_floquet.csv`` (the exponents at k = 1:
 those of ``mmctl orbit``), ``saturation.csv`` (per input the peak force on the orbit, the
 ``[actuators]`` limit and the margin u_max / peak), ``continuation_<channel>_<lower|upper>.csv`` (``continuation_mismatch_<parameter>_...`` for the mismatch) and ``report.txt``.
 With ``--offsets on`` (``auto``, the default: when the scenario's ``[actuators] u_max`` or ``rate_max`` is finite)
@@ -203,7 +204,8 @@ def offset_lines(offsets) -> list[str]:
 def run(args) -> int:
     """Run ``mmctl margins``."""
     from mmctl.analysis.margins import (MarginOptions, OffsetOptions, gain_margins, margins_frame, mismatch_margins,
-                                        offset_margins, offset_margins_frame, offset_runs_frame, verification_frame)
+                                        offset_margins, offset_margins_frame, offset_runs_frame, verification_frame,
+                                        verification_returns_frame)
     from mmctl.analysis.orbits import analyze_orbit
     from mmctl.run import run_scenario
     from mmctl.scenario import load_scenario
@@ -315,6 +317,13 @@ def run(args) -> int:
             margins += delays
         folder.write_csv("margins.csv", margins_frame(margins), index=False, float_format=fmt)
         folder.write_csv("verification.csv", verification_frame(margins), index=False, float_format=fmt)
+        returns = verification_returns_frame(margins)
+        folder.write_csv("verification_returns.csv", returns, index=False, float_format=fmt)
+        if len(returns):
+            from mmctl.report.figures import verification_figure
+            from mmctl.report.runfiles import write_figure
+
+            write_figure(verification_figure(returns), folder, "verification")
         for m in margins:
             if m.margin == "input delay":
                 lines.extend(_delay_lines(m, linear))

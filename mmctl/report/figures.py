@@ -454,3 +454,44 @@ def stability_chart(points, boundaries=None, *, parameter_name: str = "p"):
     axes[1].legend(loc="best", fontsize=7)
     fig.tight_layout()
     return fig
+
+
+def verification_figure(returns):
+    """The verification runs' distances lap by lap: one panel per margin end, 0.95x and 1.05x beside each other.
+
+    Parameters
+    ----------
+    returns : pandas.DataFrame
+        ``verification_returns.csv`` (:func:`mmctl.analysis.margins.verification_returns_frame`):
+        ``quantity, channel, bound, factor, side, measured_from, lap, run_distance``.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        Log-scale distance against the lap; inside runs (must converge) green circles, outside
+        runs (must not) red squares; the title names the margin end and what was measured.
+    """
+    keys = list(dict.fromkeys(zip(returns["quantity"], returns["channel"], returns["bound"])))
+    fig, axes = plt.subplots(max(len(keys), 1), 1, figsize=(_WIDTH, 2.2 * max(len(keys), 1)), squeeze=False)
+    for ax, (quantity, channel, bound) in zip(axes[:, 0], keys):
+        sel = returns[(returns["quantity"] == quantity) & (returns["channel"] == channel) & (returns["bound"] == bound)]
+        measured = ", ".join(dict.fromkeys(sel["measured_from"].astype(str)))
+        for (factor, side), run in sel.groupby(["factor", "side"], sort=True):
+            d = np.asarray(run["run_distance"], dtype=float)
+            shown = np.where(d > 0, d, np.nan)  # a zero distance has no place on a log axis
+            style = "C2o-" if side == "inside" else "C3s-"
+            ax.plot(np.asarray(run["lap"]), shown, style, ms=3, lw=0.8, mfc="none",
+                    label=f"{factor:g}x ({side}: must {'converge' if side == 'inside' else 'not converge'})")
+        ax.set_yscale("log")
+        ax.set_title(f"{quantity} [{channel}], {bound} end: distance from the {measured}", fontsize=8)
+        ax.set_ylabel("max-norm distance", fontsize=8)
+        ax.grid(True, alpha=0.3, which="both")
+        ax.tick_params(labelsize=7)
+        ax.legend(loc="best", fontsize=7)
+    axes[-1, 0].set_xlabel("lap (Poincare return; 0: the start)", fontsize=8)
+    from matplotlib.ticker import MaxNLocator
+
+    for ax in axes[:, 0]:
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+    fig.tight_layout()
+    return fig

@@ -209,6 +209,10 @@ def _designed_poles(loop) -> list:
         return []
 
 
+#: Figures whose id starts so are shown in the Robustness section (the others under Figures).
+ROBUSTNESS_FIGURE_PREFIX = "fig-robustness"
+
+
 def build_figures(rv, *, files: dict | None = None) -> list[Figure]:
     """The report's figures, each from the CSVs it names (a figure that does not apply says why).
 
@@ -291,6 +295,25 @@ def build_figures(rv, *, files: dict | None = None) -> list[Figure]:
         ))
     else:
         out.append(Figure("fig-floquet", "Floquet exponents of the periodic orbit", "", ("floquet.csv",), reason=_why(rv, "orbit")))
+    if "robustness_continuation.csv" in f:
+        bounds = f.get("robustness_boundaries.csv")
+        out.append(Figure(
+            "fig-robustness-stability", "Stability chart: the orbit continued in the input gain k (all channels)",
+            "Transverse Floquet exponents along the continuation from k = 1 down and up (both branches), the boundaries "
+            "marked (dashed): where the orbit stops being orbitally asymptotically stable or stops existing.",
+            ("robustness_continuation.csv",) + (("robustness_boundaries.csv",) if bounds is not None and len(bounds) else ()),
+            _svg(F.stability_chart(f["robustness_continuation.csv"], bounds if bounds is not None and len(bounds) else None,
+                                   parameter_name="input gain k (all channels)"), "fig-robustness-stability"),
+        ))
+    if "robustness_verification_returns.csv" in f and len(f["robustness_verification_returns.csv"]):
+        out.append(Figure(
+            "fig-robustness-verification", "Verification runs: distance lap by lap",
+            "Each margin end's runs at 0.95x and 1.05x: the distance of every Poincaré return from the orbit at the run's "
+            "value (lap 0: the start), or between consecutive returns where no orbit was found (the panel's title says "
+            "which); inside runs must converge, outside runs must not.",
+            ("robustness_verification_returns.csv",),
+            _svg(F.verification_figure(f["robustness_verification_returns.csv"]), "fig-robustness-verification"),
+        ))
     return out
 
 
@@ -505,9 +528,10 @@ def render_report(rv, *, figures=None) -> str:
         robot_table=robot_table,
         scenario_tables=scenario_tables,
         toml=scenario_to_toml(rv.scenario),
-        figures=figures,
+        figures=[fig for fig in figures if not fig.id.startswith(ROBUSTNESS_FIGURE_PREFIX)],
         tables=_tables(rv),
         robustness_tables=_robustness_tables(rv),
+        robustness_figures=[fig for fig in figures if fig.id.startswith(ROBUSTNESS_FIGURE_PREFIX)],
         unavailable=_unavailable(rv),
         orbit_message=rv.sections["orbit"].message,
         provenance=html_table(rv.frames["provenance.csv"], "provenance.csv", id="table-provenance", caption="Provenance"),

@@ -444,7 +444,8 @@ def _excitation(loop, result, options: ReviewOptions):
 def _robustness(run: Run, options: ReviewOptions):
     """The orbit's nonlinear margins (:mod:`mmctl.analysis.margins`): input gain (all channels) and plant mismatch.
 
-    Returns ``(margins frame, verification frame)``; bounded by ``options.robustness_timeout``
+    Returns ``(margins, verification, delay, verification returns, continuation, boundaries)`` frames (the last
+    two: the all-channel gain's branches, :func:`gain_continuation_frames`); bounded by ``options.robustness_timeout``
     (a forked child, like the orbit analysis).  The gain range searched covers
     :math:`[1/(2x), 2x]` for ``[requirements] min_gain_margin = x`` (at least [0.05, 5]), so an
     end with no loss in range is beyond the requirement.
@@ -458,7 +459,7 @@ def _robustness(run: Run, options: ReviewOptions):
                        "switched off (--robustness on, or [requirements] min_gain_margin / min_delay_margin, runs the "
                        "margins: minutes)")
     from mmctl.analysis.margins import (DelayOptions, MarginOptions, delay_frame, delay_margins, gain_margins, linear_delay_margins,
-                                        margins_frame, mismatch_margins, verification_frame)
+                                        margins_frame, mismatch_margins, verification_frame, verification_returns_frame)
 
     x = requirements.min_gain_margin if wanted_gain else 2.0
     margin_options = MarginOptions(gain_range=(min(0.05, 0.5 / x), max(5.0, 2.0 * x)), channels=("all",))
@@ -472,9 +473,45 @@ def _robustness(run: Run, options: ReviewOptions):
         delays = [delay_margins(run.loop, run.x0, point=pt, sim_options=run.options, options=delay_options)
                   for pt in ("input", "linearized")]
         ms += delays
-        return margins_frame(ms), verification_frame(ms), delay_frame(delays, linear_delay_margins(run.loop))
+        branches, bounds = gain_continuation_frames(ms[0]) if ms else (pd.DataFrame(), pd.DataFrame())
+        return (margins_frame(ms), verification_frame(ms), delay_frame(delays, linear_delay_margins(run.loop)),
+                verification_returns_frame(ms), branches, bounds)
 
     return run_bounded(compute, options.robustness_timeout)
+
+
+def gain_continuation_frames(margin) -> tuple:
+    """``robustness_continuation.csv`` and ``robustness_boundaries.csv`` of a margin found by continuation.
+
+    Parameters
+    ----------
+    margin : mmctl.analysis.margins.Margin
+        With its two continuations (downwards and upwards from the nominal value).
+
+    Returns
+    -------
+    continuation : pandas.DataFrame
+        Both branches' points (``continuation.csv`` of :meth:`ContinuationResult.frame`), a column
+        ``branch`` (``lower`` / ``upper``) first, sorted by the parameter.
+    boundaries : pandas.DataFrame
+        Every boundary the two found (``boundaries.csv``), with ``branch``.
+    """
+    points, bounds = [], []
+    for res, branch in zip(margin.continuation, ("lower", "upper")):
+        frame = res.frame()
+        if len(frame):
+            points.append(frame.assign(branch=branch))
+        b = res.boundaries_frame()
+        if len(b):
+            bounds.append(b.assign(branch=branch))
+    cont = pd.concat(points, ignore_index=True) if points else pd.DataFrame()
+    if len(cont):
+        cont = cont[["branch"] + [c for c in cont.columns if c != "branch"]].sort_values("parameter", kind="stable")
+        cont = cont.reset_index(drop=True)
+    bnd = pd.concat(bounds, ignore_index=True) if bounds else pd.DataFrame()
+    if len(bnd):
+        bnd = bnd[["branch"] + [c for c in bnd.columns if c != "branch"]]
+    return cont, bnd
 
 
 def _robustness_offsets(run: Run, options: ReviewOptions):
@@ -688,7 +725,12 @@ def review(run: Run | Scenario, *, options: ReviewOptions | None = None, echo: C
 
     sec = add("robustness", lambda: _robustness(run, options))
     if sec.ok:
-        frames["robustness_margins.csv"], frames["robustness_verification.csv"], frames["robustness_delay.csv"] = sec.data
+        (frames["robustness_margins.csv"], frames["robustness_verification.csv"], frames["robustness_delay.csv"],
+         returns, branches, bounds) = sec.data
+        frames["robustness_verification_returns.csv"] = returns
+        if len(branches):
+            frames["robustness_continuation.csv"] = branches
+            frames["robustness_boundaries.csv"] = bounds
     sec = add("robustness_offsets", lambda: _robustness_offsets(run, options))
     if sec.ok:
         frames["robustness_offsets.csv"], frames["robustness_offset_runs.csv"] = sec.data
