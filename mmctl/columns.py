@@ -226,6 +226,7 @@ COLUMNS: dict[str, tuple[str, str]] = {
     "domain_margin": ("1", "smallest distance to the controller's domain boundary along the orbit (det, margin, gap)"),
     "newton_iterations": ("1", "corrector iterations of the shooting problem"),
     "residual": ("mixed", "final residual of the shooting problem"),
+    "converged_on": ("text", "the corrector's acceptance: residual (<= tol) or step (Newton step <= tol at the residual floor of a strongly unstable orbit)"),
     "gate_trivial_distance": ("1", "|mu_trivial - 1|: distance of the trivial Floquet multiplier to 1"),
     "gate_liouville_relative": ("1", "relative Liouville residual: |sum of exponents - mean divergence| / scale"),
     "gate_doubling_spread": ("1/s", "largest change of a reported exponent when the monodromy steps (Magnus or Radau IIA) are doubled"),

@@ -67,7 +67,7 @@ import numpy as np
 import pandas as pd
 
 from mmctl.analysis.floquet import FloquetOptions, FloquetResult, central_difference_jacobian, floquet_analysis, integrate_orbit, monodromy_factors
-from mmctl.analysis.orbits import shoot_periodic_orbit
+from mmctl.analysis.orbits import STALL_FACTOR, _n_steps, _step_candidate, shoot_periodic_orbit, step_acceptance
 from mmctl.errors import MmctlInputError
 
 __all__ = [
@@ -267,6 +267,9 @@ class ContinuationPoint:
     floquet : FloquetResult
     orbit : callable
         Dense orbit over one period.
+    converged_on : str
+        The corrector's acceptance rule: ``"residual"`` or ``"step"`` (the Newton step at the
+        amplified integration floor, :func:`~mmctl.analysis.orbits.step_acceptance`).
     """
 
     parameter: float
@@ -285,6 +288,7 @@ class ContinuationPoint:
     residual: float
     floquet: FloquetResult = field(repr=False)
     orbit: object = field(default=None, repr=False)
+    converged_on: str = "residual"
 
     @property
     def y(self) -> np.ndarray:
@@ -399,7 +403,8 @@ class ContinuationResult:
             row = {"point": k, "parameter": pt.parameter, "period": pt.period, "arclength": pt.arclength,
                    "stability": pt.stability, "max_transverse_real": pt.max_transverse_real,
                    "tangent_parameter": pt.tangent_parameter, "domain_margin": pt.domain_margin,
-                   "newton_iterations": pt.newton_iterations, "residual": pt.residual}
+                   "newton_iterations": pt.newton_iterations, "residual": pt.residual,
+                   "converged_on": pt.converged_on}
             row.update(pt.gates.as_dict() if pt.gates is not None else {})
             for i, (e, lab, bm) in enumerate(zip(pt.exponents, pt.attribution, pt.block_mean)):
                 row[f"exponent_real_{i}"] = e.real
@@ -455,7 +460,8 @@ def _default_attribute(fl: FloquetResult, period: float) -> list:
     return ["phase (trivial multiplier)" if i == fl.trivial_index else f"mode {i}" for i in range(fl.n)]
 
 
-def _make_point(problem: PeriodicProblem, p, x0, T, orbit, *, s, tangent_p, iterations, residual, fl_opts) -> ContinuationPoint:
+def _make_point(problem: PeriodicProblem, p, x0, T, orbit, *, s, tangent_p, iterations, residual, fl_opts,
+                converged_on: str = "residual") -> ContinuationPoint:
     fl = floquet_analysis(problem.field, T, x0, orbit=orbit, options=fl_opts)
     labels = (problem.attribute or _default_attribute)(fl, T)
     ti = fl.trivial_index
@@ -469,6 +475,7 @@ def _make_point(problem: PeriodicProblem, p, x0, T, orbit, *, s, tangent_p, iter
         exponents=fl.exponents[order], attribution=tuple(labels[i] for i in order), block_mean=fl.block_mean[order],
         max_transverse_real=fl.max_transverse_real, stability=fl.stability, gates=fl.gates, tangent_parameter=float(tangent_p),
         domain_margin=margin, newton_iterations=int(iterations), residual=float(residual), floquet=fl, orbit=orbit,
+        converged_on=converged_on,
     )
 
 
@@ -548,13 +555,18 @@ def _tangent(A, orient) -> np.ndarray:
 def _correct_arclength(fam: _Family, y_pred, direction, options: ContinuationOptions):
     """Newton on :math:`G(y) = 0` (the hyperplane through ``y_pred`` normal to ``direction``).
 
-    Returns ``(y, orbit, iterations, residual, rows)`` or None with a message.
+    Accepted when the residual and the arclength condition are below ``tol``, or on the Newton
+    step at a stalled residual (:func:`~mmctl.analysis.orbits.step_acceptance`, the step's max norm
+    over :math:`(x_0, T, p)`, with the arclength condition below ``tol``).
+
+    Returns ``(y, orbit, iterations, residual, rows, converged_on)`` or None with a message.
     """
     y = np.asarray(y_pred, dtype=float).copy()
     n = y.size - 2
     J = None
     prev = math.inf
     history = []
+    steps = []
     for it in range(options.max_newton + 1):
         x, T, p = y[:n], y[n], y[n + 1]
         if not (T > 0 and math.isfinite(T)) or not np.all(np.isfinite(y)):
@@ -573,10 +585,12 @@ def _correct_arclength(fam: _Family, y_pred, direction, options: ContinuationOpt
             if _at_equilibrium(fam.problem(p), x):
                 return None, "the corrector converged to an equilibrium, not a periodic orbit"
             rows = fam.bordered_rows(p, x, T, sol)  # at the corrected point (the tangent, the fold test)
-            return (y, sol, it, res, rows), f"converged in {it} Newton iteration(s)"
-        if it == options.max_newton:
-            return None, f"no convergence in {options.max_newton} Newton iterations (residuals {', '.join(f'{v:.1e}' for v in history)})"
-        if J is None or res > 0.3 * prev:
+            return (y, sol, it, res, rows, "residual"), f"converged in {it} Newton iteration(s)"
+        candidate = _step_candidate(history, steps, options.tol) and abs(h) <= options.tol
+        no_conv = f"no convergence in {options.max_newton} Newton iterations (residuals {', '.join(f'{v:.1e}' for v in history)})"
+        if it == options.max_newton and not candidate:
+            return None, no_conv
+        if J is None or res > STALL_FACTOR * prev:
             try:
                 rows = fam.bordered_rows(p, x, T, sol)
             except (RuntimeError, ValueError, MmctlInputError) as exc:
@@ -587,6 +601,17 @@ def _correct_arclength(fam: _Family, y_pred, direction, options: ContinuationOpt
             delta = np.linalg.solve(J, -np.concatenate([r, [sx, h]]))
         except np.linalg.LinAlgError:
             return None, "singular bordered Jacobian"
+        steps.append(float(np.max(np.abs(delta))))
+        if candidate:
+            # a stalled iterate refreshed J above: J[:n, :n] + I is the monodromy at this iterate
+            accepted = step_acceptance(history, steps, J[:n, :n] + np.eye(n), n_steps=_n_steps(sol), x=x, tol=options.tol,
+                                       rtol=options.rtol, atol=options.atol)
+            if accepted:
+                if _at_equilibrium(fam.problem(p), x):
+                    return None, "the corrector converged to an equilibrium, not a periodic orbit"
+                return (y, sol, it, res, J[:n + 1], "step"), accepted
+        if it == options.max_newton:
+            return None, f"{no_conv}; the last Newton step {steps[-1]:.1e}"
         step = float(np.max(np.abs(delta)))
         if step > 0.5:
             delta *= 0.5 / step
@@ -614,7 +639,7 @@ def _correct_natural(fam: _Family, y_pred, options: ContinuationOptions):
     if _at_equilibrium(prob, sh.x0):
         return None, "the shooting converged to an equilibrium, not a periodic orbit"
     y = np.concatenate([sh.x0, [sh.period, p]])
-    return (y, sh.orbit, sh.iterations, sh.residual, None), sh.message
+    return (y, sh.orbit, sh.iterations, sh.residual, None, sh.converged_on), sh.message
 
 
 # ----------------------------------------------------------------------------- the continuation
@@ -668,7 +693,7 @@ def continue_orbit(family, x0, period, p_start: float, p_end: float, *, paramete
     first, msg = _correct_natural(fam, np.concatenate([x0, [float(period), p_start]]), options)
     if first is None:
         raise MmctlInputError("continuation.start", f"no periodic orbit at {parameter_name} = {p_start:g}: {msg}")
-    y, orbit, its, res, _ = first
+    y, orbit, its, res, _, conv_on = first
     arclength = options.method == "arclength"
     tangent = None
     if arclength:
@@ -676,7 +701,7 @@ def continue_orbit(family, x0, period, p_start: float, p_end: float, *, paramete
         tangent = _tangent(rows, np.r_[np.zeros(n + 1), sense])
     pt = _make_point(fam.problem(p_start), p_start, y[:n], y[n], orbit, s=0.0,
                      tangent_p=tangent[-1] if tangent is not None else float("nan"), iterations=its, residual=res,
-                     fl_opts=options.floquet)
+                     fl_opts=options.floquet, converged_on=conv_on)
     points = [pt]
     if progress:
         progress(pt)
@@ -739,7 +764,7 @@ def continue_orbit(family, x0, period, p_start: float, p_end: float, *, paramete
                 status, message = ContinuationStatus.LOST, f"the orbit is lost after {parameter_name} = {last.parameter:.9g}: {msg}"
                 break
             continue
-        y_new, orbit, its, res, rows = out
+        y_new, orbit, its, res, rows, conv_on = out
         tangent_p = float("nan")
         if arclength:
             if rows is None:
@@ -748,7 +773,7 @@ def continue_orbit(family, x0, period, p_start: float, p_end: float, *, paramete
             tangent_p = float(t_new[-1])
         s_new = points[-1].arclength + float(np.linalg.norm(y_new - y_cur))
         new = _make_point(fam.problem(y_new[-1]), y_new[-1], y_new[:n], y_new[n], orbit, s=s_new, tangent_p=tangent_p,
-                          iterations=its, residual=res, fl_opts=options.floquet)
+                          iterations=its, residual=res, fl_opts=options.floquet, converged_on=conv_on)
         prev_pt = points[-1]
         points.append(new)
         if progress:
@@ -844,14 +869,14 @@ def _point_on_chord(fam, a: ContinuationPoint, b: ContinuationPoint, theta, opti
         out, msg = _correct_natural(fam, y_pred, options)
     if out is None:
         return None, msg
-    y, orbit, its, res, rows = out
+    y, orbit, its, res, rows, conv_on = out
     tangent_p = float("nan")
     if options.method == "arclength":
         if rows is None:
             rows = fam.bordered_rows(y[-1], y[:n], y[n], orbit)
         tangent_p = float(_tangent(rows, chord)[-1])
     pt = _make_point(fam.problem(y[-1]), y[-1], y[:n], y[n], orbit, s=a.arclength + theta * length, tangent_p=tangent_p,
-                     iterations=its, residual=res, fl_opts=fl_opts)
+                     iterations=its, residual=res, fl_opts=fl_opts, converged_on=conv_on)
     return pt, msg
 
 
@@ -935,7 +960,7 @@ def _refresh(fam, pt: ContinuationPoint, options) -> ContinuationPoint:
     if pt.gates is not None and pt.gates.magnus_steps[1:] == () and options.floquet.check_doubling:
         return _make_point(fam.problem(pt.parameter), pt.parameter, pt.x0, pt.period, pt.orbit, s=pt.arclength,
                            tangent_p=pt.tangent_parameter, iterations=pt.newton_iterations, residual=pt.residual,
-                           fl_opts=options.floquet)
+                           fl_opts=options.floquet, converged_on=pt.converged_on)
     return pt
 
 

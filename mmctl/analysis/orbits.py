@@ -63,6 +63,7 @@ __all__ = [
     "InternalMode",
     "OrbitAnalysis",
     "shoot_periodic_orbit",
+    "step_acceptance",
     "analyze_orbit",
     "FLOQUET_COLUMNS",
 ]
@@ -378,6 +379,12 @@ class ShootingResult:
     message : str
     orbit : object
         Dense solution over one period (``orbit(t)`` of shape (n, ...)), or None.
+    converged_on : str
+        Which rule accepted: ``"residual"`` (:math:`\\max|F| \\le` ``tol``), ``"step"`` (the Newton
+        step at a residual floor, :func:`step_acceptance`), ``""`` when not converged.
+    steps : tuple of float
+        The max norm over :math:`(\\delta x, \\delta T)` of each Newton correction computed (before
+        the step limit), in order; the last belongs to the returned point when ``converged_on`` is ``"step"``.
     """
 
     x0: np.ndarray
@@ -389,6 +396,95 @@ class ShootingResult:
     monodromy_updates: int
     message: str
     orbit: object = field(default=None, repr=False)
+    converged_on: str = ""
+    steps: tuple = ()
+
+
+#: An iteration whose residual is above this factor times the previous one made no Newton progress
+#: (the same factor refreshes the chord monodromy, so a stalled iterate has a fresh Jacobian).
+STALL_FACTOR = 0.3
+#: The step rule's residual may be at most this multiple of the predicted floor ...
+FLOOR_FACTOR = 10.0
+#: ... and at most this multiple of ``tol`` in absolute terms (never a large residual).
+FLOOR_MAX_TOL = 1e3
+
+
+def _n_steps(sol) -> int:
+    """Accepted integration steps of a dense solution (``OdeSolution`` or ``DenseOrbit``)."""
+    ts = getattr(sol, "ts", None)
+    return max(1, len(ts) - 1) if ts is not None else 1
+
+
+def step_acceptance(history, steps, M, *, n_steps: int, x, tol: float, rtol: float, atol: float) -> str | None:
+    """Accept a Newton iterate on its step when the residual sits on the amplified integration floor.
+
+    The shooting residual :math:`F_h = F + (e, 0)` carries the integration error :math:`e` of the
+    flow over one period.  The smooth part of :math:`e` only moves the zero (Newton converges to the
+    numerical orbit); the part that does not depend smoothly on :math:`x_0` (step-size decisions,
+    a field evaluated to a tolerance, rounding) is a floor the residual cannot go below.  An error
+    committed at time :math:`t` reaches :math:`x(T)` multiplied by :math:`\\Phi(T, t)`, so the floor
+    is up to :math:`(|\\mu| + 1)\\,\\varepsilon` (:math:`\\mu` the largest multiplier): with an
+    error-per-step controller, :math:`\\varepsilon \\le N (\\text{atol} + \\text{rtol}\\,\\|x\\|_\\infty)`
+    over :math:`N` steps.  The Newton correction
+    :math:`\\delta = -J^{-1} F_h`, :math:`J = [[M - I, f], [\\nabla s^T, 0]]`, divides the part of
+    the floor along an unstable direction by :math:`\\mu - 1`: with
+    :math:`F_h(y) = J (y - y^*) + (e, 0) + O(|y - y^*|^2)`,
+
+    .. math:: |y - y^*| \\le |\\delta| + |J^{-1} (e, 0)| + O(|y - y^*|^2),
+
+    and :math:`|J^{-1}(e, 0)|` is the unamplified error :math:`\\sim \\varepsilon`.  So the step
+    measures the distance to the orbit :math:`y^*` where the residual cannot.
+
+    The rule (all must hold; the residual rule :math:`\\max|F| \\le` ``tol`` is checked first, elsewhere):
+
+    1. stalled: ``history[-1] > STALL_FACTOR * history[-2]`` (the chord monodromy is then fresh);
+    2. the last two corrections (the one that led here and the one computed here) are both
+       :math:`\\le` ``tol`` in max norm over :math:`(\\delta x, \\delta T)` (and :math:`\\delta p`);
+    3. the residual is consistent with the floor,
+       ``history[-1] <= FLOOR_FACTOR * (|mu| + 1) * n_steps * (atol + rtol * max(1, |x|_inf))``,
+       and never above ``FLOOR_MAX_TOL * tol``.
+
+    Parameters
+    ----------
+    history : sequence of float
+        Residuals :math:`\\max|F|` of the iterates so far, the current one last.
+    steps : sequence of float
+        Max norms of the Newton corrections computed so far; the last is the one at the current iterate.
+    M : ndarray, shape (n, n)
+        Monodromy at the current iterate (for :math:`|\\mu| = \\max|\\operatorname{eig} M|`).
+    n_steps : int
+        Accepted integration steps over the period.
+    x : ndarray, shape (n,)
+        The current iterate's state.
+    tol, rtol, atol : float
+        Newton tolerance; integration tolerances.
+
+    Returns
+    -------
+    str or None
+        The acceptance message (``"converged on the Newton step ..."``), or None.
+    """
+    if len(history) < 2 or len(steps) < 2:
+        return None
+    res = float(history[-1])
+    if not res > STALL_FACTOR * float(history[-2]):
+        return None
+    if not max(float(steps[-1]), float(steps[-2])) <= tol:
+        return None
+    mu = float(np.max(np.abs(np.linalg.eigvals(np.asarray(M, dtype=float)))))
+    eps = int(n_steps) * (atol + rtol * max(1.0, float(np.max(np.abs(x)))))
+    bound = min(FLOOR_FACTOR * (mu + 1.0) * eps, FLOOR_MAX_TOL * tol)
+    if not (math.isfinite(mu) and res <= bound):
+        return None
+    return (f"converged on the Newton step in {len(history) - 1} Newton iteration(s): steps {steps[-2]:.1e}, "
+            f"{steps[-1]:.1e} <= tol {tol:.1e}; the residual {res:.1e} stalled (above tol) within the floor "
+            f"bound {bound:.1e} of the integration error amplified by |mu| = {mu:.3g}")
+
+
+def _step_candidate(history, steps, tol) -> bool:
+    """The cheap preconditions of :func:`step_acceptance` (before a correction is computed at the iterate)."""
+    return (len(history) >= 2 and history[-1] > STALL_FACTOR * history[-2] and len(steps) >= 1
+            and steps[-1] <= tol and history[-1] <= FLOOR_MAX_TOL * tol)
 
 
 def shoot_periodic_orbit(f, x0, T0, section, *, shift=None, tol: float = 1e-9, max_iter: int = 15,
@@ -403,6 +499,11 @@ def shoot_periodic_orbit(f, x0, T0, section, *, shift=None, tol: float = 1e-9, m
 
     :math:`M` the monodromy (variational equation, :func:`~mmctl.analysis.floquet.monodromy_factors`),
     kept between iterations (chord method) and refreshed when the convergence slows.
+
+    Accepted when :math:`\\max|F| \\le` ``tol`` (``converged_on="residual"``), or, on a strongly
+    unstable orbit whose residual stalls on the integration error amplified by the largest
+    multiplier, when the Newton step is below ``tol`` and the residual within the predicted floor
+    (``converged_on="step"``, the rule and its derivation in :func:`step_acceptance`).
 
     Parameters
     ----------
@@ -428,6 +529,7 @@ def shoot_periodic_orbit(f, x0, T0, section, *, shift=None, tol: float = 1e-9, m
     T = float(T0)
     shift = np.zeros(n) if shift is None else np.asarray(shift, dtype=float)
     history = []
+    steps = []
     M = None
     updates = 0
     sol = None
@@ -453,11 +555,14 @@ def shoot_periodic_orbit(f, x0, T0, section, *, shift=None, tol: float = 1e-9, m
             break
         if res <= tol:
             return ShootingResult(x0=x, period=T, converged=True, residual=res, history=tuple(history), iterations=it,
-                                  monodromy_updates=updates, message=f"converged in {it} Newton iteration(s)", orbit=sol)
-        if it == max_iter:
-            message = f"no convergence in {max_iter} Newton iterations (residual {res:.3e} > tol {tol:.1e})"
+                                  monodromy_updates=updates, message=f"converged in {it} Newton iteration(s)", orbit=sol,
+                                  converged_on="residual", steps=tuple(steps))
+        no_conv = f"no convergence in {max_iter} Newton iterations (residual {res:.3e} > tol {tol:.1e})"
+        candidate = _step_candidate(history, steps, tol)  # the step rule needs the correction at this iterate
+        if it == max_iter and not candidate:
+            message = no_conv
             break
-        if M is None or res > 0.3 * prev:
+        if M is None or res > STALL_FACTOR * prev:
             M = monodromy_factors(f, T, orbit=sol, options=fl_opts).matrix()
             updates += 1
         prev = res
@@ -472,6 +577,16 @@ def shoot_periodic_orbit(f, x0, T0, section, *, shift=None, tol: float = 1e-9, m
         except np.linalg.LinAlgError:
             message = "singular shooting Jacobian (multiplier 1 is not simple, or the orbit is tangent to the section)"
             break
+        steps.append(float(np.max(np.abs(delta))))
+        if candidate:
+            accepted = step_acceptance(history, steps, M, n_steps=_n_steps(sol), x=x, tol=tol, rtol=rtol, atol=atol)
+            if accepted:
+                return ShootingResult(x0=x, period=T, converged=True, residual=res, history=tuple(history), iterations=it,
+                                      monodromy_updates=updates, message=accepted, orbit=sol, converged_on="step",
+                                      steps=tuple(steps))
+        if it == max_iter:
+            message = f"{no_conv}; the last Newton step {steps[-1]:.1e}"
+            break
         step = float(np.max(np.abs(delta[:n])))
         if step > 0.5:
             delta *= 0.5 / step
@@ -479,7 +594,7 @@ def shoot_periodic_orbit(f, x0, T0, section, *, shift=None, tol: float = 1e-9, m
         T = T + delta[n]
     return ShootingResult(x0=x, period=T, converged=False, residual=history[-1] if history else math.inf,
                           history=tuple(history), iterations=len(history), monodromy_updates=updates,
-                          message=message or "no convergence", orbit=sol)
+                          message=message or "no convergence", orbit=sol, steps=tuple(steps))
 
 
 # ----------------------------------------------------------------------------- results
