@@ -183,7 +183,8 @@ class ContinuationOptions:
         A corrected point farther than ``max_change * step`` from its prediction is rejected.
     max_points : int
     tol : float
-        Corrector tolerance on the closing residual (max norm).
+        Corrector tolerance on the closing residual (max norm); on a strongly unstable orbit whose
+        residual stalls above it, on the Newton step (:func:`~mmctl.analysis.orbits.step_acceptance`).
     parameter_step : float
         Step of the central difference :math:`\\partial_p x(T)` (relative to max(1, |p|)).
     bisection_tol : float

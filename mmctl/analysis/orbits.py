@@ -95,7 +95,9 @@ class OrbitOptions:
     laps : int
         Poincaré returns recorded after the transient (evidence, and the shooting's start).
     tol : float
-        Shooting tolerance on :math:`\\max(|x(T) - x_0 - 2\\pi k|_\\infty, |s(x_0)|)`.
+        Shooting tolerance on :math:`\\max(|x(T) - x_0 - 2\\pi k|_\\infty, |s(x_0)|)`
+        (or on the Newton step where that residual stalls on the amplified integration floor:
+        :func:`step_acceptance`).
     max_newton : int
     rtol, atol : float
         Integration tolerances of the shooting and the orbit (DOP853).
@@ -723,7 +725,9 @@ class OrbitAnalysis:
                 f"   (reference 2*pi/|rate| = {c['period_reference']:.12g}, difference {c['period_error']:.2e})"
                 if "period_reference" in c else ""))
             out.append(f"closing    max |x(T) - x0 - 2*pi*k| = {c['closing_residual']:.2e} (tol {c['tol']:.0e}), "
-                       f"{c['newton_iterations']} Newton iteration(s)")
+                       f"{c['newton_iterations']} Newton iteration(s)"
+                       + (" (converged on the Newton step: the residual stalls on the amplified integration floor)"
+                          if c.get("converged_on") == "step" else ""))
             out.append(f"check      trivial multiplier: exponent {c['trivial_exponent_real']:+.2e} "
                        f"(|mu - 1| = {c['trivial_multiplier_error']:.2e}), |M f - f|/|f| = {c['trivial_residual']:.2e}")
             out.append(f"check      Liouville: sum of exponents {c['liouville_sum']:.10g} vs mean trace {c['mean_trace']:.10g}: "
@@ -1061,6 +1065,7 @@ def _checks(loop, fl, shoot, options, matched, internal_idx, n_internal_expected
         "tol": options.tol,
         "closing_residual": shoot.residual,
         "newton_iterations": shoot.iterations,
+        "converged_on": shoot.converged_on,
         "trivial_exponent_real": float(fl.exponents[ti].real) if ti is not None else float("nan"),
         "trivial_exponent_imag": float(fl.exponents[ti].imag) if ti is not None else float("nan"),
         "trivial_multiplier_error": float(abs(np.exp(fl.log_multipliers[ti]) - 1.0)) if ti is not None else float("nan"),
