@@ -12,9 +12,10 @@ floor the residual, Newton converges to the numerical orbit (measured: rtol = at
 :math:`|\\mu|\\,\\text{rtol} = 1.5 \\cdot 10^{-5}`, still reaches 6.9e-10 <= tol).  The floor comes from the part
 of the flow's error that does not depend smoothly on :math:`x_0` (a field computed by an inner solve to a
 tolerance, rounding accumulated over many steps), amplified along the unstable direction by :math:`|\\mu|`.
-On the robot (orbit-circle-l0.5, Padé order 8, d = 0.065 s, |mu| ~ 1000, 12,000 DOP853 steps per lap on a
-state of size 60) the floor 1e-8 .. 3e-7 does not fall at rtol = 1e-13: it matches rounding
-(12,000 x 2.2e-16 x 60 x 1000 = 1.6e-7) rather than the tolerance; the field rounded to ``delta`` stands in for it.
+On the robot (orbit-circle-l0.5, Padé order 8, d = 0.065 s, |mu| ~ 1000, a state of size 60) the floor
+(median 1.0e-7 .. 1.7e-7 over 7 iterations) does not move with the integration tolerance (rtol = atol = 1e-10 ..
+1e-13, 5,560 .. 17,658 steps per lap): an error of ~1e-10 per lap that is not the integrator's, amplified by
+|mu|; the field rounded to ``delta`` stands in for it.
 """
 
 import math

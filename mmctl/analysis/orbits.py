@@ -423,7 +423,8 @@ def step_acceptance(history, steps, M, *, n_steps: int, x, tol: float, rtol: flo
     The shooting residual :math:`F_h = F + (e, 0)` carries the integration error :math:`e` of the
     flow over one period.  The smooth part of :math:`e` only moves the zero (Newton converges to the
     numerical orbit); the part that does not depend smoothly on :math:`x_0` (step-size decisions,
-    a field evaluated to a tolerance, rounding) is a floor the residual cannot go below.  An error
+    a field evaluated to a tolerance, rounding) is a floor the residual cannot go below (on the
+    robot with a Padé delay it does not move with rtol = 1e-10 .. 1e-13: not the integrator's tolerance).  An error
     committed at time :math:`t` reaches :math:`x(T)` multiplied by :math:`\\Phi(T, t)`, so the floor
     is up to :math:`(|\\mu| + 1)\\,\\varepsilon` (:math:`\\mu` the largest multiplier): with an
     error-per-step controller, :math:`\\varepsilon \\le N (\\text{atol} + \\text{rtol}\\,\\|x\\|_\\infty)`
