@@ -200,3 +200,39 @@ def test_delay_margins_records_the_loops_rate_limiter_bandwidth(monkeypatch):
     plain = build_closed_loop(load_scenario("orbit-circle-l0.5"))
     m = margins.delay_margins(plain, None, point="input", start=_Start(), options=margins.DelayOptions(orders=(2,)))
     assert m.details["rate_bandwidth"] is None and margins.delay_explanation(m) == margins.DELAY_POINT_EXPLANATIONS["input"]
+
+
+def test_the_rate_limited_delay_margin_runs_by_default_only_on_the_compiled_field(monkeypatch):
+    """mmctl margins computes the rate-limited loop's input delay margin by default when the Padé chain has a
+    compiled field (minutes on the numpy one); delay_field_is_compiled says why not, naming the switch."""
+    from mmctl.analysis.margins import delay_field_is_compiled
+
+    s = load_scenario("orbit-circle-l0.5-rate-limit", ["sim.t_final=0.1"])
+    loop = build_closed_loop(s)
+    monkeypatch.setenv("MMCTL_ENGINE", "compiled")
+    assert delay_field_is_compiled(loop) is None
+    monkeypatch.setenv("MMCTL_ENGINE", "numpy")
+    assert "MMCTL_ENGINE" in delay_field_is_compiled(loop)
+
+
+@pytest.mark.slow
+def test_cli_margins_takes_the_rate_limited_delay_by_default(tmp_path, capsys, monkeypatch):
+    import pandas as pd
+
+    from mmctl.cli import main
+
+    monkeypatch.setenv("MMCTL_ENGINE", "compiled")
+    out = tmp_path / "rl"
+    assert main(["margins", "orbit-circle-l0.5-rate-limit", "--channels", "none", "--offsets", "off", "--delay-order", "2",
+                 "--out", str(out), "--quiet"]) == 0
+    delays = pd.read_csv(out / "delay_margins.csv")
+    assert list(delays["insertion_point"]) == ["input"] and delays["pade_order"].iloc[0] == 2
+    # order 2 before the limiter (measured: 0.0545877 s), verified by the delay-differential loop with the limiter
+    assert delays["delay_margin"].iloc[0] == pytest.approx(0.0545877, rel=1e-4) and delays["verified"].iloc[0]
+    assert "at the physical input u only" in (out / "report.txt").read_text()
+    monkeypatch.setenv("MMCTL_ENGINE", "numpy")
+    out2 = tmp_path / "rl2"
+    assert main(["margins", "orbit-circle-l0.5-rate-limit", "--channels", "none", "--offsets", "on", "--set", "sim.t_final=2",
+                 "--offset-distance", "0.1", "--offset-heading", "0.1", "--out", str(out2), "--quiet"]) == 0
+    assert not (out2 / "delay_margins.csv").exists()
+    assert "not computed by default" in (out2 / "report.txt").read_text()

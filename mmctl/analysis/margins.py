@@ -40,7 +40,7 @@ __all__ = ["orbit_input_peaks", "saturation_frame", "SATURATION_COLUMNS", "Margi
            "return_trend", "reference_orbit", "reference_distances", "REFERENCE_FLOOR", "REFERENCE_STEPS",
            "VERIFICATION_RETURN_COLUMNS", "verification_returns_frame",
            "VERIFICATION_COLUMNS", "DelayOptions", "delay_margins", "verify_delay_convergence",
-           "linear_delay_margins", "DELAY_COLUMNS", "DELAY_POINT_EXPLANATIONS", "delay_explanation", "delay_frame"]
+           "linear_delay_margins", "delay_field_is_compiled", "DELAY_COLUMNS", "DELAY_POINT_EXPLANATIONS", "delay_explanation", "delay_frame"]
 
 #: Columns of ``margins.csv``.
 MARGIN_COLUMNS = ("quantity", "channel", "nominal", "lower", "lower_type", "lower_bounded", "upper", "upper_type",
@@ -1919,6 +1919,28 @@ def _delay_reference(fam: _DelayFamily, lo: dict, d: float, *, steps: int = REFE
                           f"by consecutive returns")
     return fam.plain_space.full(at["plain_x0"]), (f"the Padé-{order} orbit at the value followed from the bracket's "
                                                   f"stable end in {int(steps)} natural steps (T = {at['period']:.9g})")
+
+
+def delay_field_is_compiled(loop) -> str | None:
+    """Why the Padé-augmented loop of :func:`delay_margins` at ``"input"`` would run on the numpy field, else None.
+
+    On a loop with actuator dynamics (a rate limiter) the delay goes before them
+    (:class:`~mmctl.actuation.ActuatorChain`); that loop has a compiled field
+    (:class:`~mmctl.engine.field.ActuatedField`) when the plain loop has kernels and the engine is on.
+    Measured on orbit-circle-l0.5-rate-limit: the margin at Padé orders 2, 4, 8 and its two
+    delay-differential runs took 2 min wall compiled; order 2 alone 8 min 50 s on the numpy field.
+    """
+    from mmctl.actuation import ActuatedLoop, ActuatorChain, PadeDelay
+    from mmctl.engine.field import ActuatedField, fast_field, why_no_compiled_field
+
+    pade = PadeDelay(0.01, 2)
+    if isinstance(loop, ActuatedLoop):
+        aloop = ActuatedLoop(loop.loop, ActuatorChain(pade, loop.dynamics), "input")
+    else:
+        aloop = ActuatedLoop(loop, pade, "input")
+    if isinstance(fast_field(aloop), ActuatedField):
+        return None
+    return why_no_compiled_field(aloop) or "the compiled engine is switched off (MMCTL_ENGINE) or unavailable"
 
 
 def _full_shift(fam: _DelayFamily) -> np.ndarray:

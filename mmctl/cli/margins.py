@@ -246,10 +246,20 @@ def run(args) -> int:
             raise MmctlInputError("--delay", "a loop with actuator dynamics ([actuators] rate_max) takes the delay at the "
                                   "physical input, before them: use --delay input")
         if args.delay is None:
-            # not by default: measured on orbit-circle-l0.5-rate-limit, Padé order 2 alone took 8 min 50 s
-            delay_points = ()
-            delay_note = ("input delay: not computed by default on a rate-limited loop (minutes per Padé order: ask for "
-                          "it with --delay input, the delay taken before the limiter)")
+            from mmctl.analysis.margins import delay_field_is_compiled
+
+            why_slow = delay_field_is_compiled(run_.loop)
+            if why_slow is None:
+                # by default on the compiled field (measured on orbit-circle-l0.5-rate-limit: 2 min with verification)
+                delay_points = ("input",)
+                delay_note = ("input delay: at the physical input u only (the loop's rate limit acts there; the delay is "
+                              "taken before the limiter)")
+            else:
+                # not on the numpy field: measured on orbit-circle-l0.5-rate-limit, Padé order 2 alone took 8 min 50 s
+                delay_points = ()
+                delay_note = (f"input delay: not computed by default on a rate-limited loop without the compiled field "
+                              f"({why_slow}; minutes per Padé order): ask for it with --delay input, the delay taken "
+                              f"before the limiter")
         else:
             delay_points = tuple(p for p in delay_points if p != "linearized")
             if args.delay == "both":
