@@ -123,8 +123,10 @@ def register(subparsers) -> None:
                    help="reaches the path: |distance| <= this over the last quarter of sim.t_final [m] (default 1e-3)")
     p.add_argument("--delay", default=None,
                    help="input delay margins: 'input' (the physical force u, Eq. (2.27): what the plant receives), "
-                        "'linearized' (the linear subsystems' inputs v, Eq. (3.22)), 'both' (default; skipped with a note on a rate-limited loop) or 'none'; "
-                        "Padé-augmented Floquet, verified by delay-differential simulation (minutes each: 4-8 min with order 8)")
+                        "'linearized' (the linear subsystems' inputs v, Eq. (3.22)), 'both' (default; on a rate-limited loop "
+                        "the default is 'input' alone, before the limiter, on the compiled field, else skipped with a note) or "
+                        "'none'; Padé-augmented Floquet, verified by delay-differential simulation (measured with the compiled "
+                        "field and order 8: 1.5-3 min per point on the bundled loops)")
     p.add_argument("--delay-order", type=int, default=8, help="Padé order n of the delay's Floquet side (default 8; "
                    "the margin is first located with n = 2, then refined with 4, ..., n: the convergence table)")
     p.add_argument("--delay-max", type=float, default=1.0, help="largest delay searched [s] (default 1)")
