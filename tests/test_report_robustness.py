@@ -158,3 +158,38 @@ def test_report_robustness_section(tmp_path, capsys):
     for fid in ("fig-robustness-stability", "fig-robustness-verification"):
         assert f'<figure id="{fid}"' in section and report.figures[fid]["svg"]
         assert (out / f"{fid}.svg").is_file() and (out / f"{fid}.png").is_file()
+
+
+def test_a_rate_limited_loop_takes_the_delay_at_the_input_only():
+    """The report's delay margins on a loop with actuator dynamics: the physical input only (the linearized point is
+    refused there, naming delay.point); on the plain loop both."""
+    from mmctl.analysis.margins import delay_insertion_points, delay_margins
+    from mmctl.run import run_scenario
+
+    rl = run_scenario(load_scenario("orbit-circle-l0.5-rate-limit", ["sim.t_final=0.1"]))
+    plain = run_scenario(load_scenario("orbit-circle-l0.5", ["sim.t_final=0.1"]))
+    assert delay_insertion_points(rl.loop) == ("input",)
+    assert delay_insertion_points(plain.loop) == ("input", "linearized")
+    with pytest.raises(MmctlInputError) as err:
+        delay_margins(rl.loop, rl.x0, point="linearized")
+    assert err.value.field == "delay.point"
+
+
+@pytest.mark.slow
+def test_report_robustness_section_on_a_rate_limited_loop(monkeypatch):
+    """The Robustness section runs on the rate-limited loop (it failed there, taking the linearized delay point):
+    the all-channel gain margin and the input delay margin (before the limiter), each verified."""
+    from mmctl.report.review import _robustness
+    from mmctl.run import run_scenario
+
+    monkeypatch.setenv("MMCTL_ENGINE", "compiled")
+    run = run_scenario(load_scenario("orbit-circle-l0.5-rate-limit", ["requirements.min_delay_margin=0.01"]))
+    sec = _robustness(run, ReviewOptions(robustness="on"))
+    assert sec.ok, sec.message
+    margins, verification, delay, returns, branches, bounds = sec.data
+    assert list(delay["insertion_point"]) == ["input"]
+    # Padé order 4 before the limiter: 0.054272471 s (docs/robustness.md), verified
+    assert delay["delay_margin"].iloc[0] == pytest.approx(0.054272471, rel=1e-5) and delay["verified"].iloc[0]
+    gain = margins[(margins["quantity"] == "input gain") & (margins["channel"] == "all")].iloc[0]
+    assert gain["lower"] == pytest.approx(0.133066, rel=1e-4) and gain["verified"]
+    assert verification["agrees"].all() and len(returns) and set(branches["branch"]) == {"lower", "upper"}

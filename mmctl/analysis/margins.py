@@ -40,7 +40,7 @@ __all__ = ["orbit_input_peaks", "saturation_frame", "SATURATION_COLUMNS", "Margi
            "return_trend", "reference_orbit", "reference_distances", "REFERENCE_FLOOR", "REFERENCE_STEPS",
            "VERIFICATION_RETURN_COLUMNS", "verification_returns_frame",
            "VERIFICATION_COLUMNS", "DelayOptions", "delay_margins", "verify_delay_convergence",
-           "linear_delay_margins", "delay_field_is_compiled", "DELAY_COLUMNS", "DELAY_POINT_EXPLANATIONS", "delay_explanation", "delay_frame"]
+           "linear_delay_margins", "delay_field_is_compiled", "delay_insertion_points", "DELAY_COLUMNS", "DELAY_POINT_EXPLANATIONS", "delay_explanation", "delay_frame"]
 
 #: Columns of ``margins.csv``.
 MARGIN_COLUMNS = ("quantity", "channel", "nominal", "lower", "lower_type", "lower_bounded", "upper", "upper_type",
@@ -1919,6 +1919,14 @@ def _delay_reference(fam: _DelayFamily, lo: dict, d: float, *, steps: int = REFE
                           f"by consecutive returns")
     return fam.plain_space.full(at["plain_x0"]), (f"the Padé-{order} orbit at the value followed from the bracket's "
                                                   f"stable end in {int(steps)} natural steps (T = {at['period']:.9g})")
+
+
+def delay_insertion_points(loop) -> tuple:
+    """The insertion points a delay margin of ``loop`` can take: ``("input", "linearized")``, or ``("input",)`` on a
+    loop with actuator dynamics (a rate limiter acts on the physical input u; the delay is taken there, before it)."""
+    from mmctl.actuation import ActuatedLoop
+
+    return ("input",) if isinstance(loop, ActuatedLoop) else ("input", "linearized")
 
 
 def delay_field_is_compiled(loop) -> str | None:

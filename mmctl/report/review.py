@@ -18,7 +18,7 @@
   ``min_delay_margin`` is set; minutes), the robustness of the orbit (:mod:`mmctl.analysis.margins`,
   issue 12): the input gain margin of all channels together, the plant-mismatch margins of
   ``robustness_mismatch`` and the input delay margins (physical force and linear subsystems'
-  inputs, Padé orders 2 and 4), each verified by simulation at 0.95x/1.05x, bounded in time;
+  inputs; the physical force alone on a loop with actuator dynamics; Padé orders 2 and 4), each verified by simulation at 0.95x/1.05x, bounded in time;
   with it when the scenario has actuator limits, or whenever ``[requirements]
   min_offset_distance`` / ``min_offset_heading`` is set, the largest initial offsets from which
   the loop reaches the path (:func:`mmctl.analysis.margins.offset_margins`);
@@ -459,7 +459,8 @@ def _robustness(run: Run, options: ReviewOptions):
                        "switched off (--robustness on, or [requirements] min_gain_margin / min_delay_margin, runs the "
                        "margins: minutes)")
     from mmctl.analysis.margins import (DelayOptions, MarginOptions, delay_frame, delay_margins, gain_margins, linear_delay_margins,
-                                        margins_frame, mismatch_margins, verification_frame, verification_returns_frame)
+                                        delay_insertion_points, margins_frame, mismatch_margins, verification_frame,
+                                        verification_returns_frame)
 
     x = requirements.min_gain_margin if wanted_gain else 2.0
     margin_options = MarginOptions(gain_range=(min(0.05, 0.5 / x), max(5.0, 2.0 * x)), channels=("all",))
@@ -470,8 +471,9 @@ def _robustness(run: Run, options: ReviewOptions):
     def compute():
         ms = gain_margins(run.loop, run.x0, sim_options=run.options, options=margin_options)
         ms += mismatch_margins(run.loop, run.x0, options.robustness_mismatch, sim_options=run.options, options=margin_options)
+        # a rate-limited loop takes the delay at the physical input only, before the limiter (ActuatorChain)
         delays = [delay_margins(run.loop, run.x0, point=pt, sim_options=run.options, options=delay_options)
-                  for pt in ("input", "linearized")]
+                  for pt in delay_insertion_points(run.loop)]
         ms += delays
         branches, bounds = gain_continuation_frames(ms[0]) if ms else (pd.DataFrame(), pd.DataFrame())
         return (margins_frame(ms), verification_frame(ms), delay_frame(delays, linear_delay_margins(run.loop)),
