@@ -17,6 +17,7 @@ import browser  # tests/browser.py: the headless-Chromium client of these tests
 from mmctl.report.figures import inline_svg
 from mmctl.report.html import csv_text, html_table
 from mmctl.report.requirements import Measurements, evaluate_requirements, settling_time
+from mmctl.errors import MmctlInputError
 from mmctl.report.review import ReviewOptions, review, run_bounded
 from mmctl.report.verify import check_report, parse_report
 from mmctl.scenario import RequirementsSection, load_scenario, scenario_to_toml
@@ -361,6 +362,13 @@ def test_run_bounded():
         run_bounded(lambda: time.sleep(30), 0.5)
     with pytest.raises(RuntimeError, match="ZeroDivisionError"):
         run_bounded(lambda: 1 / 0, 30)
+
+    def refuse():
+        raise MmctlInputError("delay.point", "not here")
+
+    with pytest.raises(MmctlInputError) as err:  # the child's input error comes back with its own field
+        run_bounded(refuse, 30)
+    assert err.value.field == "delay.point" and err.value.message == "not here"
 
 
 def test_orbit_section_when_the_module_is_missing(monkeypatch):

@@ -105,9 +105,9 @@ class ReviewOptions:
     def __post_init__(self):
         if self.robustness not in ROBUSTNESS_MODES:
             raise MmctlInputError("--robustness", f"expected one of {', '.join(ROBUSTNESS_MODES)}, got {self.robustness!r}")
-        from mmctl.analysis.margins import MISMATCH_PARAMETERS
-
         for name in self.robustness_mismatch:
+            from mmctl.analysis.margins import MISMATCH_PARAMETERS  # only when asked for (the margins need the orbits)
+
             if name not in MISMATCH_PARAMETERS:
                 raise MmctlInputError("--robustness-mismatch", f"expected plant parameters among {','.join(MISMATCH_PARAMETERS)}, got {name!r}")
         if not (isinstance(self.robustness_timeout, (int, float)) and self.robustness_timeout > 0
@@ -223,7 +223,9 @@ def _child(conn, fn):
     try:
         conn.send(("ok", fn()))
     except BaseException as exc:  # noqa: BLE001 - reported to the parent
-        conn.send(("error", f"{type(exc).__name__}: {exc}", isinstance(exc, MmctlInputError)))
+        # an input error keeps its field (the parent raises it again as it was)
+        conn.send(("error", f"{type(exc).__name__}: {exc}", isinstance(exc, MmctlInputError),
+                   (exc.field, exc.message) if isinstance(exc, MmctlInputError) else None))
     finally:
         conn.close()
 
@@ -245,7 +247,7 @@ def run_bounded(fn: Callable[[], Any], timeout: float):
     TimeoutError
         When the time limit is reached (the child is terminated).
     MmctlInputError
-        When ``fn`` raised one (its message is kept).
+        When ``fn`` raised one (its field and message are kept).
     RuntimeError
         When ``fn`` raised anything else, or the child died.
     """
@@ -272,7 +274,8 @@ def run_bounded(fn: Callable[[], Any], timeout: float):
     if msg[0] == "ok":
         return msg[1]
     if msg[2]:
-        raise MmctlInputError("orbit", msg[1].split(": ", 1)[-1])
+        field, message = msg[3]
+        raise MmctlInputError(field, message)
     raise RuntimeError(msg[1])
 
 
