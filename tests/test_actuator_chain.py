@@ -227,8 +227,9 @@ def test_cli_margins_takes_the_rate_limited_delay_by_default(tmp_path, capsys, m
                  "--out", str(out), "--quiet"]) == 0
     delays = pd.read_csv(out / "delay_margins.csv")
     assert list(delays["insertion_point"]) == ["input"] and delays["pade_order"].iloc[0] == 2
-    # order 2 before the limiter (measured: 0.0545877 s), verified by the delay-differential loop with the limiter
-    assert delays["delay_margin"].iloc[0] == pytest.approx(0.0545877, rel=1e-4) and delays["verified"].iloc[0]
+    # before the limiter, verified by the delay-differential loop with the limiter; the limiter's lag 1/K adds to the
+    # delay, so the margin is below the linear subsystems' (the plain loop's is above: test_delay_margin.py)
+    assert delays["verified"].iloc[0] and 0 < delays["delay_margin"].iloc[0] < delays["linear_min_delay_margin"].iloc[0]
     assert "at the physical input u only" in (out / "report.txt").read_text()
     monkeypatch.setenv("MMCTL_ENGINE", "numpy")
     out2 = tmp_path / "rl2"

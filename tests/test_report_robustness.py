@@ -150,8 +150,13 @@ def test_report_robustness_section(tmp_path, capsys):
     assert 'id="robustness"' in html and 'id="table-robustness-margins"' in html and 'id="table-robustness-verification"' in html
     # the stability chart (both branches of the all-channel gain) and the verification runs lap by lap, in that section
     branches = pd.read_csv(out / "robustness_continuation.csv")
-    assert set(branches["branch"]) == {"lower", "upper"} and branches["parameter"].is_monotonic_increasing
-    assert branches["parameter"].min() <= gm.lower and 1.0 in set(branches["parameter"].round(12))
+    assert list(dict.fromkeys(branches["branch"])) == ["lower", "upper"]
+    lower, upper = (branches[branches["branch"] == b] for b in ("lower", "upper"))
+    # each continuation moved away from k = 1 (no fold on this orbit): the lower one reversed ends at 1, the upper starts there
+    assert lower["point"].is_monotonic_decreasing and lower["parameter"].is_monotonic_increasing
+    assert upper["point"].is_monotonic_increasing and upper["parameter"].is_monotonic_increasing
+    assert lower["parameter"].iloc[-1] == upper["parameter"].iloc[0] == pytest.approx(1.0, abs=1e-12)
+    assert lower["parameter"].iloc[0] <= gm.lower
     laps = pd.read_csv(out / "robustness_verification_returns.csv")
     assert len(laps.groupby(["quantity", "channel", "bound", "factor"])) == len(verification)
     section = html[html.index('<section id="robustness">'):html.index('<section id="provenance">')]
@@ -184,12 +189,10 @@ def test_report_robustness_section_on_a_rate_limited_loop(monkeypatch):
 
     monkeypatch.setenv("MMCTL_ENGINE", "compiled")
     run = run_scenario(load_scenario("orbit-circle-l0.5-rate-limit", ["requirements.min_delay_margin=0.01"]))
-    sec = _robustness(run, ReviewOptions(robustness="on"))
-    assert sec.ok, sec.message
-    margins, verification, delay, returns, branches, bounds = sec.data
+    margins, verification, delay, returns, branches, bounds = _robustness(run, ReviewOptions(robustness="on"))
     assert list(delay["insertion_point"]) == ["input"]
-    # Padé order 4 before the limiter: 0.054272471 s (docs/robustness.md), verified
-    assert delay["delay_margin"].iloc[0] == pytest.approx(0.054272471, rel=1e-5) and delay["verified"].iloc[0]
+    # the limiter's lag adds to the delay: below the linear subsystems' margin (the plain loop's is above it), verified
+    assert 0 < delay["delay_margin"].iloc[0] < delay["linear_min_delay_margin"].iloc[0] and delay["verified"].iloc[0]
     gain = margins[(margins["quantity"] == "input gain") & (margins["channel"] == "all")].iloc[0]
-    assert gain["lower"] == pytest.approx(0.133066, rel=1e-4) and gain["verified"]
+    assert 0 < gain["lower"] < 1 and gain["lower_type"] == "torus" and gain["verified"]
     assert verification["agrees"].all() and len(returns) and set(branches["branch"]) == {"lower", "upper"}

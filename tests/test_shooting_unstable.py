@@ -120,21 +120,23 @@ def test_no_orbit_is_never_accepted():
 
 
 def test_step_acceptance_needs_every_condition():
-    """Stalled, two steps <= tol, the residual within FLOOR_FACTOR x the floor and the absolute cap."""
+    """Stalled twice in a row, two steps <= tol, the residual within FLOOR_FACTOR x the floor and the absolute cap."""
     M = np.diag([1.0, 152.0, 0.002, 0.002])
     kw = {"n_steps": 40, "x": ORBIT, "tol": TOL, "rtol": 1e-12, "atol": 1e-12}
     floor = (152.0 + 1.0) * 40 * 2e-12
-    ok = step_acceptance([1e-6, 2e-8, 1.5e-8], [1e-8, 1e-10, 2e-10], M, **kw)
+    ok = step_acceptance([1e-6, 2e-8, 1.6e-8, 1.5e-8], [1e-8, 1e-10, 2e-10], M, **kw)
     assert ok and ok.startswith("converged on the Newton step")
-    assert step_acceptance([1e-6, 2e-8, 5e-9], [1e-8, 1e-10, 2e-10], M, **kw) is None  # still decreasing
-    assert step_acceptance([1e-6, 2e-8, 1.5e-8], [1e-8, 2e-9, 2e-10], M, **kw) is None  # the step before was large
-    assert step_acceptance([1e-6, 2e-8, 1.5e-8], [1e-8, 1e-10, 2e-9], M, **kw) is None  # the step here is large
+    assert step_acceptance([1e-6, 2e-8, 1.6e-8, 4e-9], [1e-8, 1e-10, 2e-10], M, **kw) is None  # still decreasing
+    assert step_acceptance([1e-6, 1e-7, 2e-8, 1.5e-8], [1e-8, 1e-10, 2e-10], M, **kw) is None  # one stall only
+    assert step_acceptance([1e-6, 2e-8, 1.6e-8, 1.5e-8], [1e-8, 2e-9, 2e-10], M, **kw) is None  # the step before was large
+    assert step_acceptance([1e-6, 2e-8, 1.6e-8, 1.5e-8], [1e-8, 1e-10, 2e-9], M, **kw) is None  # the step here is large
     above = 1.01 * FLOOR_FACTOR * floor
-    assert step_acceptance([1e-6, above, above], [1e-8, 1e-10, 2e-10], M, **kw) is None  # above the floor bound
+    assert step_acceptance([1e-6, above, above, above], [1e-8, 1e-10, 2e-10], M, **kw) is None  # above the floor bound
     big = {**kw, "rtol": 1e-6, "atol": 1e-6}  # a floor bound above the absolute cap
-    assert step_acceptance([1e-5, 2e-6, 2e-6], [1e-8, 1e-10, 2e-10], M, **big) is None
-    assert step_acceptance([1e-5, 9e-7, 9e-7], [1e-8, 1e-10, 2e-10], M, **big)
+    assert step_acceptance([1e-5, 2e-6, 2e-6, 2e-6], [1e-8, 1e-10, 2e-10], M, **big) is None
+    assert step_acceptance([1e-5, 9e-7, 9e-7, 9e-7], [1e-8, 1e-10, 2e-10], M, **big)
     assert step_acceptance([2e-8], [1e-10], M, **kw) is None  # one iterate: no stall to see
+    assert step_acceptance([2e-8, 1.9e-8], [1e-10, 1e-10], M, **kw) is None  # two: one stall at most
 
 
 def _family(delta):

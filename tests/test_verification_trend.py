@@ -189,13 +189,14 @@ def test_a_run_that_settles_on_another_cycle_does_not_converge():
     x = np.array([0.0, 1e-6, 1.0, 0.0])
     chk = verify_orbit_convergence(_pitchfork_problem(0.3), x, 2 * math.pi, window=8, laps=16)
     assert chk.decided and not chk.converged and "left the orbit's neighbourhood" in chk.evidence
-    # the trap is real: without the departure test the same run "converges"
+    # without the departure test the trend alone cannot call it "does not converge" (the consecutive returns of the
+    # settled run contract to the integration noise: once the trend read "converges")
     import pytest as _pytest
 
     with _pytest.MonkeyPatch.context() as mp:
         mp.setattr(margins, "DEPARTURE", math.inf)
         trapped = verify_orbit_convergence(_pitchfork_problem(0.3), x, 2 * math.pi, window=8, laps=16)
-    assert trapped.converged
+    assert not (trapped.decided and not trapped.converged) and "left the orbit" not in trapped.evidence
     # the stable side (a < 0) converges, the departure test silent
     ok = verify_orbit_convergence(_pitchfork_problem(-0.1), np.array([0.0, 1e-3, 1.0, 0.0]), 2 * math.pi, window=1)
     assert ok.decided and ok.converged
@@ -209,9 +210,12 @@ def test_falling_window_maxima_far_above_the_first_distance_do_not_converge():
     d = np.array([0.05, 13.0, 12.5, 11.0, 10.2, 9.0, 8.1, 7.5, 7.0, 6.6])
     chk = _judge(d, 10, 10, 2, 2.0, "run")
     assert not chk.converged and not chk.decided and "undecided" in chk.evidence
-    # the same fall from a start that was the largest distance converges
-    d0 = np.array([13.5, 13.0, 12.5, 11.0, 10.2, 9.0, 8.1, 7.5, 6.0, 5.5])
+    # a geometric fall from a start that was the largest distance converges (it goes on over the second half)
+    d0 = 13.5 * 0.7 ** np.arange(10)
     assert _judge(d0, 10, 10, 2, 2.0, "run").converged
+    # the same start falling once and then flat does not (a plateau: the second half does not fall)
+    flat = np.concatenate([[13.5, 9.0, 6.0], np.full(7, 5.9) - 0.01 * np.arange(7)])
+    assert not _judge(flat, 10, 10, 2, 2.0, "run").converged
 
 
 @pytest.mark.parametrize("window", [0, -3, 2.5, True])
@@ -354,3 +358,52 @@ def test_a_bad_reference_or_floor_names_the_field():
         MarginOptions(perturbation=-1.0)
     assert err.value.field == "margins.perturbation"
     assert verify_orbit_convergence(_problem(-A, 4), _start(4, 0.6), 2 * math.pi, window=5).measured_from == FROM_RETURNS
+
+
+def _torus_problem(a, omega=0.9):
+    """Phase theta' = 1 and z' = (a + i omega) z - |z|^2 z: for a > 0 the orbit z = 0 is unstable (|mu| = e^{2 pi a})
+    and runs settle on the invariant torus |z| = sqrt(a) around it (past a torus boundary); for a < 0 they contract
+    to z = 0 by e^{2 pi a} per lap.  (c, s) turns with the phase (steps shorter than a lap)."""
+    def field(t, X):
+        X = np.asarray(X, dtype=float)
+        zr, zi = X[..., 1], X[..., 2]
+        r2 = zr ** 2 + zi ** 2
+        out = np.empty_like(X)
+        out[..., 0] = 1.0
+        out[..., 1] = (a - r2) * zr - omega * zi
+        out[..., 2] = (a - r2) * zi + omega * zr
+        out[..., 3] = -X[..., 4]
+        out[..., 4] = X[..., 3]
+        return out
+
+    return PeriodicProblem(field=field, section=lambda X: np.sin(np.asarray(X)[..., 0]),
+                           shift=np.array([2 * math.pi, 0.0, 0.0, 0.0, 0.0]))
+
+
+def test_a_run_that_settles_on_an_invariant_torus_does_not_converge():
+    """Outside a torus boundary the runs settle on the ring |z| = 0.1 around the unstable orbit: they fall once and
+    then sit there; the fall must go on over the run's second half too, so none converges (undecided at laps_max);
+    a genuine slow contraction (|mu| = 0.94 per lap) still converges.  (Found in review: the rule without the
+    second-half condition called 34 of 36 such runs converging.)"""
+    ref = np.array([0.0, 0.0, 0.0, 1.0, 0.0])
+    window = oscillation_window(np.exp(2 * math.pi * complex(-0.01, 0.9)))
+    for r0 in (0.3, 0.5, 1.0):
+        for ph in np.linspace(0.0, 2 * math.pi, 4, endpoint=False):
+            x = np.array([0.0, r0 * math.cos(ph), r0 * math.sin(ph), 1.0, 0.0])
+            chk = verify_orbit_convergence(_torus_problem(0.01), x, 2 * math.pi, window=window, reference=ref)
+            assert not chk.converged, chk.evidence
+            assert chk.last == pytest.approx(0.1, rel=0.05)  # it sits on the ring
+    ok = verify_orbit_convergence(_torus_problem(-0.01), np.array([0.0, 0.3, 0.0, 1.0, 0.0]), 2 * math.pi, window=window,
+                                  reference=ref)
+    assert ok.decided and ok.converged, ok.evidence
+
+
+def test_off_branch_refuses_a_jump_to_another_cycle():
+    """The secant rule of reference_orbit: a smooth branch passes, a jump (another cycle) does not."""
+    from mmctl.analysis.margins import _off_branch
+
+    shift = np.zeros(2)
+    prev = [np.array([0.0, 1.0]), np.array([0.1, 1.0])]
+    assert _off_branch(prev[:1], np.array([9.0, 9.0]), shift, 0.5, 1e-9) == ""  # no secant yet
+    assert _off_branch(prev, np.array([0.21, 1.0]), shift, 0.5, 1e-9) == ""
+    assert "another cycle" in _off_branch(prev, np.array([0.5, 1.0]), shift, 0.5, 1e-9)

@@ -488,11 +488,17 @@ def _judge(dist, laps, laps_max, window, decisive, what, *, reference: bool = Fa
         # the window maxima fell, but the returns are not nearer each other than at the start: a run that
         # jumped away in its first laps and wanders (measured: the rate-limited loop's 1.05x delay run, 13.4 -> 6.6)
         verdict = "undecided"
+    middle = float(dist[n // 2:n // 2 + window].max())
+    if verdict == "contracts" and not (last <= middle / decisive or (reference and last <= floor)):
+        # the fall must go on over the run's second half too: a run that settles on a plateau (an invariant torus
+        # around an unstable orbit, past a torus boundary) drops once and then passes "last < previous" by chance;
+        # a constant envelope moves a window maximum by at most sqrt(2) < decisive (return_trend)
+        verdict = "undecided"
     if verdict == "undecided" and laps < laps_max:
         return None
     lead = (f"start {dist[0]:.3e} from the orbit at the value, then {n - 1} returns" if reference else f"{n} returns")
     text = (f"{lead} in {laps} periods, windows of {window}: largest {noun} {first:.3e} (first window) -> "
-            f"{previous:.3e} -> {last:.3e} (last), geometric ratio per lap {ratio:.4g}: ")
+            f"{middle:.3e} (middle) -> {previous:.3e} -> {last:.3e} (last), geometric ratio per lap {ratio:.4g}: ")
     if verdict == "undecided":
         text += f"undecided after {laps} laps (laps_max; the factor {decisive:g} not reached)"
     elif verdict == "contracts" and reference and last <= floor:
@@ -598,7 +604,8 @@ def reference_orbit(family, p_from: float, x_from, period_from: float, p_to: flo
 
     The branch is followed from ``(p_from, x_from, period_from)`` in ``steps`` equal natural-parameter
     steps, each shot (:func:`mmctl.analysis.orbits.shoot_periodic_orbit`, the continuation's
-    tolerances) from the previous orbit, so a far-away cycle is not taken for the branch's.  On
+    tolerances) from the previous orbit, and from the third orbit shot on each must lie within ``max_change``
+    times the previous step (plus 1e3 ``tol``) of the secant's prediction, so a far-away cycle is not taken for the branch's.  On
     both sides of a torus or period-doubling boundary the orbit exists (stable inside, unstable
     outside); beyond a fold or where it is lost it does not (a step fails, or closes on an
     equilibrium), and the run is then judged by its consecutive returns.
@@ -632,6 +639,7 @@ def reference_orbit(family, p_from: float, x_from, period_from: float, p_to: flo
     o = options or ContinuationOptions()
     x, T = np.asarray(x_from, dtype=float), float(period_from)
     sh = None
+    previous = []  # the orbits shot so far (x_from may be a guess near the boundary's orbit)
     for k in range(1, int(steps) + 1):
         p = float(p_from) + (float(p_to) - float(p_from)) * k / int(steps)
         problem = family(p)
@@ -647,8 +655,28 @@ def reference_orbit(family, p_from: float, x_from, period_from: float, p_to: flo
             return None, math.nan, (f"the shooting closed on an equilibrium at {p:.6g}, not an orbit: judged by "
                                     f"consecutive returns")
         x, T = np.asarray(sh.x0, dtype=float), float(sh.period)
+        shift = np.zeros(x.size) if problem.shift is None else np.asarray(problem.shift, dtype=float)
+        jump = _off_branch(previous, x, shift, o.max_change, o.tol)
+        if jump:
+            return None, math.nan, f"the orbit at {p:.6g} {jump}; judged by consecutive returns"
+        previous.append(x)
     return x, T, (f"the orbit at the value followed from the boundary's in {int(steps)} natural steps "
                   f"(T = {T:.9g}, residual {sh.residual:.1e})")
+
+
+def _off_branch(previous, x, shift, max_change: float, tol: float) -> str:
+    """Why ``x`` is not the next orbit of a smooth branch through ``previous`` (empty: it is).  From the third orbit on,
+    each must lie within ``max_change`` times the previous step (plus 1e3 ``tol``) of the secant's prediction (the
+    continuation's rule); else the shooting jumped to another cycle."""
+    if len(previous) < 2:
+        return ""
+    predicted = 2.0 * previous[-1] - previous[-2]
+    miss = float(reference_distances(np.asarray(x, dtype=float)[None], predicted, shift)[0])
+    allowed = max_change * float(reference_distances(previous[-1][None], previous[-2], shift)[0]) + 1e3 * tol
+    if miss > allowed:
+        return (f"is {miss:.3e} from the branch's secant prediction (more than {allowed:.3e}): another cycle, not the "
+                f"branch's")
+    return ""
 
 
 def _with_note(chk: ReturnCheck, note: str) -> ReturnCheck:
@@ -1908,15 +1936,23 @@ def delay_margins(loop, x0_full, *, point: str = "input", sim_options=None, opti
 
 def _delay_reference(fam: _DelayFamily, lo: dict, d: float, *, steps: int = REFERENCE_STEPS) -> tuple:
     """The Padé orbit at delay ``d`` (its plain loop's full state on the section), followed from the bracket's stable
-    end ``lo`` in ``steps`` natural steps (as :func:`reference_orbit`): ``(state or None, note)``."""
+    end ``lo`` in ``steps`` natural steps, each near the secant's prediction (as :func:`reference_orbit`):
+    ``(state or None, note)``.  No equilibrium can close the shooting here: the lap shift of the path's angle is
+    nonzero (an equilibrium returns to itself, not shifted by a whole turn)."""
     order = int(lo["order"])
     fam.guess[order] = (lo["x0"], lo["period"])
+    previous = [np.asarray(lo["x0"], dtype=float)]
+    shift = np.zeros(previous[0].size)  # the augmented states on the section: angles compared as they are
     for k in range(1, int(steps) + 1):
         dk = lo["delay"] + (float(d) - lo["delay"]) * k / int(steps)
         at = fam.evaluate(dk, order)
         if not at["converged"]:
             return None, (f"no Padé-{order} orbit found at {dk:.6g} s on the way to the value ({at['message']}): judged "
                           f"by consecutive returns")
+        jump = _off_branch(previous, at["x0"], shift, ContinuationOptions().max_change, 1e-9)
+        if jump:
+            return None, f"the Padé-{order} orbit at {dk:.6g} s {jump}; judged by consecutive returns"
+        previous.append(np.asarray(at["x0"], dtype=float))
     return fam.plain_space.full(at["plain_x0"]), (f"the Padé-{order} orbit at the value followed from the bracket's "
                                                   f"stable end in {int(steps)} natural steps (T = {at['period']:.9g})")
 

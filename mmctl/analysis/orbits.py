@@ -440,7 +440,10 @@ def step_acceptance(history, steps, M, *, n_steps: int, x, tol: float, rtol: flo
 
     The rule (all must hold; the residual rule :math:`\\max|F| \\le` ``tol`` is checked first, elsewhere):
 
-    1. stalled: ``history[-1] > STALL_FACTOR * history[-2]`` (the chord monodromy is then fresh);
+    1. stalled twice in a row: ``history[-1] > STALL_FACTOR * history[-2]`` and
+       ``history[-2] > STALL_FACTOR * history[-3]`` (the chord monodromy is then fresh; a single stall can be
+       a slow iteration that still closes on the residual a few iterations later: found in review on the
+       normal form at |mu| = 12, where one stall accepted 1.2e-9 from the orbit and the residual rule 3.3e-10);
     2. the last two corrections (the one that led here and the one computed here) are both
        :math:`\\le` ``tol`` in max norm over :math:`(\\delta x, \\delta T)` (and :math:`\\delta p`);
     3. the residual is consistent with the floor,
@@ -467,10 +470,10 @@ def step_acceptance(history, steps, M, *, n_steps: int, x, tol: float, rtol: flo
     str or None
         The acceptance message (``"converged on the Newton step ..."``), or None.
     """
-    if len(history) < 2 or len(steps) < 2:
+    if len(history) < 3 or len(steps) < 2:
         return None
     res = float(history[-1])
-    if not res > STALL_FACTOR * float(history[-2]):
+    if not (res > STALL_FACTOR * float(history[-2]) and float(history[-2]) > STALL_FACTOR * float(history[-3])):
         return None
     if not max(float(steps[-1]), float(steps[-2])) <= tol:
         return None
@@ -486,8 +489,8 @@ def step_acceptance(history, steps, M, *, n_steps: int, x, tol: float, rtol: flo
 
 def _step_candidate(history, steps, tol) -> bool:
     """The cheap preconditions of :func:`step_acceptance` (before a correction is computed at the iterate)."""
-    return (len(history) >= 2 and history[-1] > STALL_FACTOR * history[-2] and len(steps) >= 1
-            and steps[-1] <= tol and history[-1] <= FLOOR_MAX_TOL * tol)
+    return (len(history) >= 3 and history[-1] > STALL_FACTOR * history[-2] and history[-2] > STALL_FACTOR * history[-3]
+            and len(steps) >= 1 and steps[-1] <= tol and history[-1] <= FLOOR_MAX_TOL * tol)
 
 
 def shoot_periodic_orbit(f, x0, T0, section, *, shift=None, tol: float = 1e-9, max_iter: int = 15,

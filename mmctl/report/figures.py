@@ -475,7 +475,6 @@ def verification_figure(returns):
     fig, axes = plt.subplots(max(len(keys), 1), 1, figsize=(_WIDTH, 2.2 * max(len(keys), 1)), squeeze=False)
     for ax, (quantity, channel, bound) in zip(axes[:, 0], keys):
         sel = returns[(returns["quantity"] == quantity) & (returns["channel"] == channel) & (returns["bound"] == bound)]
-        measured = ", ".join(dict.fromkeys(sel["measured_from"].astype(str)))
         for (factor, side), run in sel.groupby(["factor", "side"], sort=True):
             d = np.asarray(run["run_distance"], dtype=float)
             shown = np.where(d > 0, d, np.nan)  # a zero distance has no place on a log axis
@@ -483,7 +482,9 @@ def verification_figure(returns):
             ax.plot(np.asarray(run["lap"]), shown, style, ms=3, lw=0.8, mfc="none",
                     label=f"{factor:g}x ({side}: must {'converge' if side == 'inside' else 'not converge'})")
         ax.set_yscale("log")
-        ax.set_title(f"{quantity} [{channel}], {bound} end: distance from the {measured}", fontsize=8)
+        what = " / ".join("from the orbit at the value" if m == "orbit at the value" else "between consecutive returns"
+                          for m in dict.fromkeys(sel["measured_from"].astype(str)))
+        ax.set_title(f"{quantity} [{channel}], {bound} end: distance {what}", fontsize=8)
         ax.set_ylabel("max-norm distance", fontsize=8)
         ax.grid(True, alpha=0.3, which="both")
         ax.tick_params(labelsize=7)

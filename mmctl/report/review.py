@@ -497,7 +497,9 @@ def gain_continuation_frames(margin) -> tuple:
     -------
     continuation : pandas.DataFrame
         Both branches' points (``continuation.csv`` of :meth:`ContinuationResult.frame`), a column
-        ``branch`` (``lower`` / ``upper``) first, sorted by the parameter.
+        ``branch`` (``lower`` / ``upper``) first: the lower branch from its far end back to the nominal
+        value (its points reversed), then the upper one in its order (a path along the branch, a
+        fold's turn kept).
     boundaries : pandas.DataFrame
         Every boundary the two found (``boundaries.csv``), with ``branch``.
     """
@@ -509,10 +511,11 @@ def gain_continuation_frames(margin) -> tuple:
         b = res.boundaries_frame()
         if len(b):
             bounds.append(b.assign(branch=branch))
+    if points and points[0]["branch"].iloc[0] == "lower":
+        points[0] = points[0].iloc[::-1]  # the downward branch from its far end back to the nominal value: one path
     cont = pd.concat(points, ignore_index=True) if points else pd.DataFrame()
     if len(cont):
-        cont = cont[["branch"] + [c for c in cont.columns if c != "branch"]].sort_values("parameter", kind="stable")
-        cont = cont.reset_index(drop=True)
+        cont = cont[["branch"] + [c for c in cont.columns if c != "branch"]].reset_index(drop=True)
     bnd = pd.concat(bounds, ignore_index=True) if bounds else pd.DataFrame()
     if len(bnd):
         bnd = bnd[["branch"] + [c for c in bnd.columns if c != "branch"]]
