@@ -443,7 +443,7 @@ def step_acceptance(history, steps, M, *, n_steps: int, x, tol: float, rtol: flo
     1. stalled twice in a row: ``history[-1] > STALL_FACTOR * history[-2]`` and
        ``history[-2] > STALL_FACTOR * history[-3]`` (the chord monodromy is then fresh; a single stall can be
        a slow iteration that still closes on the residual a few iterations later: found in review on the
-       normal form at |mu| = 12, where one stall accepted 1.2e-9 from the orbit and the residual rule 3.3e-10);
+       normal form at :math:`|\\mu| = 12`, where one stall accepted 1.2e-9 from the orbit and the residual rule 3.3e-10);
     2. the last two corrections (the one that led here and the one computed here) are both
        :math:`\\le` ``tol`` in max norm over :math:`(\\delta x, \\delta T)` (and :math:`\\delta p`);
     3. the residual is consistent with the floor,
