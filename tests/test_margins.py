@@ -209,10 +209,17 @@ def test_cli_margins_writes_every_verification_distance_and_its_figure(tmp_path,
 
     import pandas as pd
 
+    import json
+
     out = tmp_path / "u4"
+    capsys.readouterr()
     assert main(["margins", "orbit-circle-l0.5", "--channels", "4", "--gain-range", "0.08,1.5", "--offsets", "off",
-                 "--delay", "none", "--out", str(out), "--quiet"]) == 0
+                 "--delay", "none", "--out", str(out), "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
     runs = pd.read_csv(out / "verification.csv")
+    # --json carries the same verification rows as verification.csv
+    assert [r["agrees"] for r in summary["verification"]] == list(runs["agrees"])
+    assert [r["value"] for r in summary["verification"]] == pytest.approx(list(runs["value"]), rel=1e-9)
     laps = pd.read_csv(out / "verification_returns.csv")
     assert len(runs) == 2 and runs["agrees"].all()
     for r in runs.itertuples():

@@ -364,6 +364,7 @@ def run(args) -> int:
                        "saturation": saturation.to_dict("records") if saturation is not None else [],
                        "offset_margins": offset_margins_frame(offsets).to_dict("records"),
                        "delay_margins": delay_frame(delays, linear).to_dict("records") if delays else [],
+                       "verification": verification_frame(margins).to_dict("records"),
                        "out": str(folder.root), "files": files})
     return 0
 
