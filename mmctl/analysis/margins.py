@@ -799,6 +799,9 @@ def _margin_by_continuation(loop_of, p0, low, high, *, margin, label, x0_full, s
                                                       decisive=options.decisive, reference=ref), note)
             verifications.append(_verification(chk, margin=margin, channel=label, bound=bound, value=float(v),
                                                factor=float(factor), inside=inside))
+            if progress:
+                progress(f"{margin} {label} {bound}: run at {v:.6g} ({factor:g}x, {'inside' if inside else 'outside'}): "
+                         + ("converges" if chk.converged else "does not converge" if chk.decided else "undecided"))
     return Margin(margin=margin, channel=label, nominal=float(p0), lower=float(lo[0]), lower_type=lo[1],
                   lower_bounded=lo[2], upper=float(up[0]), upper_type=up[1], upper_bounded=up[2],
                   residual_distance_nominal=res_nominal, residual_distance_max=res_max,
