@@ -330,6 +330,22 @@ COLUMNS: dict[str, tuple[str, str]] = {
     "delay": ("s", "input delay d of a scan point"),
     "leading_exponent_real": ("1/s", "largest real part of the transverse Floquet exponents (Pade-augmented orbit)"),
     "leading_exponent_imag": ("rad/s", "imaginary part of that exponent (modulo 2 pi / T)"),
+    # members.csv of mmctl sweep with analyses = ["margins"] (mmctl.sweep.evaluate.margins_columns)
+    "margin_gain_lower": ("1", "lower end of the all-channel input gain margin (relative to [actuators] gain; gain_margins, "
+                               "searched down to 0.05: that end when margin_gain_lower_type is none in range); NaN without margins"),
+    "margin_gain_lower_type": ("text", "what happens at the gain margin's lower end: fold, torus, period doubling, domain, lost, "
+                                       "or none in range; empty without margins"),
+    "margin_gain_upper": ("1", "upper end of the all-channel input gain margin (relative; searched up to 5: that end when "
+                               "margin_gain_upper_type is none in range); NaN without margins"),
+    "margin_gain_upper_type": ("text", "what happens at the gain margin's upper end (as margin_gain_lower_type)"),
+    "margin_gain_verified": ("bool", "every verification run of the gain margin (simulations at 0.95x / 1.05x its ends) agrees, and there is at least one"),
+    "margin_delay": ("s", "input delay margin at the physical force u, Eq. (2.27) (delay_margins, Pade orders 2 and 4, "
+                          "searched up to 1 s); NaN without margins"),
+    "margin_delay_type": ("text", "what happens at the delay margin (torus: a complex pair leaves the unit circle; "
+                                  "none in range); empty without margins"),
+    "margin_delay_verified": ("bool", "every delay-differential verification run of the delay margin (0.95x / 1.05x) agrees, and there is at least one"),
+    "margin_status": ("text", "ok; no-orbit, unstable-orbit, not-applicable: <why>, not-run: <why> (NaN margins); "
+                              "error: gain|delay: <exception> (that margin NaN)"),
 }
 
 #: ``(regex, unit, meaning)`` for families of columns (``{0}`` in the meaning is the match's group).

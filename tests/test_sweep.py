@@ -76,7 +76,7 @@ BAD = [
     ("base = 'fig-3.2-known-circle'\n[[axis]]\nfield = 'robot.l1'\nvalues = [1.0, 2.0]\ntie = 'a'\n[[axis]]\nfield = 'robot.l2'\nvalues = [1.0]\ntie = 'a'\n", "axis[1].tie"),
     ("base = 'fig-3.2-known-circle'\n[[axis]]\nfield = 'robot.l1'\nvalues = [1.0]\n[[axis]]\nfield = 'robot.l1'\nvalues = [2.0]\n", "axis[1].field"),
     ("base = 'fig-3.2-known-circle'\nmetrics = ['e_pff']\n[[axis]]\nfield = 'robot.l1'\nvalues = [1.0]\n", "metrics[0]"),
-    ("base = 'fig-3.2-known-circle'\nanalyses = ['margins']\n[[axis]]\nfield = 'robot.l1'\nvalues = [1.0]\n", "analyses[0]"),
+    ("base = 'fig-3.2-known-circle'\nanalyses = ['marginz']\n[[axis]]\nfield = 'robot.l1'\nvalues = [1.0]\n", "analyses[0]"),
     ("base = 'fig-3.2-known-circle'\n[set]\nrobot.mb = -1.0\n[[axis]]\nfield = 'robot.l1'\nvalues = [1.0]\n", "robot.mb"),
     ("base = 'fig-3.2-known-circle'\n[[axis]]\nfield = 'controller.kind'\nvalues = [1.0]\n", "axis[0].field"),
     ("base = 'fig-4.2-unknown-circle'\n[[axis]]\nfield = 'sensor.seed'\nvalues = [0.5]\n", "axis[0].values"),

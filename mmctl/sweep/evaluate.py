@@ -6,7 +6,9 @@ timing law, sensor and integrator settings) and, per group, asks :func:`ensemble
 a batched simulator: the compiled ensemble integrator (issue 10, :mod:`mmctl.engine`) where it
 covers the members, else single runs (:func:`mmctl.assemble.run_scenario` per member); the
 parent decides once per sweep (:func:`resolve_route`) and says so ("falling back to single runs: ...").  Orbit
-analysis, when asked, goes through the one adapter :func:`orbit_columns`.
+analysis, when asked, goes through the one adapter :func:`orbit_columns`; the nonlinear margins
+(:mod:`mmctl.analysis.margins`) through :func:`margins_columns`, which reuses the member's orbit
+analysis when the orbit is also asked.
 
 A member never crashes the sweep: invalid values (the scenario's validation, an initial
 state outside the controller's domain) give a row with ``status = "invalid"``, an
@@ -29,7 +31,8 @@ from mmctl.paths import Circle
 from mmctl.sweep.members import Member
 
 __all__ = ["ChunkJob", "evaluate_chunk", "ensemble_route", "resolve_route", "orbit_columns", "stop_code",
-           "gains_columns", "ORBIT_COLUMNS", "GAINS_COLUMNS", "ADAPTIVE_COLUMNS", "STATUS_COLUMNS"]
+           "gains_columns", "margins_columns", "ORBIT_COLUMNS", "GAINS_COLUMNS", "MARGIN_COLUMNS", "ADAPTIVE_COLUMNS",
+           "STATUS_COLUMNS"]
 
 #: Columns added by the orbit analysis (``analyses = ["orbit"]``).
 ORBIT_COLUMNS = ("orbit_status", "orbit_stable", "orbit_period", "orbit_max_transverse_real",
@@ -41,6 +44,15 @@ GAIN_SUBSYSTEMS = ("xi", "tangential", "zeta")
 #: real part of its closed-loop poles [1/s], phase margin [deg], delay margin [s], disk margin.
 GAINS_COLUMNS = tuple(f"gains_{sub}_{m}" for sub in GAIN_SUBSYSTEMS
                       for m in ("max_pole_real", "phase_margin", "delay_margin", "disk_margin"))
+#: Columns added by the margins analysis (``analyses = ["margins"]``): the orbit's all-channel input gain
+#: margin (relative gains, :func:`mmctl.analysis.margins.gain_margins`) and physical-input delay margin [s]
+#: (:func:`mmctl.analysis.margins.delay_margins`, Padé orders 2 and 4), each with its boundary type and
+#: whether every verification run agrees; ``margin_status`` says why a member's margins are NaN.
+MARGIN_COLUMNS = ("margin_gain_lower", "margin_gain_lower_type", "margin_gain_upper", "margin_gain_upper_type",
+                  "margin_gain_verified", "margin_delay", "margin_delay_type", "margin_delay_verified", "margin_status")
+#: The options of the margins analysis (what ``mmctl review``'s robustness section uses without requirements).
+MARGIN_GAIN_CHANNELS = ("all",)
+MARGIN_DELAY_ORDERS = (2, 4)
 #: Columns added for the adaptive circle (Sec. 4.2): final estimate errors and the decay rate of |c_hat - c|.
 ADAPTIVE_COLUMNS = ("r_hat_error", "c_hat_error", "c_hat_rate")
 #: Status columns (besides metrics.csv's ``status`` and ``reason``).
@@ -221,22 +233,36 @@ def _series(loop, result, k: int) -> _Series:
     return _Series(pd.DataFrame({key: np.asarray(sig[key], dtype=float) for key in ("t", "r_hat", "c1_hat", "c2_hat")}))
 
 
-def orbit_columns(scenario, loop, result) -> dict:
-    """ONE adapter to :func:`mmctl.analysis.orbits.analyze_orbit`; the :data:`ORBIT_COLUMNS` of one member.
+def member_orbit(scenario, loop, result) -> tuple:
+    """ONE call of :func:`mmctl.analysis.orbits.analyze_orbit` for a member: ``(OrbitAnalysis or None, why)``.
 
     ``result`` is the member's run, handed to the analysis as its transient (None on the
-    ensemble route: the analysis then integrates its own transient).
+    ensemble route: the analysis then integrates its own transient).  ``why`` is the analysis'
+    refusal (an :class:`~mmctl.errors.MmctlInputError`: not applicable to the loop) when the
+    analysis is None, else ``""``.
     """
     from mmctl.analysis.orbits import analyze_orbit
     from mmctl.assemble import initial_state, sim_options
 
-    nan = float("nan")
     x0 = initial_state(scenario, loop)
     try:
-        oa = analyze_orbit(loop, x0, transient=result, sim_options=sim_options(scenario), name=scenario.name)
+        return analyze_orbit(loop, x0, transient=result, sim_options=sim_options(scenario), name=scenario.name), ""
     except MmctlInputError as exc:
+        return None, str(exc)
+
+
+def orbit_columns(scenario, loop, result, *, orbit: tuple | None = None) -> dict:
+    """ONE adapter to :func:`mmctl.analysis.orbits.analyze_orbit`; the :data:`ORBIT_COLUMNS` of one member.
+
+    ``result`` is the member's run, handed to the analysis as its transient (None on the
+    ensemble route: the analysis then integrates its own transient).  ``orbit``: the member's
+    :func:`member_orbit` when already computed.
+    """
+    nan = float("nan")
+    oa, why = orbit if orbit is not None else member_orbit(scenario, loop, result)
+    if oa is None:
         return {"orbit_status": "not-applicable", "orbit_stable": False, "orbit_period": nan,
-                "orbit_max_transverse_real": nan, "orbit_internal_exponent": nan, "orbit_verdict": str(exc)}
+                "orbit_max_transverse_real": nan, "orbit_internal_exponent": nan, "orbit_verdict": why}
     fl = oa.floquet
     return {
         "orbit_status": oa.status,
@@ -246,6 +272,70 @@ def orbit_columns(scenario, loop, result) -> dict:
         "orbit_internal_exponent": float(oa.checks.get("internal_floquet_exponent", nan)),
         "orbit_verdict": oa.verdict,
     }
+
+
+def _no_margins(status: str) -> dict:
+    """The :data:`MARGIN_COLUMNS` of a member without margins: NaN values, empty types, not verified."""
+    nan = float("nan")
+    return {"margin_gain_lower": nan, "margin_gain_lower_type": "", "margin_gain_upper": nan, "margin_gain_upper_type": "",
+            "margin_gain_verified": False, "margin_delay": nan, "margin_delay_type": "", "margin_delay_verified": False,
+            "margin_status": status}
+
+
+def margins_columns(scenario, loop, result, *, orbit: tuple | None = None) -> dict:
+    """The :data:`MARGIN_COLUMNS` of one member: its orbit's nonlinear input gain and delay margins.
+
+    An adapter only: :func:`mmctl.analysis.margins.gain_margins` with ``MarginOptions(channels=("all",))``
+    (the relative input gain of all four channels, searched over the default range [0.05, 5]; an
+    end with no loss there is that range's end, type ``none in range``) and
+    :func:`mmctl.analysis.margins.delay_margins` at ``point="input"`` (the physical force, before a
+    rate limiter) with ``DelayOptions(orders=(2, 4))`` (searched up to 1 s), both started from the
+    member's orbit (``orbit``: its :func:`member_orbit`, when the orbit analysis has run; else
+    run here).
+
+    Parameters
+    ----------
+    scenario : Scenario
+    loop : ClosedLoop
+    result : SimResult or None
+        The member's run (the orbit analysis' transient; None on the ensemble route).
+    orbit : (OrbitAnalysis or None, str), optional
+
+    Returns
+    -------
+    dict
+        :data:`MARGIN_COLUMNS`.  ``margin_status``: ``"ok"``; ``"no-orbit"`` (no periodic orbit
+        found), ``"unstable-orbit"`` (an orbit, not orbitally asymptotically stable: no margin
+        around it), ``"not-applicable: ..."`` (the orbit analysis refuses the loop) -- these with
+        NaN margins; ``"error: gain: ..."`` / ``"error: delay: ..."`` when a margin's computation
+        failed (that margin NaN, the other kept).
+    """
+    from mmctl.analysis.margins import DelayOptions, MarginOptions, delay_margins, gain_margins
+    from mmctl.assemble import initial_state, sim_options
+
+    oa, why = orbit if orbit is not None else member_orbit(scenario, loop, result)
+    if oa is None:
+        return _no_margins(f"not-applicable: {why}")
+    if not oa.has_orbit:
+        return _no_margins("no-orbit")
+    if oa.floquet is None or not oa.floquet.orbitally_stable:
+        return _no_margins("unstable-orbit")
+    x0, sim = initial_state(scenario, loop), sim_options(scenario)
+    out, errors = _no_margins("ok"), []
+    try:
+        g = gain_margins(loop, x0, sim_options=sim, options=MarginOptions(channels=MARGIN_GAIN_CHANNELS), start=oa)[0]
+        out.update(margin_gain_lower=float(g.lower), margin_gain_lower_type=str(g.lower_type), margin_gain_upper=float(g.upper),
+                   margin_gain_upper_type=str(g.upper_type), margin_gain_verified=bool(g.verified))
+    except Exception as exc:  # one margin failing must not lose the member's row
+        errors.append(f"gain: {type(exc).__name__}: {exc}")
+    try:
+        d = delay_margins(loop, x0, point="input", sim_options=sim, options=DelayOptions(orders=MARGIN_DELAY_ORDERS), start=oa)
+        out.update(margin_delay=float(d.upper), margin_delay_type=str(d.upper_type), margin_delay_verified=bool(d.verified))
+    except Exception as exc:
+        errors.append(f"delay: {type(exc).__name__}: {exc}")
+    if errors:
+        out["margin_status"] = "error: " + "; ".join(errors)
+    return out
 
 
 def gains_columns(loop) -> dict:
@@ -297,8 +387,13 @@ def _member_row(job: ChunkJob, scenario, loop, result, metrics: dict, series=Non
     run = result if result is not None else series
     if run is not None and _wants_series(loop) and len(run.timeseries) > 2:
         row.update(adaptive_columns(loop, run))
-    if "orbit" in job.analyses and row["status"] != "invalid":
-        row.update(orbit_columns(scenario, loop, result))
+    wants_orbit = "orbit" in job.analyses or "margins" in job.analyses
+    if wants_orbit and row["status"] != "invalid":
+        orbit = member_orbit(scenario, loop, result)  # one orbit analysis for both
+        if "orbit" in job.analyses:
+            row.update(orbit_columns(scenario, loop, result, orbit=orbit))
+        if "margins" in job.analyses:
+            row.update(margins_columns(scenario, loop, result, orbit=orbit))
     if "gains" in job.analyses:
         row.update(gains_columns(loop))
     return row
@@ -328,7 +423,8 @@ def evaluate_chunk(job: ChunkJob) -> dict:
     dict
         ``{"chunk": id, "rows": [row, ...] (member order), "seconds": wall time, "route": str}``;
         each row has ``member``, the swept values, the kept metrics (``status``, ``reason``),
-        ``stop_code`` and, where asked or applicable, :data:`ORBIT_COLUMNS` and :data:`ADAPTIVE_COLUMNS`.
+        ``stop_code`` and, where asked or applicable, :data:`ORBIT_COLUMNS`, :data:`GAINS_COLUMNS`,
+        :data:`MARGIN_COLUMNS` and :data:`ADAPTIVE_COLUMNS`.
     """
     from mmctl.assemble import build_closed_loop
     from mmctl.scenario import load_scenario
@@ -371,5 +467,7 @@ def evaluate_chunk(job: ChunkJob) -> dict:
             row.update({"orbit_status": "not-run", "orbit_stable": False, "orbit_period": math.nan,
                         "orbit_max_transverse_real": math.nan, "orbit_internal_exponent": math.nan,
                         "orbit_verdict": f"no run ({row['status']})"})
+        if "margins" in job.analyses and "margin_status" not in row:
+            row.update(_no_margins(f"not-run: no run ({row['status']})"))
         out.append(row)
     return {"chunk": job.chunk, "rows": out, "seconds": time.perf_counter() - start, "route": "+".join(sorted(set(routes)))}

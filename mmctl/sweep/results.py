@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from mmctl.sweep.evaluate import ADAPTIVE_COLUMNS, GAINS_COLUMNS, ORBIT_COLUMNS
+from mmctl.sweep.evaluate import ADAPTIVE_COLUMNS, GAINS_COLUMNS, MARGIN_COLUMNS, ORBIT_COLUMNS
 from mmctl.sweep.store import atomic_write_bytes
 
 __all__ = ["members_frame", "summary_frame", "write_tables", "SUMMARY_COLUMNS", "QUANTILES"]
@@ -27,7 +27,9 @@ __all__ = ["members_frame", "summary_frame", "write_tables", "SUMMARY_COLUMNS", 
 QUANTILES = (0.05, 0.25, 0.5, 0.75, 0.95)
 SUMMARY_COLUMNS = ("metric", "count", "failures", "failures_by_reason", "mean", "std", "min",
                    *(f"q{int(round(q * 100)):02d}" for q in QUANTILES), "max")
-_TEXT = ("status", "reason", "stop_code", "orbit_status", "orbit_verdict")
+_TEXT = ("status", "reason", "stop_code", "orbit_status", "orbit_verdict", "margin_gain_lower_type", "margin_gain_upper_type",
+         "margin_delay_type", "margin_status")
+_BOOL = ("orbit_stable", "meets_requirements", "margin_gain_verified", "margin_delay_verified")
 
 
 def members_frame(rows: list[dict], spec) -> pd.DataFrame:
@@ -43,6 +45,8 @@ def members_frame(rows: list[dict], spec) -> pd.DataFrame:
         order += list(ORBIT_COLUMNS)
     if "gains" in spec.analyses:
         order += list(GAINS_COLUMNS)
+    if "margins" in spec.analyses:
+        order += list(MARGIN_COLUMNS)
     present = set().union(*(r.keys() for r in rows)) if rows else set()
     order += [c for c in ADAPTIVE_COLUMNS if c in present]
     frame = pd.DataFrame(rows, columns=order).sort_values("member", kind="stable").reset_index(drop=True)
@@ -50,7 +54,7 @@ def members_frame(rows: list[dict], spec) -> pd.DataFrame:
     for col in frame.columns:
         if col in _TEXT:
             frame[col] = frame[col].fillna("").astype(str)
-        elif col in ("orbit_stable", "meets_requirements"):
+        elif col in _BOOL:
             frame[col] = frame[col].fillna(False).astype(bool)
         elif col != "member" and not any(a.name == col and a.integer for a in spec.axes):
             frame[col] = frame[col].astype("float64")
@@ -65,7 +69,7 @@ def summary_frame(members: pd.DataFrame, spec) -> pd.DataFrame:
     by_reason = "; ".join(f"{k}={int(v)}" for k, v in codes.items())
     rows = []
     for col in members.columns:
-        if col in axis_names or col == "member" or col in _TEXT or col in ("orbit_stable", "meets_requirements"):
+        if col in axis_names or col == "member" or col in _TEXT or col in _BOOL:
             continue
         values = members[col].to_numpy(dtype=float)
         finite = values[np.isfinite(values)]

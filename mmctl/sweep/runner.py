@@ -26,14 +26,17 @@ def estimated_member_seconds(spec: SweepSpec, scenario, route: str = "single") -
 
     Measured on the 2-core CI machine, unloaded: a 20 s PF1 run takes 0.2-1.3 s on the single-run
     route (about 0.05 s per simulated second, plus ~0.02 s to build) and ~0.045 s in the compiled
-    ensemble (0.0017 s per simulated second, plus ~0.01 s to load and build); the orbit analysis adds 1-4 s.
+    ensemble (0.0017 s per simulated second, plus ~0.01 s to load and build); the orbit analysis adds 1-4 s,
+    the margins analysis ~40 s (orbit-circle-l0.5: gain margin 30 s, delay margin 10 s, one core).
     """
     if route == "engine":
         seconds = 0.01 + 0.0017 * scenario.sim.t_final
     else:
         seconds = 0.02 + 0.05 * scenario.sim.t_final
-    if "orbit" in spec.analyses:
+    if "orbit" in spec.analyses or "margins" in spec.analyses:
         seconds += 2.0
+    if "margins" in spec.analyses:
+        seconds += 40.0
     return seconds
 
 
@@ -204,6 +207,11 @@ def summary_text(frame: pd.DataFrame) -> str:
                              f"q95 {r['q95']:.4g}   max {r['max']:.4g}   ({int(r['count'])} members)")
         if "orbit_stable" in frame.columns:
             lines.append(f"orbit      {int(frame['orbit_stable'].sum())} of {len(frame)} members orbitally asymptotically stable")
+        if "margin_status" in frame.columns:
+            ok = frame["margin_status"] == "ok"
+            verified = ok & frame["margin_gain_verified"] & frame["margin_delay_verified"]
+            lines.append(f"margins    {int(ok.sum())} of {len(frame)} members with margins ({int(verified.sum())} verified), "
+                         f"{int((~ok).sum())} without (margin_status)")
     if frame.attrs.get("passed") is not None:
         meets = int(frame["meets_requirements"].sum())
         lines.append(f"verdict    {'PASS' if frame.attrs['passed'] else 'FAIL'}: {meets} of {len(frame)} members "

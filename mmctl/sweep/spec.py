@@ -7,8 +7,9 @@ Schema (defaults in parentheses; ``*`` = required)::
     mode ("grid")       "grid" (Cartesian product of the axes) | "random" | "lhs" (Latin hypercube)
     n                   number of members ("random", "lhs"; required there, refused for "grid")
     seed (0)            seed of the sampled modes (integer >= 0)
-    analyses (["simulate"])   per-member analyses: "simulate" (always), "orbit" (Floquet exponents, verdict) and
-                        "gains" (poles and margins of the member's linear subsystems, as mmctl gains --check)
+    analyses (["simulate"])   per-member analyses: "simulate" (always), "orbit" (Floquet exponents, verdict),
+                        "gains" (poles and margins of the member's linear subsystems, as mmctl gains --check) and
+                        "margins" (the orbit's nonlinear all-channel input gain and input delay margins: minutes)
     metrics (all)       which metrics of metrics.csv to keep (status and reason are always kept)
     chunk_size (auto)   members per chunk (auto: enough members for >= 0.1 s of work)
     route ("auto")      "auto": the compiled ensemble integrator (mmctl.engine) for the members it covers,
@@ -31,7 +32,7 @@ Schema (defaults in parentheses; ``*`` = required)::
     [requirements]      a verdict over the members (index.html, verdict.csv; ``mmctl sweep`` exits 3 when it fails):
                         fraction (1.0: the share of members that must meet every requirement), completed (true),
                         orbit_stable (false), [requirements.max] metric = upper bound, [requirements.min] metric = lower
-                        bound (metrics of metrics.csv, the orbit and the adaptive columns); changes no member
+                        bound (metrics of metrics.csv, the orbit, margins and adaptive columns); changes no member
 
 Validation happens on load (:func:`load_sweep`): every bad entry raises
 :class:`~mmctl.errors.MmctlInputError` naming the field (``axis[1].linspace``); the base scenario,
@@ -56,7 +57,7 @@ __all__ = ["Axis", "SweepSpec", "SweepRequirements", "REQUIREMENT_METRICS", "loa
 
 MODES = ("grid", "random", "lhs")
 ROUTES = ("auto", "single")
-ANALYSES = ("simulate", "orbit", "gains")
+ANALYSES = ("simulate", "orbit", "gains", "margins")
 #: Distributions and their parameters, in order.
 DISTRIBUTIONS = {
     "uniform": ("low", "high"),
@@ -114,7 +115,8 @@ class Axis:
 #: Metrics a requirement may bound.
 REQUIREMENT_METRICS = ("e_pf", "final_dist", "max_abs_u", "max_abs_u1", "max_abs_u2", "max_abs_u3", "max_abs_u4", "winding",
                        "laps", "min_abs_det", "final_tracking_error", "t_end", "orbit_period", "orbit_max_transverse_real",
-                       "orbit_internal_exponent", "r_hat_error", "c_hat_error", "c_hat_rate")
+                       "orbit_internal_exponent", "r_hat_error", "c_hat_error", "c_hat_rate", "margin_gain_lower",
+                       "margin_gain_upper", "margin_delay")
 
 
 @dataclass(frozen=True)
@@ -169,6 +171,8 @@ def _parse_requirements(raw: Any, analyses: tuple[str, ...]) -> SweepRequirement
                 raise MmctlInputError(f"{f}.{side}.{metric}", f"not a metric a requirement can bound ({', '.join(REQUIREMENT_METRICS)})")
             if metric.startswith("orbit_") and "orbit" not in analyses:
                 raise MmctlInputError(f"{f}.{side}.{metric}", 'needs the orbit analysis: analyses = ["orbit"]')
+            if metric.startswith("margin_") and "margins" not in analyses:
+                raise MmctlInputError(f"{f}.{side}.{metric}", 'needs the margins analysis: analyses = ["margins"]')
             bounds.setdefault(side, []).append((metric, _number(bound, f"{f}.{side}.{metric}")))
     return SweepRequirements(fraction=fraction, completed=flags["completed"], orbit_stable=flags["orbit_stable"],
                              max=tuple(bounds.get("max", ())), min=tuple(bounds.get("min", ())))
