@@ -133,7 +133,7 @@ def test_sweep_margins_equal_the_margins_of_each_members_loop(tmp_path):
     from mmctl.scenario import load_scenario
 
     s = spec(analyses=["orbit", "margins"], requirements={"min": {"margin_delay": 0.0}})
-    frame = run_sweep(s, out=tmp_path, workers=1, progress=False, charts=False)
+    frame = run_sweep(s, out=tmp_path, workers=1, progress=False)
     assert list(frame["L"]) == [1.0, 2.2] and (frame["status"] == "completed").all()
     ok, lost = frame.iloc[0], frame.iloc[1]
 
@@ -162,3 +162,5 @@ def test_sweep_margins_equal_the_margins_of_each_members_loop(tmp_path):
     import pandas as pd
     disk = pd.read_csv(tmp_path / "members.csv", keep_default_na=False)
     assert disk.loc[1, "margin_status"] == "no-orbit" and disk.loc[0, "margin_gain_upper_type"] == str(g.upper_type)
+    for metric in ("margin_gain_lower", "margin_gain_upper", "margin_delay"):  # the margins against the axis
+        assert (tmp_path / f"{metric}_vs_L.svg").stat().st_size > 1000

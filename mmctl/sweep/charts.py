@@ -49,12 +49,15 @@ def ok_indicator(members: pd.DataFrame) -> np.ndarray:
 
 
 def _metrics_to_plot(members: pd.DataFrame) -> list[str]:
-    cols = [c for c in ("e_pf", "final_dist", "c_hat_error", "c_hat_rate", "orbit_max_transverse_real") if c in members.columns]
+    cols = [c for c in ("e_pf", "final_dist", "c_hat_error", "c_hat_rate", "orbit_max_transverse_real", "margin_gain_lower",
+                        "margin_gain_upper", "margin_delay") if c in members.columns]
     return [c for c in cols if np.isfinite(members[c].to_numpy(dtype=float)).any()]
 
 
 _LABELS = {"e_pf": "e_PF [m s] (Eq. (3.42))", "final_dist": "final distance [m]", "c_hat_error": "|c_hat - c| at t_final [m]",
-           "c_hat_rate": "decay rate of |c_hat - c| [1/s]", "orbit_max_transverse_real": "slowest transverse Floquet exponent [1/s]"}
+           "c_hat_rate": "decay rate of |c_hat - c| [1/s]", "orbit_max_transverse_real": "slowest transverse Floquet exponent [1/s]",
+           "margin_gain_lower": "input gain margin, lower end (relative)", "margin_gain_upper": "input gain margin, upper end (relative)",
+           "margin_delay": "input delay margin [s]"}
 
 
 def _positive(v: np.ndarray) -> bool:

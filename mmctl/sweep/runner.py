@@ -27,7 +27,7 @@ def estimated_member_seconds(spec: SweepSpec, scenario, route: str = "single") -
     Measured on the 2-core CI machine, unloaded: a 20 s PF1 run takes 0.2-1.3 s on the single-run
     route (about 0.05 s per simulated second, plus ~0.02 s to build) and ~0.045 s in the compiled
     ensemble (0.0017 s per simulated second, plus ~0.01 s to load and build); the orbit analysis adds 1-4 s,
-    the margins analysis ~40 s (orbit-circle-l0.5: gain margin 30 s, delay margin 10 s, one core).
+    the margins analysis ~21 s (orbit-circle-l0.5, benchmarks/sweep_margins.py: gain margin 12.5 s, delay margin 9.3 s).
     """
     if route == "engine":
         seconds = 0.01 + 0.0017 * scenario.sim.t_final
@@ -36,7 +36,7 @@ def estimated_member_seconds(spec: SweepSpec, scenario, route: str = "single") -
     if "orbit" in spec.analyses or "margins" in spec.analyses:
         seconds += 2.0
     if "margins" in spec.analyses:
-        seconds += 40.0
+        seconds += 21.0
     return seconds
 
 

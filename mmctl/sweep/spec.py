@@ -9,7 +9,7 @@ Schema (defaults in parentheses; ``*`` = required)::
     seed (0)            seed of the sampled modes (integer >= 0)
     analyses (["simulate"])   per-member analyses: "simulate" (always), "orbit" (Floquet exponents, verdict),
                         "gains" (poles and margins of the member's linear subsystems, as mmctl gains --check) and
-                        "margins" (the orbit's nonlinear all-channel input gain and input delay margins: minutes)
+                        "margins" (the orbit's nonlinear all-channel input gain and input delay margins: ~20 s a member)
     metrics (all)       which metrics of metrics.csv to keep (status and reason are always kept)
     chunk_size (auto)   members per chunk (auto: enough members for >= 0.1 s of work)
     route ("auto")      "auto": the compiled ensemble integrator (mmctl.engine) for the members it covers,
