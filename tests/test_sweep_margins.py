@@ -120,6 +120,31 @@ def test_a_margin_that_raises_is_an_error_status_and_the_other_is_kept(monkeypat
     assert "orbit_status" not in row  # margins alone add no orbit columns
 
 
+def test_no_margins_around_an_unstable_orbit_nor_for_an_invalid_member(monkeypatch):
+    """An orbit that is not orbitally stable: NaN margins, status unstable-orbit, neither margin called;
+    an invalid member (negative arm length): not-run."""
+    import mmctl.analysis.margins as margins
+    import mmctl.analysis.orbits as orbits
+
+    unstable = SimpleNamespace(orbitally_stable=False, max_transverse_real=0.3)
+    monkeypatch.setattr(orbits, "analyze_orbit", lambda loop, x0, **kw: SimpleNamespace(
+        status="orbit", has_orbit=True, floquet=unstable, period=1.0, checks={}, verdict="unstable stub"))
+
+    def never(*a, **k):
+        raise AssertionError("a margin was computed around an unstable orbit")
+
+    monkeypatch.setattr(margins, "gain_margins", never)
+    monkeypatch.setattr(margins, "delay_margins", never)
+    s = parse_sweep({**spec(analyses=["margins"], set={"sim.t_final": 0.5}), "axis": [{**AXIS, "values": [1.0, -1.0]}]})
+    job = ChunkJob(chunk=0, base=s.base, members=tuple(build_members(s)), analyses=s.analyses, metrics=("status", "reason"))
+    unstable_row, invalid_row = evaluate_chunk(job)["rows"]
+    assert unstable_row["margin_status"] == "unstable-orbit"
+    assert invalid_row["status"] == "invalid" and invalid_row["margin_status"].startswith("not-run: ")
+    for row in (unstable_row, invalid_row):
+        assert np.isnan([row["margin_gain_lower"], row["margin_gain_upper"], row["margin_delay"]]).all()
+        assert not row["margin_gain_verified"] and not row["margin_delay_verified"]
+
+
 # ----------------------------------------------------------------------------- the real margins (slow)
 
 
@@ -144,11 +169,12 @@ def test_sweep_margins_equal_the_margins_of_each_members_loop(tmp_path):
     g = gain_margins(run.loop, x0, sim_options=sim, options=MarginOptions(channels=("all",)))[0]
     d = delay_margins(run.loop, x0, point="input", sim_options=sim, options=DelayOptions(orders=(2, 4)))
     assert ok["margin_status"] == "ok" and ok["orbit_stable"]
-    # a different transient to the same orbit: the margins agree to the continuation's / bracket's tolerance
-    assert ok["margin_gain_lower"] == pytest.approx(g.lower, rel=1e-4)
-    assert ok["margin_gain_upper"] == pytest.approx(g.upper, rel=1e-4)
+    # another transient to the same orbit (the direct calls find their own): the margins agree far inside the
+    # continuation's and the bracket's tolerances (rel_tol 1e-5)
+    assert ok["margin_gain_lower"] == pytest.approx(g.lower, rel=1e-7)
+    assert ok["margin_gain_upper"] == pytest.approx(g.upper, rel=1e-7)
     assert (ok["margin_gain_lower_type"], ok["margin_gain_upper_type"]) == (str(g.lower_type), str(g.upper_type))
-    assert ok["margin_delay"] == pytest.approx(d.upper, rel=1e-4) and ok["margin_delay_type"] == str(d.upper_type)
+    assert ok["margin_delay"] == pytest.approx(d.upper, rel=1e-7) and ok["margin_delay_type"] == str(d.upper_type)
     assert bool(ok["margin_gain_verified"]) == g.verified and bool(ok["margin_delay_verified"]) == d.verified
     assert 0 < ok["margin_gain_lower"] < 1 < ok["margin_gain_upper"] and ok["margin_delay"] > 0
 
@@ -158,6 +184,8 @@ def test_sweep_margins_equal_the_margins_of_each_members_loop(tmp_path):
     assert not lost["margin_gain_verified"] and not lost["margin_delay_verified"]
     # the requirement on the margin: a member without margins does not meet it
     assert list(frame["meets_requirements"]) == [True, False]
+    from mmctl.sweep.runner import summary_text
+    assert "margins    1 of 2 members with margins (1 verified), 1 without" in summary_text(frame)
     # the members table on disk keeps the columns (text, bool, float)
     import pandas as pd
     disk = pd.read_csv(tmp_path / "members.csv", keep_default_na=False)
