@@ -50,7 +50,7 @@ GAINS_COLUMNS = tuple(f"gains_{sub}_{m}" for sub in GAIN_SUBSYSTEMS
 #: whether every verification run agrees; ``margin_status`` says why a member's margins are NaN.
 MARGIN_COLUMNS = ("margin_gain_lower", "margin_gain_lower_type", "margin_gain_upper", "margin_gain_upper_type",
                   "margin_gain_verified", "margin_delay", "margin_delay_type", "margin_delay_verified", "margin_status")
-#: The options of the margins analysis (what ``mmctl review``'s robustness section uses without requirements).
+#: The options of the margins analysis (what ``mmctl report``'s robustness section uses without requirements).
 MARGIN_GAIN_CHANNELS = ("all",)
 MARGIN_DELAY_ORDERS = (2, 4)
 #: Columns added for the adaptive circle (Sec. 4.2): final estimate errors and the decay rate of |c_hat - c|.
