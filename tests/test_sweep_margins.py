@@ -192,3 +192,21 @@ def test_sweep_margins_equal_the_margins_of_each_members_loop(tmp_path):
     assert disk.loc[1, "margin_status"] == "no-orbit" and disk.loc[0, "margin_gain_upper_type"] == str(g.upper_type)
     for metric in ("margin_gain_lower", "margin_gain_upper", "margin_delay"):  # the margins against the axis
         assert (tmp_path / f"{metric}_vs_L.svg").stat().st_size > 1000
+
+
+def test_a_margin_bound_needs_the_margin_verified():
+    """A member meets a bound on a nonlinear margin only when that margin's verification runs agree (as the
+    report's min_gain_margin / min_delay_margin); other bounds are untouched."""
+    import pandas as pd
+
+    from mmctl.sweep.review import member_checks
+
+    members = pd.DataFrame({"status": ["completed"] * 3, "margin_delay": [0.05, 0.05, 0.01],
+                            "margin_delay_verified": [True, False, True], "margin_gain_lower": [0.13, 0.13, 0.13],
+                            "margin_gain_verified": [True, True, False], "e_pf": [0.1, 0.1, 0.1]})
+    req = SimpleNamespace(completed=False, orbit_stable=False, max=(("margin_gain_lower", 0.2), ("e_pf", 1.0)),
+                          min=(("margin_delay", 0.02),))
+    checks = member_checks(members, req)
+    assert list(checks["margin_delay >= 0.02"]) == [True, False, False]  # unverified, then too small
+    assert list(checks["margin_gain_lower <= 0.2"]) == [True, True, False]  # the third's gain margin is not verified
+    assert checks["e_pf <= 1"].all()

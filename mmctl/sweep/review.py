@@ -19,27 +19,41 @@ import pandas as pd
 
 from mmctl.sweep.store import atomic_write_bytes
 
-__all__ = ["member_checks", "verdict_frame", "write_review", "VERDICT_COLUMNS"]
+__all__ = ["member_checks", "verdict_frame", "write_review", "VERDICT_COLUMNS", "VERIFIED_BY"]
 
 VERDICT_COLUMNS = ("requirement", "threshold", "members", "meeting", "share", "required_share", "passed")
+
+
+#: The verification flag a bound on each nonlinear margin needs (``analyses = ["margins"]``).
+VERIFIED_BY = {"margin_gain_lower": "margin_gain_verified", "margin_gain_upper": "margin_gain_verified",
+               "margin_delay": "margin_delay_verified"}
 
 
 def member_checks(members: pd.DataFrame, requirements) -> pd.DataFrame:
     """One boolean column per requirement (True: the member meets it), in the members' order.
 
-    A member without the metric (NaN: an invalid member, no orbit) does not meet a bound on it.
+    A member without the metric (NaN: an invalid member, no orbit) does not meet a bound on it; a
+    bound on a nonlinear margin (``margin_gain_lower``, ``margin_gain_upper``, ``margin_delay``) also needs
+    that margin verified by its simulations (:data:`VERIFIED_BY`), as the report's requirements do.
     """
     checks = {}
+
+    def verified(metric):
+        flag = VERIFIED_BY.get(metric)
+        if flag is None:
+            return np.ones(len(members), dtype=bool)
+        return members[flag].to_numpy(dtype=bool) if flag in members.columns else np.zeros(len(members), dtype=bool)
+
     if requirements.completed:
         checks["completed"] = (members["status"] == "completed").to_numpy()
     if requirements.orbit_stable:
         checks["orbit_stable"] = members["orbit_stable"].to_numpy(dtype=bool)
     for metric, bound in requirements.max:
         v = members[metric].to_numpy(dtype=float) if metric in members.columns else np.full(len(members), np.nan)
-        checks[f"{metric} <= {bound:g}"] = np.isfinite(v) & (v <= bound)
+        checks[f"{metric} <= {bound:g}"] = np.isfinite(v) & (v <= bound) & verified(metric)
     for metric, bound in requirements.min:
         v = members[metric].to_numpy(dtype=float) if metric in members.columns else np.full(len(members), np.nan)
-        checks[f"{metric} >= {bound:g}"] = np.isfinite(v) & (v >= bound)
+        checks[f"{metric} >= {bound:g}"] = np.isfinite(v) & (v >= bound) & verified(metric)
     return pd.DataFrame(checks, index=members.index)
 
 
