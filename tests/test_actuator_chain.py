@@ -204,15 +204,15 @@ def test_delay_margins_records_the_loops_rate_limiter_bandwidth(monkeypatch):
 
 def test_the_rate_limited_delay_margin_runs_by_default_only_on_the_compiled_field(monkeypatch):
     """mmctl margins computes the rate-limited loop's input delay margin by default when the Padé chain has a
-    compiled field (minutes on the numpy one); delay_field_is_compiled says why not, naming the switch."""
-    from mmctl.analysis.margins import delay_field_is_compiled
+    compiled field (minutes on the numpy one); why_no_compiled_delay_field says why not, naming the switch."""
+    from mmctl.analysis.margins import why_no_compiled_delay_field
 
     s = load_scenario("orbit-circle-l0.5-rate-limit", ["sim.t_final=0.1"])
     loop = build_closed_loop(s)
     monkeypatch.setenv("MMCTL_ENGINE", "compiled")
-    assert delay_field_is_compiled(loop) is None
+    assert why_no_compiled_delay_field(loop) is None
     monkeypatch.setenv("MMCTL_ENGINE", "numpy")
-    assert "MMCTL_ENGINE" in delay_field_is_compiled(loop)
+    assert "MMCTL_ENGINE" in why_no_compiled_delay_field(loop)
 
 
 @pytest.mark.slow

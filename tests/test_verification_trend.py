@@ -357,6 +357,10 @@ def test_a_bad_reference_or_floor_names_the_field():
     with pytest.raises(MmctlInputError) as err:
         MarginOptions(perturbation=-1.0)
     assert err.value.field == "margins.perturbation"
+    for steps in (0, 2.5, True):
+        with pytest.raises(MmctlInputError) as err:
+            reference_orbit(lambda a: _problem(a, 4), -A, ORBIT, 2 * math.pi, +A, steps=steps)
+        assert err.value.field == "steps"
     assert verify_orbit_convergence(_problem(-A, 4), _start(4, 0.6), 2 * math.pi, window=5).measured_from == FROM_RETURNS
 
 

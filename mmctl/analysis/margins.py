@@ -40,7 +40,7 @@ __all__ = ["orbit_input_peaks", "saturation_frame", "SATURATION_COLUMNS", "Margi
            "return_trend", "reference_orbit", "reference_distances", "REFERENCE_FLOOR", "REFERENCE_STEPS",
            "VERIFICATION_RETURN_COLUMNS", "verification_returns_frame",
            "VERIFICATION_COLUMNS", "DelayOptions", "delay_margins", "verify_delay_convergence",
-           "linear_delay_margins", "delay_field_is_compiled", "delay_insertion_points", "DELAY_COLUMNS", "DELAY_POINT_EXPLANATIONS", "delay_explanation", "delay_frame"]
+           "linear_delay_margins", "why_no_compiled_delay_field", "delay_insertion_points", "DELAY_COLUMNS", "DELAY_POINT_EXPLANATIONS", "delay_explanation", "delay_frame"]
 
 #: Columns of ``margins.csv``.
 MARGIN_COLUMNS = ("quantity", "channel", "nominal", "lower", "lower_type", "lower_bounded", "upper", "upper_type",
@@ -636,6 +636,8 @@ def reference_orbit(family, p_from: float, x_from, period_from: float, p_to: flo
     from mmctl.analysis.continuation import _at_equilibrium
     from mmctl.analysis.orbits import shoot_periodic_orbit
 
+    if isinstance(steps, bool) or not (isinstance(steps, (int, np.integer)) and steps >= 1):
+        raise MmctlInputError("steps", f"must be an integer >= 1, got {steps!r}")
     o = options or ContinuationOptions()
     x, T = np.asarray(x_from, dtype=float), float(period_from)
     sh = None
@@ -1968,7 +1970,7 @@ def delay_insertion_points(loop) -> tuple:
     return ("input",) if isinstance(loop, ActuatedLoop) else ("input", "linearized")
 
 
-def delay_field_is_compiled(loop) -> str | None:
+def why_no_compiled_delay_field(loop) -> str | None:
     """Why the Padé-augmented loop of :func:`delay_margins` at ``"input"`` would run on the numpy field, else None.
 
     On a loop with actuator dynamics (a rate limiter) the delay goes before them

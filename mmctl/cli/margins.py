@@ -248,9 +248,9 @@ def run(args) -> int:
             raise MmctlInputError("--delay", "a loop with actuator dynamics ([actuators] rate_max) takes the delay at the "
                                   "physical input, before them: use --delay input")
         if args.delay is None:
-            from mmctl.analysis.margins import delay_field_is_compiled
+            from mmctl.analysis.margins import why_no_compiled_delay_field
 
-            why_slow = delay_field_is_compiled(run_.loop)
+            why_slow = why_no_compiled_delay_field(run_.loop)
             if why_slow is None:
                 # by default on the compiled field (measured on orbit-circle-l0.5-rate-limit: 2 min with verification)
                 delay_points = ("input",)
